@@ -1,0 +1,31 @@
+//! Compiles the small C field-access shim against MuJoCo's own headers and
+//! links `libmujoco`.
+
+use std::path::PathBuf;
+
+const SETUP_HINT: &str = "run `bash scripts/setup.sh` (it installs Debian's libmujoco-dev 2.2.2)";
+
+fn main() {
+    let include_dir = std::env::var_os("MUJOCO_INCLUDE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/usr/include"));
+    let header = include_dir.join("mujoco").join("mujoco.h");
+    if !header.exists() {
+        panic!(
+            "MuJoCo headers not found at {}: {SETUP_HINT}, or set MUJOCO_INCLUDE_DIR",
+            header.display()
+        );
+    }
+    cc::Build::new()
+        .file("shim/anf_mujoco_shim.c")
+        .include(&include_dir)
+        .warnings(true)
+        .compile("anf_mujoco_shim");
+    if let Some(lib_dir) = std::env::var_os("MUJOCO_LIB_DIR") {
+        println!("cargo:rustc-link-search=native={}", PathBuf::from(lib_dir).display());
+    }
+    println!("cargo:rustc-link-lib=dylib=mujoco");
+    println!("cargo:rerun-if-changed=shim/anf_mujoco_shim.c");
+    println!("cargo:rerun-if-env-changed=MUJOCO_INCLUDE_DIR");
+    println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
+}

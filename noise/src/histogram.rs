@@ -1,0 +1,285 @@
+//! Per-feature histograms of a task's original features: recorded from a
+//! running policy, saved to a JSON file, and sampled by imitated noise.
+
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+const FORMAT: &str = "anf-feature-histograms";
+const VERSION: u32 = 1;
+
+/// A histogram file is unreadable or inconsistent.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum HistogramError {
+    /// The file could not be read or written.
+    #[error("histogram file {path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's message.
+        message: String,
+    },
+    /// The file is not JSON of the expected shape.
+    #[error("histogram file {path} is not an anf histogram file: {message} (write one with `anf env histogram`)")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// The file parses but a value is invalid.
+    #[error("histogram file {path}: {problem}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the feature.
+        problem: String,
+    },
+}
+
+/// One feature's histogram: `mass[b]` is the probability of
+/// `[edges[b], edges[b + 1])`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeatureHistogram {
+    /// Bin edges, strictly increasing, one more than bins.
+    pub edges: Vec<f64>,
+    /// Probability mass of every bin, summing to 1.
+    pub mass: Vec<f64>,
+    #[serde(skip)]
+    cumulative: Vec<f64>,
+}
+
+impl FeatureHistogram {
+    /// A histogram from edges and masses, checked.
+    pub fn new(edges: Vec<f64>, mass: Vec<f64>) -> Result<FeatureHistogram, String> {
+        let mut histogram = FeatureHistogram { edges, mass, cumulative: Vec::new() };
+        histogram.prepare()?;
+        Ok(histogram)
+    }
+
+    fn prepare(&mut self) -> Result<(), String> {
+        if self.edges.len() < 2 {
+            return Err(format!("needs at least 2 bin edges, has {}", self.edges.len()));
+        }
+        if self.mass.len() + 1 != self.edges.len() {
+            return Err(format!("has {} edges but {} masses (need one mass per bin)", self.edges.len(), self.mass.len()));
+        }
+        if let Some(bad) = self.edges.iter().find(|e| !e.is_finite()) {
+            return Err(format!("has a non-finite bin edge {bad}"));
+        }
+        if let Some(i) = self.edges.windows(2).position(|w| w[0] >= w[1]) {
+            return Err(format!("bin edges are not strictly increasing at edge {}", i + 1));
+        }
+        if let Some(bad) = self.mass.iter().find(|m| !(m.is_finite() && **m >= 0.0)) {
+            return Err(format!("has an invalid probability mass {bad}"));
+        }
+        let total: f64 = self.mass.iter().sum();
+        if (total - 1.0).abs() > 1e-6 {
+            return Err(format!("probability masses sum to {total}, not 1"));
+        }
+        let mut running = 0.0;
+        self.cumulative = self
+            .mass
+            .iter()
+            .map(|m| {
+                running += m / total;
+                running
+            })
+            .collect();
+        Ok(())
+    }
+
+    /// A bin by its mass, then a uniform value inside it.
+    pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> f64 {
+        let u: f64 = rng.random();
+        let last = self.mass.len() - 1;
+        let bin = self.cumulative.partition_point(|&c| c <= u).min(last);
+        let (low, high) = (self.edges[bin], self.edges[bin + 1]);
+        low + (high - low) * rng.random::<f64>()
+    }
+}
+
+/// The histograms of every original feature of a task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeatureHistograms {
+    /// Always "anf-feature-histograms".
+    pub format: String,
+    /// File format version.
+    pub version: u32,
+    /// Task the features come from.
+    pub task: String,
+    /// Env steps observed.
+    pub steps: u64,
+    /// The policy that acted (e.g. "random", "zero").
+    pub policy: String,
+    /// One histogram per original feature, in observation order.
+    pub features: Vec<FeatureHistogram>,
+}
+
+impl FeatureHistograms {
+    /// Reads and validates a file written by [`FeatureHistograms::save`].
+    pub fn load(path: &Path) -> Result<FeatureHistograms, HistogramError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| HistogramError::Io { path: path.to_owned(), message: e.to_string() })?;
+        let mut histograms: FeatureHistograms = serde_json::from_str(&text)
+            .map_err(|e| HistogramError::Parse { path: path.to_owned(), message: e.to_string() })?;
+        let invalid = |problem: String| HistogramError::Invalid { path: path.to_owned(), problem };
+        if histograms.format != FORMAT {
+            return Err(invalid(format!("format is {:?}, expected {FORMAT:?}", histograms.format)));
+        }
+        if histograms.version != VERSION {
+            return Err(invalid(format!("format version {} is not supported (this build reads {VERSION})", histograms.version)));
+        }
+        if histograms.features.is_empty() {
+            return Err(invalid("has no features".to_owned()));
+        }
+        for (i, feature) in histograms.features.iter_mut().enumerate() {
+            feature.prepare().map_err(|problem| invalid(format!("feature {i} {problem}")))?;
+        }
+        Ok(histograms)
+    }
+
+    /// Writes the histograms as JSON.
+    pub fn save(&self, path: &Path) -> Result<(), HistogramError> {
+        let text = serde_json::to_string_pretty(self).expect("histograms always serialise");
+        std::fs::write(path, text).map_err(|e| HistogramError::Io { path: path.to_owned(), message: e.to_string() })
+    }
+}
+
+/// Collects original observations and turns them into histograms.
+#[derive(Debug, Clone)]
+pub struct HistogramRecorder {
+    features: Vec<Vec<f64>>,
+}
+
+impl HistogramRecorder {
+    /// A recorder for observations of `dim` features.
+    pub fn new(dim: usize) -> HistogramRecorder {
+        HistogramRecorder { features: vec![Vec::new(); dim] }
+    }
+
+    /// Adds one observation.
+    pub fn observe(&mut self, observation: &[f64]) {
+        assert_eq!(observation.len(), self.features.len(), "observation of another task");
+        for (values, &v) in self.features.iter_mut().zip(observation) {
+            values.push(v);
+        }
+    }
+
+    /// Observations added so far.
+    pub fn len(&self) -> usize {
+        self.features.first().map_or(0, Vec::len)
+    }
+
+    /// Whether nothing was observed yet.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `bins` equal-width bins over each feature's observed range (a constant
+    /// feature gets the range value ± 0.5, as numpy does).
+    pub fn finish(&self, bins: usize, task: &str, policy: &str) -> FeatureHistograms {
+        assert!(bins > 0 && !self.is_empty(), "need at least one bin and one observation");
+        let features = self
+            .features
+            .iter()
+            .map(|values| {
+                let finite = values.iter().copied().filter(|v| v.is_finite());
+                let (mut low, mut high) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+                if !low.is_finite() {
+                    (low, high) = (-0.5, 0.5);
+                } else if low == high {
+                    (low, high) = (low - 0.5, high + 0.5);
+                }
+                let width = (high - low) / bins as f64;
+                let edges: Vec<f64> = (0..=bins).map(|b| if b == bins { high } else { low + width * b as f64 }).collect();
+                let mut counts = vec![0u64; bins];
+                let mut total = 0u64;
+                for &v in values.iter().filter(|v| v.is_finite()) {
+                    let bin = (((v - low) / width) as usize).min(bins - 1);
+                    counts[bin] += 1;
+                    total += 1;
+                }
+                let total = total.max(1) as f64;
+                let mass: Vec<f64> = counts.iter().map(|&c| c as f64 / total).collect();
+                let mass = if mass.iter().sum::<f64>() == 0.0 { vec![1.0 / bins as f64; bins] } else { mass };
+                FeatureHistogram::new(edges, mass).expect("recorded histograms are valid")
+            })
+            .collect();
+        FeatureHistograms {
+            format: FORMAT.to_owned(),
+            version: VERSION,
+            task: task.to_owned(),
+            steps: self.len() as u64,
+            policy: policy.to_owned(),
+            features,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::Xoshiro256PlusPlus;
+
+    fn temp_file(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("anf-hist-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn recorded_histograms_round_trip_and_sample_inside_the_range() {
+        let mut recorder = HistogramRecorder::new(2);
+        for i in 0..1000 {
+            recorder.observe(&[i as f64 / 1000.0, 3.0]);
+        }
+        let histograms = recorder.finish(10, "Test-v0", "random");
+        assert_eq!(histograms.features[0].mass, vec![0.1; 10]);
+        let constant = &histograms.features[1];
+        assert_eq!((constant.edges.len(), constant.edges[0], constant.edges[10]), (11, 2.5, 3.5));
+        assert_eq!(constant.mass[5], 1.0, "the constant 3.0 lies in the middle bin");
+        let path = temp_file("roundtrip.json");
+        histograms.save(&path).unwrap();
+        let loaded = FeatureHistograms::load(&path).unwrap();
+        assert_eq!(loaded, histograms);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let samples: Vec<f64> = (0..10_000).map(|_| loaded.features[0].sample(&mut rng)).collect();
+        assert!(samples.iter().all(|&v| (0.0..=0.999).contains(&v)));
+        let mean = samples.iter().sum::<f64>() / samples.len() as f64;
+        assert!((mean - 0.4995).abs() < 0.02, "mean {mean}");
+    }
+
+    #[test]
+    fn sampling_follows_the_mass() {
+        let histogram = FeatureHistogram::new(vec![0.0, 1.0, 2.0, 3.0], vec![0.7, 0.0, 0.3]).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let samples: Vec<f64> = (0..20_000).map(|_| histogram.sample(&mut rng)).collect();
+        assert!(samples.iter().all(|&v| !(1.0..2.0).contains(&v)), "an empty bin was sampled");
+        let low = samples.iter().filter(|&&v| v < 1.0).count() as f64 / samples.len() as f64;
+        assert!((low - 0.7).abs() < 0.02, "fraction in the first bin {low}");
+    }
+
+    #[test]
+    fn malformed_files_are_rejected_with_the_reason() {
+        let cases = [
+            ("not json", "is not an anf histogram file"),
+            (r#"{"format":"x","version":1,"task":"t","steps":1,"policy":"p","features":[]}"#, "format is"),
+            (r#"{"format":"anf-feature-histograms","version":9,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[1]}]}"#, "version 9"),
+            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[]}"#, "no features"),
+            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1,1],"mass":[0.5,0.5]}]}"#, "feature 0 bin edges are not strictly increasing"),
+            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[0.5]}]}"#, "sum to 0.5"),
+            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1,2],"mass":[1]}]}"#, "one mass per bin"),
+            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[-1]}]}"#, "invalid probability mass"),
+        ];
+        for (i, (text, expected)) in cases.iter().enumerate() {
+            let path = temp_file(&format!("bad{i}.json"));
+            std::fs::write(&path, text).unwrap();
+            let err = FeatureHistograms::load(&path).unwrap_err().to_string();
+            assert!(err.contains(expected), "case {i}: {err}");
+        }
+        let missing = FeatureHistograms::load(Path::new("/nonexistent/h.json")).unwrap_err();
+        assert!(matches!(missing, HistogramError::Io { .. }));
+    }
+}

@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# One-time (and idempotent) setup for anf on Debian bookworm:
+#   1. Debian's MuJoCo 2.2.2 (libmujoco-dev) when it is missing,
+#   2. Gym's MJCF model files from the gymnasium==1.4.0 wheel on PyPI, checked
+#      against assets.sha256, into the assets folder,
+#   3. a release build of every binary.
+# Usage: scripts/setup.sh [--assets DIR] [--no-build]
+# The assets folder defaults to $ANF_ASSETS, else <repo>/assets.
+set -euo pipefail
+
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+assets="${ANF_ASSETS:-$repo/assets}"
+build=1
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --assets) assets="${2:?--assets needs a directory}"; shift 2 ;;
+    --no-build) build=0; shift ;;
+    -h|--help) sed -n '2,9p' "$0"; exit 0 ;;
+    *) echo "setup.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
+  esac
+done
+
+say() { printf '[setup] %s\n' "$*"; }
+as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
+
+apt_updated=0
+apt_install() {
+  if [ "$apt_updated" -eq 0 ]; then as_root apt-get update -qq; apt_updated=1; fi
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@"
+}
+
+# 1. MuJoCo 2.2.2
+if [ -f /usr/include/mujoco/mujoco.h ] && ls /usr/lib/*/libmujoco.so >/dev/null 2>&1; then
+  say "MuJoCo headers and library present"
+else
+  say "installing Debian's libmujoco-dev (MuJoCo 2.2.2)"
+  apt_install libmujoco-dev
+fi
+if ! grep -q 'mjVERSION_HEADER 222' /usr/include/mujoco/mujoco.h; then
+  echo "setup.sh: /usr/include/mujoco/mujoco.h is not MuJoCo 2.2.2; anf needs exactly 2.2.2 (Debian bookworm's libmujoco-dev)" >&2
+  exit 1
+fi
+command -v cc >/dev/null || { say "installing a C compiler"; apt_install gcc; }
+
+# 2. Gym's model files
+assets_ok() {
+  [ -d "$assets" ] && (cd "$assets" && sha256sum --quiet --strict -c "$repo/assets.sha256") >/dev/null 2>&1
+}
+if assets_ok; then
+  say "model files present and verified in $assets"
+else
+  say "fetching Gym's model files from the gymnasium==1.4.0 wheel into $assets"
+  python3 -m pip --version >/dev/null 2>&1 || apt_install python3-pip
+  tmp="$(mktemp -d)"
+  trap 'rm -rf "$tmp"' EXIT
+  python3 -m pip download --quiet --no-deps --only-binary=:all: gymnasium==1.4.0 -d "$tmp"
+  mkdir -p "$assets"
+  python3 - "$tmp" "$assets" <<'PY'
+import glob, sys, zipfile
+wheel = glob.glob(sys.argv[1] + "/gymnasium-1.4.0-*.whl")[0]
+with zipfile.ZipFile(wheel) as z:
+    for name in ["half_cheetah", "hopper", "walker2d", "humanoid"]:
+        data = z.read(f"gymnasium/envs/mujoco/assets/{name}.xml")
+        with open(f"{sys.argv[2]}/{name}.xml", "wb") as f:
+            f.write(data)
+PY
+  if ! (cd "$assets" && sha256sum --strict -c "$repo/assets.sha256"); then
+    echo "setup.sh: a model file does not match its pinned SHA-256 in assets.sha256" >&2
+    exit 1
+  fi
+fi
+
+# 3. Build
+if [ "$build" -eq 1 ]; then
+  command -v cargo >/dev/null || { echo "setup.sh: cargo not found; install Rust 1.95 (rustup) first" >&2; exit 1; }
+  say "building release binaries"
+  (cd "$repo" && cargo build --release --workspace --bins --quiet)
+fi
+say "done"

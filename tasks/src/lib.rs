@@ -1,0 +1,19 @@
+//! The four Gym MuJoCo v3 tasks of the paper (HalfCheetah, Hopper, Walker2d,
+//! Humanoid) on MuJoCo 2.2.2, with Gym's exact observation, reward,
+//! termination, reset and frame-skip definitions, and their extremely noisy
+//! wrapper [`NoisyTask`] (ENE / PENE, noise from the `noise` crate).
+//!
+//! This crate is what an actor steps. It does not choose actions, learn, or
+//! talk to other processes; the MuJoCo FFI itself is in the `mujoco` crate.
+
+mod assets;
+mod noisy;
+mod record;
+mod task;
+
+pub use assets::{ASSETS_ENV, AssetError, Assets};
+pub use noisy::NoisyTask;
+pub use record::{RecordingPolicy, record_histograms};
+pub use task::{
+    ContactForces, EPISODE_STEPS, Step, StepError, Task, TaskConfig, TaskError, TaskName, TaskSpec, UnknownTask,
+};

@@ -1,0 +1,131 @@
+//! The extremely noisy environment: a task whose observation is padded with
+//! noise features (ENE) and, for a PENE, permuted every `T_p` steps.
+
+use crate::task::{Step, StepError, Task, TaskSpec};
+use noise::{NoiseConfigError, NoiseKey, NoiseSource, NoiseSpec, actor_stream};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+
+/// A task wrapped as an ENE / PENE. Observations are `f32` (what networks
+/// consume); each one is identified by a [`NoiseKey`] so that the original
+/// features plus the key regenerate it exactly
+/// ([`NoiseSource::noisy_observation`]).
+pub struct NoisyTask {
+    task: Task,
+    noise: NoiseSource,
+    stream: u64,
+    next_obs_index: u64,
+    env_steps: u64,
+    permutation: u32,
+    reset_rng: Xoshiro256PlusPlus,
+    original: Vec<f32>,
+    obs: Vec<f32>,
+    key: NoiseKey,
+}
+
+impl NoisyTask {
+    /// Wraps `task`. The run seed and actor id select the actor's own noise
+    /// stream and reset-noise stream.
+    pub fn new(task: Task, spec: &NoiseSpec, run_seed: u64, actor_id: u32) -> Result<NoisyTask, NoiseConfigError> {
+        let noise = NoiseSource::new(spec, task.spec().obs_dim, run_seed)?;
+        Ok(NoisyTask::with_source(task, noise, run_seed, actor_id))
+    }
+
+    /// Wraps `task` with a noise source built by the caller (e.g. with
+    /// histograms already loaded).
+    pub fn with_source(task: Task, noise: NoiseSource, run_seed: u64, actor_id: u32) -> NoisyTask {
+        assert_eq!(noise.original_dim(), task.spec().obs_dim, "noise source built for another task");
+        let stream = actor_stream(run_seed, actor_id);
+        let reset_rng = Xoshiro256PlusPlus::seed_from_u64(stream ^ 0x7265_7365_7473_6565);
+        let (d_og, d_ene) = (noise.original_dim(), noise.noisy_dim());
+        NoisyTask {
+            task,
+            noise,
+            stream,
+            next_obs_index: 0,
+            env_steps: 0,
+            permutation: 0,
+            reset_rng,
+            original: vec![0.0; d_og],
+            obs: vec![0.0; d_ene],
+            key: NoiseKey { stream, obs_index: 0, permutation: 0 },
+        }
+    }
+
+    /// The wrapped task's constants (its `obs_dim` is `d_og`).
+    pub fn task_spec(&self) -> &TaskSpec {
+        self.task.spec()
+    }
+
+    /// `d_ene`: features of every observation.
+    pub fn obs_dim(&self) -> usize {
+        self.noise.noisy_dim()
+    }
+
+    /// The noise source, e.g. to regenerate observations elsewhere.
+    pub fn noise_source(&self) -> &NoiseSource {
+        &self.noise
+    }
+
+    /// The wrapped task.
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+
+    /// Env steps taken over all episodes.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    /// The current noisy observation.
+    pub fn observation(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// The current observation's original features as `f32` (the compact
+    /// form, with [`NoisyTask::key`]).
+    pub fn original(&self) -> &[f32] {
+        &self.original
+    }
+
+    /// The key of the current observation.
+    pub fn key(&self) -> NoiseKey {
+        self.key
+    }
+
+    /// Starts an episode with Gym's reset noise from this actor's stream.
+    /// A PENE switches to a new permutation here once a multiple of `T_p`
+    /// steps has passed.
+    pub fn reset(&mut self) -> &[f32] {
+        self.permutation = self.noise.permutation_index(self.env_steps);
+        self.task.reset(&mut self.reset_rng);
+        self.emit();
+        &self.obs
+    }
+
+    /// Starts an episode from an exact state (see [`Task::set_state`]).
+    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<&[f32], StepError> {
+        self.permutation = self.noise.permutation_index(self.env_steps);
+        self.task.set_state(qpos, qvel)?;
+        self.emit();
+        Ok(&self.obs)
+    }
+
+    /// One env step of the task; the new noisy observation is then
+    /// [`NoisyTask::observation`].
+    pub fn step(&mut self, action: &[f64]) -> Result<Step, StepError> {
+        let step = self.task.step(action)?;
+        self.env_steps += 1;
+        self.emit();
+        Ok(step)
+    }
+
+    fn emit(&mut self) {
+        for (o, &v) in self.original.iter_mut().zip(self.task.observation()) {
+            *o = v as f32;
+        }
+        self.key = NoiseKey { stream: self.stream, obs_index: self.next_obs_index, permutation: self.permutation };
+        self.next_obs_index += 1;
+        self.noise.noisy_observation(&self.original, self.key, &mut self.obs);
+    }
+}

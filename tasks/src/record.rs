@@ -1,0 +1,60 @@
+//! Recording the distribution of a task's original features under a policy,
+//! for imitated noise.
+
+use crate::task::{Task, TaskError};
+use crate::{Assets, TaskConfig};
+use noise::{FeatureHistograms, HistogramRecorder};
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+
+/// The policy that acts while features are recorded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordingPolicy {
+    /// Uniform random actions over the action box.
+    Random,
+    /// All-zero actions.
+    Zero,
+}
+
+impl RecordingPolicy {
+    /// Name written into the histogram file.
+    pub fn name(self) -> &'static str {
+        match self {
+            RecordingPolicy::Random => "random",
+            RecordingPolicy::Zero => "zero",
+        }
+    }
+}
+
+/// Runs `steps` env steps (resetting after every episode) and returns the
+/// histogram of every original feature over the observations after each
+/// step, with `bins` equal-width bins.
+pub fn record_histograms(
+    config: TaskConfig,
+    assets: &Assets,
+    policy: RecordingPolicy,
+    steps: u64,
+    bins: usize,
+    seed: u64,
+) -> Result<FeatureHistograms, TaskError> {
+    assert!(steps > 0 && bins > 0, "callers validate steps and bins");
+    let mut task = Task::new(config, assets)?;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let spec = task.spec().clone();
+    let mut recorder = HistogramRecorder::new(spec.obs_dim);
+    let mut action = vec![0.0; spec.action_dim];
+    task.reset(&mut rng);
+    for _ in 0..steps {
+        if policy == RecordingPolicy::Random {
+            for (a, (low, high)) in action.iter_mut().zip(spec.action_low.iter().zip(&spec.action_high)) {
+                *a = rng.random_range(*low..*high);
+            }
+        }
+        let step = task.step(&action).expect("actions inside the action box are valid");
+        recorder.observe(task.observation());
+        if step.terminated || step.truncated {
+            task.reset(&mut rng);
+        }
+    }
+    Ok(recorder.finish(bins, spec.name.id(), policy.name()))
+}
