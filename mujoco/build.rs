@@ -6,21 +6,13 @@ use std::path::PathBuf;
 const SETUP_HINT: &str = "run `bash scripts/setup.sh` (it installs Debian's libmujoco-dev 2.2.2)";
 
 fn main() {
-    let include_dir = std::env::var_os("MUJOCO_INCLUDE_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/usr/include"));
+    let include_dir =
+        std::env::var_os("MUJOCO_INCLUDE_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("/usr/include"));
     let header = include_dir.join("mujoco").join("mujoco.h");
     if !header.exists() {
-        panic!(
-            "MuJoCo headers not found at {}: {SETUP_HINT}, or set MUJOCO_INCLUDE_DIR",
-            header.display()
-        );
+        panic!("MuJoCo headers not found at {}: {SETUP_HINT}, or set MUJOCO_INCLUDE_DIR", header.display());
     }
-    cc::Build::new()
-        .file("shim/anf_mujoco_shim.c")
-        .include(&include_dir)
-        .warnings(true)
-        .compile("anf_mujoco_shim");
+    cc::Build::new().file("shim/anf_mujoco_shim.c").include(&include_dir).warnings(true).compile("anf_mujoco_shim");
     if let Some(lib_dir) = std::env::var_os("MUJOCO_LIB_DIR") {
         println!("cargo:rustc-link-search=native={}", PathBuf::from(lib_dir).display());
     }

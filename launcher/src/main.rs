@@ -1,1 +1,42 @@
-fn main() {}
+//! `anf`: the command-line front of the project. Today: inspecting and
+//! replaying the (noisy) tasks, recording feature histograms, and the
+//! environment benchmark.
+
+mod bench;
+mod env_cmd;
+mod options;
+
+use clap::{Parser, Subcommand};
+
+/// Reinforcement learning agents that learn to ignore noise (ANF, AAMAS 2023).
+#[derive(Debug, Parser)]
+#[command(name = "anf", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect, replay and record the (extremely noisy) tasks.
+    #[command(subcommand)]
+    Env(env_cmd::EnvCommand),
+    /// Print throughput figures.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let result = match Cli::parse().command {
+        Command::Env(command) => env_cmd::run(command),
+        Command::Bench(command) => bench::run(command),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            // One line with the whole context chain, whatever RUST_BACKTRACE says.
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -47,12 +47,8 @@ pub struct DataView {
 
 unsafe extern "C" {
     pub fn mj_version() -> c_int;
-    pub fn mj_loadXML(
-        filename: *const c_char,
-        vfs: *const c_void,
-        error: *mut c_char,
-        error_sz: c_int,
-    ) -> *mut MjModel;
+    pub fn mj_loadXML(filename: *const c_char, vfs: *const c_void, error: *mut c_char, error_sz: c_int)
+    -> *mut MjModel;
     pub fn mj_deleteModel(m: *mut MjModel);
     pub fn mj_makeData(m: *const MjModel) -> *mut MjData;
     pub fn mj_deleteData(d: *mut MjData);

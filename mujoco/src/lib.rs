@@ -117,9 +117,8 @@ impl Model {
         let mut error = [0 as c_char; 1024];
         // SAFETY: c_path is NUL-terminated, a null VFS is allowed, and the
         // error buffer's real size is passed.
-        let raw = unsafe {
-            ffi::mj_loadXML(c_path.as_ptr(), std::ptr::null(), error.as_mut_ptr(), error.len() as c_int)
-        };
+        let raw =
+            unsafe { ffi::mj_loadXML(c_path.as_ptr(), std::ptr::null(), error.as_mut_ptr(), error.len() as c_int) };
         let Some(ptr) = NonNull::new(raw) else {
             // SAFETY: MuJoCo writes a NUL-terminated message into the buffer,
             // and the buffer was zeroed so it is terminated even if it did not.

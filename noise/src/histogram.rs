@@ -63,7 +63,11 @@ impl FeatureHistogram {
             return Err(format!("needs at least 2 bin edges, has {}", self.edges.len()));
         }
         if self.mass.len() + 1 != self.edges.len() {
-            return Err(format!("has {} edges but {} masses (need one mass per bin)", self.edges.len(), self.mass.len()));
+            return Err(format!(
+                "has {} edges but {} masses (need one mass per bin)",
+                self.edges.len(),
+                self.mass.len()
+            ));
         }
         if let Some(bad) = self.edges.iter().find(|e| !e.is_finite()) {
             return Err(format!("has a non-finite bin edge {bad}"));
@@ -130,7 +134,10 @@ impl FeatureHistograms {
             return Err(invalid(format!("format is {:?}, expected {FORMAT:?}", histograms.format)));
         }
         if histograms.version != VERSION {
-            return Err(invalid(format!("format version {} is not supported (this build reads {VERSION})", histograms.version)));
+            return Err(invalid(format!(
+                "format version {} is not supported (this build reads {VERSION})",
+                histograms.version
+            )));
         }
         if histograms.features.is_empty() {
             return Err(invalid("has no features".to_owned()));
@@ -187,14 +194,16 @@ impl HistogramRecorder {
             .iter()
             .map(|values| {
                 let finite = values.iter().copied().filter(|v| v.is_finite());
-                let (mut low, mut high) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+                let (mut low, mut high) =
+                    finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
                 if !low.is_finite() {
                     (low, high) = (-0.5, 0.5);
                 } else if low == high {
                     (low, high) = (low - 0.5, high + 0.5);
                 }
                 let width = (high - low) / bins as f64;
-                let edges: Vec<f64> = (0..=bins).map(|b| if b == bins { high } else { low + width * b as f64 }).collect();
+                let edges: Vec<f64> =
+                    (0..=bins).map(|b| if b == bins { high } else { low + width * b as f64 }).collect();
                 let mut counts = vec![0u64; bins];
                 let mut total = 0u64;
                 for &v in values.iter().filter(|v| v.is_finite()) {
@@ -266,12 +275,30 @@ mod tests {
         let cases = [
             ("not json", "is not an anf histogram file"),
             (r#"{"format":"x","version":1,"task":"t","steps":1,"policy":"p","features":[]}"#, "format is"),
-            (r#"{"format":"anf-feature-histograms","version":9,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[1]}]}"#, "version 9"),
-            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[]}"#, "no features"),
-            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1,1],"mass":[0.5,0.5]}]}"#, "feature 0 bin edges are not strictly increasing"),
-            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[0.5]}]}"#, "sum to 0.5"),
-            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1,2],"mass":[1]}]}"#, "one mass per bin"),
-            (r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[-1]}]}"#, "invalid probability mass"),
+            (
+                r#"{"format":"anf-feature-histograms","version":9,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[1]}]}"#,
+                "version 9",
+            ),
+            (
+                r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[]}"#,
+                "no features",
+            ),
+            (
+                r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1,1],"mass":[0.5,0.5]}]}"#,
+                "feature 0 bin edges are not strictly increasing",
+            ),
+            (
+                r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[0.5]}]}"#,
+                "sum to 0.5",
+            ),
+            (
+                r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1,2],"mass":[1]}]}"#,
+                "one mass per bin",
+            ),
+            (
+                r#"{"format":"anf-feature-histograms","version":1,"task":"t","steps":1,"policy":"p","features":[{"edges":[0,1],"mass":[-1]}]}"#,
+                "invalid probability mass",
+            ),
         ];
         for (i, (text, expected)) in cases.iter().enumerate() {
             let path = temp_file(&format!("bad{i}.json"));

@@ -65,11 +65,7 @@ impl NoiseFraction {
 
     /// Validates `n_f`.
     pub fn new(value: f64) -> Result<NoiseFraction, NoiseConfigError> {
-        if (0.0..1.0).contains(&value) {
-            Ok(NoiseFraction(value))
-        } else {
-            Err(NoiseConfigError::NoiseFraction(value))
-        }
+        if (0.0..1.0).contains(&value) { Ok(NoiseFraction(value)) } else { Err(NoiseConfigError::NoiseFraction(value)) }
     }
 
     /// The value in `[0, 1)`.
@@ -97,11 +93,7 @@ impl From<NoiseFraction> for f64 {
 pub fn noisy_dim(original_dim: usize, noise_fraction: NoiseFraction) -> usize {
     let exact = original_dim as f64 / (1.0 - noise_fraction.get());
     let nearest = exact.round();
-    if (exact - nearest).abs() <= 1e-9 * nearest.max(1.0) {
-        nearest as usize
-    } else {
-        exact.ceil() as usize
-    }
+    if (exact - nearest).abs() <= 1e-9 * nearest.max(1.0) { nearest as usize } else { exact.ceil() as usize }
 }
 
 /// Which values the noise features take.
@@ -146,7 +138,11 @@ pub struct NoiseSpec {
 
 impl Default for NoiseSpec {
     fn default() -> Self {
-        NoiseSpec { noise_fraction: NoiseFraction::NONE, distribution: NoiseDistribution::default(), permute_every: None }
+        NoiseSpec {
+            noise_fraction: NoiseFraction::NONE,
+            distribution: NoiseDistribution::default(),
+            permute_every: None,
+        }
     }
 }
 
@@ -219,7 +215,10 @@ impl NoiseSource {
 
     fn check_histograms(histograms: &FeatureHistograms, original_dim: usize) -> Result<(), NoiseConfigError> {
         if histograms.features.len() != original_dim {
-            return Err(NoiseConfigError::HistogramFeatures { expected: original_dim, found: histograms.features.len() });
+            return Err(NoiseConfigError::HistogramFeatures {
+                expected: original_dim,
+                found: histograms.features.len(),
+            });
         }
         Ok(())
     }
@@ -386,7 +385,10 @@ mod tests {
         let (mut x, mut y) = (vec![0.0; 170], vec![0.0; 170]);
         a.noisy_observation(&original, key, &mut x);
         b.noisy_observation(&original, key, &mut y);
-        assert_eq!(x.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), y.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        assert_eq!(
+            x.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            y.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
         assert_eq!(&x[..17], &original[..]);
         let next = NoiseKey { obs_index: 42, ..key };
         b.noisy_observation(&original, next, &mut y);

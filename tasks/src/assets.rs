@@ -71,7 +71,8 @@ impl Assets {
         if !path.exists() {
             return Err(AssetError::Missing { path });
         }
-        let bytes = std::fs::read(&path).map_err(|e| AssetError::Unreadable { path: path.clone(), message: e.to_string() })?;
+        let bytes =
+            std::fs::read(&path).map_err(|e| AssetError::Unreadable { path: path.clone(), message: e.to_string() })?;
         let found: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
         let expected = pinned_sha256(file).expect("every task's model file is pinned in assets.sha256");
         if found != expected {

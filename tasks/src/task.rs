@@ -44,7 +44,8 @@ impl TaskName {
         }
     }
 
-    fn model_file(self) -> &'static str {
+    /// The MJCF file in the assets folder.
+    pub fn model_file(self) -> &'static str {
         match self {
             TaskName::HalfCheetah => "half_cheetah.xml",
             TaskName::Hopper => "hopper.xml",
@@ -367,11 +368,8 @@ impl Task {
             TaskName::Humanoid => {
                 let rewards = 1.25 * x_velocity + 5.0;
                 let ctrl_cost = 0.1 * numpy_sum_squares(self.data.ctrl());
-                let contact_cost = if contact_forces {
-                    (5e-7 * numpy_sum_squares(self.data.cfrc_ext())).min(10.0)
-                } else {
-                    0.0
-                };
+                let contact_cost =
+                    if contact_forces { (5e-7 * numpy_sum_squares(self.data.cfrc_ext())).min(10.0) } else { 0.0 };
                 let healthy = 1.0 < qpos[2] && qpos[2] < 2.0;
                 (rewards - (ctrl_cost + contact_cost), !healthy)
             }
@@ -399,7 +397,8 @@ impl Task {
                 }
             }
             TaskName::Humanoid => {
-                let parts = [&data.qpos()[2..], data.qvel(), data.cinert(), data.cvel(), data.qfrc_actuator(), data.cfrc_ext()];
+                let parts =
+                    [&data.qpos()[2..], data.qvel(), data.cinert(), data.cvel(), data.qfrc_actuator(), data.cfrc_ext()];
                 let mut at = 0;
                 for part in parts {
                     obs[at..at + part.len()].copy_from_slice(part);

@@ -1,0 +1,93 @@
+//! Command-line options shared by several subcommands: which task, and which
+//! noise on top of it.
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use noise::{NoiseDistribution, NoiseFraction, NoiseSpec};
+use std::path::PathBuf;
+use tasks::{Assets, ContactForces, TaskConfig, TaskName};
+
+/// The task and where its model files are.
+#[derive(Debug, Clone, Args)]
+pub struct TaskArgs {
+    /// Task: HalfCheetah-v3, Hopper-v3, Walker2d-v3 or Humanoid-v3.
+    #[arg(long, value_parser = parse_task)]
+    pub task: TaskName,
+    /// Humanoid's contact-force features: zero as in Gym's v3 (the paper),
+    /// or computed with mj_rnePostConstraint and charged as contact cost.
+    #[arg(long, value_enum, default_value_t = ContactForcesArg::GymV3Zero)]
+    pub contact_forces: ContactForcesArg,
+    /// Folder with Gym's model files [default: $ANF_ASSETS, else <repo>/assets].
+    #[arg(long, value_name = "DIR")]
+    pub assets: Option<PathBuf>,
+}
+
+/// `--contact-forces` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ContactForcesArg {
+    /// cfrc_ext stays zero (Gym Humanoid-v3 on MuJoCo 2.x).
+    GymV3Zero,
+    /// cfrc_ext computed after every step.
+    Computed,
+}
+
+impl TaskArgs {
+    /// The typed task configuration.
+    pub fn config(&self) -> TaskConfig {
+        let contact_forces = match self.contact_forces {
+            ContactForcesArg::GymV3Zero => ContactForces::GymV3Zero,
+            ContactForcesArg::Computed => ContactForces::Computed,
+        };
+        TaskConfig { name: self.task, contact_forces }
+    }
+
+    /// The assets folder.
+    pub fn assets(&self) -> Assets {
+        Assets::locate(self.assets.as_deref())
+    }
+}
+
+fn parse_task(value: &str) -> Result<TaskName, String> {
+    value.parse().map_err(|e: tasks::UnknownTask| e.to_string())
+}
+
+/// The extremely noisy environment on top of the task.
+#[derive(Debug, Clone, Args)]
+pub struct NoiseArgs {
+    /// Fraction n_f of the observation that is noise, in [0, 1) (paper: 0.8 to 0.99).
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    pub noise_fraction: Option<f64>,
+    /// Mean of the Gaussian noise features.
+    #[arg(long, value_name = "MU", default_value_t = 0.0, allow_negative_numbers = true)]
+    pub noise_mean: f32,
+    /// Standard deviation of the Gaussian noise features (> 0).
+    #[arg(long, value_name = "SIGMA", default_value_t = 1.0, allow_negative_numbers = true)]
+    pub noise_std: f32,
+    /// Imitated noise: sample noise features from this histogram file
+    /// (written by `anf env histogram`) instead of a Gaussian.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["noise_mean", "noise_std"])]
+    pub noise_histograms: Option<PathBuf>,
+    /// PENE: shuffle all features with a new permutation every T_P env steps.
+    #[arg(long, value_name = "T_P")]
+    pub permute_every: Option<u64>,
+}
+
+impl NoiseArgs {
+    /// Whether any noise option was given (otherwise the plain task is used).
+    pub fn any(&self) -> bool {
+        self.noise_fraction.is_some() || self.noise_histograms.is_some() || self.permute_every.is_some()
+    }
+
+    /// The validated noise specification.
+    pub fn spec(&self) -> anyhow::Result<NoiseSpec> {
+        let noise_fraction =
+            NoiseFraction::new(self.noise_fraction.unwrap_or(0.0)).context("invalid --noise-fraction")?;
+        let distribution = match &self.noise_histograms {
+            Some(path) => NoiseDistribution::Imitated { histograms: path.clone() },
+            None => NoiseDistribution::Gaussian { mean: self.noise_mean, std: self.noise_std },
+        };
+        let spec = NoiseSpec { noise_fraction, distribution, permute_every: self.permute_every };
+        spec.validate().context("invalid noise options")?;
+        Ok(spec)
+    }
+}
