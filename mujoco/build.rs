@@ -1,5 +1,5 @@
-//! Compiles the small C field-access shim against MuJoCo's own headers and
-//! links `libmujoco`.
+//! Compiles the small C field-access shim against MuJoCo's own headers.
+//! `libmujoco` itself is opened at run time (see `src/ffi.rs`).
 
 use std::path::PathBuf;
 
@@ -13,11 +13,6 @@ fn main() {
         panic!("MuJoCo headers not found at {}: {SETUP_HINT}, or set MUJOCO_INCLUDE_DIR", header.display());
     }
     cc::Build::new().file("shim/anf_mujoco_shim.c").include(&include_dir).warnings(true).compile("anf_mujoco_shim");
-    if let Some(lib_dir) = std::env::var_os("MUJOCO_LIB_DIR") {
-        println!("cargo:rustc-link-search=native={}", PathBuf::from(lib_dir).display());
-    }
-    println!("cargo:rustc-link-lib=dylib=mujoco");
     println!("cargo:rerun-if-changed=shim/anf_mujoco_shim.c");
     println!("cargo:rerun-if-env-changed=MUJOCO_INCLUDE_DIR");
-    println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
 }

@@ -1,5 +1,6 @@
-//! Raw declarations: MuJoCo 2.2.2's C API and the field-access shim in
-//! `shim/anf_mujoco_shim.c`. Nothing outside this crate sees them.
+//! Raw declarations: MuJoCo 2.2.2's C API (loaded at run time) and the
+//! field-access shim in `shim/anf_mujoco_shim.c`. Nothing outside this crate
+//! sees them.
 
 use std::ffi::{c_char, c_int, c_void};
 
@@ -46,19 +47,73 @@ pub struct DataView {
 }
 
 unsafe extern "C" {
-    pub fn mj_version() -> c_int;
-    pub fn mj_loadXML(filename: *const c_char, vfs: *const c_void, error: *mut c_char, error_sz: c_int)
-    -> *mut MjModel;
-    pub fn mj_deleteModel(m: *mut MjModel);
-    pub fn mj_makeData(m: *const MjModel) -> *mut MjData;
-    pub fn mj_deleteData(d: *mut MjData);
-    pub fn mj_resetData(m: *const MjModel, d: *mut MjData);
-    pub fn mj_step(m: *const MjModel, d: *mut MjData);
-    pub fn mj_forward(m: *const MjModel, d: *mut MjData);
-    pub fn mj_rnePostConstraint(m: *const MjModel, d: *mut MjData);
-    pub fn mj_name2id(m: *const MjModel, kind: c_int, name: *const c_char) -> c_int;
-
     pub fn anf_model_view_get(m: *const MjModel, out: *mut ModelView);
     pub fn anf_data_view_get(d: *mut MjData, out: *mut DataView);
     pub fn anf_header_version() -> c_int;
+}
+
+/// The MuJoCo functions anf calls, resolved from `libmujoco.so.2.2.2` at run
+/// time. Loading it with dlopen instead of linking lets a machine without
+/// MuJoCo get an error naming the setup command instead of the dynamic
+/// loader's "cannot open shared object file" before `main`, and lets
+/// binaries that never step a task run without the library.
+pub struct Api {
+    pub mj_version: unsafe extern "C" fn() -> c_int,
+    pub mj_load_xml: unsafe extern "C" fn(*const c_char, *const c_void, *mut c_char, c_int) -> *mut MjModel,
+    pub mj_delete_model: unsafe extern "C" fn(*mut MjModel),
+    pub mj_make_data: unsafe extern "C" fn(*const MjModel) -> *mut MjData,
+    pub mj_delete_data: unsafe extern "C" fn(*mut MjData),
+    pub mj_reset_data: unsafe extern "C" fn(*const MjModel, *mut MjData),
+    pub mj_step: unsafe extern "C" fn(*const MjModel, *mut MjData),
+    pub mj_forward: unsafe extern "C" fn(*const MjModel, *mut MjData),
+    pub mj_rne_post_constraint: unsafe extern "C" fn(*const MjModel, *mut MjData),
+    pub mj_name2id: unsafe extern "C" fn(*const MjModel, c_int, *const c_char) -> c_int,
+    /// Keeps the library mapped for as long as the function pointers live.
+    _library: libloading::Library,
+}
+
+/// Library names tried in order: the versioned soname first.
+const LIBRARY_NAMES: [&str; 2] = ["libmujoco.so.2.2.2", "libmujoco.so"];
+
+impl Api {
+    /// Opens the library and resolves every function, or says what failed.
+    pub fn load() -> Result<Api, String> {
+        let mut failures = Vec::new();
+        for name in LIBRARY_NAMES {
+            // SAFETY: loading MuJoCo runs no initialisation code with
+            // preconditions; the library is a plain C shared object.
+            match unsafe { libloading::Library::new(name) } {
+                Ok(library) => return Api::resolve(library).map_err(|e| format!("{name}: {e}")),
+                Err(e) => {
+                    let cause = std::error::Error::source(&e).map(|c| format!(": {c}")).unwrap_or_default();
+                    failures.push(format!("{e}{cause}"));
+                }
+            }
+        }
+        Err(failures.join("; "))
+    }
+
+    fn resolve(library: libloading::Library) -> Result<Api, libloading::Error> {
+        macro_rules! function {
+            ($name:literal) => {
+                // SAFETY: the symbol is MuJoCo 2.2.2's function of that name,
+                // and the field it is stored in has its C signature (mujoco.h);
+                // the pointer is only used while `_library` keeps it mapped.
+                *unsafe { library.get($name)? }
+            };
+        }
+        Ok(Api {
+            mj_version: function!(b"mj_version"),
+            mj_load_xml: function!(b"mj_loadXML"),
+            mj_delete_model: function!(b"mj_deleteModel"),
+            mj_make_data: function!(b"mj_makeData"),
+            mj_delete_data: function!(b"mj_deleteData"),
+            mj_reset_data: function!(b"mj_resetData"),
+            mj_step: function!(b"mj_step"),
+            mj_forward: function!(b"mj_forward"),
+            mj_rne_post_constraint: function!(b"mj_rnePostConstraint"),
+            mj_name2id: function!(b"mj_name2id"),
+            _library: library,
+        })
+    }
 }

@@ -14,7 +14,7 @@ mod ffi;
 use std::ffi::{CStr, CString, c_char, c_int};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// The only MuJoCo version this binding accepts, as `mj_version()` reports it.
 pub const REQUIRED_VERSION: i32 = 222;
@@ -32,10 +32,40 @@ pub struct VersionError {
     pub found: i32,
 }
 
-/// Checks that the MuJoCo library loaded at run time is 2.2.2.
-pub fn check_version() -> Result<(), VersionError> {
+/// `libmujoco` cannot be loaded, or is not MuJoCo 2.2.2.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LibraryError {
+    /// The shared library or one of its functions is missing.
+    #[error("cannot load MuJoCo 2.2.2 ({message}): {SETUP_HINT}")]
+    Missing {
+        /// What the dynamic loader said.
+        message: String,
+    },
+    /// Another MuJoCo version.
+    #[error(transparent)]
+    Version(#[from] VersionError),
+}
+
+/// The process-wide MuJoCo API, loaded and version-checked on first use.
+fn api() -> Result<&'static ffi::Api, LibraryError> {
+    static API: OnceLock<Result<ffi::Api, LibraryError>> = OnceLock::new();
+    API.get_or_init(|| {
+        let api = ffi::Api::load().map_err(|message| LibraryError::Missing { message })?;
+        check_version_of(&api)?;
+        Ok(api)
+    })
+    .as_ref()
+    .map_err(Clone::clone)
+}
+
+/// Checks that the MuJoCo library found at run time is 2.2.2.
+pub fn check_version() -> Result<(), LibraryError> {
+    api().map(|_| ())
+}
+
+fn check_version_of(api: &ffi::Api) -> Result<(), VersionError> {
     // SAFETY: mj_version takes no arguments and only returns a constant.
-    let found = unsafe { ffi::mj_version() };
+    let found = unsafe { (api.mj_version)() };
     // SAFETY: the shim function returns a compile-time constant.
     let header = unsafe { ffi::anf_header_version() };
     if found != REQUIRED_VERSION || header != REQUIRED_VERSION {
@@ -47,9 +77,9 @@ pub fn check_version() -> Result<(), VersionError> {
 /// Why a model could not be loaded.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum LoadError {
-    /// The library is not MuJoCo 2.2.2.
+    /// The library is missing or not MuJoCo 2.2.2.
     #[error(transparent)]
-    Version(#[from] VersionError),
+    Library(#[from] LibraryError),
     /// The model file does not exist.
     #[error("MuJoCo model file {path} does not exist")]
     NotFound {
@@ -95,6 +125,7 @@ pub enum ObjectKind {
 pub struct Model {
     ptr: NonNull<ffi::MjModel>,
     view: ffi::ModelView,
+    api: &'static ffi::Api,
 }
 
 // SAFETY: anf never mutates an mjModel after mj_loadXML; MuJoCo only reads it
@@ -106,7 +137,7 @@ unsafe impl Sync for Model {}
 impl Model {
     /// Loads and compiles an MJCF file.
     pub fn from_xml(path: &Path) -> Result<Model, LoadError> {
-        check_version()?;
+        let api = api()?;
         if !path.exists() {
             return Err(LoadError::NotFound { path: path.to_owned() });
         }
@@ -118,7 +149,7 @@ impl Model {
         // SAFETY: c_path is NUL-terminated, a null VFS is allowed, and the
         // error buffer's real size is passed.
         let raw =
-            unsafe { ffi::mj_loadXML(c_path.as_ptr(), std::ptr::null(), error.as_mut_ptr(), error.len() as c_int) };
+            unsafe { (api.mj_load_xml)(c_path.as_ptr(), std::ptr::null(), error.as_mut_ptr(), error.len() as c_int) };
         let Some(ptr) = NonNull::new(raw) else {
             // SAFETY: MuJoCo writes a NUL-terminated message into the buffer,
             // and the buffer was zeroed so it is terminated even if it did not.
@@ -131,7 +162,7 @@ impl Model {
             ffi::anf_model_view_get(ptr.as_ptr(), view.as_mut_ptr());
             view.assume_init()
         };
-        Ok(Model { ptr, view })
+        Ok(Model { ptr, view, api })
     }
 
     /// Number of position coordinates.
@@ -183,7 +214,7 @@ impl Model {
     pub fn name_to_id(&self, kind: ObjectKind, name: &str) -> Option<usize> {
         let c_name = CString::new(name).ok()?;
         // SAFETY: the model is valid and c_name is NUL-terminated.
-        let id = unsafe { ffi::mj_name2id(self.ptr.as_ptr(), kind as c_int, c_name.as_ptr()) };
+        let id = unsafe { (self.api.mj_name2id)(self.ptr.as_ptr(), kind as c_int, c_name.as_ptr()) };
         usize::try_from(id).ok()
     }
 }
@@ -192,7 +223,7 @@ impl Drop for Model {
     fn drop(&mut self) {
         // SAFETY: the model came from mj_loadXML and every Data holding it
         // keeps an Arc, so nothing uses it after this point.
-        unsafe { ffi::mj_deleteModel(self.ptr.as_ptr()) }
+        unsafe { (self.api.mj_delete_model)(self.ptr.as_ptr()) }
     }
 }
 
@@ -224,7 +255,7 @@ impl Data {
     /// Allocates simulation data for `model`, in its reference state.
     pub fn new(model: Arc<Model>) -> Result<Data, MakeDataError> {
         // SAFETY: the model is valid for as long as the Arc is held.
-        let raw = unsafe { ffi::mj_makeData(model.ptr.as_ptr()) };
+        let raw = unsafe { (model.api.mj_make_data)(model.ptr.as_ptr()) };
         let ptr = NonNull::new(raw).ok_or(MakeDataError)?;
         let mut view = std::mem::MaybeUninit::<ffi::DataView>::uninit();
         // SAFETY: ptr is a valid mjData and the shim fills every field.
@@ -243,25 +274,25 @@ impl Data {
     /// `mj_resetData`: reference state, zero velocities, cleared warm start.
     pub fn reset(&mut self) {
         // SAFETY: model and data are valid and belong together.
-        unsafe { ffi::mj_resetData(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
+        unsafe { (self.model.api.mj_reset_data)(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
     }
 
     /// `mj_forward`: recomputes every derived quantity for the current state.
     pub fn forward(&mut self) {
         // SAFETY: model and data are valid and belong together.
-        unsafe { ffi::mj_forward(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
+        unsafe { (self.model.api.mj_forward)(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
     }
 
     /// `mj_step`: advances the simulation by one time step.
     pub fn step(&mut self) {
         // SAFETY: model and data are valid and belong together.
-        unsafe { ffi::mj_step(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
+        unsafe { (self.model.api.mj_step)(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
     }
 
     /// `mj_rnePostConstraint`: computes `cacc`, `cfrc_int` and `cfrc_ext`.
     pub fn rne_post_constraint(&mut self) {
         // SAFETY: model and data are valid and belong together.
-        unsafe { ffi::mj_rnePostConstraint(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
+        unsafe { (self.model.api.mj_rne_post_constraint)(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
     }
 
     fn slice(&self, ptr: *mut f64, len: usize) -> &[f64] {
@@ -335,7 +366,7 @@ impl Data {
 impl Drop for Data {
     fn drop(&mut self) {
         // SAFETY: the data came from mj_makeData and is dropped once.
-        unsafe { ffi::mj_deleteData(self.ptr.as_ptr()) }
+        unsafe { (self.model.api.mj_delete_data)(self.ptr.as_ptr()) }
     }
 }
 
@@ -354,10 +385,15 @@ mod tests {
   <actuator><motor name="torque" joint="hinge" ctrlrange="-2 2" ctrllimited="true"/></actuator>
 </mujoco>"#;
 
+    /// A fresh file per call: tests run in parallel threads.
+    fn temp_path(name: &str) -> PathBuf {
+        static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        std::env::temp_dir().join(format!("anf-mujoco-test-{}-{call}-{name}", std::process::id()))
+    }
+
     fn pendulum() -> Arc<Model> {
-        let dir = std::env::temp_dir().join(format!("anf-mujoco-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("pendulum.xml");
+        let path = temp_path("pendulum.xml");
         std::fs::write(&path, PENDULUM).unwrap();
         Arc::new(Model::from_xml(&path).unwrap())
     }
@@ -404,7 +440,7 @@ mod tests {
     fn missing_and_malformed_files_are_errors() {
         let missing = Model::from_xml(Path::new("/nonexistent/model.xml")).unwrap_err();
         assert!(matches!(missing, LoadError::NotFound { .. }));
-        let path = std::env::temp_dir().join(format!("anf-bad-{}.xml", std::process::id()));
+        let path = temp_path("bad.xml");
         std::fs::write(&path, "<mujoco><worldbody><body><joint type=\"bogus\"/></body></worldbody></mujoco>").unwrap();
         let err = Model::from_xml(&path).unwrap_err();
         match err {
