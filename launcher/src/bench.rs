@@ -33,7 +33,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
             let budget = Duration::from_secs_f64(seconds);
             let assets = Assets::locate(assets.as_deref());
-            println!("env steps per second, single thread, {seconds} s per figure, uniform random actions");
+            println!("env steps per second, single thread, best of 5 interleaved rounds, {seconds} s per figure, uniform random actions");
             println!(
                 "{:<16} {:>12} {:>12} {:>12} {:>12} {:>14}",
                 "task", "raw mujoco", "plain task", "ENE n_f 0.9", "ENE n_f 0.99", "0.99 overhead"
@@ -60,38 +60,72 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
     let spec = make()?.spec().clone();
     let actions = actions(&spec);
 
+    // Episode lengths of the plain task under these actions, so raw physics
+    // resets where the task would (a fallen Hopper is slower to simulate).
+    let mut probe = make()?;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    probe.reset(&mut rng);
+    let mut episode_lengths = Vec::new();
+    for action in actions.iter().cycle().take(20_000) {
+        let step = probe.step(action).expect("valid action");
+        if step.terminated || step.truncated {
+            episode_lengths.push(probe.episode_steps());
+            probe.reset(&mut rng);
+        }
+    }
+    let episode_lengths = if episode_lengths.is_empty() { vec![tasks::EPISODE_STEPS] } else { episode_lengths };
+
     let model = Arc::new(mujoco::Model::from_xml(&assets.verified(name.model_file())?)?);
     let mut data = mujoco::Data::new(model)?;
-    let raw = rate(budget, |i| {
-        data.ctrl_mut().copy_from_slice(&actions[i % actions.len()]);
+    let (mut episode, mut in_episode) = (0, 0);
+    let raw = move |action: &[f64]| {
+        data.ctrl_mut().copy_from_slice(action);
         for _ in 0..spec.frame_skip {
             data.step();
         }
-    });
+        in_episode += 1;
+        if in_episode == episode_lengths[episode % episode_lengths.len()] {
+            data.reset();
+            data.forward();
+            (episode, in_episode) = (episode + 1, 0);
+        }
+    };
 
     let mut task = make()?;
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
     task.reset(&mut rng);
-    let plain = rate(budget, |i| {
-        let step = task.step(&actions[i % actions.len()]).expect("valid action");
+    let plain = move |action: &[f64]| {
+        let step = task.step(action).expect("valid action");
         if step.terminated || step.truncated {
             task.reset(&mut rng);
         }
-    });
+    };
 
-    let noisy_rate = |n_f: f64| -> anyhow::Result<f64> {
+    let noisy = |n_f: f64| -> anyhow::Result<Box<dyn FnMut(&[f64])>> {
         let spec = NoiseSpec { noise_fraction: NoiseFraction::new(n_f)?, ..NoiseSpec::default() };
         let mut env = NoisyTask::new(make()?, &spec, 3, 0)?;
         env.reset();
-        Ok(rate(budget, |i| {
-            let step = env.step(&actions[i % actions.len()]).expect("valid action");
+        Ok(Box::new(move |action: &[f64]| {
+            let step = env.step(action).expect("valid action");
             if step.terminated || step.truncated {
                 env.reset();
             }
         }))
     };
-    let ene_90 = noisy_rate(0.9)?;
-    let ene_99 = noisy_rate(0.99)?;
+    let mut variants: Vec<Box<dyn FnMut(&[f64])>> = vec![Box::new(raw), Box::new(plain), noisy(0.9)?, noisy(0.99)?];
+
+    // Interleaved rounds, best of each: another process's load then hurts
+    // every variant alike instead of whichever ran during it.
+    const ROUNDS: u32 = 5;
+    let mut best = vec![0.0f64; variants.len()];
+    let mut offset = 0;
+    for _ in 0..ROUNDS {
+        for (variant, best) in variants.iter_mut().zip(&mut best) {
+            let (per_second, calls) = rate(budget / ROUNDS, |i| variant(&actions[(offset + i) % actions.len()]));
+            offset += calls;
+            *best = best.max(per_second);
+        }
+    }
+    let (raw, plain, ene_90, ene_99) = (best[0], best[1], best[2], best[3]);
     println!(
         "{:<16} {:>12.0} {:>12.0} {:>12.0} {:>12.0} {:>13.1}%",
         name.id(),
@@ -104,8 +138,9 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
     Ok(())
 }
 
-/// Calls `f(i)` for i = 0, 1, ... until `budget` has passed; returns calls/s.
-fn rate(budget: Duration, mut f: impl FnMut(usize)) -> f64 {
+/// Calls `f(i)` for i = 0, 1, ... until `budget` has passed; returns
+/// (calls per second, calls).
+fn rate(budget: Duration, mut f: impl FnMut(usize)) -> (f64, usize) {
     let start = Instant::now();
     let mut calls = 0usize;
     while start.elapsed() < budget {
@@ -114,5 +149,5 @@ fn rate(budget: Duration, mut f: impl FnMut(usize)) -> f64 {
             calls += 1;
         }
     }
-    calls as f64 / start.elapsed().as_secs_f64()
+    (calls as f64 / start.elapsed().as_secs_f64(), calls)
 }
