@@ -33,7 +33,9 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
             let budget = Duration::from_secs_f64(seconds);
             let assets = Assets::locate(assets.as_deref());
-            println!("env steps per second, single thread, best of 5 interleaved rounds, {seconds} s per figure, uniform random actions");
+            println!(
+                "env steps per second, single thread, best of 5 interleaved rounds, {seconds} s per figure, uniform random actions"
+            );
             println!(
                 "{:<16} {:>12} {:>12} {:>12} {:>12} {:>14}",
                 "task", "raw mujoco", "plain task", "ENE n_f 0.9", "ENE n_f 0.99", "0.99 overhead"

@@ -1,10 +1,11 @@
-//! `anf`: the command-line front of the project. Today: inspecting and
-//! replaying the (noisy) tasks, recording feature histograms, and the
-//! environment benchmark.
+//! `anf`: the command-line front of the project: inspecting and replaying
+//! the (noisy) tasks, recording feature histograms, training in one
+//! process, and benchmarks.
 
 mod bench;
 mod env_cmd;
 mod options;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -24,12 +25,15 @@ enum Command {
     /// Print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Train an agent in one process (the task is stepped in the learner).
+    TrainLocal(train_cmd::TrainArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let result = match Cli::parse().command {
         Command::Env(command) => env_cmd::run(command),
         Command::Bench(command) => bench::run(command),
+        Command::TrainLocal(args) => train_cmd::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,308 @@
+//! Typed configuration of an agent: which algorithm, which network topology,
+//! and the hyperparameters (defaults: the paper's Table "tab:hyper").
+
+use nn::SparsityConfig;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// The base RL algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Algorithm {
+    /// Soft actor-critic, Gaussian policy with tanh squashing.
+    Sac,
+    /// Twin delayed DDPG, deterministic policy.
+    Td3,
+}
+
+/// Which layers are sparse and whether their topology evolves.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Topology {
+    /// Every layer dense.
+    Dense,
+    /// ANF: the input layer sparse at `input_sparsity`, updated by SET.
+    Anf {
+        /// s_i (paper: 0.8).
+        input_sparsity: f64,
+    },
+    /// Static-ANF: ANF's initial random input mask, never updated.
+    StaticAnf {
+        /// s_i (paper: 0.8).
+        input_sparsity: f64,
+    },
+    /// DS (Sokar et al. 2022): every layer but the output sparse, 50% of the
+    /// whole network, updated by SET.
+    Ds,
+    /// Sparser-ANF: input and hidden layers sparse with one sparsity giving
+    /// `global_sparsity` for the whole network; output dense; updated by SET.
+    SparserAnf {
+        /// s (paper: 0.8, 0.9, 0.95, 0.98).
+        global_sparsity: f64,
+    },
+}
+
+impl Topology {
+    /// The sparsity plan of every network.
+    pub fn sparsity(self) -> SparsityConfig {
+        match self {
+            Topology::Dense => SparsityConfig::Dense,
+            Topology::Anf { input_sparsity } | Topology::StaticAnf { input_sparsity } => {
+                SparsityConfig::Anf { input_sparsity }
+            }
+            Topology::Ds => SparsityConfig::Ds,
+            Topology::SparserAnf { global_sparsity } => SparsityConfig::Sparser { global_sparsity },
+        }
+    }
+
+    /// Whether SET updates the sparse layers during training.
+    pub fn is_dynamic(self) -> bool {
+        matches!(self, Topology::Anf { .. } | Topology::Ds | Topology::SparserAnf { .. })
+    }
+}
+
+/// An algorithm by its name in the paper: `SAC`, `TD3`, `ANF-SAC`, `ANF-TD3`,
+/// `Static-ANF-SAC`, `Static-ANF-TD3`, `DS-SAC`, `DS-TD3`, `Sparser-ANF-SAC`,
+/// `Sparser-ANF-TD3`. ANF variants use s_i = 0.8 and Sparser variants s =
+/// 0.9 unless changed afterwards.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Variant {
+    /// Base algorithm.
+    pub algorithm: Algorithm,
+    /// Network topology.
+    pub topology: Topology,
+}
+
+/// The name is not one of the paper's algorithms.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown algorithm {0:?}: choose SAC, TD3, ANF-SAC, ANF-TD3, Static-ANF-SAC, Static-ANF-TD3, DS-SAC, DS-TD3, Sparser-ANF-SAC or Sparser-ANF-TD3"
+)]
+pub struct UnknownAlgorithm(pub String);
+
+impl FromStr for Variant {
+    type Err = UnknownAlgorithm;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let (prefix, base) = match s.rsplit_once('-') {
+            Some((prefix, base)) => (prefix, base),
+            None => ("", s),
+        };
+        let algorithm = match base {
+            "SAC" => Algorithm::Sac,
+            "TD3" => Algorithm::Td3,
+            _ => return Err(UnknownAlgorithm(s.to_owned())),
+        };
+        let topology = match prefix {
+            "" => Topology::Dense,
+            "ANF" => Topology::Anf { input_sparsity: nn::ANF_INPUT_SPARSITY },
+            "Static-ANF" => Topology::StaticAnf { input_sparsity: nn::ANF_INPUT_SPARSITY },
+            "DS" => Topology::Ds,
+            "Sparser-ANF" => Topology::SparserAnf { global_sparsity: 0.9 },
+            _ => return Err(UnknownAlgorithm(s.to_owned())),
+        };
+        Ok(Variant { algorithm, topology })
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let prefix = match self.topology {
+            Topology::Dense => "",
+            Topology::Anf { .. } => "ANF-",
+            Topology::StaticAnf { .. } => "Static-ANF-",
+            Topology::Ds => "DS-",
+            Topology::SparserAnf { .. } => "Sparser-ANF-",
+        };
+        let base = match self.algorithm {
+            Algorithm::Sac => "SAC",
+            Algorithm::Td3 => "TD3",
+        };
+        write!(f, "{prefix}{base}")
+    }
+}
+
+/// SAC's entropy temperature.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Temperature {
+    /// alpha fixed (paper: 0.2).
+    Fixed {
+        /// alpha.
+        alpha: f64,
+    },
+    /// Automatic tuning towards entropy -action_dim, starting at `initial`.
+    Auto {
+        /// alpha before the first update.
+        initial: f64,
+    },
+}
+
+/// Every hyperparameter of the update rule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// Algorithm and topology.
+    pub variant: Variant,
+    /// Hidden layer widths (paper: 256, 256).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate (1e-3).
+    pub lr: f64,
+    /// L2 weight decay added to the gradient (2e-4).
+    pub weight_decay: f64,
+    /// Discount gamma (0.99).
+    pub discount: f64,
+    /// Polyak coefficient tau (0.005).
+    pub tau: f64,
+    /// Minibatch size (100).
+    pub batch_size: usize,
+    /// SAC temperature (fixed 0.2).
+    pub temperature: Temperature,
+    /// TD3: actor and target update every this many critic updates (2).
+    pub policy_delay: u32,
+    /// TD3: exploration noise std as a fraction of the action bound (0.1).
+    pub exploration_noise: f64,
+    /// TD3: target policy smoothing noise std, fraction of the bound (0.2).
+    pub target_noise: f64,
+    /// TD3: clip of the smoothing noise, fraction of the bound (0.5).
+    pub target_noise_clip: f64,
+    /// SET: updates between topology updates (Delta T = 1000).
+    pub topology_period: u64,
+    /// SET: fraction of connections dropped and regrown (0.05).
+    pub drop_fraction: f64,
+}
+
+impl AgentConfig {
+    /// The paper's settings for `variant`.
+    pub fn paper(variant: Variant) -> AgentConfig {
+        AgentConfig {
+            variant,
+            hidden: vec![256, 256],
+            lr: 1e-3,
+            weight_decay: 2e-4,
+            discount: 0.99,
+            tau: 0.005,
+            batch_size: 100,
+            temperature: Temperature::Fixed { alpha: 0.2 },
+            policy_delay: 2,
+            exploration_noise: 0.1,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            topology_period: 1000,
+            drop_fraction: 0.05,
+        }
+    }
+
+    /// Checks every value's range; the message names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let check = |ok: bool, field: &'static str, value: f64, rule: &'static str| {
+            if ok { Ok(()) } else { Err(ConfigError { field, value, rule }) }
+        };
+        let unit = |v: f64| v.is_finite() && (0.0..1.0).contains(&v);
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        match self.variant.topology {
+            Topology::Anf { input_sparsity } | Topology::StaticAnf { input_sparsity } => {
+                check(unit(input_sparsity), "input_sparsity", input_sparsity, "in [0, 1)")?
+            }
+            Topology::SparserAnf { global_sparsity } => {
+                check(unit(global_sparsity), "global_sparsity", global_sparsity, "in [0, 1)")?
+            }
+            Topology::Dense | Topology::Ds => {}
+        }
+        check(!self.hidden.is_empty() && self.hidden.iter().all(|&h| h > 0), "hidden", 0.0, "non-empty, all > 0")?;
+        check(positive(self.lr), "lr", self.lr, "> 0")?;
+        check(self.weight_decay.is_finite() && self.weight_decay >= 0.0, "weight_decay", self.weight_decay, ">= 0")?;
+        check(
+            self.discount.is_finite() && (0.0..=1.0).contains(&self.discount),
+            "discount",
+            self.discount,
+            "in [0, 1]",
+        )?;
+        check(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0, "tau", self.tau, "in (0, 1]")?;
+        check(self.batch_size > 0, "batch_size", self.batch_size as f64, ">= 1")?;
+        match self.temperature {
+            Temperature::Fixed { alpha } => check(alpha.is_finite() && alpha >= 0.0, "alpha", alpha, ">= 0")?,
+            Temperature::Auto { initial } => check(positive(initial), "initial alpha", initial, "> 0")?,
+        }
+        check(self.policy_delay > 0, "policy_delay", f64::from(self.policy_delay), ">= 1")?;
+        for (field, value) in [
+            ("exploration_noise", self.exploration_noise),
+            ("target_noise", self.target_noise),
+            ("target_noise_clip", self.target_noise_clip),
+        ] {
+            check(value.is_finite() && value >= 0.0, field, value, ">= 0")?;
+        }
+        check(self.topology_period > 0, "topology_period", self.topology_period as f64, ">= 1")?;
+        check(
+            self.drop_fraction.is_finite() && (0.0..=1.0).contains(&self.drop_fraction),
+            "drop_fraction",
+            self.drop_fraction,
+            "in [0, 1]",
+        )
+    }
+}
+
+/// A hyperparameter is out of range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("agent setting {field} = {value} is invalid: it must be {rule}")]
+pub struct ConfigError {
+    /// The setting.
+    pub field: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// What it must be.
+    pub rule: &'static str,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_paper_name_parses_and_prints_back() {
+        for name in [
+            "SAC",
+            "TD3",
+            "ANF-SAC",
+            "ANF-TD3",
+            "Static-ANF-SAC",
+            "Static-ANF-TD3",
+            "DS-SAC",
+            "DS-TD3",
+            "Sparser-ANF-SAC",
+            "Sparser-ANF-TD3",
+        ] {
+            let variant: Variant = name.parse().unwrap();
+            assert_eq!(variant.to_string(), name);
+        }
+        assert_eq!(
+            "ANF-TD3".parse::<Variant>().unwrap(),
+            Variant { algorithm: Algorithm::Td3, topology: Topology::Anf { input_sparsity: 0.8 } }
+        );
+        for bad in ["PPO", "ANF-PPO", "Foo-SAC", "", "anf-sac"] {
+            assert!(bad.parse::<Variant>().unwrap_err().to_string().contains("choose SAC"), "{bad}");
+        }
+    }
+
+    #[test]
+    fn dynamic_topologies() {
+        let dynamic: Vec<bool> = ["SAC", "ANF-SAC", "Static-ANF-SAC", "DS-SAC", "Sparser-ANF-SAC"]
+            .iter()
+            .map(|n| n.parse::<Variant>().unwrap().topology.is_dynamic())
+            .collect();
+        assert_eq!(dynamic, [false, true, false, true, true]);
+    }
+
+    #[test]
+    fn invalid_settings_name_the_field() {
+        let mut config = AgentConfig::paper("ANF-SAC".parse().unwrap());
+        assert_eq!(config.validate(), Ok(()));
+        config.variant.topology = Topology::Anf { input_sparsity: 1.0 };
+        assert_eq!(config.validate().unwrap_err().field, "input_sparsity");
+        config = AgentConfig::paper("TD3".parse().unwrap());
+        config.tau = 0.0;
+        assert!(config.validate().unwrap_err().to_string().contains("tau = 0"));
+        config.tau = 0.005;
+        config.drop_fraction = f64::NAN;
+        assert_eq!(config.validate().unwrap_err().field, "drop_fraction");
+    }
+}

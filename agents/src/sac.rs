@@ -1,0 +1,503 @@
+//! Soft actor-critic (Haarnoja et al. 2018) with fixed or tuned temperature,
+//! two critics with clipped double-Q and Polyak-averaged targets, and SET
+//! topology updates for the sparse variants.
+
+use crate::common::{
+    AgentError, BatchRef, Connectivity, TrainedNet, UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan,
+    set_critic_actions,
+};
+use crate::config::{AgentConfig, Temperature};
+use crate::heads::{ActionScale, GaussianSample, gaussian_backward, gaussian_forward, gaussian_mode};
+use nalgebra::{DMatrix, DVector};
+use nn::{AdamConfig, Float, Init, InputGrad, Mlp, MlpWorkspace, Moments};
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
+
+/// A SAC agent: actor, two critics and their targets.
+#[derive(Debug, Clone)]
+pub struct Sac<T: Float> {
+    config: AgentConfig,
+    obs_dim: usize,
+    scale: ActionScale<T>,
+    actor: TrainedNet<T>,
+    critics: [TrainedNet<T>; 2],
+    targets: [(Mlp<T>, MlpWorkspace<T>); 2],
+    log_alpha: T,
+    alpha_moments: Option<Moments<T>>,
+    alpha_config: AdamConfig,
+    target_entropy: f64,
+    updates: u64,
+    rng: Xoshiro256PlusPlus,
+    scratch: Scratch<T>,
+}
+
+/// Buffers reused by every update.
+#[derive(Debug, Clone)]
+struct Scratch<T: Float> {
+    eps: DMatrix<T>,
+    next_sample: GaussianSample<T>,
+    sample: GaussianSample<T>,
+    next_in: DMatrix<T>,
+    cur_in: DMatrix<T>,
+    target_q: DVector<T>,
+    grad_q: [DMatrix<T>; 2],
+    grad_action: [DMatrix<T>; 2],
+    grad_out: DMatrix<T>,
+    act_ws: MlpWorkspace<T>,
+    act_obs: DMatrix<T>,
+    act_out: DMatrix<T>,
+}
+
+impl<T: Float> Sac<T> {
+    /// Builds the networks (Xavier-uniform weights, zero biases), drawing
+    /// every random choice from `seed`.
+    pub fn new(
+        config: AgentConfig,
+        obs_dim: usize,
+        low: &[f64],
+        high: &[f64],
+        seed: u64,
+    ) -> Result<Sac<T>, AgentError> {
+        config.validate()?;
+        check_bounds(low, high)?;
+        let a = low.len();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let actor_spec = plan("actor", obs_dim, &config, 2 * a)?;
+        let critic_spec = plan("critic", obs_dim + a, &config, 1)?;
+        let actor = TrainedNet::new("actor", &actor_spec, Init::XavierUniform, &config, &mut rng)?;
+        let critics = [
+            TrainedNet::new("critic", &critic_spec, Init::XavierUniform, &config, &mut rng)?,
+            TrainedNet::new("critic", &critic_spec, Init::XavierUniform, &config, &mut rng)?,
+        ];
+        let targets = [0, 1].map(|i| (critics[i].net.clone(), critics[i].net.workspace()));
+        let (log_alpha, alpha_moments) = match config.temperature {
+            Temperature::Fixed { alpha } => (T::of_f64(alpha.ln()), None),
+            Temperature::Auto { initial } => (T::of_f64(initial.ln()), Some(Moments::zeros(1))),
+        };
+        let b = config.batch_size;
+        let scratch = Scratch {
+            eps: DMatrix::zeros(b, a),
+            next_sample: GaussianSample::new(b, a),
+            sample: GaussianSample::new(b, a),
+            next_in: DMatrix::zeros(b, obs_dim + a),
+            cur_in: DMatrix::zeros(b, obs_dim + a),
+            target_q: DVector::zeros(b),
+            grad_q: [DMatrix::zeros(b, 1), DMatrix::zeros(b, 1)],
+            grad_action: [DMatrix::zeros(b, a), DMatrix::zeros(b, a)],
+            grad_out: DMatrix::zeros(b, 2 * a),
+            act_ws: actor.net.workspace(),
+            act_obs: DMatrix::zeros(1, obs_dim),
+            act_out: DMatrix::zeros(1, a),
+        };
+        let alpha_config = AdamConfig { lr: config.lr, weight_decay: 0.0, ..AdamConfig::default() };
+        Ok(Sac {
+            obs_dim,
+            scale: ActionScale::new(low, high),
+            actor,
+            critics,
+            targets,
+            log_alpha,
+            alpha_moments,
+            alpha_config,
+            target_entropy: -(a as f64),
+            updates: 0,
+            rng,
+            scratch,
+            config,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AgentConfig {
+        &self.config
+    }
+
+    /// Updates done.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The actor network (outputs `[mean | log_std]`).
+    pub fn actor(&self) -> &Mlp<T> {
+        &self.actor.net
+    }
+
+    /// The two online critics.
+    pub fn critics(&self) -> [&Mlp<T>; 2] {
+        [&self.critics[0].net, &self.critics[1].net]
+    }
+
+    /// The two target critics.
+    pub fn target_critics(&self) -> [&Mlp<T>; 2] {
+        [&self.targets[0].0, &self.targets[1].0]
+    }
+
+    /// The current temperature.
+    pub fn alpha(&self) -> f64 {
+        self.log_alpha.as_f64().exp()
+    }
+
+    /// An action for one observation: sampled from the policy (`explore`) or
+    /// its mode `tanh(mean)` (evaluation).
+    pub fn act(&mut self, obs: &[T], explore: bool) -> Result<Vec<f64>, AgentError> {
+        if obs.len() != self.obs_dim {
+            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
+        }
+        let s = &mut self.scratch;
+        s.act_obs.as_mut_slice().copy_from_slice(obs);
+        let out = self.actor.net.forward(&s.act_obs, &mut s.act_ws);
+        if explore {
+            let a = self.scale.dim();
+            let eps = DMatrix::from_fn(1, a, |_, _| T::of_f64(self.rng.sample(StandardNormal)));
+            let mut sample = GaussianSample::new(1, a);
+            gaussian_forward(out, &eps, &self.scale, &mut sample);
+            Ok(sample.action.iter().map(|v| v.as_f64()).collect())
+        } else {
+            gaussian_mode(out, &self.scale, &mut s.act_out);
+            Ok(s.act_out.iter().map(|v| v.as_f64()).collect())
+        }
+    }
+
+    /// One gradient step of both critics, the actor and (if tuned) alpha,
+    /// then the target update and, every `topology_period` updates for the
+    /// dynamic variants, a SET topology update of every sparse layer.
+    pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
+        check_batch(&batch, self.obs_dim, self.scale.dim())?;
+        self.prepare(batch.obs.nrows());
+        let mut metrics = UpdateMetrics::default();
+        self.critic_step(&batch, &mut metrics);
+        self.actor_step(&batch, &mut metrics);
+        if let Some(moments) = &mut self.alpha_moments {
+            // Temperature loss: -log_alpha (mean log pi + target entropy).
+            let signal = metrics.log_prob_mean.expect("the actor step measured log pi") + self.target_entropy;
+            metrics.alpha_loss = Some(-self.log_alpha.as_f64() * signal);
+            let mut param = [self.log_alpha];
+            moments.update(&self.alpha_config, self.updates + 1, &mut param, &[T::of_f64(-signal)]);
+            self.log_alpha = param[0];
+        }
+        for ((target, _), critic) in self.targets.iter_mut().zip(&self.critics) {
+            target.polyak_from(&critic.net, self.config.tau).expect("targets share their critic's topology");
+        }
+        self.updates += 1;
+        if self.config.variant.topology.is_dynamic() && self.updates % self.config.topology_period == 0 {
+            self.topology_update();
+            metrics.topology_updated = true;
+        }
+        Ok(metrics)
+    }
+
+    fn prepare(&mut self, n: usize) {
+        let a = self.scale.dim();
+        let s = &mut self.scratch;
+        resize(&mut s.eps, n, a);
+        resize(&mut s.grad_out, n, 2 * a);
+        for m in s.grad_q.iter_mut() {
+            resize(m, n, 1);
+        }
+        for m in s.grad_action.iter_mut() {
+            resize(m, n, a);
+        }
+        if s.target_q.len() != n {
+            s.target_q = DVector::zeros(n);
+        }
+    }
+
+    /// Both critics towards r + gamma (1 - terminated) (min Q'(s', a') -
+    /// alpha log pi(a'|s')), a' ~ pi(s'), by mean squared TD error.
+    fn critic_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
+        let n = batch.obs.nrows();
+        let inv_n = T::of_f64(1.0 / n as f64);
+        let alpha = self.log_alpha.exp();
+        let gamma = T::of_f64(self.config.discount);
+        let s = &mut self.scratch;
+        fill_normal(&mut s.eps, &mut self.rng);
+        let next_out = self.actor.net.forward(batch.next_obs, &mut self.actor.ws);
+        gaussian_forward(next_out, &s.eps, &self.scale, &mut s.next_sample);
+        critic_input(batch.next_obs, &s.next_sample.action, &mut s.next_in);
+        let [(t1, w1), (t2, w2)] = &mut self.targets;
+        let q1t = t1.forward(&s.next_in, w1);
+        let q2t = t2.forward(&s.next_in, w2);
+        for i in 0..n {
+            let soft = q1t[i].min(q2t[i]) - alpha * s.next_sample.log_prob[i];
+            s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * soft;
+        }
+        critic_input(batch.obs, batch.actions, &mut s.cur_in);
+        for (k, critic) in self.critics.iter_mut().enumerate() {
+            let q = critic.net.forward(&s.cur_in, &mut critic.ws);
+            let mut loss = 0.0;
+            for i in 0..n {
+                let err = q[i] - s.target_q[i];
+                loss += (err * err).as_f64();
+                s.grad_q[k][i] = T::of_f64(2.0) * err * inv_n;
+            }
+            let (q_mean, loss) = (mean(q), loss / n as f64);
+            if k == 0 {
+                (metrics.qf1_loss, metrics.qf1_mean) = (loss, q_mean);
+            } else {
+                (metrics.qf2_loss, metrics.qf2_mean) = (loss, q_mean);
+            }
+            critic.step(&s.cur_in, &s.grad_q[k]);
+        }
+    }
+
+    /// The actor by mean(alpha log pi(a|s) - min Q(s, a)), a ~ pi(s)
+    /// reparameterised, through the just-updated critics.
+    fn actor_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
+        let (n, a, d) = (batch.obs.nrows(), self.scale.dim(), self.obs_dim);
+        let inv_n = T::of_f64(1.0 / n as f64);
+        let alpha = self.log_alpha.exp();
+        let s = &mut self.scratch;
+        fill_normal(&mut s.eps, &mut self.rng);
+        let out = self.actor.net.forward(batch.obs, &mut self.actor.ws);
+        gaussian_forward(out, &s.eps, &self.scale, &mut s.sample);
+        // cur_in holds [obs | actions] from the critic step: swap the actions.
+        set_critic_actions(&mut s.cur_in, &s.sample.action);
+        let [c1, c2] = &mut self.critics;
+        let q1 = c1.net.forward(&s.cur_in, &mut c1.ws);
+        let q2 = c2.net.forward(&s.cur_in, &mut c2.ws);
+        let mut actor_loss = 0.0;
+        for i in 0..n {
+            let first = q1[i] <= q2[i];
+            let q_min = if first { q1[i] } else { q2[i] };
+            actor_loss += (alpha * s.sample.log_prob[i] - q_min).as_f64();
+            s.grad_q[0][i] = if first { -inv_n } else { T::zero() };
+            s.grad_q[1][i] = if first { T::zero() } else { -inv_n };
+        }
+        let [ga1, ga2] = &mut s.grad_action;
+        c1.net.backward(&s.cur_in, &mut c1.ws, &s.grad_q[0], None, Some(InputGrad { cols: d..d + a, out: ga1 }));
+        c2.net.backward(&s.cur_in, &mut c2.ws, &s.grad_q[1], None, Some(InputGrad { cols: d..d + a, out: ga2 }));
+        *ga1 += &*ga2;
+        let grad_log_prob = DVector::from_element(n, alpha * inv_n);
+        gaussian_backward(&s.sample, &s.eps, &self.scale, ga1, &grad_log_prob, &mut s.grad_out);
+        self.actor.step(batch.obs, &s.grad_out);
+        metrics.actor_loss = Some(actor_loss / n as f64);
+        metrics.log_prob_mean = Some(s.sample.log_prob.iter().map(|v| v.as_f64()).sum::<f64>() / n as f64);
+        metrics.alpha = Some(alpha.as_f64());
+    }
+
+    fn topology_update(&mut self) {
+        let drop = self.config.drop_fraction;
+        self.actor.set_update(drop, &mut self.rng);
+        for (critic, (target, _)) in self.critics.iter_mut().zip(&mut self.targets) {
+            critic.set_update(drop, &mut self.rng);
+            target.adopt_topology(&critic.net).expect("a target has its critic's structure");
+        }
+    }
+
+    /// Input-layer connectivity of the actor and both critics; `original`
+    /// lists where the task's original features sit in the observation.
+    pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
+        vec![
+            Connectivity::of("actor", &self.actor.net, self.obs_dim, original),
+            Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original),
+            Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original),
+        ]
+    }
+}
+
+pub(crate) fn resize<T: Float>(m: &mut DMatrix<T>, rows: usize, cols: usize) {
+    if m.shape() != (rows, cols) {
+        *m = DMatrix::zeros(rows, cols);
+    }
+}
+
+pub(crate) fn fill_normal<T: Float>(m: &mut DMatrix<T>, rng: &mut Xoshiro256PlusPlus) {
+    for v in m.iter_mut() {
+        *v = T::of_f64(rng.sample(StandardNormal));
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::config::Variant;
+    use nn::MlpGrads;
+
+    pub(crate) struct Fixture {
+        pub obs: DMatrix<f64>,
+        pub actions: DMatrix<f64>,
+        pub rewards: DVector<f64>,
+        pub terminated: DVector<f64>,
+        pub next_obs: DMatrix<f64>,
+    }
+
+    impl Fixture {
+        pub fn new(n: usize, d: usize, a: usize, seed: u64) -> Fixture {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+            let mut m = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+            let (obs, actions, next_obs) = (m(n, d), m(n, a), m(n, d));
+            let rewards = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
+            let terminated = DVector::from_fn(n, |i, _| if i % 3 == 0 { 1.0 } else { 0.0 });
+            Fixture { obs, actions, rewards, terminated, next_obs }
+        }
+
+        pub fn batch(&self) -> BatchRef<'_, f64> {
+            BatchRef {
+                obs: &self.obs,
+                actions: &self.actions,
+                rewards: &self.rewards,
+                terminated: &self.terminated,
+                next_obs: &self.next_obs,
+            }
+        }
+    }
+
+    pub(crate) fn small_config(name: &str) -> AgentConfig {
+        let mut config = AgentConfig::paper(name.parse::<Variant>().unwrap());
+        config.hidden = vec![8, 8];
+        config.batch_size = 6;
+        config.variant.topology = match config.variant.topology {
+            crate::Topology::Anf { .. } => crate::Topology::Anf { input_sparsity: 0.5 },
+            other => other,
+        };
+        config
+    }
+
+    /// Checks `grads` (as computed by the agent) against central differences
+    /// of `objective` over every parameter of `net`.
+    pub(crate) fn assert_gradients(
+        what: &str,
+        net: &Mlp<f64>,
+        grads: &MlpGrads<f64>,
+        mut objective: impl FnMut(&Mlp<f64>) -> f64,
+    ) {
+        let mut checked = 0;
+        for k in 0..net.layers().len() {
+            let n_weights = net.layers()[k].weight_count();
+            let n_bias = net.layers()[k].n_out();
+            for p in 0..n_weights + n_bias {
+                let mut eval = |delta: f64| {
+                    let mut probe = net.clone();
+                    let (w, b) = probe.layer_mut(k).params_mut();
+                    if p < n_weights {
+                        w[p] += delta
+                    } else {
+                        b[p - n_weights] += delta
+                    }
+                    objective(&probe)
+                };
+                let g = &grads.layers[k];
+                let analytic = if p < n_weights { g.weights[p] } else { g.bias[p - n_weights] };
+                // A second, smaller step when the first straddles a kink (ReLU,
+                // the min of two critics); a wiring error fails both.
+                let matches = |h: f64, eval: &mut dyn FnMut(f64) -> f64| {
+                    let numeric = (eval(h) - eval(-h)) / (2.0 * h);
+                    ((numeric - analytic).abs() / numeric.abs().max(1e-2) < 1e-4, numeric)
+                };
+                let (ok, numeric) = matches(1e-6, &mut eval);
+                let ok = ok || matches(1e-8, &mut eval).0;
+                assert!(ok, "{what}: layer {k} param {p}: analytic {analytic}, numeric {numeric}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 100, "{what}: only {checked} parameters checked");
+    }
+
+    fn forward(net: &Mlp<f64>, x: &DMatrix<f64>) -> DMatrix<f64> {
+        net.forward(x, &mut net.workspace()).clone()
+    }
+
+    /// Random non-zero biases: SAC starts with zero biases, and a sparse
+    /// input layer can then leave a pre-activation exactly at ReLU's kink,
+    /// where central differences disagree with any one-sided derivative.
+    pub(crate) fn jitter_biases(net: &mut Mlp<f64>, seed: u64) {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        for k in 0..net.layers().len() {
+            for b in net.layer_mut(k).params_mut().1 {
+                *b += rng.random_range(-0.1..0.1);
+            }
+        }
+    }
+
+    fn jitter(sac: &mut Sac<f64>) {
+        jitter_biases(&mut sac.actor.net, 1);
+        for (k, critic) in sac.critics.iter_mut().enumerate() {
+            jitter_biases(&mut critic.net, 2 + k as u64);
+            sac.targets[k].0 = critic.net.clone();
+        }
+    }
+
+    fn concat(obs: &DMatrix<f64>, action: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = DMatrix::zeros(0, 0);
+        critic_input(obs, action, &mut out);
+        out
+    }
+
+    #[test]
+    fn critic_targets_and_gradients_follow_the_formulas() {
+        for name in ["SAC", "ANF-SAC"] {
+            let config = small_config(name);
+            let fixture = Fixture::new(6, 5, 2, rand::random());
+            let mut sac = Sac::<f64>::new(config, 5, &[-1.0, -0.4], &[1.0, 0.4], rand::random()).unwrap();
+            jitter(&mut sac);
+            let before = sac.clone();
+            let batch = fixture.batch();
+            sac.prepare(6);
+            let mut metrics = UpdateMetrics::default();
+            sac.critic_step(&batch, &mut metrics);
+
+            // The target, recomputed independently from the state before.
+            let mut eps = DMatrix::zeros(6, 2);
+            fill_normal(&mut eps, &mut before.rng.clone());
+            let mut sample = GaussianSample::new(6, 2);
+            gaussian_forward(&forward(&before.actor.net, &fixture.next_obs), &eps, &before.scale, &mut sample);
+            let next_in = concat(&fixture.next_obs, &sample.action);
+            let (q1t, q2t) = (forward(&before.targets[0].0, &next_in), forward(&before.targets[1].0, &next_in));
+            for i in 0..6 {
+                let soft = q1t[i].min(q2t[i]) - 0.2 * sample.log_prob[i];
+                let y = fixture.rewards[i] + 0.99 * (1.0 - fixture.terminated[i]) * soft;
+                assert!((sac.scratch.target_q[i] - y).abs() < 1e-12, "{name}: target {i}");
+            }
+            let y = sac.scratch.target_q.clone();
+            let cur_in = concat(&fixture.obs, &fixture.actions);
+            for k in 0..2 {
+                let objective = |net: &Mlp<f64>| {
+                    let q = forward(net, &cur_in);
+                    (0..6).map(|i| (q[i] - y[i]).powi(2)).sum::<f64>() / 6.0
+                };
+                assert!((objective(&before.critics[k].net) - [metrics.qf1_loss, metrics.qf2_loss][k]).abs() < 1e-12);
+                assert_gradients(name, &before.critics[k].net, &sac.critics[k].grads, objective);
+            }
+        }
+    }
+
+    #[test]
+    fn actor_gradient_matches_finite_differences_of_the_sac_objective() {
+        for name in ["SAC", "ANF-SAC"] {
+            let fixture = Fixture::new(6, 5, 2, rand::random());
+            let mut sac = Sac::<f64>::new(small_config(name), 5, &[-1.0, -0.4], &[1.0, 0.4], rand::random()).unwrap();
+            jitter(&mut sac);
+            let batch = fixture.batch();
+            sac.prepare(6);
+            let mut metrics = UpdateMetrics::default();
+            sac.critic_step(&batch, &mut metrics);
+            let before = sac.clone();
+            sac.actor_step(&batch, &mut metrics);
+            let mut eps = DMatrix::zeros(6, 2);
+            fill_normal(&mut eps, &mut before.rng.clone());
+            let objective = |actor: &Mlp<f64>| {
+                let mut sample = GaussianSample::new(6, 2);
+                gaussian_forward(&forward(actor, &fixture.obs), &eps, &before.scale, &mut sample);
+                let input = concat(&fixture.obs, &sample.action);
+                let (q1, q2) = (forward(&before.critics[0].net, &input), forward(&before.critics[1].net, &input));
+                (0..6).map(|i| 0.2 * sample.log_prob[i] - q1[i].min(q2[i])).sum::<f64>() / 6.0
+            };
+            assert!((objective(&before.actor.net) - metrics.actor_loss.unwrap()).abs() < 1e-12);
+            assert_gradients(name, &before.actor.net, &sac.actor.grads, objective);
+        }
+    }
+
+    #[test]
+    fn tuned_temperature_moves_towards_the_target_entropy() {
+        let mut config = small_config("SAC");
+        config.temperature = Temperature::Auto { initial: 1.0 };
+        let fixture = Fixture::new(6, 5, 2, 3);
+        let mut sac = Sac::<f64>::new(config, 5, &[-1.0, -1.0], &[1.0, 1.0], 4).unwrap();
+        let metrics = sac.update(fixture.batch()).unwrap();
+        // Entropy above target (log pi + H < 0) lowers alpha, and vice versa.
+        let signal = metrics.log_prob_mean.unwrap() - 2.0;
+        assert!(signal != 0.0);
+        assert_eq!(sac.alpha() < 1.0, signal < 0.0, "alpha {} after signal {signal}", sac.alpha());
+    }
+}

@@ -1,0 +1,342 @@
+//! TD3 (Fujimoto et al. 2018): deterministic actor, clipped double-Q with
+//! target policy smoothing, delayed actor and target updates, and SET
+//! topology updates for the sparse variants.
+
+use crate::common::{
+    AgentError, BatchRef, Connectivity, TrainedNet, UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan,
+    set_critic_actions,
+};
+use crate::config::AgentConfig;
+use crate::heads::{ActionScale, deterministic_backward, deterministic_forward};
+use crate::sac::{fill_normal, resize};
+use nalgebra::{DMatrix, DVector};
+use nn::{Float, Init, InputGrad, Mlp, MlpWorkspace};
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
+
+/// A TD3 agent: actor, two critics and the three targets.
+#[derive(Debug, Clone)]
+pub struct Td3<T: Float> {
+    config: AgentConfig,
+    obs_dim: usize,
+    low: Vec<T>,
+    high: Vec<T>,
+    scale: ActionScale<T>,
+    actor: TrainedNet<T>,
+    actor_target: (Mlp<T>, MlpWorkspace<T>),
+    critics: [TrainedNet<T>; 2],
+    targets: [(Mlp<T>, MlpWorkspace<T>); 2],
+    updates: u64,
+    rng: Xoshiro256PlusPlus,
+    scratch: Scratch<T>,
+}
+
+#[derive(Debug, Clone)]
+struct Scratch<T: Float> {
+    noise: DMatrix<T>,
+    next_action: DMatrix<T>,
+    action: DMatrix<T>,
+    next_in: DMatrix<T>,
+    cur_in: DMatrix<T>,
+    target_q: DVector<T>,
+    grad_q: DMatrix<T>,
+    grad_action: DMatrix<T>,
+    grad_out: DMatrix<T>,
+    act_ws: MlpWorkspace<T>,
+    act_obs: DMatrix<T>,
+    act_out: DMatrix<T>,
+}
+
+impl<T: Float> Td3<T> {
+    /// Builds the networks (PyTorch's default Linear initialisation),
+    /// drawing every random choice from `seed`.
+    pub fn new(
+        config: AgentConfig,
+        obs_dim: usize,
+        low: &[f64],
+        high: &[f64],
+        seed: u64,
+    ) -> Result<Td3<T>, AgentError> {
+        config.validate()?;
+        check_bounds(low, high)?;
+        let a = low.len();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let actor_spec = plan("actor", obs_dim, &config, a)?;
+        let critic_spec = plan("critic", obs_dim + a, &config, 1)?;
+        let actor = TrainedNet::new("actor", &actor_spec, Init::PytorchDefault, &config, &mut rng)?;
+        let critics = [
+            TrainedNet::new("critic", &critic_spec, Init::PytorchDefault, &config, &mut rng)?,
+            TrainedNet::new("critic", &critic_spec, Init::PytorchDefault, &config, &mut rng)?,
+        ];
+        let targets = [0, 1].map(|i| (critics[i].net.clone(), critics[i].net.workspace()));
+        let actor_target = (actor.net.clone(), actor.net.workspace());
+        let b = config.batch_size;
+        let scratch = Scratch {
+            noise: DMatrix::zeros(b, a),
+            next_action: DMatrix::zeros(b, a),
+            action: DMatrix::zeros(b, a),
+            next_in: DMatrix::zeros(b, obs_dim + a),
+            cur_in: DMatrix::zeros(b, obs_dim + a),
+            target_q: DVector::zeros(b),
+            grad_q: DMatrix::zeros(b, 1),
+            grad_action: DMatrix::zeros(b, a),
+            grad_out: DMatrix::zeros(b, a),
+            act_ws: actor.net.workspace(),
+            act_obs: DMatrix::zeros(1, obs_dim),
+            act_out: DMatrix::zeros(1, a),
+        };
+        Ok(Td3 {
+            obs_dim,
+            low: low.iter().map(|&v| T::of_f64(v)).collect(),
+            high: high.iter().map(|&v| T::of_f64(v)).collect(),
+            scale: ActionScale::new(low, high),
+            actor,
+            actor_target,
+            critics,
+            targets,
+            updates: 0,
+            rng,
+            scratch,
+            config,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AgentConfig {
+        &self.config
+    }
+
+    /// Critic updates done.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The actor network (outputs pre-tanh actions).
+    pub fn actor(&self) -> &Mlp<T> {
+        &self.actor.net
+    }
+
+    /// The two online critics.
+    pub fn critics(&self) -> [&Mlp<T>; 2] {
+        [&self.critics[0].net, &self.critics[1].net]
+    }
+
+    /// An action for one observation: the policy's plus Gaussian exploration
+    /// noise clipped to the box (`explore`), or the policy's own.
+    pub fn act(&mut self, obs: &[T], explore: bool) -> Result<Vec<f64>, AgentError> {
+        if obs.len() != self.obs_dim {
+            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
+        }
+        let s = &mut self.scratch;
+        s.act_obs.as_mut_slice().copy_from_slice(obs);
+        let out = self.actor.net.forward(&s.act_obs, &mut s.act_ws);
+        deterministic_forward(out, &self.scale, &mut s.act_out);
+        let mut action: Vec<f64> = s.act_out.iter().map(|v| v.as_f64()).collect();
+        if explore {
+            for (j, value) in action.iter_mut().enumerate() {
+                let std = self.config.exploration_noise * self.scale.scale[j].as_f64();
+                let noisy = *value + std * self.rng.sample::<f64, _>(StandardNormal);
+                *value = noisy.clamp(self.low[j].as_f64(), self.high[j].as_f64());
+            }
+        }
+        Ok(action)
+    }
+
+    /// One critic step; every `policy_delay` updates also an actor step and
+    /// the target updates; every `topology_period` updates (dynamic
+    /// variants) a SET update of the critics, and of the actor when this
+    /// update also stepped it.
+    pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
+        check_batch(&batch, self.obs_dim, self.scale.dim())?;
+        let (n, a, d) = (batch.obs.nrows(), self.scale.dim(), self.obs_dim);
+        let inv_n = T::of_f64(1.0 / n as f64);
+        let gamma = T::of_f64(self.config.discount);
+        let s = &mut self.scratch;
+        for m in [&mut s.noise, &mut s.next_action, &mut s.action, &mut s.grad_action, &mut s.grad_out] {
+            resize(m, n, a);
+        }
+        resize(&mut s.grad_q, n, 1);
+        if s.target_q.len() != n {
+            s.target_q = DVector::zeros(n);
+        }
+
+        // Target policy smoothing: a' = clip(pi'(s') + clip(N(0, sigma), -c, c), low, high).
+        fill_normal(&mut s.noise, &mut self.rng);
+        let (at, atw) = &mut self.actor_target;
+        let out = at.forward(batch.next_obs, atw);
+        deterministic_forward(out, &self.scale, &mut s.next_action);
+        for j in 0..a {
+            let sc = self.scale.scale[j];
+            let (std, clip) = (T::of_f64(self.config.target_noise) * sc, T::of_f64(self.config.target_noise_clip) * sc);
+            for i in 0..n {
+                let noise = (s.noise[(i, j)] * std).clamp(-clip, clip);
+                s.next_action[(i, j)] = (s.next_action[(i, j)] + noise).clamp(self.low[j], self.high[j]);
+            }
+        }
+        critic_input(batch.next_obs, &s.next_action, &mut s.next_in);
+        let [(t1, w1), (t2, w2)] = &mut self.targets;
+        let q1t = t1.forward(&s.next_in, w1);
+        let q2t = t2.forward(&s.next_in, w2);
+        for i in 0..n {
+            s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * q1t[i].min(q2t[i]);
+        }
+
+        critic_input(batch.obs, batch.actions, &mut s.cur_in);
+        let mut metrics = UpdateMetrics::default();
+        for (k, critic) in self.critics.iter_mut().enumerate() {
+            let q = critic.net.forward(&s.cur_in, &mut critic.ws);
+            let mut loss = 0.0;
+            for i in 0..n {
+                let err = q[i] - s.target_q[i];
+                loss += (err * err).as_f64();
+                s.grad_q[i] = T::of_f64(2.0) * err * inv_n;
+            }
+            let (q_mean, loss) = (mean(q), loss / n as f64);
+            if k == 0 {
+                (metrics.qf1_loss, metrics.qf1_mean) = (loss, q_mean);
+            } else {
+                (metrics.qf2_loss, metrics.qf2_mean) = (loss, q_mean);
+            }
+            critic.step(&s.cur_in, &s.grad_q);
+        }
+
+        self.updates += 1;
+        let actor_step = self.updates % u64::from(self.config.policy_delay) == 0;
+        if actor_step {
+            // Actor: -mean Q1(s, pi(s)).
+            let out = self.actor.net.forward(batch.obs, &mut self.actor.ws);
+            deterministic_forward(out, &self.scale, &mut s.action);
+            set_critic_actions(&mut s.cur_in, &s.action);
+            let c1 = &mut self.critics[0];
+            let q = c1.net.forward(&s.cur_in, &mut c1.ws);
+            metrics.actor_loss = Some(-mean(q));
+            s.grad_q.fill(-inv_n);
+            let request = InputGrad { cols: d..d + a, out: &mut s.grad_action };
+            c1.net.backward(&s.cur_in, &mut c1.ws, &s.grad_q, None, Some(request));
+            deterministic_backward(&s.action, &self.scale, &s.grad_action, &mut s.grad_out);
+            self.actor.step(batch.obs, &s.grad_out);
+            let tau = self.config.tau;
+            for ((target, _), critic) in self.targets.iter_mut().zip(&self.critics) {
+                target.polyak_from(&critic.net, tau).expect("targets share their critic's topology");
+            }
+            self.actor_target.0.polyak_from(&self.actor.net, tau).expect("the actor target shares its topology");
+        }
+        if self.config.variant.topology.is_dynamic() && self.updates % self.config.topology_period == 0 {
+            let drop = self.config.drop_fraction;
+            for (critic, (target, _)) in self.critics.iter_mut().zip(&mut self.targets) {
+                critic.set_update(drop, &mut self.rng);
+                target.adopt_topology(&critic.net).expect("a target has its critic's structure");
+            }
+            if actor_step {
+                self.actor.set_update(drop, &mut self.rng);
+                self.actor_target.0.adopt_topology(&self.actor.net).expect("the actor target has its structure");
+            }
+            metrics.topology_updated = true;
+        }
+        Ok(metrics)
+    }
+
+    /// Input-layer connectivity of the actor and both critics.
+    pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
+        vec![
+            Connectivity::of("actor", &self.actor.net, self.obs_dim, original),
+            Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original),
+            Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sac::tests::{Fixture, assert_gradients, jitter_biases, small_config};
+
+    fn forward(net: &Mlp<f64>, x: &DMatrix<f64>) -> DMatrix<f64> {
+        net.forward(x, &mut net.workspace()).clone()
+    }
+
+    fn concat(obs: &DMatrix<f64>, action: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = DMatrix::zeros(0, 0);
+        critic_input(obs, action, &mut out);
+        out
+    }
+
+    const LOW: [f64; 2] = [-1.0, -0.4];
+    const HIGH: [f64; 2] = [1.0, 0.4];
+
+    #[test]
+    fn critic_target_smooths_and_clips_the_target_action() {
+        let fixture = Fixture::new(6, 5, 2, rand::random());
+        let mut td3 = Td3::<f64>::new(small_config("TD3"), 5, &LOW, &HIGH, rand::random()).unwrap();
+        let before = td3.clone();
+        td3.update(fixture.batch()).unwrap();
+        let mut noise = DMatrix::<f64>::zeros(6, 2);
+        fill_normal(&mut noise, &mut before.rng.clone());
+        let out = forward(&before.actor_target.0, &fixture.next_obs);
+        let next_action = DMatrix::from_fn(6, 2, |i, j| {
+            let bound = HIGH[j];
+            let smoothing = (noise[(i, j)] * 0.2 * bound).clamp(-0.5 * bound, 0.5 * bound);
+            (out[(i, j)].tanh() * bound + smoothing).clamp(LOW[j], HIGH[j])
+        });
+        let next_in = concat(&fixture.next_obs, &next_action);
+        let (q1, q2) = (forward(&before.targets[0].0, &next_in), forward(&before.targets[1].0, &next_in));
+        for i in 0..6 {
+            let y = fixture.rewards[i] + 0.99 * (1.0 - fixture.terminated[i]) * q1[i].min(q2[i]);
+            assert!((td3.scratch.target_q[i] - y).abs() < 1e-12, "target {i}");
+        }
+    }
+
+    #[test]
+    fn actor_updates_every_second_step_by_the_q1_gradient() {
+        for name in ["TD3", "ANF-TD3"] {
+            let fixture = Fixture::new(6, 5, 2, rand::random());
+            let mut td3 = Td3::<f64>::new(small_config(name), 5, &LOW, &HIGH, rand::random()).unwrap();
+            jitter_biases(&mut td3.actor.net, 1);
+            jitter_biases(&mut td3.critics[0].net, 2);
+            td3.actor_target.0 = td3.actor.net.clone();
+            let first = td3.update(fixture.batch()).unwrap();
+            assert_eq!(first.actor_loss, None, "{name}: no actor step on update 1");
+            let actor_before = td3.actor.net.clone();
+            let target_before = td3.actor_target.0.clone();
+            // Replay update 2's critic step on a clone to get the critics the actor step sees.
+            let mut probe = td3.clone();
+            probe.config.policy_delay = u32::MAX;
+            probe.update(fixture.batch()).unwrap();
+            let critic1 = probe.critics[0].net.clone();
+            let second = td3.update(fixture.batch()).unwrap();
+            let objective = |actor: &Mlp<f64>| {
+                let out = forward(actor, &fixture.obs);
+                let action = DMatrix::from_fn(6, 2, |i, j| out[(i, j)].tanh() * HIGH[j]);
+                -forward(&critic1, &concat(&fixture.obs, &action)).mean()
+            };
+            assert!((objective(&actor_before) - second.actor_loss.unwrap()).abs() < 1e-12, "{name}");
+            assert_gradients(name, &actor_before, &td3.actor.grads, objective);
+            assert_ne!(td3.actor_target.0.layers()[2].bias(), target_before.layers()[2].bias(), "target moved");
+        }
+    }
+
+    #[test]
+    fn topology_updates_move_critics_every_period_and_the_actor_only_on_delayed_steps() {
+        let mut config = small_config("ANF-TD3");
+        config.topology_period = 3;
+        config.drop_fraction = 0.3;
+        let fixture = Fixture::new(6, 5, 2, 9);
+        let mut td3 = Td3::<f64>::new(config, 5, &LOW, &HIGH, 10).unwrap();
+        let count = |net: &Mlp<f64>| net.weight_count();
+        let (actor_count, critic_count) = (count(&td3.actor.net), count(&td3.critics[0].net));
+        let topology = |net: &Mlp<f64>| net.layers()[0].as_sparse().unwrap().topology_id();
+        let (actor0, critic0) = (topology(&td3.actor.net), topology(&td3.critics[0].net));
+        let flags: Vec<bool> = (0..3).map(|_| td3.update(fixture.batch()).unwrap().topology_updated).collect();
+        assert_eq!(flags, [false, false, true]);
+        assert_ne!(topology(&td3.critics[0].net), critic0, "critics change at update 3");
+        assert_eq!(topology(&td3.actor.net), actor0, "update 3 is not an actor step");
+        for _ in 0..3 {
+            td3.update(fixture.batch()).unwrap();
+        }
+        assert_ne!(topology(&td3.actor.net), actor0, "update 6 is an actor step");
+        assert_eq!((count(&td3.actor.net), count(&td3.critics[0].net)), (actor_count, critic_count));
+        assert_eq!(topology(&td3.targets[0].0), topology(&td3.critics[0].net));
+        assert_eq!(topology(&td3.actor_target.0), topology(&td3.actor.net));
+    }
+}

@@ -1,0 +1,74 @@
+//! The full configuration of a training run, saved as `config.json` in its
+//! run folder.
+
+use agents::AgentConfig;
+use noise::NoiseSpec;
+use replay::ReplayConfig;
+use serde::{Deserialize, Serialize};
+use tasks::TaskConfig;
+
+/// Everything that defines a run (with the code version, its results).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The task.
+    pub task: TaskConfig,
+    /// The extremely noisy environment on top of it.
+    pub noise: NoiseSpec,
+    /// The algorithm and its hyperparameters.
+    pub agent: AgentConfig,
+    /// Replay buffer settings.
+    pub replay: ReplayConfig,
+    /// Run seed: networks, noise, resets, exploration and sampling all
+    /// derive from it.
+    pub seed: u64,
+    /// Env steps with uniformly random actions before training (25,000).
+    pub random_steps: u64,
+    /// Training env steps after the random phase, one update each (1M).
+    pub train_steps: u64,
+    /// Evaluate every this many training steps, and at step 0 (5,000).
+    pub eval_every: u64,
+    /// Deterministic episodes per evaluation (10).
+    pub eval_episodes: u32,
+    /// Write averaged update metrics every this many updates (1,000).
+    pub log_every: u64,
+}
+
+impl TrainConfig {
+    /// The paper's schedule for `agent` on `task` with `noise`.
+    pub fn paper(task: TaskConfig, noise: NoiseSpec, agent: AgentConfig, seed: u64) -> TrainConfig {
+        TrainConfig {
+            task,
+            noise,
+            agent,
+            replay: ReplayConfig::default(),
+            seed,
+            random_steps: 25_000,
+            train_steps: 1_000_000,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            log_every: 1_000,
+        }
+    }
+
+    /// Checks the values no other crate checks; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        self.noise.validate().map_err(|e| e.to_string())?;
+        self.agent.validate().map_err(|e| e.to_string())?;
+        let positive = [
+            ("eval_every", self.eval_every),
+            ("eval_episodes", u64::from(self.eval_episodes)),
+            ("log_every", self.log_every),
+            ("replay capacity", self.replay.capacity as u64),
+        ];
+        for (field, value) in positive {
+            if value == 0 {
+                return Err(format!("{field} must be at least 1"));
+            }
+        }
+        if self.random_steps + self.train_steps == 0 {
+            return Err("a run needs at least one env step (random_steps + train_steps > 0)".to_owned());
+        }
+        Ok(())
+    }
+}

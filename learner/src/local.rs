@@ -1,0 +1,318 @@
+//! The single-process trainer: one process steps the noisy task, fills the
+//! replay buffer and updates the agent, one update per training step. It is
+//! the reference the distributed system reproduces.
+
+use crate::config::TrainConfig;
+use crate::run_dir::{ConnectivityRow, EvalRow, MetricsRow, RunDir, RunDirError};
+use agents::{Agent, AgentError, BatchRef, Connectivity, UpdateMetrics};
+use noise::{NoiseConfigError, NoiseSource};
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+use replay::{Batch, ReplayBuffer};
+use std::path::Path;
+use std::time::Instant;
+use tasks::{Assets, NoisyTask, StepError, Task, TaskError};
+
+/// The evaluation environment's actor id: its own noise and reset streams.
+pub const EVAL_ACTOR_ID: u32 = u32::MAX;
+
+/// Seeds of the run's independent random streams, derived from the run seed.
+#[derive(Debug, Clone, Copy)]
+pub struct Streams {
+    /// Network initialisation, policy sampling, SET growth.
+    pub agent: u64,
+    /// Uniform actions of the random phase.
+    pub random_actions: u64,
+    /// Replay sampling.
+    pub sampling: u64,
+}
+
+impl Streams {
+    /// The streams of a run seed.
+    pub fn of(seed: u64) -> Streams {
+        let mix = |salt: u64| {
+            let mut z = seed ^ salt;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        };
+        Streams { agent: mix(0xa9e7), random_actions: mix(0x7a1d), sampling: mix(0x5a3b) }
+    }
+}
+
+/// A run could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// A configuration value is invalid.
+    #[error("invalid run configuration: {0}")]
+    Config(String),
+    /// The task could not be created.
+    #[error(transparent)]
+    Task(#[from] TaskError),
+    /// The noise settings are invalid.
+    #[error(transparent)]
+    Noise(#[from] NoiseConfigError),
+    /// The agent could not be built or updated.
+    #[error(transparent)]
+    Agent(#[from] AgentError),
+    /// The replay buffer refused a setting or a transition.
+    #[error("replay buffer: {0}")]
+    Replay(String),
+    /// The run folder could not be written.
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
+    /// The environment refused an action.
+    #[error(transparent)]
+    Step(#[from] StepError),
+}
+
+/// Where a run is, for a progress display.
+#[derive(Debug, Clone, Default)]
+pub struct Progress {
+    /// Env steps done.
+    pub env_step: u64,
+    /// Env steps the run will take.
+    pub total_env_steps: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Updates per second over the last block.
+    pub updates_per_second: f64,
+    /// Mean return of the newest evaluation.
+    pub last_eval: Option<f64>,
+}
+
+/// What a finished run measured.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Every evaluation, in order.
+    pub evals: Vec<EvalRow>,
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Input-layer connectivity at the end.
+    pub connectivity: Vec<Connectivity>,
+}
+
+/// Runs `config` to the end. Logs go to `run_dir` if given; `on_progress`
+/// is called every 1,000 env steps and after every evaluation.
+pub fn train_local(
+    config: &TrainConfig,
+    assets: &Assets,
+    run_dir: Option<&Path>,
+    on_progress: &mut dyn FnMut(&Progress),
+) -> Result<RunSummary, TrainError> {
+    config.validate().map_err(TrainError::Config)?;
+    let streams = Streams::of(config.seed);
+    let mut env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, 0)?;
+    let mut eval_env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, EVAL_ACTOR_ID)?;
+    let spec = env.task_spec().clone();
+    let (d_og, d_ene, a) = (spec.obs_dim, env.obs_dim(), spec.action_dim);
+    let mut agent = Agent::<f32>::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)?;
+    let mut replay = ReplayBuffer::new(config.replay.clone(), env.noise_source().clone(), a)
+        .map_err(|e| TrainError::Replay(e.to_string()))?;
+    let mut positions: NoiseSource = env.noise_source().clone();
+    let mut run_dir = run_dir.map(|dir| RunDir::create(dir, config)).transpose()?;
+    let mut action_rng = Xoshiro256PlusPlus::seed_from_u64(streams.random_actions);
+    let mut sample_rng = Xoshiro256PlusPlus::seed_from_u64(streams.sampling);
+    let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
+
+    let total = config.random_steps + config.train_steps;
+    let mut progress = Progress { total_env_steps: total, ..Progress::default() };
+    let mut evals = Vec::new();
+    let mut block = MetricsBlock::new();
+    let mut obs_original = vec![0.0f32; d_og];
+    let mut action_f32 = vec![0.0f32; a];
+    env.reset();
+    replay.set_current_permutation(env.key().permutation);
+    for env_step in 0..total {
+        let training = env_step >= config.random_steps;
+        let train_step = env_step.saturating_sub(config.random_steps);
+        if training && train_step % config.eval_every == 0 {
+            let row = evaluate(&mut agent, &mut eval_env, config, train_step, env_step)?;
+            log_connectivity(&agent, &mut positions, env.key().permutation, env_step, run_dir.as_mut())?;
+            finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
+        }
+        let action: Vec<f64> = if training {
+            agent.act(env.observation(), true)?
+        } else {
+            spec.action_low.iter().zip(&spec.action_high).map(|(l, h)| action_rng.random_range(*l..*h)).collect()
+        };
+        obs_original.copy_from_slice(env.original());
+        let obs_key = env.key();
+        let step = env.step(&action)?;
+        for (dst, &v) in action_f32.iter_mut().zip(&action) {
+            *dst = v as f32;
+        }
+        let transition = replay::TransitionRef {
+            obs: &obs_original,
+            obs_key,
+            action: &action_f32,
+            reward: step.reward as f32,
+            terminated: step.terminated,
+            next_obs: env.original(),
+            next_obs_key: env.key(),
+        };
+        replay.push(transition).map_err(|e| TrainError::Replay(e.to_string()))?;
+        if step.terminated || step.truncated {
+            env.reset();
+            replay.set_current_permutation(env.key().permutation);
+        }
+        if training {
+            replay
+                .sample(config.agent.batch_size, &mut sample_rng, &mut batch)
+                .map_err(|e| TrainError::Replay(e.to_string()))?;
+            let metrics = agent.update(BatchRef {
+                obs: &batch.obs,
+                actions: &batch.actions,
+                rewards: &batch.rewards,
+                terminated: &batch.terminated,
+                next_obs: &batch.next_obs,
+            })?;
+            block.add(&metrics);
+            if metrics.topology_updated {
+                log_connectivity(&agent, &mut positions, env.key().permutation, env_step + 1, run_dir.as_mut())?;
+            }
+            if agent.updates() % config.log_every == 0 {
+                let row = block.finish(env_step + 1, agent.updates());
+                progress.updates_per_second = row.updates_per_second;
+                if let Some(dir) = run_dir.as_mut() {
+                    dir.metrics(&row)?;
+                }
+            }
+        }
+        if (env_step + 1) % 1000 == 0 {
+            progress.env_step = env_step + 1;
+            progress.updates = agent.updates();
+            on_progress(&progress);
+        }
+    }
+    if config.train_steps > 0 && config.train_steps % config.eval_every == 0 {
+        let row = evaluate(&mut agent, &mut eval_env, config, config.train_steps, total)?;
+        finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
+    }
+    log_connectivity(&agent, &mut positions, env.key().permutation, total, run_dir.as_mut())?;
+    let connectivity = agent.connectivity(&positions.original_positions(env.key().permutation));
+    Ok(RunSummary { evals, env_steps: total, updates: agent.updates(), connectivity })
+}
+
+fn finish_eval(
+    row: EvalRow,
+    evals: &mut Vec<EvalRow>,
+    progress: &mut Progress,
+    run_dir: Option<&mut RunDir>,
+    on_progress: &mut dyn FnMut(&Progress),
+) -> Result<(), TrainError> {
+    if let Some(dir) = run_dir {
+        dir.eval(&row)?;
+    }
+    progress.last_eval = Some(row.returns.iter().sum::<f64>() / row.returns.len() as f64);
+    on_progress(progress);
+    evals.push(row);
+    Ok(())
+}
+
+/// `episodes` deterministic episodes on the evaluation environment.
+pub fn evaluate(
+    agent: &mut Agent<f32>,
+    env: &mut NoisyTask,
+    config: &TrainConfig,
+    train_step: u64,
+    env_step: u64,
+) -> Result<EvalRow, TrainError> {
+    let mut returns = Vec::with_capacity(config.eval_episodes as usize);
+    for _ in 0..config.eval_episodes {
+        env.reset();
+        let mut episode_return = 0.0;
+        loop {
+            let action = agent.act(env.observation(), false)?;
+            let step = env.step(&action)?;
+            episode_return += step.reward;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+        returns.push(episode_return);
+    }
+    Ok(EvalRow { train_step, env_step, update: agent.updates(), returns })
+}
+
+fn log_connectivity(
+    agent: &Agent<f32>,
+    positions: &mut NoiseSource,
+    permutation: u32,
+    env_step: u64,
+    run_dir: Option<&mut RunDir>,
+) -> Result<(), TrainError> {
+    let Some(dir) = run_dir else { return Ok(()) };
+    if !agent.config().variant.topology.is_dynamic() && agent.updates() > 0 {
+        return Ok(());
+    }
+    let stats = agent.connectivity(&positions.original_positions(permutation));
+    let rows: Vec<ConnectivityRow<'_>> = stats
+        .iter()
+        .map(|c| ConnectivityRow {
+            env_step,
+            update: agent.updates(),
+            network: c.network,
+            mean_original: c.mean_original,
+            mean_noise: c.mean_noise,
+            per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
+        })
+        .collect();
+    dir.connectivity(&rows)?;
+    Ok(())
+}
+
+/// Sums of update metrics over a logging block.
+struct MetricsBlock {
+    started: Instant,
+    updates: u64,
+    actor_updates: u64,
+    sums: UpdateMetrics,
+    actor_loss: f64,
+}
+
+impl MetricsBlock {
+    fn new() -> MetricsBlock {
+        MetricsBlock {
+            started: Instant::now(),
+            updates: 0,
+            actor_updates: 0,
+            sums: UpdateMetrics::default(),
+            actor_loss: 0.0,
+        }
+    }
+
+    fn add(&mut self, m: &UpdateMetrics) {
+        self.updates += 1;
+        self.sums.qf1_loss += m.qf1_loss;
+        self.sums.qf2_loss += m.qf2_loss;
+        self.sums.qf1_mean += m.qf1_mean;
+        self.sums.qf2_mean += m.qf2_mean;
+        if let Some(loss) = m.actor_loss {
+            self.actor_loss += loss;
+            self.actor_updates += 1;
+        }
+        self.sums.alpha = m.alpha;
+        self.sums.log_prob_mean = m.log_prob_mean;
+    }
+
+    fn finish(&mut self, env_step: u64, update: u64) -> MetricsRow {
+        let n = self.updates.max(1) as f64;
+        let row = MetricsRow {
+            env_step,
+            update,
+            qf1_loss: self.sums.qf1_loss / n,
+            qf2_loss: self.sums.qf2_loss / n,
+            qf1_mean: self.sums.qf1_mean / n,
+            qf2_mean: self.sums.qf2_mean / n,
+            actor_loss: self.actor_loss / self.actor_updates.max(1) as f64,
+            alpha: self.sums.alpha,
+            log_prob: self.sums.log_prob_mean,
+            updates_per_second: self.updates as f64 / self.started.elapsed().as_secs_f64(),
+        };
+        *self = MetricsBlock::new();
+        row
+    }
+}

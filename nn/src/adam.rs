@@ -1,0 +1,204 @@
+//! Adam with L2 weight decay, PyTorch semantics (`torch.optim.Adam`, `amsgrad = False`), with
+//! moments only for existing connections of sparse layers ("MaskAdam" made truly sparse).
+
+use crate::Float;
+use crate::error::{AdamConfigError, StructureError};
+use crate::layer::Layer;
+use crate::mlp::{Mlp, MlpGrads};
+use crate::set::TopologyUpdate;
+use crate::sparse::TopologyId;
+
+/// Adam hyperparameters. The defaults are the paper's shared ones (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdamConfig {
+    /// Learning rate (1e-3).
+    pub lr: f64,
+    /// Decay of the first moment (0.9).
+    pub beta1: f64,
+    /// Decay of the second moment (0.999).
+    pub beta2: f64,
+    /// Added to the denominator (1e-8).
+    pub eps: f64,
+    /// L2 penalty added to the gradient, `g += weight_decay * param`, for every parameter
+    /// including biases (2e-4).
+    pub weight_decay: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        AdamConfig { lr: 1e-3, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 2e-4 }
+    }
+}
+
+impl AdamConfig {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<(), AdamConfigError> {
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        if !non_negative(self.lr) {
+            return Err(AdamConfigError::LearningRate { value: self.lr });
+        }
+        for beta in [self.beta1, self.beta2] {
+            if !(beta.is_finite() && (0.0..1.0).contains(&beta)) {
+                return Err(AdamConfigError::Beta { value: beta });
+            }
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return Err(AdamConfigError::Epsilon { value: self.eps });
+        }
+        if !non_negative(self.weight_decay) {
+            return Err(AdamConfigError::WeightDecay { value: self.weight_decay });
+        }
+        Ok(())
+    }
+}
+
+/// First and second moments of one flat parameter tensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Moments<T> {
+    /// First moment (`exp_avg`).
+    pub m: Vec<T>,
+    /// Second moment (`exp_avg_sq`).
+    pub v: Vec<T>,
+}
+
+impl<T: Float> Moments<T> {
+    /// Zero moments for `len` parameters.
+    pub fn zeros(len: usize) -> Self {
+        Moments { m: vec![T::zero(); len], v: vec![T::zero(); len] }
+    }
+
+    /// One Adam update of `param` with gradient `grad`, `t` being the optimizer's step number
+    /// after incrementing (1 for the first step):
+    ///
+    /// ```text
+    /// g = grad + wd * p
+    /// m = m + (1 - b1) * (g - m)          (= b1 m + (1 - b1) g, PyTorch's lerp)
+    /// v = b2 * v + (1 - b2) * g^2
+    /// p = p - lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
+    /// ```
+    pub fn update(&mut self, config: &AdamConfig, t: u64, param: &mut [T], grad: &[T]) {
+        assert_eq!(param.len(), grad.len(), "adam: gradient length");
+        assert_eq!(param.len(), self.m.len(), "adam: moments length");
+        let ti = i32::try_from(t).unwrap_or(i32::MAX);
+        let step_size = T::of_f64(config.lr / (1.0 - config.beta1.powi(ti)));
+        let bc2_sqrt = T::of_f64((1.0 - config.beta2.powi(ti)).sqrt());
+        let wd = T::of_f64(config.weight_decay);
+        let one_minus_b1 = T::of_f64(1.0 - config.beta1);
+        let b2 = T::of_f64(config.beta2);
+        let one_minus_b2 = T::of_f64(1.0 - config.beta2);
+        let eps = T::of_f64(config.eps);
+        for (((p, &g), m), v) in param.iter_mut().zip(grad).zip(&mut self.m).zip(&mut self.v) {
+            let g = g + wd * *p;
+            *m += one_minus_b1 * (g - *m);
+            *v = b2 * *v + one_minus_b2 * g * g;
+            *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+        }
+    }
+}
+
+/// Moments of one layer: weights in storage order (existing connections only for a sparse
+/// layer) and biases.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerMoments<T> {
+    /// Moments of the stored weights.
+    pub weights: Moments<T>,
+    /// Moments of the biases.
+    pub bias: Moments<T>,
+    /// The connection set the weight moments are aligned with (`None` for a dense layer).
+    topology: Option<TopologyId>,
+}
+
+/// Adam over all parameters of one [`Mlp`], with one step counter shared by all of them.
+#[derive(Debug, Clone)]
+pub struct Adam<T> {
+    config: AdamConfig,
+    steps: u64,
+    layers: Vec<LayerMoments<T>>,
+}
+
+impl<T: Float> Adam<T> {
+    /// An optimizer for `net` with zero moments.
+    pub fn new(config: AdamConfig, net: &Mlp<T>) -> Result<Self, AdamConfigError> {
+        config.validate()?;
+        let layers = net
+            .layers()
+            .iter()
+            .map(|l| LayerMoments {
+                weights: Moments::zeros(l.weight_count()),
+                bias: Moments::zeros(l.n_out()),
+                topology: l.as_sparse().map(|s| s.topology_id()),
+            })
+            .collect();
+        Ok(Adam { config, steps: 0, layers })
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &AdamConfig {
+        &self.config
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The moments of layer `k`.
+    pub fn moments(&self, k: usize) -> &LayerMoments<T> {
+        &self.layers[k]
+    }
+
+    /// One optimizer step on `net` with gradients `grads`. Checks first that moments, gradients
+    /// and network agree (lengths and sparse topologies); on error nothing is changed.
+    pub fn step(&mut self, net: &mut Mlp<T>, grads: &MlpGrads<T>) -> Result<(), StructureError> {
+        let n = net.layers().len();
+        for found in [grads.layers.len(), self.layers.len()] {
+            if found != n {
+                return Err(StructureError::LayerCount { expected: n, found });
+            }
+        }
+        for (k, ((layer, g), mom)) in net.layers().iter().zip(&grads.layers).zip(&self.layers).enumerate() {
+            let w = layer.weight_count();
+            if g.weights.len() != w
+                || mom.weights.m.len() != w
+                || g.bias.len() != layer.n_out()
+                || mom.bias.m.len() != layer.n_out()
+            {
+                return Err(StructureError::Shape { layer: k });
+            }
+            if let Layer::Sparse(s) = layer
+                && mom.topology != Some(s.topology_id())
+            {
+                return Err(StructureError::Topology { layer: k });
+            }
+        }
+        self.steps += 1;
+        for (k, mom) in self.layers.iter_mut().enumerate() {
+            let (w, b) = net.layer_mut(k).params_mut();
+            let g = &grads.layers[k];
+            mom.weights.update(&self.config, self.steps, w, &g.weights);
+            mom.bias.update(&self.config, self.steps, b, g.bias.as_slice());
+        }
+        Ok(())
+    }
+
+    /// Moves the weight moments of the updated layers to their new layout: surviving connections
+    /// keep theirs, grown connections start at `m = v = 0`. Call after [`Mlp::set_update`].
+    pub fn apply_topology(&mut self, updates: &[(usize, TopologyUpdate)]) -> Result<(), StructureError> {
+        for &(k, ref u) in updates {
+            let mom =
+                self.layers.get(k).ok_or(StructureError::LayerCount { expected: k + 1, found: self.layers.len() })?;
+            if mom.topology != Some(u.before()) || mom.weights.m.len() != u.len() {
+                return Err(StructureError::Topology { layer: k });
+            }
+        }
+        for &(k, ref u) in updates {
+            let mom = &mut self.layers[k];
+            if u.before() != u.after() {
+                mom.weights.m = u.remap(&mom.weights.m, T::zero());
+                mom.weights.v = u.remap(&mom.weights.v, T::zero());
+                mom.topology = Some(u.after());
+            }
+        }
+        Ok(())
+    }
+}

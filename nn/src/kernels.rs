@@ -1,0 +1,658 @@
+//! Kernels of the sparse layer, specialised at run time for the CPU (AVX-512, AVX2+FMA, or
+//! portable).
+//!
+//! The batch is dense and only the weights are sparse, so the weights are stored by output neuron
+//! (CSR over outputs: for output `j`, its sorted input indices and their weights) and activations
+//! are feature-major (a `(batch, features)` column-major matrix, one contiguous column per
+//! feature):
+//!
+//! - forward: for output `j`, the accumulators of the whole batch (up to 128 samples on AVX-512)
+//!   stay in registers while the input columns of `j`'s connections stream by; the result is
+//!   written once to the contiguous output column `j`;
+//! - weight gradient, needed only at existing connections (a sampled dense-dense product): for
+//!   connection `(i, j)`, the dot product of input column `i` and output-gradient column `j` over
+//!   the batch, with column `j` held in registers;
+//! - input gradient: `grad_x[:, i] += w_ij * grad_y[:, j]` (a scatter by rows, contiguous too),
+//!   in chunks of the batch, optionally only for inputs in a sub-range.
+//!
+//! For the first two, the input is first copied into a packed, cache-line-aligned layout whose
+//! columns are padded with zeros to a multiple of 16 samples (a per-thread scratch buffer that
+//! is reused, so no allocation after the first call): every input column is then a run of whole
+//! cache lines, which the loads stream without split lines or scalar tails. For a large input
+//! layer the columns come from L2, and these two kernels are bound by how fast random input
+//! columns arrive from it, not by arithmetic.
+//!
+//! Every cost is proportional to the number of existing connections, never to `n_in * n_out`
+//! (the packing copies the input once, `batch * n_in`). Each sample's output depends only on its
+//! own row of the batch and is computed in the same order whatever the batch size, so a sample
+//! gives bit-identical outputs in a batch of 1 or 100.
+
+// Lane loops are written with explicit indices over fixed-size arrays: the shape LLVM turns
+// into whole-register operations.
+#![allow(clippy::needless_range_loop)]
+
+use std::any::{Any, TypeId};
+use std::cell::RefCell;
+use std::ops::Range;
+
+use crate::Float;
+
+pub(crate) use isa::Isa;
+
+/// A borrowed CSR-by-output weight structure whose indices are known to be valid, so the
+/// kernels can skip per-entry bounds checks.
+#[derive(Clone, Copy)]
+pub(crate) struct Csr<'a, T> {
+    n_in: usize,
+    row_ptr: &'a [usize],
+    cols: &'a [u32],
+    vals: &'a [T],
+}
+
+impl<'a, T> Csr<'a, T> {
+    /// # Safety
+    ///
+    /// `row_ptr` is non-empty and non-decreasing with `row_ptr[last] <= cols.len()`,
+    /// `vals.len() == cols.len()`, and every `cols[e] < n_in`. The kernels read input columns
+    /// `cols[e]` of a `(batch, n_in)` matrix without checking.
+    pub(crate) unsafe fn new_unchecked(n_in: usize, row_ptr: &'a [usize], cols: &'a [u32], vals: &'a [T]) -> Self {
+        debug_assert!(!row_ptr.is_empty() && row_ptr.windows(2).all(|w| w[0] <= w[1]));
+        debug_assert!(row_ptr[row_ptr.len() - 1] <= cols.len() && vals.len() == cols.len());
+        debug_assert!(cols.iter().all(|&c| (c as usize) < n_in));
+        Csr { n_in, row_ptr, cols, vals }
+    }
+
+    fn n_out(&self) -> usize {
+        self.row_ptr.len() - 1
+    }
+
+    /// Entries of row `j`.
+    #[inline(always)]
+    fn row(&self, j: usize) -> Range<usize> {
+        self.row_ptr[j]..self.row_ptr[j + 1]
+    }
+
+    /// Entries of row `j` whose input index lies in `cols`.
+    #[inline(always)]
+    fn entries(&self, j: usize, cols: &Range<usize>, full: bool) -> Range<usize> {
+        let e = self.row(j);
+        if full {
+            return e;
+        }
+        let row = &self.cols[e.clone()];
+        let a = row.partition_point(|&c| (c as usize) < cols.start);
+        let b = row.partition_point(|&c| (c as usize) < cols.end);
+        e.start + a..e.start + b
+    }
+}
+
+/// Multiply-accumulate strategy: fused where the CPU has FMA, plain otherwise (a software
+/// `fma` call would be far slower than a multiply and an add).
+trait Mac {
+    /// `acc + a * b`.
+    fn mac<T: Float>(acc: T, a: T, b: T) -> T;
+}
+
+struct Fused;
+struct Unfused;
+
+impl Mac for Fused {
+    #[inline(always)]
+    fn mac<T: Float>(acc: T, a: T, b: T) -> T {
+        a.fused_mul_add(b, acc)
+    }
+}
+
+impl Mac for Unfused {
+    #[inline(always)]
+    fn mac<T: Float>(acc: T, a: T, b: T) -> T {
+        acc + a * b
+    }
+}
+
+mod isa {
+    use std::sync::OnceLock;
+
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub(super) enum Kind {
+        Portable,
+        #[cfg(target_arch = "x86_64")]
+        Avx2Fma,
+        #[cfg(target_arch = "x86_64")]
+        Avx512,
+    }
+
+    /// An instruction set the running CPU supports. Only this module can create one, and only
+    /// after checking the CPU, which is what makes calling the specialised kernels sound.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub(crate) struct Isa(Kind);
+
+    impl Isa {
+        /// The best instruction set of this CPU (detected once).
+        pub(crate) fn detected() -> Isa {
+            static BEST: OnceLock<Isa> = OnceLock::new();
+            *BEST.get_or_init(|| *Isa::available().last().expect("portable is always available"))
+        }
+
+        /// Every instruction set this CPU supports, from the portable one to the best.
+        pub(crate) fn available() -> Vec<Isa> {
+            let mut out = vec![Isa(Kind::Portable)];
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                    out.push(Isa(Kind::Avx2Fma));
+                    if std::arch::is_x86_feature_detected!("avx512f") {
+                        out.push(Isa(Kind::Avx512));
+                    }
+                }
+            }
+            out
+        }
+
+        pub(super) fn kind(self) -> Kind {
+            self.0
+        }
+    }
+}
+
+/// Generates `$name(isa, args..)`, which runs `$imp::<T, Mac, MAXNV, MAXC>(args..)` compiled for
+/// the instruction set `isa`: up to `MAXNV` packed 16-sample lines held in registers per pass,
+/// batch chunks of up to `MAXC` samples in the input gradient.
+macro_rules! multiversion {
+    ($(#[$meta:meta])* fn $name:ident<T>($($arg:ident: $ty:ty),* $(,)?) => $imp:ident;) => {
+        $(#[$meta])*
+        fn $name<T: Float>(isa: Isa, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            fn avx512<T: Float>($($arg: $ty),*) {
+                $imp::<T, Fused, 8, 64>($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            fn avx2<T: Float>($($arg: $ty),*) {
+                $imp::<T, Fused, 4, 32>($($arg),*)
+            }
+            match isa.kind() {
+                #[cfg(target_arch = "x86_64")]
+                isa::Kind::Avx512 => {
+                    // SAFETY: an `Isa` of kind Avx512 exists only after run-time detection of
+                    // avx512f, avx2 and fma on this CPU (module `isa`).
+                    unsafe { avx512::<T>($($arg),*) }
+                }
+                #[cfg(target_arch = "x86_64")]
+                isa::Kind::Avx2Fma => {
+                    // SAFETY: an `Isa` of kind Avx2Fma exists only after run-time detection of
+                    // avx2 and fma on this CPU (module `isa`).
+                    unsafe { avx2::<T>($($arg),*) }
+                }
+                isa::Kind::Portable => $imp::<T, Unfused, 2, 16>($($arg),*),
+            }
+        }
+    };
+}
+
+/// Samples per packed line.
+const LANES: usize = 16;
+
+/// `LANES` values aligned to a cache line.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Line<T>([T; LANES]);
+
+/// The input in packed form: column `i` is `lines[i * nv..(i + 1) * nv]`, samples past the
+/// batch are 0.
+#[derive(Clone, Copy)]
+struct Packed<'a, T> {
+    lines: &'a [Line<T>],
+    nv: usize,
+}
+
+thread_local! {
+    static SCRATCH_F32: RefCell<Vec<Line<f32>>> = const { RefCell::new(Vec::new()) };
+    static SCRATCH_F64: RefCell<Vec<Line<f64>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Packs the `(batch, n_in)` column-major `x` into this thread's scratch buffer and runs `f` on
+/// it. `batch > 0`.
+fn with_packed<T: Float, R>(x: &[T], batch: usize, f: impl FnOnce(Packed<'_, T>) -> R) -> R {
+    fn run<U: Float, T: Float, R>(
+        cell: &RefCell<Vec<Line<U>>>,
+        x: &[T],
+        batch: usize,
+        f: impl FnOnce(Packed<'_, T>) -> R,
+    ) -> Option<R> {
+        let mut guard = cell.borrow_mut();
+        let buf = (&mut *guard as &mut dyn Any).downcast_mut::<Vec<Line<T>>>()?;
+        let nv = batch.div_ceil(LANES);
+        buf.resize(x.len() / batch * nv, Line([T::zero(); LANES]));
+        for (col, lines) in x.chunks_exact(batch).zip(buf.chunks_exact_mut(nv)) {
+            for (line, src) in lines.iter_mut().zip(col.chunks(LANES)) {
+                line.0[..src.len()].copy_from_slice(src);
+                line.0[src.len()..].fill(T::zero());
+            }
+        }
+        Some(f(Packed { lines: buf, nv }))
+    }
+    let out = if TypeId::of::<T>() == TypeId::of::<f32>() {
+        SCRATCH_F32.with(|cell| run(cell, x, batch, f))
+    } else {
+        SCRATCH_F64.with(|cell| run(cell, x, batch, f))
+    };
+    out.expect("Float is implemented for f32 and f64 only")
+}
+
+/// `s[start..start + N]` as an array, unchecked.
+///
+/// # Safety
+///
+/// `start + N <= s.len()`.
+#[inline(always)]
+unsafe fn load<T, const N: usize>(s: &[T], start: usize) -> &[T; N] {
+    debug_assert!(start + N <= s.len());
+    // SAFETY: in bounds by the caller's guarantee; `[T; N]` has the alignment of `T`.
+    unsafe { &*s.as_ptr().add(start).cast::<[T; N]>() }
+}
+
+/// `s[start..start + N]` as a mutable array, unchecked.
+///
+/// # Safety
+///
+/// `start + N <= s.len()`.
+#[inline(always)]
+unsafe fn load_mut<T, const N: usize>(s: &mut [T], start: usize) -> &mut [T; N] {
+    debug_assert!(start + N <= s.len());
+    // SAFETY: in bounds by the caller's guarantee; `[T; N]` has the alignment of `T`; the
+    // returned borrow is tied to the unique borrow of `s`.
+    unsafe { &mut *s.as_mut_ptr().add(start).cast::<[T; N]>() }
+}
+
+/// Runs `$f::<T, M, NV>(g0, ..)` over the packed lines in groups `g0..g0 + NV`, `NV <= $max`.
+macro_rules! for_each_line_group {
+    ($nv:expr, $max:expr, |$g0:ident| $f:ident::<$t:ty, $m:ty>($($arg:expr),*)) => {{
+        let mut $g0 = 0;
+        while $g0 < $nv {
+            let n = ($nv - $g0).min($max);
+            match n {
+                8 => $f::<$t, $m, 8>($($arg),*),
+                7 => $f::<$t, $m, 7>($($arg),*),
+                6 => $f::<$t, $m, 6>($($arg),*),
+                5 => $f::<$t, $m, 5>($($arg),*),
+                4 => $f::<$t, $m, 4>($($arg),*),
+                3 => $f::<$t, $m, 3>($($arg),*),
+                2 => $f::<$t, $m, 2>($($arg),*),
+                _ => $f::<$t, $m, 1>($($arg),*),
+            }
+            $g0 += n;
+        }
+    }};
+}
+
+/// `y = x W^T + b` for a `(batch, n_in)` input `x` and a `(batch, n_out)` output `y`, both
+/// column-major slices.
+pub(crate) fn forward<T: Float>(isa: Isa, a: Csr<'_, T>, bias: &[T], x: &[T], batch: usize, y: &mut [T]) {
+    assert_eq!(x.len(), batch * a.n_in, "sparse forward: input length");
+    if batch == 0 {
+        return;
+    }
+    with_packed(x, batch, |xp| forward_packed(isa, a, bias, xp, batch, y));
+}
+
+multiversion! {
+    fn forward_packed<T>(a: Csr<'_, T>, bias: &[T], xp: Packed<'_, T>, batch: usize, y: &mut [T]) => forward_impl;
+}
+
+#[inline(always)]
+fn forward_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
+    a: Csr<'_, T>,
+    bias: &[T],
+    xp: Packed<'_, T>,
+    batch: usize,
+    y: &mut [T],
+) {
+    assert_eq!(xp.lines.len(), a.n_in * xp.nv, "sparse forward: packed length");
+    assert!(xp.nv * LANES >= batch, "sparse forward: packed width");
+    assert_eq!(y.len(), batch * a.n_out(), "sparse forward: output length");
+    assert_eq!(bias.len(), a.n_out(), "sparse forward: bias length");
+    for_each_line_group!(xp.nv, MAXNV, |g0| forward_pass::<T, M>(a, bias, xp, batch, g0, y));
+}
+
+#[inline(always)]
+fn forward_pass<T: Float, M: Mac, const NV: usize>(
+    a: Csr<'_, T>,
+    bias: &[T],
+    xp: Packed<'_, T>,
+    batch: usize,
+    g0: usize,
+    y: &mut [T],
+) {
+    let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
+    for (j, &b) in bias.iter().enumerate() {
+        let e = a.row(j);
+        let mut acc = [[T::zero(); LANES]; NV];
+        for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
+            // SAFETY: `c < n_in` (Csr invariant), `g0 + NV <= nv` (line groups) and
+            // `lines.len() == n_in * nv` (asserted), so the lines lie inside the buffer.
+            let xl = unsafe { load::<Line<T>, NV>(xp.lines, c as usize * xp.nv + g0) };
+            for v in 0..NV {
+                for l in 0..LANES {
+                    acc[v][l] = M::mac(acc[v][l], w, xl[v].0[l]);
+                }
+            }
+        }
+        let out = &mut y[j * batch + start..j * batch + end];
+        for (chunk, acc) in out.chunks_mut(LANES).zip(&acc) {
+            for (o, &s) in chunk.iter_mut().zip(acc) {
+                *o = b + s;
+            }
+        }
+    }
+}
+
+/// Weight gradient at the existing connections: `gw[e] = sum_k x[k, i_e] * gy[k, j_e]`.
+pub(crate) fn weight_grad<T: Float>(isa: Isa, a: Csr<'_, T>, x: &[T], gy: &[T], batch: usize, gw: &mut [T]) {
+    assert_eq!(x.len(), batch * a.n_in, "sparse weight_grad: input length");
+    if batch == 0 {
+        gw.fill(T::zero());
+        return;
+    }
+    with_packed(x, batch, |xp| weight_grad_packed(isa, a, xp, gy, batch, gw));
+}
+
+multiversion! {
+    fn weight_grad_packed<T>(a: Csr<'_, T>, xp: Packed<'_, T>, gy: &[T], batch: usize, gw: &mut [T]) => weight_grad_impl;
+}
+
+#[inline(always)]
+fn weight_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
+    a: Csr<'_, T>,
+    xp: Packed<'_, T>,
+    gy: &[T],
+    batch: usize,
+    gw: &mut [T],
+) {
+    assert_eq!(xp.lines.len(), a.n_in * xp.nv, "sparse weight_grad: packed length");
+    assert!(xp.nv * LANES >= batch, "sparse weight_grad: packed width");
+    assert_eq!(gy.len(), batch * a.n_out(), "sparse weight_grad: grad_y length");
+    assert_eq!(gw.len(), a.cols.len(), "sparse weight_grad: gradient length");
+    gw.fill(T::zero());
+    for_each_line_group!(xp.nv, MAXNV, |g0| weight_grad_pass::<T, M>(a, xp, gy, batch, g0, gw));
+}
+
+#[inline(always)]
+fn weight_grad_pass<T: Float, M: Mac, const NV: usize>(
+    a: Csr<'_, T>,
+    xp: Packed<'_, T>,
+    gy: &[T],
+    batch: usize,
+    g0: usize,
+    gw: &mut [T],
+) {
+    let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
+    for j in 0..a.n_out() {
+        let mut g = [[T::zero(); LANES]; NV];
+        for (gl, src) in g.iter_mut().zip(gy[j * batch + start..j * batch + end].chunks(LANES)) {
+            gl[..src.len()].copy_from_slice(src);
+        }
+        let e = a.row(j);
+        for (&c, o) in a.cols[e.clone()].iter().zip(&mut gw[e]) {
+            // A checked access on purpose: its early exit keeps LLVM from vectorizing this loop
+            // across connections with gathers, which is several times slower.
+            let off = c as usize * xp.nv + g0;
+            let xl: &[Line<T>; NV] = xp.lines[off..off + NV].try_into().expect("NV lines");
+            *o += dot_lines::<T, M, NV>(xl, &g);
+        }
+    }
+}
+
+/// Dot product of `NV` packed lines with `NV` gradient lines (one accumulator per line, so no
+/// dependency chain).
+#[inline(always)]
+fn dot_lines<T: Float, M: Mac, const NV: usize>(x: &[Line<T>; NV], g: &[[T; LANES]; NV]) -> T {
+    let mut acc = [[T::zero(); LANES]; NV];
+    for v in 0..NV {
+        for l in 0..LANES {
+            acc[v][l] = M::mac(acc[v][l], x[v].0[l], g[v][l]);
+        }
+    }
+    let mut sum = acc[0];
+    for line in &acc[1..] {
+        for l in 0..LANES {
+            sum[l] += line[l];
+        }
+    }
+    tree_sum(sum)
+}
+
+/// Pairwise sum of a power-of-two-sized array.
+#[inline(always)]
+fn tree_sum<T: Float, const W: usize>(mut a: [T; W]) -> T {
+    let mut w = W;
+    while w > 1 {
+        w /= 2;
+        for l in 0..w {
+            let hi = a[l + w];
+            a[l] += hi;
+        }
+    }
+    a[0]
+}
+
+/// Width of the next batch chunk: the largest power of two `<= max` that fits in `left`, down to
+/// 4, then single samples.
+#[inline(always)]
+fn chunk_width(max: usize, left: usize) -> usize {
+    let mut w = max;
+    while w > 4 && w > left {
+        w /= 2;
+    }
+    if w > left { 1 } else { w }
+}
+
+/// Runs `$f::<T, M, C>(r, ..)` over the batch in chunks `r..r + C`, `C <= $max`.
+macro_rules! for_each_chunk {
+    ($batch:expr, $max:expr, |$r:ident| $f:ident::<$t:ty, $m:ty>($($arg:expr),*)) => {{
+        let mut $r = 0;
+        while $r < $batch {
+            let w = chunk_width($max, $batch - $r);
+            match w {
+                64 => $f::<$t, $m, 64>($($arg),*),
+                32 => $f::<$t, $m, 32>($($arg),*),
+                16 => $f::<$t, $m, 16>($($arg),*),
+                8 => $f::<$t, $m, 8>($($arg),*),
+                4 => $f::<$t, $m, 4>($($arg),*),
+                _ => $f::<$t, $m, 1>($($arg),*),
+            }
+            $r += w;
+        }
+    }};
+}
+
+/// Input gradient for the inputs in `cols`: `gx[:, i - cols.start] = sum_j w_ij gy[:, j]`,
+/// `gx` a `(batch, cols.len())` column-major slice (overwritten).
+pub(crate) fn input_grad<T: Float>(isa: Isa, a: Csr<'_, T>, gy: &[T], batch: usize, cols: Range<usize>, gx: &mut [T]) {
+    input_grad_dispatch(isa, a, gy, batch, cols, gx);
+}
+
+multiversion! {
+    fn input_grad_dispatch<T>(a: Csr<'_, T>, gy: &[T], batch: usize, cols: Range<usize>, gx: &mut [T]) => input_grad_impl;
+}
+
+#[inline(always)]
+fn input_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
+    a: Csr<'_, T>,
+    gy: &[T],
+    batch: usize,
+    cols: Range<usize>,
+    gx: &mut [T],
+) {
+    assert!(cols.start <= cols.end && cols.end <= a.n_in, "sparse input_grad: column range");
+    assert_eq!(gy.len(), batch * a.n_out(), "sparse input_grad: grad_y length");
+    assert_eq!(gx.len(), batch * cols.len(), "sparse input_grad: output length");
+    gx.fill(T::zero());
+    let full = cols.start == 0 && cols.end == a.n_in;
+    for_each_chunk!(batch, MAXC, |r| input_grad_chunk::<T, M>(a, gy, batch, r, &cols, full, gx));
+}
+
+#[inline(always)]
+fn input_grad_chunk<T: Float, M: Mac, const C: usize>(
+    a: Csr<'_, T>,
+    gy: &[T],
+    batch: usize,
+    r: usize,
+    cols: &Range<usize>,
+    full: bool,
+    gx: &mut [T],
+) {
+    for j in 0..a.n_out() {
+        let g: [T; C] = gy[j * batch + r..][..C].try_into().expect("slice of length C");
+        let e = a.entries(j, cols, full);
+        for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
+            // SAFETY: `entries` keeps `cols.start <= c < cols.end`, `r + C <= batch` (chunking)
+            // and `gx.len() == batch * cols.len()` (asserted), so the chunk lies inside `gx`.
+            let out = unsafe { load_mut::<T, C>(gx, (c as usize - cols.start) * batch + r) };
+            for l in 0..C {
+                out[l] = M::mac(out[l], w, g[l]);
+            }
+        }
+    }
+}
+
+multiversion! {
+    /// `out[j] = sum of column j` of a column-major matrix with `rows` rows (bias gradients).
+    fn column_sums_dispatch<T>(m: &[T], rows: usize, out: &mut [T]) => column_sums_impl;
+}
+
+/// `out[j] = sum of column j` of a column-major matrix with `rows` rows (bias gradients).
+pub(crate) fn column_sums<T: Float>(m: &[T], rows: usize, out: &mut [T]) {
+    column_sums_dispatch(Isa::detected(), m, rows, out);
+}
+
+#[inline(always)]
+fn column_sums_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(m: &[T], rows: usize, out: &mut [T]) {
+    assert_eq!(m.len(), rows * out.len(), "column sums: lengths");
+    if rows == 0 {
+        out.fill(T::zero());
+        return;
+    }
+    for (o, col) in out.iter_mut().zip(m.chunks_exact(rows)) {
+        let mut acc = [T::zero(); LANES];
+        let mut chunks = col.chunks_exact(LANES);
+        for c in &mut chunks {
+            for l in 0..LANES {
+                acc[l] += c[l];
+            }
+        }
+        *o = chunks.remainder().iter().fold(tree_sum(acc), |s, &v| s + v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
+
+    use super::*;
+
+    /// A random CSR structure with sorted, unique columns per row.
+    fn random_csr(rng: &mut StdRng, n_in: usize, n_out: usize, density: f64) -> (Vec<usize>, Vec<u32>, Vec<f64>) {
+        let mut row_ptr = vec![0];
+        let mut cols = Vec::new();
+        for _ in 0..n_out {
+            for i in 0..n_in {
+                if rng.random::<f64>() < density {
+                    cols.push(i as u32);
+                }
+            }
+            row_ptr.push(cols.len());
+        }
+        let vals = cols.iter().map(|_| rng.random_range(-1.0..1.0)).collect();
+        (row_ptr, cols, vals)
+    }
+
+    fn close(a: &[f64], b: &[f64], what: &str) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        for (k, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{what}[{k}]: {x} vs {y}");
+        }
+    }
+
+    /// Every instruction set this CPU has, against plain loops, over batch sizes that exercise
+    /// every chunk width, partial lines and several line groups.
+    #[test]
+    fn kernels_match_naive_loops_on_every_isa() {
+        let seed = 0x5eed_u64 ^ u64::from(std::process::id());
+        let mut rng = StdRng::seed_from_u64(seed);
+        let (n_in, n_out) = (37, 11);
+        let (row_ptr, cols, vals) = random_csr(&mut rng, n_in, n_out, 0.4);
+        // SAFETY: `random_csr` builds valid offsets and column indices below `n_in`.
+        let a = unsafe { Csr::new_unchecked(n_in, &row_ptr, &cols, &vals) };
+        let bias: Vec<f64> = (0..n_out).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for batch in [1, 3, 4, 5, 16, 17, 100, 129, 300] {
+            let x: Vec<f64> = (0..batch * n_in).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let gy: Vec<f64> = (0..batch * n_out).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut y_ref = vec![0.0; batch * n_out];
+            let mut gw_ref = vec![0.0; cols.len()];
+            let mut gx_ref = vec![0.0; batch * n_in];
+            for j in 0..n_out {
+                for e in row_ptr[j]..row_ptr[j + 1] {
+                    let i = cols[e] as usize;
+                    for k in 0..batch {
+                        y_ref[j * batch + k] += vals[e] * x[i * batch + k];
+                        gw_ref[e] += x[i * batch + k] * gy[j * batch + k];
+                        gx_ref[i * batch + k] += vals[e] * gy[j * batch + k];
+                    }
+                }
+                for k in 0..batch {
+                    y_ref[j * batch + k] += bias[j];
+                }
+            }
+            let sums_ref: Vec<f64> = gy.chunks(batch).map(|c| c.iter().sum()).collect();
+            for isa in Isa::available() {
+                let what = format!("seed {seed}, {isa:?}, batch {batch}");
+                let mut y = vec![f64::NAN; batch * n_out];
+                forward(isa, a, &bias, &x, batch, &mut y);
+                close(&y, &y_ref, &format!("{what}: forward"));
+                let mut gw = vec![f64::NAN; cols.len()];
+                weight_grad(isa, a, &x, &gy, batch, &mut gw);
+                close(&gw, &gw_ref, &format!("{what}: weight grad"));
+                let mut gx = vec![f64::NAN; batch * n_in];
+                input_grad(isa, a, &gy, batch, 0..n_in, &mut gx);
+                close(&gx, &gx_ref, &format!("{what}: input grad"));
+                let mut sub = vec![f64::NAN; batch * 9];
+                input_grad(isa, a, &gy, batch, 20..29, &mut sub);
+                close(&sub, &gx_ref[20 * batch..29 * batch], &format!("{what}: input sub-range"));
+                let mut sums = vec![f64::NAN; n_out];
+                column_sums_dispatch(isa, &gy, batch, &mut sums);
+                close(&sums, &sums_ref, &format!("{what}: column sums"));
+            }
+        }
+    }
+
+    /// The portable and vectorised paths agree in f32 too, and the packed scratch is reused
+    /// across calls of different shapes.
+    #[test]
+    fn f32_paths_agree() {
+        let mut rng = StdRng::seed_from_u64(3);
+        for (n_in, n_out, batch) in [(300, 20, 100), (5, 3, 1), (64, 64, 130)] {
+            let (row_ptr, cols, vals64) = random_csr(&mut rng, n_in, n_out, 0.2);
+            let vals: Vec<f32> = vals64.iter().map(|&v| v as f32).collect();
+            // SAFETY: `random_csr` builds valid offsets and column indices below `n_in`.
+            let a = unsafe { Csr::new_unchecked(n_in, &row_ptr, &cols, &vals) };
+            let bias = vec![0.5f32; n_out];
+            let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let outputs: Vec<Vec<f32>> = Isa::available()
+                .into_iter()
+                .map(|isa| {
+                    let mut y = vec![0.0; batch * n_out];
+                    forward(isa, a, &bias, &x, batch, &mut y);
+                    y
+                })
+                .collect();
+            for y in &outputs[1..] {
+                for (p, q) in y.iter().zip(&outputs[0]) {
+                    assert!((p - q).abs() < 1e-5 * (1.0 + q.abs()), "{p} vs {q}");
+                }
+            }
+        }
+    }
+}

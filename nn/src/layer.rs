@@ -1,0 +1,328 @@
+//! The dense linear layer, the gradient buffers shared by both layer kinds, and [`Layer`], which
+//! is either kind.
+
+use std::ops::Range;
+
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector, Dyn};
+use rand::Rng;
+
+use crate::Float;
+use crate::error::{LayerError, PolyakError, StructureError};
+use crate::init::{Init, fill_uniform};
+use crate::sparse::SparseLayer;
+
+/// Gradients of one layer's parameters, laid out like the parameters: `weights` has one entry per
+/// stored weight in the layer's storage order (dense: column-major `(n_out, n_in)`; sparse: CSR
+/// order, existing connections only), `bias` one per output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerGrads<T> {
+    /// Weight gradients in storage order.
+    pub weights: Vec<T>,
+    /// Bias gradients.
+    pub bias: DVector<T>,
+}
+
+impl<T: Float> LayerGrads<T> {
+    /// Zero gradients for `n_weights` stored weights and `n_out` biases.
+    pub fn zeros(n_weights: usize, n_out: usize) -> Self {
+        LayerGrads { weights: vec![T::zero(); n_weights], bias: DVector::zeros(n_out) }
+    }
+}
+
+/// A dense linear layer `y = x W^T + b`, `W` of shape `(n_out, n_in)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DenseLayer<T> {
+    weights: DMatrix<T>,
+    bias: DVector<T>,
+}
+
+impl<T: Float> DenseLayer<T> {
+    /// A layer initialised by `init` (weights in column-major order, then biases).
+    pub fn new<R: Rng + ?Sized>(n_in: usize, n_out: usize, init: Init, rng: &mut R) -> Result<Self, LayerError> {
+        if n_in == 0 || n_out == 0 {
+            return Err(LayerError::ZeroWidth { n_in, n_out });
+        }
+        let mut weights = DMatrix::zeros(n_out, n_in);
+        fill_uniform(weights.as_mut_slice(), init.weight_bound(n_in, n_out), rng);
+        let mut bias = DVector::zeros(n_out);
+        fill_uniform(bias.as_mut_slice(), init.bias_bound(n_in), rng);
+        Ok(DenseLayer { weights, bias })
+    }
+
+    /// A layer from explicit weights `(n_out, n_in)` and biases `(n_out)`.
+    pub fn from_parts(weights: DMatrix<T>, bias: DVector<T>) -> Result<Self, LayerError> {
+        let (n_out, n_in) = weights.shape();
+        if n_in == 0 || n_out == 0 {
+            return Err(LayerError::ZeroWidth { n_in, n_out });
+        }
+        if bias.len() != n_out {
+            return Err(LayerError::Length { what: "bias", expected: n_out, found: bias.len() });
+        }
+        Ok(DenseLayer { weights, bias })
+    }
+
+    /// Number of inputs.
+    pub fn n_in(&self) -> usize {
+        self.weights.ncols()
+    }
+
+    /// Number of outputs.
+    pub fn n_out(&self) -> usize {
+        self.weights.nrows()
+    }
+
+    /// Weights, `(n_out, n_in)`.
+    pub fn weights(&self) -> &DMatrix<T> {
+        &self.weights
+    }
+
+    /// Mutable weights.
+    pub fn weights_mut(&mut self) -> &mut DMatrix<T> {
+        &mut self.weights
+    }
+
+    /// Biases.
+    pub fn bias(&self) -> &DVector<T> {
+        &self.bias
+    }
+
+    /// Mutable biases.
+    pub fn bias_mut(&mut self) -> &mut DVector<T> {
+        &mut self.bias
+    }
+
+    /// Gradient buffers of the right size for this layer.
+    pub fn new_grads(&self) -> LayerGrads<T> {
+        LayerGrads::zeros(self.weights.len(), self.n_out())
+    }
+
+    /// `W^T` as a strided view, so `x W^T` goes through nalgebra's GEMM without a copy.
+    fn weights_t(&self) -> DMatrixView<'_, T, Dyn, Dyn> {
+        DMatrixView::from_slice_with_strides(self.weights.as_slice(), self.n_in(), self.n_out(), self.n_out(), 1)
+    }
+
+    /// `y = x W^T + b` for `x` of shape `(batch, n_in)` into the preallocated `y`, `(batch, n_out)`.
+    pub fn forward(&self, x: &DMatrix<T>, y: &mut DMatrix<T>) {
+        let batch = x.nrows();
+        assert_eq!(x.ncols(), self.n_in(), "dense forward: input width");
+        assert_eq!(y.shape(), (batch, self.n_out()), "dense forward: output shape");
+        for (mut col, &b) in y.column_iter_mut().zip(self.bias.iter()) {
+            col.fill(b);
+        }
+        y.gemm(T::one(), x, &self.weights_t(), T::one());
+    }
+
+    /// Weight and bias gradients, overwriting `grads`, and, if asked, the full input gradient
+    /// `grad_x = grad_y W`, `(batch, n_in)`.
+    pub fn backward(
+        &self,
+        x: &DMatrix<T>,
+        grad_y: &DMatrix<T>,
+        grads: &mut LayerGrads<T>,
+        grad_x: Option<&mut DMatrix<T>>,
+    ) {
+        self.weight_grads(x, grad_y, grads);
+        if let Some(gx) = grad_x {
+            self.input_grad(grad_y, 0..self.n_in(), gx);
+        }
+    }
+
+    /// Weight and bias gradients only, overwriting `grads`: `dW = grad_y^T x`.
+    pub fn weight_grads(&self, x: &DMatrix<T>, grad_y: &DMatrix<T>, grads: &mut LayerGrads<T>) {
+        let batch = x.nrows();
+        assert_eq!(x.ncols(), self.n_in(), "dense backward: input width");
+        assert_eq!(grad_y.shape(), (batch, self.n_out()), "dense backward: grad_y shape");
+        assert_eq!(grads.weights.len(), self.weights.len(), "dense backward: grads");
+        let mut gw = DMatrixViewMut::from_slice(&mut grads.weights, self.n_out(), self.n_in());
+        // GEMM with a transposed (strided) view of grad_y, no copy, when every dimension is
+        // large enough for nalgebra to hand the product to matrixmultiply, which honours
+        // strides. nalgebra's own loop for small products (any dimension <= 5 in 0.35) mis-sizes
+        // strided left operands and writes out of bounds, so small products take the
+        // dot-product route `gemm_tr`, which needs no transposed operand.
+        if self.n_out() > 8 && self.n_in() > 8 && batch > 8 {
+            let gy_t = DMatrixView::from_slice_with_strides(grad_y.as_slice(), self.n_out(), batch, batch, 1);
+            gw.gemm(T::one(), &gy_t, x, T::zero());
+        } else {
+            gw.gemm_tr(T::one(), grad_y, x, T::zero());
+        }
+        column_sums(grad_y, &mut grads.bias);
+    }
+
+    /// Input gradient for the input columns `cols` only: `grad_x = grad_y W[:, cols]`, with
+    /// `grad_x` of shape `(batch, cols.len())`, overwritten. No weight gradients.
+    pub fn input_grad(&self, grad_y: &DMatrix<T>, cols: Range<usize>, grad_x: &mut DMatrix<T>) {
+        let batch = grad_y.nrows();
+        assert_eq!(grad_y.ncols(), self.n_out(), "dense input_grad: grad_y width");
+        assert!(cols.start <= cols.end && cols.end <= self.n_in(), "dense input_grad: column range");
+        assert_eq!(grad_x.shape(), (batch, cols.len()), "dense input_grad: grad_x shape");
+        let w = self.weights.columns(cols.start, cols.len());
+        grad_x.gemm(T::one(), grad_y, &w, T::zero());
+    }
+
+    /// `self = tau * online + (1 - tau) * self` for weights and biases.
+    pub fn polyak_from(&mut self, online: &DenseLayer<T>, tau: f64) -> Result<(), PolyakError> {
+        check_tau(tau)?;
+        if self.weights.shape() != online.weights.shape() {
+            return Err(StructureError::Shape { layer: 0 }.into());
+        }
+        polyak_slice(self.weights.as_mut_slice(), online.weights.as_slice(), tau);
+        polyak_slice(self.bias.as_mut_slice(), online.bias.as_slice(), tau);
+        Ok(())
+    }
+}
+
+/// Either kind of linear layer, with the same operations.
+#[derive(Debug, Clone)]
+pub enum Layer<T> {
+    /// All `n_in * n_out` weights stored.
+    Dense(DenseLayer<T>),
+    /// Only existing connections stored.
+    Sparse(SparseLayer<T>),
+}
+
+impl<T: Float> Layer<T> {
+    /// Number of inputs.
+    pub fn n_in(&self) -> usize {
+        match self {
+            Layer::Dense(l) => l.n_in(),
+            Layer::Sparse(l) => l.n_in(),
+        }
+    }
+
+    /// Number of outputs.
+    pub fn n_out(&self) -> usize {
+        match self {
+            Layer::Dense(l) => l.n_out(),
+            Layer::Sparse(l) => l.n_out(),
+        }
+    }
+
+    /// Number of existing weights (biases not counted).
+    pub fn weight_count(&self) -> usize {
+        match self {
+            Layer::Dense(l) => l.weights().len(),
+            Layer::Sparse(l) => l.connections(),
+        }
+    }
+
+    /// The sparse layer, if this is one.
+    pub fn as_sparse(&self) -> Option<&SparseLayer<T>> {
+        match self {
+            Layer::Sparse(l) => Some(l),
+            Layer::Dense(_) => None,
+        }
+    }
+
+    /// The sparse layer, mutably, if this is one.
+    pub fn as_sparse_mut(&mut self) -> Option<&mut SparseLayer<T>> {
+        match self {
+            Layer::Sparse(l) => Some(l),
+            Layer::Dense(_) => None,
+        }
+    }
+
+    /// The dense layer, if this is one.
+    pub fn as_dense(&self) -> Option<&DenseLayer<T>> {
+        match self {
+            Layer::Dense(l) => Some(l),
+            Layer::Sparse(_) => None,
+        }
+    }
+
+    /// Stored weights in storage order (see [`LayerGrads`]).
+    pub fn weights_flat(&self) -> &[T] {
+        match self {
+            Layer::Dense(l) => l.weights().as_slice(),
+            Layer::Sparse(l) => l.values(),
+        }
+    }
+
+    /// Biases.
+    pub fn bias(&self) -> &DVector<T> {
+        match self {
+            Layer::Dense(l) => l.bias(),
+            Layer::Sparse(l) => l.bias(),
+        }
+    }
+
+    /// Mutable stored weights and biases.
+    pub fn params_mut(&mut self) -> (&mut [T], &mut [T]) {
+        match self {
+            Layer::Dense(l) => (l.weights.as_mut_slice(), l.bias.as_mut_slice()),
+            Layer::Sparse(l) => (l.values.as_mut_slice(), l.bias.as_mut_slice()),
+        }
+    }
+
+    /// For every input neuron, its number of existing outgoing connections (`n_out` for dense).
+    pub fn connections_per_input(&self) -> Vec<u32> {
+        match self {
+            Layer::Dense(l) => vec![l.n_out() as u32; l.n_in()],
+            Layer::Sparse(l) => l.connections_per_input(),
+        }
+    }
+
+    /// Gradient buffers of the right size for this layer.
+    pub fn new_grads(&self) -> LayerGrads<T> {
+        match self {
+            Layer::Dense(l) => l.new_grads(),
+            Layer::Sparse(l) => l.new_grads(),
+        }
+    }
+
+    /// See [`DenseLayer::forward`] / [`SparseLayer::forward`].
+    pub fn forward(&self, x: &DMatrix<T>, y: &mut DMatrix<T>) {
+        match self {
+            Layer::Dense(l) => l.forward(x, y),
+            Layer::Sparse(l) => l.forward(x, y),
+        }
+    }
+
+    /// See [`DenseLayer::backward`] / [`SparseLayer::backward`].
+    pub fn backward(
+        &self,
+        x: &DMatrix<T>,
+        grad_y: &DMatrix<T>,
+        grads: &mut LayerGrads<T>,
+        grad_x: Option<&mut DMatrix<T>>,
+    ) {
+        match self {
+            Layer::Dense(l) => l.backward(x, grad_y, grads, grad_x),
+            Layer::Sparse(l) => l.backward(x, grad_y, grads, grad_x),
+        }
+    }
+
+    /// See [`DenseLayer::weight_grads`] / [`SparseLayer::weight_grads`].
+    pub fn weight_grads(&self, x: &DMatrix<T>, grad_y: &DMatrix<T>, grads: &mut LayerGrads<T>) {
+        match self {
+            Layer::Dense(l) => l.weight_grads(x, grad_y, grads),
+            Layer::Sparse(l) => l.weight_grads(x, grad_y, grads),
+        }
+    }
+
+    /// See [`DenseLayer::input_grad`] / [`SparseLayer::input_grad`].
+    pub fn input_grad(&self, grad_y: &DMatrix<T>, cols: Range<usize>, grad_x: &mut DMatrix<T>) {
+        match self {
+            Layer::Dense(l) => l.input_grad(grad_y, cols, grad_x),
+            Layer::Sparse(l) => l.input_grad(grad_y, cols, grad_x),
+        }
+    }
+}
+
+/// `out[j] = sum of column j` (bias gradient).
+pub(crate) fn column_sums<T: Float>(m: &DMatrix<T>, out: &mut DVector<T>) {
+    assert_eq!(out.len(), m.ncols(), "bias gradient length");
+    crate::kernels::column_sums(m.as_slice(), m.nrows(), out.as_mut_slice());
+}
+
+pub(crate) fn check_tau(tau: f64) -> Result<(), PolyakError> {
+    if tau.is_finite() && (0.0..=1.0).contains(&tau) { Ok(()) } else { Err(PolyakError::InvalidTau { value: tau }) }
+}
+
+/// `target = tau * online + (1 - tau) * target`, elementwise.
+pub(crate) fn polyak_slice<T: Float>(target: &mut [T], online: &[T], tau: f64) {
+    debug_assert_eq!(target.len(), online.len());
+    let (a, b) = (T::of_f64(tau), T::of_f64(1.0 - tau));
+    for (t, &o) in target.iter_mut().zip(online) {
+        *t = a * o + b * *t;
+    }
+}

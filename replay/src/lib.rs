@@ -1,0 +1,25 @@
+//! The learner's replay buffer for SAC and TD3 on extremely noisy
+//! environments (ENE, PENE): it stores transitions and samples minibatches in
+//! the feature-major layout the network kernels read.
+//!
+//! By default an observation is kept compact, as its task's original features
+//! and the [`NoiseKey`](noise::NoiseKey) it was made with; sampling
+//! regenerates the noisy vector bit for bit with a [`NoiseSource`](noise::NoiseSource),
+//! so memory does not grow with the noise fraction (Humanoid at n_f 0.99: about
+//! 3 KB per transition instead of 300 KB). Options replay fresh noise or the
+//! current PENE permutation instead, as the authors' public code does
+//! ([`NoiseReplay`], [`PermutationReplay`]).
+//!
+//! This crate is not a transport: it does not receive transitions from actors,
+//! prioritise them, or save and restore its contents. It knows nothing of the
+//! algorithms beyond the fields a transition has; `terminated` alone decides
+//! bootstrapping, and handling truncation is the caller's business.
+
+mod batch;
+mod buffer;
+mod config;
+mod rows;
+
+pub use batch::{Batch, BatchShape};
+pub use buffer::{Field, NewError, PushError, ReplayBuffer, SampleError, TransitionRef};
+pub use config::{NoiseReplay, PermutationReplay, ReplayConfig, Storage, bytes_per_transition};

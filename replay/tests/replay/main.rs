@@ -1,0 +1,5 @@
+//! The replay buffer through its public API, one module per concern.
+
+mod buffer;
+mod common;
+mod no_alloc;
