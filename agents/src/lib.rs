@@ -92,3 +92,73 @@ impl<T: Float> Agent<T> {
         }
     }
 }
+
+/// Floating-point operations of the matrix products one update must do
+/// (multiply-adds count 2), for a batch of `batch` samples: forward passes,
+/// weight gradients at existing connections, and input gradients only where
+/// the chain rule needs them (never for a network's own input, only the
+/// action columns of a critic's input during the actor update). Adam, Polyak
+/// averaging and the heads are not counted.
+pub fn update_flops<T: Float>(agent: &Agent<T>, batch: usize) -> f64 {
+    let per_sample = |conns: usize| 2.0 * batch as f64 * conns as f64;
+    let forward = |net: &Mlp<T>| per_sample(net.weight_count());
+    let weight_grad = forward;
+    let hidden_input_grad = |net: &Mlp<T>| net.layers()[1..].iter().map(|l| per_sample(l.weight_count())).sum::<f64>();
+    let action_input_grad = |critic: &Mlp<T>, obs_dim: usize| {
+        let into_actions: u32 = critic.connections_per_input()[obs_dim..].iter().sum();
+        per_sample(into_actions as usize)
+    };
+    match agent {
+        Agent::Sac(a) => {
+            let (actor, [c1, c2]) = (a.actor(), a.critics());
+            let obs_dim = actor.n_in();
+            let target = forward(actor) + 2.0 * forward(c1);
+            let critics = [c1, c2].iter().map(|c| forward(c) + weight_grad(c) + hidden_input_grad(c)).sum::<f64>();
+            let through_critics =
+                [c1, c2].iter().map(|c| forward(c) + hidden_input_grad(c) + action_input_grad(c, obs_dim)).sum::<f64>();
+            let actor_step = forward(actor) + through_critics + weight_grad(actor) + hidden_input_grad(actor);
+            target + critics + actor_step
+        }
+        Agent::Td3(a) => {
+            let (actor, [c1, c2]) = (a.actor(), a.critics());
+            let obs_dim = actor.n_in();
+            let target = forward(actor) + 2.0 * forward(c1);
+            let critics = [c1, c2].iter().map(|c| forward(c) + weight_grad(c) + hidden_input_grad(c)).sum::<f64>();
+            let actor_step = forward(actor)
+                + forward(c1)
+                + hidden_input_grad(c1)
+                + action_input_grad(c1, obs_dim)
+                + weight_grad(actor)
+                + hidden_input_grad(actor);
+            target + critics + actor_step / f64::from(a.config().policy_delay)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The budget in `shared/notes/performance.md` (batch 100, hidden 256).
+    #[test]
+    fn flop_counts_match_the_planning_table() {
+        let rows = [
+            ("SAC", 17, 6, 0.23e9),
+            ("SAC", 850, 6, 0.70e9),
+            ("ANF-SAC", 850, 6, 0.31e9),
+            ("SAC", 1700, 6, 1.17e9),
+            ("ANF-SAC", 1700, 6, 0.41e9),
+            ("SAC", 3760, 17, 2.34e9),
+            ("ANF-SAC", 3760, 17, 0.64e9),
+        ];
+        for (name, obs_dim, actions, expected) in rows {
+            let config = AgentConfig::paper(name.parse().unwrap());
+            let agent = Agent::<f32>::new(config, obs_dim, &vec![-1.0; actions], &vec![1.0; actions], 0).unwrap();
+            let flops = update_flops(&agent, 100);
+            assert!((flops / expected - 1.0).abs() < 0.05, "{name} d {obs_dim}: {flops:e} vs {expected:e}");
+        }
+        let td3 = Agent::<f32>::new(AgentConfig::paper("TD3".parse().unwrap()), 17, &[-1.0; 6], &[1.0; 6], 0).unwrap();
+        let ratio = update_flops(&td3, 100) / 0.23e9;
+        assert!((0.7..0.8).contains(&ratio), "TD3 does about 25% less: {ratio}");
+    }
+}

@@ -41,6 +41,7 @@ struct Scratch<T: Float> {
     next_in: DMatrix<T>,
     cur_in: DMatrix<T>,
     target_q: DVector<T>,
+    q: [DVector<T>; 2],
     grad_q: [DMatrix<T>; 2],
     grad_action: [DMatrix<T>; 2],
     grad_out: DMatrix<T>,
@@ -83,6 +84,7 @@ impl<T: Float> Sac<T> {
             next_in: DMatrix::zeros(b, obs_dim + a),
             cur_in: DMatrix::zeros(b, obs_dim + a),
             target_q: DVector::zeros(b),
+            q: [DVector::zeros(b), DVector::zeros(b)],
             grad_q: [DMatrix::zeros(b, 1), DMatrix::zeros(b, 1)],
             grad_action: [DMatrix::zeros(b, a), DMatrix::zeros(b, a)],
             grad_out: DMatrix::zeros(b, 2 * a),
@@ -176,9 +178,7 @@ impl<T: Float> Sac<T> {
             moments.update(&self.alpha_config, self.updates + 1, &mut param, &[T::of_f64(-signal)]);
             self.log_alpha = param[0];
         }
-        for ((target, _), critic) in self.targets.iter_mut().zip(&self.critics) {
-            target.polyak_from(&critic.net, self.config.tau).expect("targets share their critic's topology");
-        }
+        polyak_pair(&mut self.targets, &self.critics, self.config.tau);
         self.updates += 1;
         if self.config.variant.topology.is_dynamic() && self.updates % self.config.topology_period == 0 {
             self.topology_update();
@@ -200,6 +200,7 @@ impl<T: Float> Sac<T> {
         }
         if s.target_q.len() != n {
             s.target_q = DVector::zeros(n);
+            s.q = [DVector::zeros(n), DVector::zeros(n)];
         }
     }
 
@@ -207,7 +208,6 @@ impl<T: Float> Sac<T> {
     /// alpha log pi(a'|s')), a' ~ pi(s'), by mean squared TD error.
     fn critic_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
         let n = batch.obs.nrows();
-        let inv_n = T::of_f64(1.0 / n as f64);
         let alpha = self.log_alpha.exp();
         let gamma = T::of_f64(self.config.discount);
         let s = &mut self.scratch;
@@ -215,30 +215,22 @@ impl<T: Float> Sac<T> {
         let next_out = self.actor.net.forward(batch.next_obs, &mut self.actor.ws);
         gaussian_forward(next_out, &s.eps, &self.scale, &mut s.next_sample);
         critic_input(batch.next_obs, &s.next_sample.action, &mut s.next_in);
+        // The two critics are independent: each runs on its own core.
         let [(t1, w1), (t2, w2)] = &mut self.targets;
-        let q1t = t1.forward(&s.next_in, w1);
-        let q2t = t2.forward(&s.next_in, w2);
+        let next_in = &s.next_in;
+        let (q1t, q2t) = rayon::join(|| t1.forward(next_in, w1), || t2.forward(next_in, w2));
         for i in 0..n {
             let soft = q1t[i].min(q2t[i]) - alpha * s.next_sample.log_prob[i];
             s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * soft;
         }
         critic_input(batch.obs, batch.actions, &mut s.cur_in);
-        for (k, critic) in self.critics.iter_mut().enumerate() {
-            let q = critic.net.forward(&s.cur_in, &mut critic.ws);
-            let mut loss = 0.0;
-            for i in 0..n {
-                let err = q[i] - s.target_q[i];
-                loss += (err * err).as_f64();
-                s.grad_q[k][i] = T::of_f64(2.0) * err * inv_n;
-            }
-            let (q_mean, loss) = (mean(q), loss / n as f64);
-            if k == 0 {
-                (metrics.qf1_loss, metrics.qf1_mean) = (loss, q_mean);
-            } else {
-                (metrics.qf2_loss, metrics.qf2_mean) = (loss, q_mean);
-            }
-            critic.step(&s.cur_in, &s.grad_q[k]);
-        }
+        let [c1, c2] = &mut self.critics;
+        let [g1, g2] = &mut s.grad_q;
+        let (cur_in, target_q) = (&s.cur_in, &s.target_q);
+        let ((qf1_loss, qf1_mean), (qf2_loss, qf2_mean)) =
+            rayon::join(|| td_step(c1, cur_in, target_q, g1), || td_step(c2, cur_in, target_q, g2));
+        (metrics.qf1_loss, metrics.qf1_mean, metrics.qf2_loss, metrics.qf2_mean) =
+            (qf1_loss, qf1_mean, qf2_loss, qf2_mean);
     }
 
     /// The actor by mean(alpha log pi(a|s) - min Q(s, a)), a ~ pi(s)
@@ -254,8 +246,12 @@ impl<T: Float> Sac<T> {
         // cur_in holds [obs | actions] from the critic step: swap the actions.
         set_critic_actions(&mut s.cur_in, &s.sample.action);
         let [c1, c2] = &mut self.critics;
-        let q1 = c1.net.forward(&s.cur_in, &mut c1.ws);
-        let q2 = c2.net.forward(&s.cur_in, &mut c2.ws);
+        let [q1, q2] = &mut s.q;
+        let cur_in = &s.cur_in;
+        rayon::join(
+            || q1.copy_from(&c1.net.forward(cur_in, &mut c1.ws).column(0)),
+            || q2.copy_from(&c2.net.forward(cur_in, &mut c2.ws).column(0)),
+        );
         let mut actor_loss = 0.0;
         for i in 0..n {
             let first = q1[i] <= q2[i];
@@ -265,8 +261,11 @@ impl<T: Float> Sac<T> {
             s.grad_q[1][i] = if first { T::zero() } else { -inv_n };
         }
         let [ga1, ga2] = &mut s.grad_action;
-        c1.net.backward(&s.cur_in, &mut c1.ws, &s.grad_q[0], None, Some(InputGrad { cols: d..d + a, out: ga1 }));
-        c2.net.backward(&s.cur_in, &mut c2.ws, &s.grad_q[1], None, Some(InputGrad { cols: d..d + a, out: ga2 }));
+        let [g1, g2] = &s.grad_q;
+        rayon::join(
+            || c1.net.backward(cur_in, &mut c1.ws, g1, None, Some(InputGrad { cols: d..d + a, out: ga1 })),
+            || c2.net.backward(cur_in, &mut c2.ws, g2, None, Some(InputGrad { cols: d..d + a, out: ga2 })),
+        );
         *ga1 += &*ga2;
         let grad_log_prob = DVector::from_element(n, alpha * inv_n);
         gaussian_backward(&s.sample, &s.eps, &self.scale, ga1, &grad_log_prob, &mut s.grad_out);
@@ -294,6 +293,41 @@ impl<T: Float> Sac<T> {
             Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original),
         ]
     }
+}
+
+/// One TD step of a critic towards `target_q`: mean squared error, its
+/// gradient into `grad_q`, an Adam step. Returns (loss, mean Q).
+pub(crate) fn td_step<T: Float>(
+    critic: &mut TrainedNet<T>,
+    input: &DMatrix<T>,
+    target_q: &DVector<T>,
+    grad_q: &mut DMatrix<T>,
+) -> (f64, f64) {
+    let n = input.nrows();
+    let inv_n = T::of_f64(1.0 / n as f64);
+    let q = critic.net.forward(input, &mut critic.ws);
+    let mut loss = 0.0;
+    for i in 0..n {
+        let err = q[i] - target_q[i];
+        loss += (err * err).as_f64();
+        grad_q[i] = T::of_f64(2.0) * err * inv_n;
+    }
+    let q_mean = mean(q);
+    critic.step(input, grad_q);
+    (loss / n as f64, q_mean)
+}
+
+/// Polyak averaging of both critic targets, one per core.
+pub(crate) fn polyak_pair<T: Float>(
+    targets: &mut [(Mlp<T>, MlpWorkspace<T>); 2],
+    critics: &[TrainedNet<T>; 2],
+    tau: f64,
+) {
+    let [(t1, _), (t2, _)] = targets;
+    let [c1, c2] = critics;
+    let polyak =
+        |t: &mut Mlp<T>, c: &TrainedNet<T>| t.polyak_from(&c.net, tau).expect("targets share their critic's topology");
+    rayon::join(|| polyak(t1, c1), || polyak(t2, c2));
 }
 
 pub(crate) fn resize<T: Float>(m: &mut DMatrix<T>, rows: usize, cols: usize) {

@@ -8,7 +8,7 @@ use crate::common::{
 };
 use crate::config::AgentConfig;
 use crate::heads::{ActionScale, deterministic_backward, deterministic_forward};
-use crate::sac::{fill_normal, resize};
+use crate::sac::{fill_normal, polyak_pair, resize, td_step};
 use nalgebra::{DMatrix, DVector};
 use nn::{Float, Init, InputGrad, Mlp, MlpWorkspace};
 use rand::rngs::Xoshiro256PlusPlus;
@@ -40,7 +40,7 @@ struct Scratch<T: Float> {
     next_in: DMatrix<T>,
     cur_in: DMatrix<T>,
     target_q: DVector<T>,
-    grad_q: DMatrix<T>,
+    grad_q: [DMatrix<T>; 2],
     grad_action: DMatrix<T>,
     grad_out: DMatrix<T>,
     act_ws: MlpWorkspace<T>,
@@ -79,7 +79,7 @@ impl<T: Float> Td3<T> {
             next_in: DMatrix::zeros(b, obs_dim + a),
             cur_in: DMatrix::zeros(b, obs_dim + a),
             target_q: DVector::zeros(b),
-            grad_q: DMatrix::zeros(b, 1),
+            grad_q: [DMatrix::zeros(b, 1), DMatrix::zeros(b, 1)],
             grad_action: DMatrix::zeros(b, a),
             grad_out: DMatrix::zeros(b, a),
             act_ws: actor.net.workspace(),
@@ -156,7 +156,9 @@ impl<T: Float> Td3<T> {
         for m in [&mut s.noise, &mut s.next_action, &mut s.action, &mut s.grad_action, &mut s.grad_out] {
             resize(m, n, a);
         }
-        resize(&mut s.grad_q, n, 1);
+        for m in s.grad_q.iter_mut() {
+            resize(m, n, 1);
+        }
         if s.target_q.len() != n {
             s.target_q = DVector::zeros(n);
         }
@@ -176,30 +178,21 @@ impl<T: Float> Td3<T> {
         }
         critic_input(batch.next_obs, &s.next_action, &mut s.next_in);
         let [(t1, w1), (t2, w2)] = &mut self.targets;
-        let q1t = t1.forward(&s.next_in, w1);
-        let q2t = t2.forward(&s.next_in, w2);
+        let next_in = &s.next_in;
+        let (q1t, q2t) = rayon::join(|| t1.forward(next_in, w1), || t2.forward(next_in, w2));
         for i in 0..n {
             s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * q1t[i].min(q2t[i]);
         }
 
         critic_input(batch.obs, batch.actions, &mut s.cur_in);
         let mut metrics = UpdateMetrics::default();
-        for (k, critic) in self.critics.iter_mut().enumerate() {
-            let q = critic.net.forward(&s.cur_in, &mut critic.ws);
-            let mut loss = 0.0;
-            for i in 0..n {
-                let err = q[i] - s.target_q[i];
-                loss += (err * err).as_f64();
-                s.grad_q[i] = T::of_f64(2.0) * err * inv_n;
-            }
-            let (q_mean, loss) = (mean(q), loss / n as f64);
-            if k == 0 {
-                (metrics.qf1_loss, metrics.qf1_mean) = (loss, q_mean);
-            } else {
-                (metrics.qf2_loss, metrics.qf2_mean) = (loss, q_mean);
-            }
-            critic.step(&s.cur_in, &s.grad_q);
-        }
+        let [c1, c2] = &mut self.critics;
+        let [g1, g2] = &mut s.grad_q;
+        let (cur_in, target_q) = (&s.cur_in, &s.target_q);
+        let ((qf1_loss, qf1_mean), (qf2_loss, qf2_mean)) =
+            rayon::join(|| td_step(c1, cur_in, target_q, g1), || td_step(c2, cur_in, target_q, g2));
+        (metrics.qf1_loss, metrics.qf1_mean, metrics.qf2_loss, metrics.qf2_mean) =
+            (qf1_loss, qf1_mean, qf2_loss, qf2_mean);
 
         self.updates += 1;
         let actor_step = self.updates % u64::from(self.config.policy_delay) == 0;
@@ -211,15 +204,14 @@ impl<T: Float> Td3<T> {
             let c1 = &mut self.critics[0];
             let q = c1.net.forward(&s.cur_in, &mut c1.ws);
             metrics.actor_loss = Some(-mean(q));
-            s.grad_q.fill(-inv_n);
+            let grad_q = &mut s.grad_q[0];
+            grad_q.fill(-inv_n);
             let request = InputGrad { cols: d..d + a, out: &mut s.grad_action };
-            c1.net.backward(&s.cur_in, &mut c1.ws, &s.grad_q, None, Some(request));
+            c1.net.backward(&s.cur_in, &mut c1.ws, grad_q, None, Some(request));
             deterministic_backward(&s.action, &self.scale, &s.grad_action, &mut s.grad_out);
             self.actor.step(batch.obs, &s.grad_out);
             let tau = self.config.tau;
-            for ((target, _), critic) in self.targets.iter_mut().zip(&self.critics) {
-                target.polyak_from(&critic.net, tau).expect("targets share their critic's topology");
-            }
+            polyak_pair(&mut self.targets, &self.critics, tau);
             self.actor_target.0.polyak_from(&self.actor.net, tau).expect("the actor target shares its topology");
         }
         if self.config.variant.topology.is_dynamic() && self.updates % self.config.topology_period == 0 {

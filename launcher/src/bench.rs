@@ -25,10 +25,30 @@ pub enum BenchCommand {
         #[arg(long, value_name = "DIR")]
         assets: Option<PathBuf>,
     },
+    /// Updates per second and achieved GFLOP/s of SAC, ANF-SAC, TD3 and
+    /// ANF-TD3 (batch 100, hidden 256) on HalfCheetah-sized inputs at n_f 0,
+    /// 0.9, 0.98, 0.99 and Humanoid-sized inputs at n_f 0.9.
+    Learner {
+        /// Seconds to measure each case.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Only these algorithms (comma-separated names).
+        #[arg(long, value_delimiter = ',')]
+        algorithms: Option<Vec<String>>,
+    },
 }
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
+        BenchCommand::Learner { seconds, algorithms } => {
+            anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
+            let names = algorithms.unwrap_or_else(|| ["SAC", "ANF-SAC", "TD3", "ANF-TD3"].map(str::to_owned).to_vec());
+            let variants = names
+                .iter()
+                .map(|n| n.parse::<agents::Variant>().map_err(|e| anyhow::anyhow!(e)))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            bench_learner(&variants, Duration::from_secs_f64(seconds))
+        }
         BenchCommand::Env { seconds, task, assets } => {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
             let budget = Duration::from_secs_f64(seconds);
@@ -150,6 +170,98 @@ fn rate(budget: Duration, mut f: impl FnMut(usize)) -> (f64, usize) {
             f(calls);
             calls += 1;
         }
+    }
+    (calls as f64 / start.elapsed().as_secs_f64(), calls)
+}
+
+/// The learner cases: (label, original dim, action dim, n_f).
+const LEARNER_CASES: [(&str, usize, usize, f64); 5] = [
+    ("HalfCheetah", 17, 6, 0.0),
+    ("HalfCheetah", 17, 6, 0.9),
+    ("HalfCheetah", 17, 6, 0.98),
+    ("HalfCheetah", 17, 6, 0.99),
+    ("Humanoid", 376, 17, 0.9),
+];
+
+fn bench_learner(variants: &[agents::Variant], budget: Duration) -> anyhow::Result<()> {
+    println!(
+        "learner updates per second, batch 100, hidden 256, one thread per process as configured, {budget:?} per case"
+    );
+    println!(
+        "'update' excludes replay sampling; 'with replay' samples a compact batch (noise regenerated) before each update"
+    );
+    println!(
+        "{:<16} {:<12} {:>6} {:>7} {:>10} {:>12} {:>10} {:>12}",
+        "algorithm", "inputs", "n_f", "d_ene", "GFLOP/upd", "update/s", "GFLOP/s", "with replay/s"
+    );
+    for &variant in variants {
+        for (label, d_og, actions, n_f) in LEARNER_CASES {
+            let spec = NoiseSpec { noise_fraction: NoiseFraction::new(n_f)?, ..NoiseSpec::default() };
+            let source = noise::NoiseSource::new(&spec, d_og, 1)?;
+            let d_ene = source.noisy_dim();
+            let config = agents::AgentConfig::paper(variant);
+            let (low, high) = (vec![-1.0; actions], vec![1.0; actions]);
+            let mut agent = agents::Agent::<f32>::new(config, d_ene, &low, &high, 2)?;
+            let mut replay = replay::ReplayBuffer::new(replay::ReplayConfig::default(), source, actions)?;
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+            let original: Vec<f32> = (0..d_og).map(|i| (i as f32 * 0.1).sin()).collect();
+            let action: Vec<f32> = vec![0.1; actions];
+            let stream = noise::actor_stream(1, 0);
+            for i in 0..5_000u64 {
+                let key = |obs_index| noise::NoiseKey { stream, obs_index, permutation: 0 };
+                replay.push(replay::TransitionRef {
+                    obs: &original,
+                    obs_key: key(2 * i),
+                    action: &action,
+                    reward: rng.random_range(-1.0..1.0),
+                    terminated: i % 50 == 0,
+                    next_obs: &original,
+                    next_obs_key: key(2 * i + 1),
+                })?;
+            }
+            let mut batch = replay::Batch::new(100, d_ene, actions);
+            replay.sample(100, &mut rng, &mut batch)?;
+            let update = |agent: &mut agents::Agent<f32>, batch: &replay::Batch| {
+                agent
+                    .update(agents::BatchRef {
+                        obs: &batch.obs,
+                        actions: &batch.actions,
+                        rewards: &batch.rewards,
+                        terminated: &batch.terminated,
+                        next_obs: &batch.next_obs,
+                    })
+                    .expect("well-formed batch");
+            };
+            update(&mut agent, &batch);
+            let (update_only, _) = timed(budget / 2, || update(&mut agent, &batch));
+            let (with_replay, _) = timed(budget / 2, || {
+                replay.sample(100, &mut rng, &mut batch).expect("non-empty buffer");
+                update(&mut agent, &batch);
+            });
+            let flops = agents::update_flops(&agent, 100);
+            println!(
+                "{:<16} {:<12} {:>6} {:>7} {:>10.3} {:>12.1} {:>10.1} {:>12.1}",
+                variant.to_string(),
+                label,
+                n_f,
+                d_ene,
+                flops / 1e9,
+                update_only,
+                update_only * flops / 1e9,
+                with_replay
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Calls `f` until `budget` has passed; returns (calls per second, calls).
+fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
+    let start = Instant::now();
+    let mut calls = 0usize;
+    while start.elapsed() < budget {
+        f();
+        calls += 1;
     }
     (calls as f64 / start.elapsed().as_secs_f64(), calls)
 }

@@ -15,12 +15,14 @@
 //! - input gradient: `grad_x[:, i] += w_ij * grad_y[:, j]` (a scatter by rows, contiguous too),
 //!   in chunks of the batch, optionally only for inputs in a sub-range.
 //!
-//! For the first two, the input is first copied into a packed, cache-line-aligned layout whose
-//! columns are padded with zeros to a multiple of 16 samples (a per-thread scratch buffer that
-//! is reused, so no allocation after the first call): every input column is then a run of whole
-//! cache lines, which the loads stream without split lines or scalar tails. For a large input
-//! layer the columns come from L2, and these two kernels are bound by how fast random input
-//! columns arrive from it, not by arithmetic.
+//! For the first two, the inputs are visited in blocks of columns (1 MiB each once packed),
+//! each block first copied into a packed, cache-line-aligned layout whose columns are padded
+//! with zeros to a multiple of 16 samples (a per-thread scratch buffer that is reused, so no
+//! allocation after the first call). Every input column is then a run of whole cache lines that
+//! the loads stream without split lines or scalar tails, and the columns a row fetches at random
+//! come from a block that stays in L2 even for 37,600 inputs; these kernels are bound by how fast
+//! such random columns arrive from L2, not by arithmetic. The input gradient visits the inputs
+//! in blocks too, so the part of `grad_x` it scatters into stays in L2.
 //!
 //! Every cost is proportional to the number of existing connections, never to `n_in * n_out`
 //! (the packing copies the input once, `batch * n_in`). Each sample's output depends only on its
@@ -287,18 +289,56 @@ macro_rules! for_each_line_group {
     }};
 }
 
+/// Bytes of packed input per block of input columns. The forward and weight-gradient kernels
+/// visit the inputs block by block, so the columns they fetch at random come from a packed block
+/// that stays in L2 however wide the layer is (37,600 inputs do not fit).
+const BLOCK_BYTES: usize = 1 << 20;
+
+/// Input columns per block for this batch size.
+fn block_cols<T>(batch: usize) -> usize {
+    (BLOCK_BYTES / (batch.max(1) * std::mem::size_of::<T>())).max(LANES)
+}
+
+/// A block of input columns `start..end`; `whole` if it is the entire input.
+#[derive(Clone, Copy)]
+struct Block {
+    start: usize,
+    end: usize,
+    whole: bool,
+}
+
+impl Block {
+    fn range(self) -> Range<usize> {
+        self.start..self.end
+    }
+}
+
+/// Runs `f` on each block of input columns of `a` with the input block packed.
+fn for_each_packed_block<T: Float>(a: Csr<'_, T>, x: &[T], batch: usize, mut f: impl FnMut(Block, Packed<'_, T>)) {
+    let step = block_cols::<T>(batch);
+    let mut start = 0;
+    while start < a.n_in {
+        let end = (start + step).min(a.n_in);
+        let block = Block { start, end, whole: start == 0 && end == a.n_in };
+        with_packed(&x[start * batch..end * batch], batch, |xp| f(block, xp));
+        start = end;
+    }
+}
+
 /// `y = x W^T + b` for a `(batch, n_in)` input `x` and a `(batch, n_out)` output `y`, both
 /// column-major slices.
 pub(crate) fn forward<T: Float>(isa: Isa, a: Csr<'_, T>, bias: &[T], x: &[T], batch: usize, y: &mut [T]) {
     assert_eq!(x.len(), batch * a.n_in, "sparse forward: input length");
+    assert_eq!(y.len(), batch * a.n_out(), "sparse forward: output length");
+    assert_eq!(bias.len(), a.n_out(), "sparse forward: bias length");
     if batch == 0 {
         return;
     }
-    with_packed(x, batch, |xp| forward_packed(isa, a, bias, xp, batch, y));
+    for_each_packed_block(a, x, batch, |block, xp| forward_packed(isa, a, bias, xp, block, batch, y));
 }
 
 multiversion! {
-    fn forward_packed<T>(a: Csr<'_, T>, bias: &[T], xp: Packed<'_, T>, batch: usize, y: &mut [T]) => forward_impl;
+    fn forward_packed<T>(a: Csr<'_, T>, bias: &[T], xp: Packed<'_, T>, block: Block, batch: usize, y: &mut [T]) => forward_impl;
 }
 
 #[inline(always)]
@@ -306,14 +346,13 @@ fn forward_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
     a: Csr<'_, T>,
     bias: &[T],
     xp: Packed<'_, T>,
+    block: Block,
     batch: usize,
     y: &mut [T],
 ) {
-    assert_eq!(xp.lines.len(), a.n_in * xp.nv, "sparse forward: packed length");
+    assert_eq!(xp.lines.len(), (block.end - block.start) * xp.nv, "sparse forward: packed length");
     assert!(xp.nv * LANES >= batch, "sparse forward: packed width");
-    assert_eq!(y.len(), batch * a.n_out(), "sparse forward: output length");
-    assert_eq!(bias.len(), a.n_out(), "sparse forward: bias length");
-    for_each_line_group!(xp.nv, MAXNV, |g0| forward_pass::<T, M>(a, bias, xp, batch, g0, y));
+    for_each_line_group!(xp.nv, MAXNV, |g0| forward_pass::<T, M>(a, bias, xp, block, batch, g0, y));
 }
 
 #[inline(always)]
@@ -321,18 +360,21 @@ fn forward_pass<T: Float, M: Mac, const NV: usize>(
     a: Csr<'_, T>,
     bias: &[T],
     xp: Packed<'_, T>,
+    block: Block,
     batch: usize,
     g0: usize,
     y: &mut [T],
 ) {
     let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
+    let cols = block.range();
     for (j, &b) in bias.iter().enumerate() {
-        let e = a.row(j);
+        let e = a.entries(j, &cols, block.whole);
         let mut acc = [[T::zero(); LANES]; NV];
         for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
-            // SAFETY: `c < n_in` (Csr invariant), `g0 + NV <= nv` (line groups) and
-            // `lines.len() == n_in * nv` (asserted), so the lines lie inside the buffer.
-            let xl = unsafe { load::<Line<T>, NV>(xp.lines, c as usize * xp.nv + g0) };
+            // SAFETY: `entries` keeps `block.start <= c < block.end`, `g0 + NV <= nv` (line
+            // groups) and `lines.len() == (block.end - block.start) * nv` (asserted), so the
+            // lines lie inside the packed block.
+            let xl = unsafe { load::<Line<T>, NV>(xp.lines, (c as usize - block.start) * xp.nv + g0) };
             for v in 0..NV {
                 for l in 0..LANES {
                     acc[v][l] = M::mac(acc[v][l], w, xl[v].0[l]);
@@ -342,7 +384,7 @@ fn forward_pass<T: Float, M: Mac, const NV: usize>(
         let out = &mut y[j * batch + start..j * batch + end];
         for (chunk, acc) in out.chunks_mut(LANES).zip(&acc) {
             for (o, &s) in chunk.iter_mut().zip(acc) {
-                *o = b + s;
+                *o = if block.start == 0 { b + s } else { *o + s };
             }
         }
     }
@@ -351,53 +393,55 @@ fn forward_pass<T: Float, M: Mac, const NV: usize>(
 /// Weight gradient at the existing connections: `gw[e] = sum_k x[k, i_e] * gy[k, j_e]`.
 pub(crate) fn weight_grad<T: Float>(isa: Isa, a: Csr<'_, T>, x: &[T], gy: &[T], batch: usize, gw: &mut [T]) {
     assert_eq!(x.len(), batch * a.n_in, "sparse weight_grad: input length");
+    assert_eq!(gy.len(), batch * a.n_out(), "sparse weight_grad: grad_y length");
+    assert_eq!(gw.len(), a.cols.len(), "sparse weight_grad: gradient length");
+    gw.fill(T::zero());
     if batch == 0 {
-        gw.fill(T::zero());
         return;
     }
-    with_packed(x, batch, |xp| weight_grad_packed(isa, a, xp, gy, batch, gw));
+    for_each_packed_block(a, x, batch, |block, xp| weight_grad_packed(isa, a, xp, block, gy, batch, gw));
 }
 
 multiversion! {
-    fn weight_grad_packed<T>(a: Csr<'_, T>, xp: Packed<'_, T>, gy: &[T], batch: usize, gw: &mut [T]) => weight_grad_impl;
+    fn weight_grad_packed<T>(a: Csr<'_, T>, xp: Packed<'_, T>, block: Block, gy: &[T], batch: usize, gw: &mut [T]) => weight_grad_impl;
 }
 
 #[inline(always)]
 fn weight_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
     a: Csr<'_, T>,
     xp: Packed<'_, T>,
+    block: Block,
     gy: &[T],
     batch: usize,
     gw: &mut [T],
 ) {
-    assert_eq!(xp.lines.len(), a.n_in * xp.nv, "sparse weight_grad: packed length");
+    assert_eq!(xp.lines.len(), (block.end - block.start) * xp.nv, "sparse weight_grad: packed length");
     assert!(xp.nv * LANES >= batch, "sparse weight_grad: packed width");
-    assert_eq!(gy.len(), batch * a.n_out(), "sparse weight_grad: grad_y length");
-    assert_eq!(gw.len(), a.cols.len(), "sparse weight_grad: gradient length");
-    gw.fill(T::zero());
-    for_each_line_group!(xp.nv, MAXNV, |g0| weight_grad_pass::<T, M>(a, xp, gy, batch, g0, gw));
+    for_each_line_group!(xp.nv, MAXNV, |g0| weight_grad_pass::<T, M>(a, xp, block, gy, batch, g0, gw));
 }
 
 #[inline(always)]
 fn weight_grad_pass<T: Float, M: Mac, const NV: usize>(
     a: Csr<'_, T>,
     xp: Packed<'_, T>,
+    block: Block,
     gy: &[T],
     batch: usize,
     g0: usize,
     gw: &mut [T],
 ) {
     let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
+    let cols = block.range();
     for j in 0..a.n_out() {
         let mut g = [[T::zero(); LANES]; NV];
         for (gl, src) in g.iter_mut().zip(gy[j * batch + start..j * batch + end].chunks(LANES)) {
             gl[..src.len()].copy_from_slice(src);
         }
-        let e = a.row(j);
+        let e = a.entries(j, &cols, block.whole);
         for (&c, o) in a.cols[e.clone()].iter().zip(&mut gw[e]) {
             // A checked access on purpose: its early exit keeps LLVM from vectorizing this loop
             // across connections with gathers, which is several times slower.
-            let off = c as usize * xp.nv + g0;
+            let off = (c as usize - block.start) * xp.nv + g0;
             let xl: &[Line<T>; NV] = xp.lines[off..off + NV].try_into().expect("NV lines");
             *o += dot_lines::<T, M, NV>(xl, &g);
         }
@@ -468,13 +512,26 @@ macro_rules! for_each_chunk {
 }
 
 /// Input gradient for the inputs in `cols`: `gx[:, i - cols.start] = sum_j w_ij gy[:, j]`,
-/// `gx` a `(batch, cols.len())` column-major slice (overwritten).
+/// `gx` a `(batch, cols.len())` column-major slice (overwritten). Visits the inputs in blocks
+/// so the scattered-to part of `gx` stays in L2.
 pub(crate) fn input_grad<T: Float>(isa: Isa, a: Csr<'_, T>, gy: &[T], batch: usize, cols: Range<usize>, gx: &mut [T]) {
-    input_grad_dispatch(isa, a, gy, batch, cols, gx);
+    assert!(cols.start <= cols.end && cols.end <= a.n_in, "sparse input_grad: column range");
+    assert_eq!(gy.len(), batch * a.n_out(), "sparse input_grad: grad_y length");
+    assert_eq!(gx.len(), batch * cols.len(), "sparse input_grad: output length");
+    gx.fill(T::zero());
+    let step = block_cols::<T>(batch);
+    let mut start = cols.start;
+    while start < cols.end {
+        let end = (start + step).min(cols.end);
+        let block = Block { start, end, whole: start == 0 && end == a.n_in };
+        let out = &mut gx[(start - cols.start) * batch..(end - cols.start) * batch];
+        input_grad_block(isa, a, gy, batch, block, out);
+        start = end;
+    }
 }
 
 multiversion! {
-    fn input_grad_dispatch<T>(a: Csr<'_, T>, gy: &[T], batch: usize, cols: Range<usize>, gx: &mut [T]) => input_grad_impl;
+    fn input_grad_block<T>(a: Csr<'_, T>, gy: &[T], batch: usize, block: Block, gx: &mut [T]) => input_grad_impl;
 }
 
 #[inline(always)]
@@ -482,15 +539,11 @@ fn input_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
     a: Csr<'_, T>,
     gy: &[T],
     batch: usize,
-    cols: Range<usize>,
+    block: Block,
     gx: &mut [T],
 ) {
-    assert!(cols.start <= cols.end && cols.end <= a.n_in, "sparse input_grad: column range");
-    assert_eq!(gy.len(), batch * a.n_out(), "sparse input_grad: grad_y length");
-    assert_eq!(gx.len(), batch * cols.len(), "sparse input_grad: output length");
-    gx.fill(T::zero());
-    let full = cols.start == 0 && cols.end == a.n_in;
-    for_each_chunk!(batch, MAXC, |r| input_grad_chunk::<T, M>(a, gy, batch, r, &cols, full, gx));
+    assert_eq!(gx.len(), batch * (block.end - block.start), "sparse input_grad: block length");
+    for_each_chunk!(batch, MAXC, |r| input_grad_chunk::<T, M>(a, gy, batch, r, block, gx));
 }
 
 #[inline(always)]
@@ -499,17 +552,18 @@ fn input_grad_chunk<T: Float, M: Mac, const C: usize>(
     gy: &[T],
     batch: usize,
     r: usize,
-    cols: &Range<usize>,
-    full: bool,
+    block: Block,
     gx: &mut [T],
 ) {
+    let cols = block.range();
     for j in 0..a.n_out() {
         let g: [T; C] = gy[j * batch + r..][..C].try_into().expect("slice of length C");
-        let e = a.entries(j, cols, full);
+        let e = a.entries(j, &cols, block.whole);
         for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
-            // SAFETY: `entries` keeps `cols.start <= c < cols.end`, `r + C <= batch` (chunking)
-            // and `gx.len() == batch * cols.len()` (asserted), so the chunk lies inside `gx`.
-            let out = unsafe { load_mut::<T, C>(gx, (c as usize - cols.start) * batch + r) };
+            // SAFETY: `entries` keeps `block.start <= c < block.end`, `r + C <= batch`
+            // (chunking) and `gx.len() == batch * (block.end - block.start)` (asserted), so the
+            // chunk lies inside `gx`.
+            let out = unsafe { load_mut::<T, C>(gx, (c as usize - block.start) * batch + r) };
             for l in 0..C {
                 out[l] = M::mac(out[l], w, g[l]);
             }

@@ -2,13 +2,19 @@
 //! time proportional to their number.
 //!
 //! Layout: CSR over *outputs* — for each output neuron `j`, the sorted list of its input indices
-//! and their weights. The batch is dense and only the weights are sparse, so this is the layout
-//! in which the forward pass keeps output `j`'s accumulator for a chunk of the batch in registers
-//! while streaming the feature-major input columns, and in which the weight gradient at an
-//! existing connection `(i, j)` is the dot product of two contiguous columns (input column `i`
-//! and output-gradient column `j`; a sampled dense-dense product). The input gradient
-//! `grad_x[:, i] += w_ij * grad_y[:, j]` scatters into contiguous columns as well. See
-//! `kernels.rs` for the loops.
+//! and their weights. Why: the batch is dense and only the weights are sparse. With activations
+//! feature-major (each feature's batch column contiguous), this is the layout in which
+//!
+//! - the forward pass keeps output `j`'s accumulators for the whole batch (100 samples) in
+//!   registers while the input columns of `j`'s connections stream by, and writes output
+//!   column `j` once;
+//! - the weight gradient, needed only at existing connections, is a sampled dense-dense product:
+//!   at connection `(i, j)`, the dot product of input column `i` and output-gradient column `j`
+//!   over the batch, both contiguous;
+//! - the input gradient `grad_x[:, i] += w_ij * grad_y[:, j]` scatters by rows into contiguous
+//!   columns, and a sub-range of inputs is a binary search per row away.
+//!
+//! Nothing costs `n_in * n_out`. See `kernels.rs` for the loops.
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};

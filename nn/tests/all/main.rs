@@ -8,5 +8,6 @@ mod init;
 mod mlp;
 mod params;
 mod polyak;
+mod properties;
 mod set;
 mod sparse_vs_reference;

@@ -8,7 +8,8 @@ use crate::common::{max_rel_err, rng, uniform};
 
 fn compare<T: Float>(tol: f64, test: &str) {
     let (seed, mut rng) = rng(test);
-    for (n_in, n_out, s) in [(300, 64, 0.8), (17, 33, 0.3), (40, 1, 0.9), (8, 8, 0.0)] {
+    // 6000 inputs span several 1 MiB blocks of packed input at batch 100 in f32 and f64.
+    for (n_in, n_out, s) in [(300, 64, 0.8), (17, 33, 0.3), (40, 1, 0.9), (8, 8, 0.0), (6000, 5, 0.9)] {
         let layer =
             SparseLayer::<T>::with_sparsity(n_in, n_out, s, Init::PytorchDefault, &mut rng).expect("valid layer");
         let reference = MaskedDenseReference::from_sparse(&layer);
@@ -50,7 +51,7 @@ fn compare<T: Float>(tol: f64, test: &str) {
             let e = max_rel_err(gxs.as_slice(), gxd.as_slice());
             assert!(e < tol, "{ctx}: input gradient error {e}");
 
-            let cols = n_in / 2..n_in;
+            let cols = n_in / 3..n_in - 1;
             let (mut ss, mut sd) = (DMatrix::zeros(batch, cols.len()), DMatrix::zeros(batch, cols.len()));
             layer.input_grad(&gy, cols.clone(), &mut ss);
             reference.input_grad(&gy, cols.clone(), &mut sd);

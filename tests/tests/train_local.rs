@@ -1,0 +1,70 @@
+//! The single-process trainer end to end: real MuJoCo, real replay buffer,
+//! real updates.
+
+use agents::{AgentConfig, Variant};
+use learner::{TrainConfig, train_local};
+use noise::{NoiseFraction, NoiseSpec};
+use tasks::{Assets, TaskConfig, TaskName};
+
+fn short_run(algorithm: &str, task: TaskName, n_f: f64, random_steps: u64, train_steps: u64) -> TrainConfig {
+    let noise = NoiseSpec { noise_fraction: NoiseFraction::new(n_f).unwrap(), ..NoiseSpec::default() };
+    let agent = AgentConfig::paper(algorithm.parse::<Variant>().unwrap());
+    let mut config = TrainConfig::paper(TaskConfig::new(task), noise, agent, 1);
+    config.random_steps = random_steps;
+    config.train_steps = train_steps;
+    config.eval_every = train_steps / 2;
+    config.eval_episodes = 5;
+    config.log_every = 500;
+    config.replay.capacity = 20_000;
+    config
+}
+
+fn mean(returns: &[f64]) -> f64 {
+    returns.iter().sum::<f64>() / returns.len() as f64
+}
+
+#[test]
+fn a_short_hopper_run_beats_the_untrained_policy_and_leaves_a_complete_run_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let config = short_run("SAC", TaskName::Hopper, 0.0, 1_000, 5_000);
+    let summary = train_local(&config, &Assets::locate(None), Some(&run), &mut |_| {}).unwrap();
+    assert_eq!((summary.env_steps, summary.updates), (6_000, 5_000));
+    let returns: Vec<f64> = summary.evals.iter().map(|e| mean(&e.returns)).collect();
+    eprintln!("Hopper SAC evaluation returns: {returns:?}");
+    assert_eq!(summary.evals.len(), 3, "evaluations at training steps 0, 2500, 5000");
+    let (first, last) = (returns[0], *returns.last().unwrap());
+    assert!(last > 2.0 * first && last > 150.0, "no learning: {first} -> {last}");
+
+    let saved: TrainConfig = serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(saved, config);
+    let eval_rows = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    assert_eq!(eval_rows.lines().count(), 4, "header + 3 evaluations");
+    assert!(eval_rows.starts_with("train_step,env_step,update,mean_return,return_0"));
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 11, "header + one row per 500 updates");
+    assert!(metrics.lines().next().unwrap().contains("qf1_loss"));
+    let rerun = learner::RunDir::create(&run, &config).err().expect("a used run folder is refused");
+    assert!(rerun.to_string().contains("already holds a run"));
+}
+
+#[test]
+fn anf_logs_connectivity_at_every_topology_update() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let config = short_run("ANF-TD3", TaskName::HalfCheetah, 0.9, 500, 2_000);
+    let summary = train_local(&config, &Assets::locate(None), Some(&run), &mut |_| {}).unwrap();
+    let text = std::fs::read_to_string(run.join("connectivity.csv")).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    // 3 networks at training step 0, at updates 1000 and 2000, and at the end
+    // (the evaluations at 1000 and 2000 log again).
+    assert!(rows.len() >= 3 * 4, "{} rows", rows.len());
+    let first: Vec<&str> = rows[0].split(',').collect();
+    let per_input: Vec<u32> = first[5].split(' ').map(|v| v.parse().unwrap()).collect();
+    assert_eq!(per_input.len(), 170, "the actor's input layer has d_ene inputs");
+    assert_eq!(per_input.iter().sum::<u32>(), (170.0 * 256.0 * 0.2f64).round() as u32);
+    for c in &summary.connectivity {
+        let initial = (c.per_input.len() as f64 * 256.0 * 0.2).round() as u32;
+        assert_eq!(c.per_input.iter().sum::<u32>(), initial, "{}: SET keeps the connection count", c.network);
+    }
+}
