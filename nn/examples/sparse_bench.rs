@@ -6,7 +6,8 @@
 //!
 //! Prints the median time of each operation over many repetitions, the effective GFLOP/s (useful
 //! flops only: `2 * batch * connections` for sparse, `2 * batch * n_in * n_out` for the
-//! reference) and the speed-up.
+//! reference, scaled by the share of inputs for the sub-range row) and the speed-up. The
+//! sub-range row is what a critic's action inputs cost in the actor update.
 
 use std::time::Instant;
 
@@ -56,7 +57,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("layer {n_in} x {n_out}, sparsity {sparsity}, {} connections, batch {batch}", layer.connections());
     let sparse_flop = 2.0 * (batch * layer.connections()) as f64;
     let dense_flop = 2.0 * (batch * n_in * n_out) as f64;
-    let rows: [(&str, f64, f64, f64); 4] = [
+    let tail = n_in.saturating_sub(17)..n_in;
+    let mut gx_tail = DMatrix::zeros(batch, tail.len());
+    let tail_share = tail.len() as f64 / n_in as f64;
+    let rows: [(&str, f64, f64, f64); 5] = [
         ("forward", time(|| layer.forward(&x, &mut y)), time(|| reference.forward(&x, &mut y)), 1.0),
         (
             "weight grads",
@@ -71,6 +75,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             1.0,
         ),
         (
+            "input grad, last 17 cols",
+            time(|| layer.input_grad(&gy, tail.clone(), &mut gx_tail)),
+            time(|| reference.input_grad(&gy, tail.clone(), &mut gx_tail)),
+            tail_share,
+        ),
+        (
             "backward (both)",
             time(|| layer.backward(&x, &gy, &mut sg, Some(&mut gx))),
             time(|| reference.backward(&x, &gy, &mut dg, Some(&mut gx))),
@@ -78,12 +88,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ),
     ];
     println!(
-        "{:<16} {:>12} {:>10} {:>14} {:>10} {:>9}",
+        "{:<26} {:>12} {:>10} {:>14} {:>10} {:>9}",
         "op", "sparse us", "GFLOP/s", "masked us", "GFLOP/s", "speed-up"
     );
     for (name, s, d, k) in rows {
         println!(
-            "{name:<16} {:>12.1} {:>10.1} {:>14.1} {:>10.1} {:>8.1}x",
+            "{name:<26} {:>12.1} {:>10.1} {:>14.1} {:>10.1} {:>8.1}x",
             s * 1e6,
             k * sparse_flop / s * 1e-9,
             d * 1e6,

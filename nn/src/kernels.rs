@@ -15,7 +15,7 @@
 //! - input gradient: `grad_x[:, i] += w_ij * grad_y[:, j]` (a scatter by rows, contiguous too),
 //!   in chunks of the batch, optionally only for inputs in a sub-range.
 //!
-//! For the first two, the inputs are visited in blocks of columns (1 MiB each once packed),
+//! For the first two, the inputs are visited in blocks of 2048 columns (0.9 MiB once packed),
 //! each block first copied into a packed, cache-line-aligned layout whose columns are padded
 //! with zeros to a multiple of 16 samples (a per-thread scratch buffer that is reused, so no
 //! allocation after the first call). Every input column is then a run of whole cache lines that
@@ -289,15 +289,11 @@ macro_rules! for_each_line_group {
     }};
 }
 
-/// Bytes of packed input per block of input columns. The forward and weight-gradient kernels
-/// visit the inputs block by block, so the columns they fetch at random come from a packed block
-/// that stays in L2 however wide the layer is (37,600 inputs do not fit).
-const BLOCK_BYTES: usize = 1 << 20;
-
-/// Input columns per block for this batch size.
-fn block_cols<T>(batch: usize) -> usize {
-    (BLOCK_BYTES / (batch.max(1) * std::mem::size_of::<T>())).max(LANES)
-}
+/// Input columns per block. The forward and weight-gradient kernels visit the inputs block by
+/// block, so the columns they fetch at random come from a packed block that stays in L2 however
+/// wide the layer is (0.9 MiB at batch 100 in f32; 37,600 inputs would be 17 MiB). The same
+/// blocks for every batch size keep a sample's result independent of the batch size.
+const BLOCK_COLS: usize = 2048;
 
 /// A block of input columns `start..end`; `whole` if it is the entire input.
 #[derive(Clone, Copy)]
@@ -315,7 +311,7 @@ impl Block {
 
 /// Runs `f` on each block of input columns of `a` with the input block packed.
 fn for_each_packed_block<T: Float>(a: Csr<'_, T>, x: &[T], batch: usize, mut f: impl FnMut(Block, Packed<'_, T>)) {
-    let step = block_cols::<T>(batch);
+    let step = BLOCK_COLS;
     let mut start = 0;
     while start < a.n_in {
         let end = (start + step).min(a.n_in);
@@ -381,10 +377,19 @@ fn forward_pass<T: Float, M: Mac, const NV: usize>(
                 }
             }
         }
+        // Constant indices only, so `acc` lives in registers; the copy to `y` (whose length
+        // depends on the batch) reads `res` instead.
+        let base = if block.start == 0 { b } else { T::zero() };
+        let mut res = [[T::zero(); LANES]; NV];
+        for v in 0..NV {
+            for l in 0..LANES {
+                res[v][l] = base + acc[v][l];
+            }
+        }
         let out = &mut y[j * batch + start..j * batch + end];
-        for (chunk, acc) in out.chunks_mut(LANES).zip(&acc) {
-            for (o, &s) in chunk.iter_mut().zip(acc) {
-                *o = if block.start == 0 { b + s } else { *o + s };
+        for (chunk, res) in out.chunks_mut(LANES).zip(&res) {
+            for (o, &r) in chunk.iter_mut().zip(res) {
+                *o = if block.start == 0 { r } else { *o + r };
             }
         }
     }
@@ -519,7 +524,7 @@ pub(crate) fn input_grad<T: Float>(isa: Isa, a: Csr<'_, T>, gy: &[T], batch: usi
     assert_eq!(gy.len(), batch * a.n_out(), "sparse input_grad: grad_y length");
     assert_eq!(gx.len(), batch * cols.len(), "sparse input_grad: output length");
     gx.fill(T::zero());
-    let step = block_cols::<T>(batch);
+    let step = BLOCK_COLS;
     let mut start = cols.start;
     while start < cols.end {
         let end = (start + step).min(cols.end);
@@ -543,30 +548,36 @@ fn input_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
     gx: &mut [T],
 ) {
     assert_eq!(gx.len(), batch * (block.end - block.start), "sparse input_grad: block length");
-    for_each_chunk!(batch, MAXC, |r| input_grad_chunk::<T, M>(a, gy, batch, r, block, gx));
+    let cols = block.range();
+    for j in 0..a.n_out() {
+        let e = a.entries(j, &cols, block.whole);
+        if e.is_empty() {
+            continue;
+        }
+        let (idx, vals) = (&a.cols[e.clone()], &a.vals[e]);
+        let g = &gy[j * batch..(j + 1) * batch];
+        for_each_chunk!(batch, MAXC, |r| input_grad_chunk::<T, M>(idx, vals, g, batch, r, block, gx));
+    }
 }
 
 #[inline(always)]
 fn input_grad_chunk<T: Float, M: Mac, const C: usize>(
-    a: Csr<'_, T>,
-    gy: &[T],
+    idx: &[u32],
+    vals: &[T],
+    g: &[T],
     batch: usize,
     r: usize,
     block: Block,
     gx: &mut [T],
 ) {
-    let cols = block.range();
-    for j in 0..a.n_out() {
-        let g: [T; C] = gy[j * batch + r..][..C].try_into().expect("slice of length C");
-        let e = a.entries(j, &cols, block.whole);
-        for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
-            // SAFETY: `entries` keeps `block.start <= c < block.end`, `r + C <= batch`
-            // (chunking) and `gx.len() == batch * (block.end - block.start)` (asserted), so the
-            // chunk lies inside `gx`.
-            let out = unsafe { load_mut::<T, C>(gx, (c as usize - block.start) * batch + r) };
-            for l in 0..C {
-                out[l] = M::mac(out[l], w, g[l]);
-            }
+    let g: [T; C] = g[r..][..C].try_into().expect("slice of length C");
+    for (&c, &w) in idx.iter().zip(vals) {
+        // SAFETY: `entries` kept `block.start <= c < block.end`, `r + C <= batch` (chunking)
+        // and `gx.len() == batch * (block.end - block.start)` (asserted), so the chunk lies
+        // inside `gx`.
+        let out = unsafe { load_mut::<T, C>(gx, (c as usize - block.start) * batch + r) };
+        for l in 0..C {
+            out[l] = M::mac(out[l], w, g[l]);
         }
     }
 }

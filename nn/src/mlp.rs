@@ -162,7 +162,9 @@ impl<T: Float> Mlp<T> {
             let input = if k == 0 { x } else { &done[k - 1] };
             layer.forward(input, &mut rest[0]);
             if k < last {
-                rest[0].apply(|v| *v = v.max(T::zero()));
+                for v in rest[0].as_mut_slice() {
+                    *v = v.max(T::zero());
+                }
             }
         }
         &ws.acts[last]
@@ -282,9 +284,9 @@ impl<T: Float> Mlp<T> {
 
 /// `g *= (a > 0)`: ReLU's derivative from its output (0 at the kink, as in PyTorch).
 fn relu_backward<T: Float>(g: &mut DMatrix<T>, a: &DMatrix<T>) {
-    for (g, &a) in g.iter_mut().zip(a.iter()) {
-        if a <= T::zero() {
-            *g = T::zero();
-        }
+    // Plain slices and a select, not a branch: this vectorises; nalgebra's
+    // matrix iterators and a conditional store do not.
+    for (g, &a) in g.as_mut_slice().iter_mut().zip(a.as_slice()) {
+        *g = if a > T::zero() { *g } else { T::zero() };
     }
 }

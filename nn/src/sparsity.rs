@@ -13,7 +13,7 @@
 //!
 //! This reproduces the paper's actor parameter counts exactly (HalfCheetah n_f 0.9, Sparser 80%:
 //! `floor(0.2 * 110,592) = 22,118`, split 8,213 + 12,369 + 1,536 dense). Products like
-//! `(1 - 0.8) * n` are evaluated in `f64` and snapped to the nearest integer when within `1e-9`
+//! `(1 - 0.8) * n` are evaluated in `f64` and snapped to the nearest integer when within `1e-12`
 //! relative of it, so floating-point noise never moves a count by one.
 
 use crate::error::SpecError;
@@ -206,13 +206,15 @@ pub(crate) fn connections_for_sparsity(capacity: usize, s: f64) -> Option<usize>
     valid_sparsity(s).then(|| snapped((1.0 - s) * capacity as f64).unwrap_or_else(|x| x.round()) as usize)
 }
 
-/// `floor(x)` for a non-negative count, snapped to the nearest integer when within `1e-9` of it.
+/// `floor(x)` for a non-negative count, snapped to the nearest integer when within `1e-12`
+/// (relative) of it.
 pub(crate) fn floor_count(x: f64) -> usize {
     snapped(x).unwrap_or_else(f64::floor).max(0.0) as usize
 }
 
-/// `Ok(n)` if `x` is within `1e-9` (relative) of the integer `n`, else `Err(x)`.
+/// `Ok(n)` if `x` is within `1e-12` (relative) of the integer `n`, else `Err(x)`. Products like
+/// `(1 - 0.8) * n` err by about `1e-16` relative, far inside.
 fn snapped(x: f64) -> Result<f64, f64> {
     let r = x.round();
-    if (x - r).abs() <= 1e-9 * x.abs().max(1.0) { Ok(r) } else { Err(x) }
+    if (x - r).abs() <= 1e-12 * x.abs().max(1.0) { Ok(r) } else { Err(x) }
 }

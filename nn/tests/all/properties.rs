@@ -5,6 +5,13 @@ use proptest::prelude::*;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
+/// `floor(x)`, or the nearest integer when `x` is within `1e-12` (relative) of it: the crate's
+/// documented counting rule.
+fn floor_count(x: f64) -> usize {
+    let r = x.round();
+    if (x - r).abs() <= 1e-12 * x.abs().max(1.0) { r as usize } else { x.floor() as usize }
+}
+
 proptest! {
     /// Sparser keeps exactly floor((1 - s) * dense) weights, the output layer dense, and gives
     /// every sparse layer its proportional share to within one connection.
@@ -19,7 +26,7 @@ proptest! {
             Err(e) => prop_assert!(false, "unexpected error {e}"),
             Ok(spec) => {
                 let dense = spec.dense_weight_count();
-                prop_assert_eq!(spec.weight_count(), ((1.0 - s) * dense as f64 + 1e-9).floor() as usize);
+                prop_assert_eq!(spec.weight_count(), floor_count((1.0 - s) * dense as f64));
                 let layers = spec.layers();
                 prop_assert_eq!(layers[layers.len() - 1].connectivity, Connectivity::Dense);
                 let last = layers[layers.len() - 1].n_in * layers[layers.len() - 1].n_out;
@@ -42,7 +49,7 @@ proptest! {
         let count = layer.connections();
         let update = layer.set_update(d_f, &mut rng).unwrap();
         prop_assert_eq!(layer.connections(), count);
-        prop_assert_eq!(update.changed(), ((d_f * count as f64) + 1e-9).floor() as usize);
+        prop_assert_eq!(update.changed(), floor_count(d_f * count as f64));
         for j in 0..n_out {
             let (cols, _) = layer.row(j);
             prop_assert!(cols.windows(2).all(|w| w[0] < w[1]));

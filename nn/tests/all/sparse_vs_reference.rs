@@ -8,7 +8,7 @@ use crate::common::{max_rel_err, rng, uniform};
 
 fn compare<T: Float>(tol: f64, test: &str) {
     let (seed, mut rng) = rng(test);
-    // 6000 inputs span several 1 MiB blocks of packed input at batch 100 in f32 and f64.
+    // 6000 inputs span several blocks of input columns.
     for (n_in, n_out, s) in [(300, 64, 0.8), (17, 33, 0.3), (40, 1, 0.9), (8, 8, 0.0), (6000, 5, 0.9)] {
         let layer =
             SparseLayer::<T>::with_sparsity(n_in, n_out, s, Init::PytorchDefault, &mut rng).expect("valid layer");
@@ -75,8 +75,9 @@ fn sparse_matches_masked_dense_f64() {
 #[test]
 fn forward_is_per_sample() {
     let (seed, mut rng) = rng("forward_is_per_sample");
-    let layer = SparseLayer::<f32>::with_sparsity(250, 40, 0.8, Init::XavierUniform, &mut rng).expect("valid layer");
-    let x = uniform::<f32>(&mut rng, 100, 250);
+    // 5000 inputs: several blocks of input columns.
+    let layer = SparseLayer::<f32>::with_sparsity(5000, 40, 0.8, Init::XavierUniform, &mut rng).expect("valid layer");
+    let x = uniform::<f32>(&mut rng, 100, 5000);
     let mut y = DMatrix::zeros(100, 40);
     layer.forward(&x, &mut y);
     for k in [0, 37, 99] {
