@@ -181,24 +181,29 @@ pub fn mean<T: Float>(m: &DMatrix<T>) -> f64 {
     m.iter().map(|v| v.as_f64()).sum::<f64>() / m.len() as f64
 }
 
-/// Per-input connectivity of one network's input layer.
+/// Per-input connectivity of one layer of one network.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Connectivity {
     /// "actor", "critic1" or "critic2".
     pub network: &'static str,
-    /// Existing outgoing connections of every input neuron.
+    /// Layer index (0 = input layer).
+    pub layer: usize,
+    /// Existing outgoing connections of every input neuron of the layer.
     pub per_input: Vec<u32>,
-    /// Mean over the original features (for critics, plus the action inputs).
+    /// Input layer: mean over the original features (for critics, plus the
+    /// action inputs). NaN for hidden layers.
     pub mean_original: f64,
-    /// Mean over the noise features (NaN without noise features).
+    /// Input layer: mean over the noise features (NaN without noise
+    /// features, and for hidden layers).
     pub mean_noise: f64,
 }
 
 impl Connectivity {
-    /// Statistics of `net`'s input layer, where `original` lists the input
-    /// positions of the task's original features. Inputs at or beyond
-    /// `obs_dim` (a critic's action inputs) count as original.
-    pub fn of<T: Float>(network: &'static str, net: &Mlp<T>, obs_dim: usize, original: &[usize]) -> Connectivity {
+    /// Statistics of the input layer and of every sparse hidden layer of
+    /// `net`, where `original` lists the input positions of the task's
+    /// original features. Inputs at or beyond `obs_dim` (a critic's action
+    /// inputs) count as original.
+    pub fn of<T: Float>(network: &'static str, net: &Mlp<T>, obs_dim: usize, original: &[usize]) -> Vec<Connectivity> {
         let per_input = net.connections_per_input();
         let mut is_original = vec![false; per_input.len()];
         for &p in original {
@@ -215,6 +220,17 @@ impl Connectivity {
                 .fold((0.0, 0usize), |(s, n), (c, _)| (s + f64::from(*c), n + 1));
             if n == 0 { f64::NAN } else { sum / n as f64 }
         };
-        Connectivity { network, mean_original: mean_of(true), mean_noise: mean_of(false), per_input }
+        let input =
+            Connectivity { network, layer: 0, mean_original: mean_of(true), mean_noise: mean_of(false), per_input };
+        let hidden = net.layers().iter().enumerate().skip(1).filter_map(|(layer, l)| {
+            l.as_sparse().map(|_| Connectivity {
+                network,
+                layer,
+                per_input: l.connections_per_input(),
+                mean_original: f64::NAN,
+                mean_noise: f64::NAN,
+            })
+        });
+        std::iter::once(input).chain(hidden).collect()
     }
 }

@@ -9,12 +9,14 @@
 mod common;
 mod config;
 mod heads;
+mod policy;
 mod sac;
 mod td3;
 
 pub use common::{AgentError, BatchRef, Connectivity, UpdateMetrics};
 pub use config::{AgentConfig, Algorithm, ConfigError, Temperature, Topology, UnknownAlgorithm, Variant};
 pub use heads::{ActionScale, LOG_STD_MAX, LOG_STD_MIN};
+pub use policy::{Head, Policy, PolicyShapeError};
 pub use sac::Sac;
 pub use td3::Td3;
 
@@ -52,14 +54,6 @@ impl<T: Float> Agent<T> {
         }
     }
 
-    /// An exploring (`explore`) or deterministic action for one observation.
-    pub fn act(&mut self, obs: &[T], explore: bool) -> Result<Vec<f64>, AgentError> {
-        match self {
-            Agent::Sac(a) => a.act(obs, explore),
-            Agent::Td3(a) => a.act(obs, explore),
-        }
-    }
-
     /// One update from a minibatch.
     pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
         match self {
@@ -76,6 +70,14 @@ impl<T: Float> Agent<T> {
         }
     }
 
+    /// How the actor network's output becomes an action.
+    pub fn head(&self) -> Head {
+        match self {
+            Agent::Sac(a) => a.head(),
+            Agent::Td3(a) => a.head(),
+        }
+    }
+
     /// The actor network.
     pub fn actor(&self) -> &Mlp<T> {
         match self {
@@ -84,12 +86,30 @@ impl<T: Float> Agent<T> {
         }
     }
 
-    /// Input-layer connectivity of the actor and both critics.
+    /// Connectivity of the input layer and every sparse hidden layer of the
+    /// actor and both critics.
     pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
         match self {
             Agent::Sac(a) => a.connectivity(original),
             Agent::Td3(a) => a.connectivity(original),
         }
+    }
+}
+
+impl Agent<f32> {
+    /// An action for one observation: exploring with noise drawn from
+    /// `explore`, or deterministic (evaluation) without. Same bits as a
+    /// [`Policy`] holding a copy of [`Agent::actor`].
+    pub fn act<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], explore: Option<&mut R>) -> Result<Vec<f64>, AgentError> {
+        match self {
+            Agent::Sac(a) => a.act(obs, explore),
+            Agent::Td3(a) => a.act(obs, explore),
+        }
+    }
+
+    /// A [`Policy`] with a copy of the current actor network.
+    pub fn policy(&self, low: &[f64], high: &[f64]) -> Policy {
+        Policy::new(self.actor().clone(), self.head(), low, high).expect("the agent's actor fits its head")
     }
 }
 
@@ -160,5 +180,29 @@ mod tests {
         let td3 = Agent::<f32>::new(AgentConfig::paper("TD3".parse().unwrap()), 17, &[-1.0; 6], &[1.0; 6], 0).unwrap();
         let ratio = update_flops(&td3, 100) / 0.23e9;
         assert!((0.7..0.8).contains(&ratio), "TD3 does about 25% less: {ratio}");
+    }
+
+    #[test]
+    fn a_policy_copy_acts_like_the_agent_bit_for_bit() {
+        use rand::SeedableRng;
+        use rand::rngs::Xoshiro256PlusPlus;
+        for name in ["ANF-SAC", "TD3"] {
+            let (low, high) = ([-0.4; 3], [0.4; 3]);
+            let mut agent = Agent::<f32>::new(AgentConfig::paper(name.parse().unwrap()), 40, &low, &high, 8).unwrap();
+            let mut policy = agent.policy(&low, &high);
+            let obs: Vec<f32> = (0..40).map(|i| (i as f32 * 0.7).sin()).collect();
+            let (mut r1, mut r2) = (Xoshiro256PlusPlus::seed_from_u64(3), Xoshiro256PlusPlus::seed_from_u64(3));
+            for _ in 0..5 {
+                let (a, b) = (agent.act(&obs, Some(&mut r1)).unwrap(), policy.act(&obs, Some(&mut r2)));
+                assert_eq!(
+                    a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                );
+                assert!(a.iter().all(|v| (-0.4..=0.4).contains(v)), "{name}: {a:?}");
+            }
+            let det = agent.act(&obs, None::<&mut Xoshiro256PlusPlus>).unwrap();
+            assert_eq!(det, policy.act(&obs, None::<&mut Xoshiro256PlusPlus>));
+            assert_ne!(det, agent.act(&obs, Some(&mut r1)).unwrap(), "{name}: exploration adds noise");
+        }
     }
 }

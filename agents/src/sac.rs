@@ -7,7 +7,8 @@ use crate::common::{
     set_critic_actions,
 };
 use crate::config::{AgentConfig, Temperature};
-use crate::heads::{ActionScale, GaussianSample, gaussian_backward, gaussian_forward, gaussian_mode};
+use crate::heads::{ActionScale, GaussianSample, gaussian_backward, gaussian_forward};
+use crate::policy::Head;
 use nalgebra::{DMatrix, DVector};
 use nn::{AdamConfig, Float, Init, InputGrad, Mlp, MlpWorkspace, Moments};
 use rand::rngs::Xoshiro256PlusPlus;
@@ -20,6 +21,8 @@ pub struct Sac<T: Float> {
     config: AgentConfig,
     obs_dim: usize,
     scale: ActionScale<T>,
+    low: Vec<f64>,
+    high: Vec<f64>,
     actor: TrainedNet<T>,
     critics: [TrainedNet<T>; 2],
     targets: [(Mlp<T>, MlpWorkspace<T>); 2],
@@ -96,6 +99,8 @@ impl<T: Float> Sac<T> {
         Ok(Sac {
             obs_dim,
             scale: ActionScale::new(low, high),
+            low: low.to_vec(),
+            high: high.to_vec(),
             actor,
             critics,
             targets,
@@ -140,25 +145,9 @@ impl<T: Float> Sac<T> {
         self.log_alpha.as_f64().exp()
     }
 
-    /// An action for one observation: sampled from the policy (`explore`) or
-    /// its mode `tanh(mean)` (evaluation).
-    pub fn act(&mut self, obs: &[T], explore: bool) -> Result<Vec<f64>, AgentError> {
-        if obs.len() != self.obs_dim {
-            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
-        }
-        let s = &mut self.scratch;
-        s.act_obs.as_mut_slice().copy_from_slice(obs);
-        let out = self.actor.net.forward(&s.act_obs, &mut s.act_ws);
-        if explore {
-            let a = self.scale.dim();
-            let eps = DMatrix::from_fn(1, a, |_, _| T::of_f64(self.rng.sample(StandardNormal)));
-            let mut sample = GaussianSample::new(1, a);
-            gaussian_forward(out, &eps, &self.scale, &mut sample);
-            Ok(sample.action.iter().map(|v| v.as_f64()).collect())
-        } else {
-            gaussian_mode(out, &self.scale, &mut s.act_out);
-            Ok(s.act_out.iter().map(|v| v.as_f64()).collect())
-        }
+    /// The actor network with its head, for acting elsewhere.
+    pub fn head(&self) -> Head {
+        Head::Gaussian
     }
 
     /// One gradient step of both critics, the actor and (if tuned) alpha,
@@ -284,14 +273,36 @@ impl<T: Float> Sac<T> {
         }
     }
 
-    /// Input-layer connectivity of the actor and both critics; `original`
-    /// lists where the task's original features sit in the observation.
+    /// Connectivity of the input layer and every sparse hidden layer of the
+    /// actor and both critics; `original` lists where the task's original
+    /// features sit in the observation.
     pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
-        vec![
-            Connectivity::of("actor", &self.actor.net, self.obs_dim, original),
-            Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original),
-            Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original),
-        ]
+        let mut stats = Connectivity::of("actor", &self.actor.net, self.obs_dim, original);
+        stats.extend(Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original));
+        stats.extend(Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original));
+        stats
+    }
+}
+
+impl Sac<f32> {
+    /// An action for one observation: sampled from the policy with noise
+    /// from `explore`, or its mode `tanh(mean)` (evaluation) without.
+    pub fn act<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], explore: Option<&mut R>) -> Result<Vec<f64>, AgentError> {
+        if obs.len() != self.obs_dim {
+            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
+        }
+        let s = &mut self.scratch;
+        Ok(crate::policy::act_with(
+            &self.actor.net,
+            &mut s.act_ws,
+            Head::Gaussian,
+            &self.scale,
+            (&self.low, &self.high),
+            &mut s.act_obs,
+            &mut s.act_out,
+            obs,
+            explore,
+        ))
     }
 }
 

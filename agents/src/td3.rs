@@ -8,12 +8,12 @@ use crate::common::{
 };
 use crate::config::AgentConfig;
 use crate::heads::{ActionScale, deterministic_backward, deterministic_forward};
+use crate::policy::Head;
 use crate::sac::{fill_normal, polyak_pair, resize, td_step};
 use nalgebra::{DMatrix, DVector};
 use nn::{Float, Init, InputGrad, Mlp, MlpWorkspace};
+use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
-use rand::{RngExt, SeedableRng};
-use rand_distr::StandardNormal;
 
 /// A TD3 agent: actor, two critics and the three targets.
 #[derive(Debug, Clone)]
@@ -22,6 +22,8 @@ pub struct Td3<T: Float> {
     obs_dim: usize,
     low: Vec<T>,
     high: Vec<T>,
+    low_f64: Vec<f64>,
+    high_f64: Vec<f64>,
     scale: ActionScale<T>,
     actor: TrainedNet<T>,
     actor_target: (Mlp<T>, MlpWorkspace<T>),
@@ -90,6 +92,8 @@ impl<T: Float> Td3<T> {
             obs_dim,
             low: low.iter().map(|&v| T::of_f64(v)).collect(),
             high: high.iter().map(|&v| T::of_f64(v)).collect(),
+            low_f64: low.to_vec(),
+            high_f64: high.to_vec(),
             scale: ActionScale::new(low, high),
             actor,
             actor_target,
@@ -122,25 +126,9 @@ impl<T: Float> Td3<T> {
         [&self.critics[0].net, &self.critics[1].net]
     }
 
-    /// An action for one observation: the policy's plus Gaussian exploration
-    /// noise clipped to the box (`explore`), or the policy's own.
-    pub fn act(&mut self, obs: &[T], explore: bool) -> Result<Vec<f64>, AgentError> {
-        if obs.len() != self.obs_dim {
-            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
-        }
-        let s = &mut self.scratch;
-        s.act_obs.as_mut_slice().copy_from_slice(obs);
-        let out = self.actor.net.forward(&s.act_obs, &mut s.act_ws);
-        deterministic_forward(out, &self.scale, &mut s.act_out);
-        let mut action: Vec<f64> = s.act_out.iter().map(|v| v.as_f64()).collect();
-        if explore {
-            for (j, value) in action.iter_mut().enumerate() {
-                let std = self.config.exploration_noise * self.scale.scale[j].as_f64();
-                let noisy = *value + std * self.rng.sample::<f64, _>(StandardNormal);
-                *value = noisy.clamp(self.low[j].as_f64(), self.high[j].as_f64());
-            }
-        }
-        Ok(action)
+    /// The head of the actor network.
+    pub fn head(&self) -> Head {
+        Head::Deterministic { exploration_noise: self.config.exploration_noise }
     }
 
     /// One critic step; every `policy_delay` updates also an actor step and
@@ -229,13 +217,37 @@ impl<T: Float> Td3<T> {
         Ok(metrics)
     }
 
-    /// Input-layer connectivity of the actor and both critics.
+    /// Connectivity of the input layer and every sparse hidden layer of the
+    /// actor and both critics.
     pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
-        vec![
-            Connectivity::of("actor", &self.actor.net, self.obs_dim, original),
-            Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original),
-            Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original),
-        ]
+        let mut stats = Connectivity::of("actor", &self.actor.net, self.obs_dim, original);
+        stats.extend(Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original));
+        stats.extend(Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original));
+        stats
+    }
+}
+
+impl Td3<f32> {
+    /// An action for one observation: the policy's plus Gaussian exploration
+    /// noise from `explore`, clipped to the box, or the policy's own.
+    pub fn act<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], explore: Option<&mut R>) -> Result<Vec<f64>, AgentError> {
+        if obs.len() != self.obs_dim {
+            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
+        }
+        let head = self.head();
+        let s = &mut self.scratch;
+        let bounds = (&self.low_f64[..], &self.high_f64[..]);
+        Ok(crate::policy::act_with(
+            &self.actor.net,
+            &mut s.act_ws,
+            head,
+            &self.scale,
+            bounds,
+            &mut s.act_obs,
+            &mut s.act_out,
+            obs,
+            explore,
+        ))
     }
 }
 

@@ -50,7 +50,7 @@ fn policy_error(agent: &mut Agent<f32>) -> f32 {
     let mut total = 0.0;
     for i in 0..200 {
         let row: Vec<f32> = (0..OBS).map(|j| obs[(i, j)]).collect();
-        let action = agent.act(&row, false).unwrap();
+        let action = agent.act(&row, None::<&mut Xoshiro256PlusPlus>).unwrap();
         let t = target(&obs, i);
         total += (0..ACTIONS).map(|j| (action[j] as f32 - t[j]).powi(2)).sum::<f32>();
     }

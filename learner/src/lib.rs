@@ -12,5 +12,5 @@ mod local;
 mod run_dir;
 
 pub use config::TrainConfig;
-pub use local::{EVAL_ACTOR_ID, Progress, RunSummary, Streams, TrainError, evaluate, train_local};
+pub use local::{ActorStreams, EVAL_ACTOR_ID, Progress, RunSummary, Streams, TrainError, evaluate, train_local};
 pub use run_dir::{ConnectivityRow, EvalRow, MetricsRow, RunDir, RunDirError};

@@ -16,27 +16,44 @@ use tasks::{Assets, NoisyTask, StepError, Task, TaskError};
 /// The evaluation environment's actor id: its own noise and reset streams.
 pub const EVAL_ACTOR_ID: u32 = u32::MAX;
 
-/// Seeds of the run's independent random streams, derived from the run seed.
+/// SplitMix64's finaliser of `seed ^ salt`: unrelated seeds for unrelated
+/// streams of one run.
+fn mix(seed: u64, salt: u64) -> u64 {
+    let mut z = seed ^ salt;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Seeds of the learner's random streams, derived from the run seed.
 #[derive(Debug, Clone, Copy)]
 pub struct Streams {
-    /// Network initialisation, policy sampling, SET growth.
+    /// Network initialisation, the update's policy samples, SET growth.
     pub agent: u64,
-    /// Uniform actions of the random phase.
-    pub random_actions: u64,
     /// Replay sampling.
     pub sampling: u64,
 }
 
+/// Seeds of one actor's random streams (its noise and reset streams come
+/// from `noise::actor_stream`).
+#[derive(Debug, Clone, Copy)]
+pub struct ActorStreams {
+    /// Uniform actions of the random phase.
+    pub random_actions: u64,
+    /// Exploration noise of the policy.
+    pub exploration: u64,
+}
+
 impl Streams {
-    /// The streams of a run seed.
+    /// The learner's streams of a run seed.
     pub fn of(seed: u64) -> Streams {
-        let mix = |salt: u64| {
-            let mut z = seed ^ salt;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        };
-        Streams { agent: mix(0xa9e7), random_actions: mix(0x7a1d), sampling: mix(0x5a3b) }
+        Streams { agent: mix(seed, 0xa9e7), sampling: mix(seed, 0x5a3b) }
+    }
+
+    /// Actor `actor_id`'s streams (the single-process trainer is actor 0).
+    pub fn actor(seed: u64, actor_id: u32) -> ActorStreams {
+        let base = mix(seed, 0x7a1d ^ (u64::from(actor_id) << 32));
+        ActorStreams { random_actions: mix(base, 1), exploration: mix(base, 2) }
     }
 }
 
@@ -113,7 +130,9 @@ pub fn train_local(
         .map_err(|e| TrainError::Replay(e.to_string()))?;
     let mut positions: NoiseSource = env.noise_source().clone();
     let mut run_dir = run_dir.map(|dir| RunDir::create(dir, config)).transpose()?;
-    let mut action_rng = Xoshiro256PlusPlus::seed_from_u64(streams.random_actions);
+    let actor_streams = Streams::actor(config.seed, 0);
+    let mut action_rng = Xoshiro256PlusPlus::seed_from_u64(actor_streams.random_actions);
+    let mut exploration_rng = Xoshiro256PlusPlus::seed_from_u64(actor_streams.exploration);
     let mut sample_rng = Xoshiro256PlusPlus::seed_from_u64(streams.sampling);
     let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
 
@@ -134,7 +153,7 @@ pub fn train_local(
             finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
         }
         let action: Vec<f64> = if training {
-            agent.act(env.observation(), true)?
+            agent.act(env.observation(), Some(&mut exploration_rng))?
         } else {
             spec.action_low.iter().zip(&spec.action_high).map(|(l, h)| action_rng.random_range(*l..*h)).collect()
         };
@@ -225,7 +244,7 @@ pub fn evaluate(
         env.reset();
         let mut episode_return = 0.0;
         loop {
-            let action = agent.act(env.observation(), false)?;
+            let action = agent.act(env.observation(), None::<&mut Xoshiro256PlusPlus>)?;
             let step = env.step(&action)?;
             episode_return += step.reward;
             if step.terminated || step.truncated {
@@ -255,6 +274,7 @@ fn log_connectivity(
             env_step,
             update: agent.updates(),
             network: c.network,
+            layer: c.layer,
             mean_original: c.mean_original,
             mean_noise: c.mean_noise,
             per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),

@@ -79,6 +79,8 @@ pub struct ConnectivityRow<'a> {
     pub update: u64,
     /// "actor", "critic1", "critic2".
     pub network: &'a str,
+    /// Layer index (0 = input layer).
+    pub layer: usize,
     /// Mean connections per original feature (critics: and per action input).
     pub mean_original: f64,
     /// Mean connections per noise feature.

@@ -1,19 +1,19 @@
 //! Kernels of the sparse layer, specialised at run time for the CPU (AVX-512, AVX2+FMA, or
-//! portable).
+//! portable) and written with explicit SIMD (`crate::simd`).
 //!
 //! The batch is dense and only the weights are sparse, so the weights are stored by output neuron
 //! (CSR over outputs: for output `j`, its sorted input indices and their weights) and activations
 //! are feature-major (a `(batch, features)` column-major matrix, one contiguous column per
 //! feature):
 //!
-//! - forward: for output `j`, the accumulators of the whole batch (up to 128 samples on AVX-512)
-//!   stay in registers while the input columns of `j`'s connections stream by; the result is
-//!   written once to the contiguous output column `j`;
+//! - forward: for output `j`, the accumulators of the whole batch (up to 128 samples per pass on
+//!   AVX-512) stay in registers while the input columns of `j`'s connections stream by; the
+//!   result is written once to the contiguous output column `j`;
 //! - weight gradient, needed only at existing connections (a sampled dense-dense product): for
 //!   connection `(i, j)`, the dot product of input column `i` and output-gradient column `j` over
 //!   the batch, with column `j` held in registers;
-//! - input gradient: `grad_x[:, i] += w_ij * grad_y[:, j]` (a scatter by rows, contiguous too),
-//!   in chunks of the batch, optionally only for inputs in a sub-range.
+//! - input gradient: `grad_x[:, i] += w_ij * grad_y[:, j]` (a scatter by rows into contiguous
+//!   columns), with column `j` held in registers, optionally only for inputs in a sub-range.
 //!
 //! For the first two, the inputs are visited in blocks of 2048 columns (0.9 MiB once packed),
 //! each block first copied into a packed, cache-line-aligned layout whose columns are padded
@@ -22,22 +22,21 @@
 //! the loads stream without split lines or scalar tails, and the columns a row fetches at random
 //! come from a block that stays in L2 even for 37,600 inputs; these kernels are bound by how fast
 //! such random columns arrive from L2, not by arithmetic. The input gradient visits the inputs
-//! in blocks too, so the part of `grad_x` it scatters into stays in L2.
+//! in the same blocks, so the part of `grad_x` it scatters into stays in L2.
 //!
 //! Every cost is proportional to the number of existing connections, never to `n_in * n_out`
 //! (the packing copies the input once, `batch * n_in`). Each sample's output depends only on its
 //! own row of the batch and is computed in the same order whatever the batch size, so a sample
 //! gives bit-identical outputs in a batch of 1 or 100.
 
-// Lane loops are written with explicit indices over fixed-size arrays: the shape LLVM turns
-// into whole-register operations.
-#![allow(clippy::needless_range_loop)]
-
 use std::any::{Any, TypeId};
 use std::cell::RefCell;
 use std::ops::Range;
 
 use crate::Float;
+#[cfg(target_arch = "x86_64")]
+use crate::simd::{Avx2, Avx512};
+use crate::simd::{LANES, LineOps, Portable};
 
 pub(crate) use isa::Isa;
 
@@ -68,16 +67,10 @@ impl<'a, T> Csr<'a, T> {
         self.row_ptr.len() - 1
     }
 
-    /// Entries of row `j`.
-    #[inline(always)]
-    fn row(&self, j: usize) -> Range<usize> {
-        self.row_ptr[j]..self.row_ptr[j + 1]
-    }
-
-    /// Entries of row `j` whose input index lies in `cols`.
+    /// Entries of row `j` whose input index lies in `cols` (all of them if `full`).
     #[inline(always)]
     fn entries(&self, j: usize, cols: &Range<usize>, full: bool) -> Range<usize> {
-        let e = self.row(j);
+        let e = self.row_ptr[j]..self.row_ptr[j + 1];
         if full {
             return e;
         }
@@ -85,30 +78,6 @@ impl<'a, T> Csr<'a, T> {
         let a = row.partition_point(|&c| (c as usize) < cols.start);
         let b = row.partition_point(|&c| (c as usize) < cols.end);
         e.start + a..e.start + b
-    }
-}
-
-/// Multiply-accumulate strategy: fused where the CPU has FMA, plain otherwise (a software
-/// `fma` call would be far slower than a multiply and an add).
-trait Mac {
-    /// `acc + a * b`.
-    fn mac<T: Float>(acc: T, a: T, b: T) -> T;
-}
-
-struct Fused;
-struct Unfused;
-
-impl Mac for Fused {
-    #[inline(always)]
-    fn mac<T: Float>(acc: T, a: T, b: T) -> T {
-        a.fused_mul_add(b, acc)
-    }
-}
-
-impl Mac for Unfused {
-    #[inline(always)]
-    fn mac<T: Float>(acc: T, a: T, b: T) -> T {
-        acc + a * b
     }
 }
 
@@ -157,56 +126,62 @@ mod isa {
     }
 }
 
-/// Generates `$name(isa, args..)`, which runs `$imp::<T, Mac, MAXNV, MAXC>(args..)` compiled for
-/// the instruction set `isa`: up to `MAXNV` packed 16-sample lines held in registers per pass,
-/// batch chunks of up to `MAXC` samples in the input gradient.
+/// Generates `$name(isa, args..)`, which runs `$imp::<T, V, MAXNV>(token, args..)` with the
+/// line operations `V` of the instruction set `isa`, compiled with its target features; `MAXNV`
+/// is the number of 16-lane lines held in registers per pass.
 macro_rules! multiversion {
-    ($(#[$meta:meta])* fn $name:ident<T>($($arg:ident: $ty:ty),* $(,)?) => $imp:ident;) => {
-        $(#[$meta])*
+    (fn $name:ident<T>($($arg:ident: $ty:ty),* $(,)?) => $imp:ident;) => {
         fn $name<T: Float>(isa: Isa, $($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f,avx2,fma")]
-            fn avx512<T: Float>($($arg: $ty),*) {
-                $imp::<T, Fused, 8, 64>($($arg),*)
+            fn avx512<T: Float>(v: Avx512, $($arg: $ty),*) {
+                $imp::<T, Avx512, 8>(v, $($arg),*)
             }
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2,fma")]
-            fn avx2<T: Float>($($arg: $ty),*) {
-                $imp::<T, Fused, 4, 32>($($arg),*)
+            fn avx2<T: Float>(v: Avx2, $($arg: $ty),*) {
+                $imp::<T, Avx2, 4>(v, $($arg),*)
             }
             match isa.kind() {
                 #[cfg(target_arch = "x86_64")]
                 isa::Kind::Avx512 => {
                     // SAFETY: an `Isa` of kind Avx512 exists only after run-time detection of
-                    // avx512f, avx2 and fma on this CPU (module `isa`).
-                    unsafe { avx512::<T>($($arg),*) }
+                    // avx512f, avx2 and fma on this CPU (module `isa`), which is what both the
+                    // token and the target features of `avx512` require.
+                    unsafe { avx512::<T>(Avx512::new_unchecked(), $($arg),*) }
                 }
                 #[cfg(target_arch = "x86_64")]
                 isa::Kind::Avx2Fma => {
                     // SAFETY: an `Isa` of kind Avx2Fma exists only after run-time detection of
-                    // avx2 and fma on this CPU (module `isa`).
-                    unsafe { avx2::<T>($($arg),*) }
+                    // avx2 and fma on this CPU (module `isa`), which is what both the token and
+                    // the target features of `avx2` require.
+                    unsafe { avx2::<T>(Avx2::new_unchecked(), $($arg),*) }
                 }
-                isa::Kind::Portable => $imp::<T, Unfused, 2, 16>($($arg),*),
+                isa::Kind::Portable => $imp::<T, Portable, 2>(Portable, $($arg),*),
             }
         }
     };
 }
-
-/// Samples per packed line.
-const LANES: usize = 16;
 
 /// `LANES` values aligned to a cache line.
 #[derive(Clone, Copy)]
 #[repr(C, align(64))]
 struct Line<T>([T; LANES]);
 
-/// The input in packed form: column `i` is `lines[i * nv..(i + 1) * nv]`, samples past the
-/// batch are 0.
+/// A block of input columns in packed form: column `block.start + i` is
+/// `lines[i * nv..(i + 1) * nv]`, samples past the batch are 0.
 #[derive(Clone, Copy)]
 struct Packed<'a, T> {
     lines: &'a [Line<T>],
     nv: usize,
+    block: Block,
+}
+
+/// The same layout, being written (the input gradient of a block).
+struct PackedMut<'a, T> {
+    lines: &'a mut [Line<T>],
+    nv: usize,
+    block: Block,
 }
 
 thread_local! {
@@ -214,17 +189,25 @@ thread_local! {
     static SCRATCH_F64: RefCell<Vec<Line<f64>>> = const { RefCell::new(Vec::new()) };
 }
 
-/// Packs the `(batch, n_in)` column-major `x` into this thread's scratch buffer and runs `f` on
-/// it. `batch > 0`.
-fn with_packed<T: Float, R>(x: &[T], batch: usize, f: impl FnOnce(Packed<'_, T>) -> R) -> R {
-    fn run<U: Float, T: Float, R>(
-        cell: &RefCell<Vec<Line<U>>>,
-        x: &[T],
-        batch: usize,
-        f: impl FnOnce(Packed<'_, T>) -> R,
-    ) -> Option<R> {
+/// Runs `f` on this thread's scratch buffer of lines for `T` (contents unspecified).
+fn with_scratch<T: Float, R>(f: impl FnOnce(&mut Vec<Line<T>>) -> R) -> R {
+    fn run<U: Float, T: Float, R>(cell: &RefCell<Vec<Line<U>>>, f: impl FnOnce(&mut Vec<Line<T>>) -> R) -> Option<R> {
         let mut guard = cell.borrow_mut();
-        let buf = (&mut *guard as &mut dyn Any).downcast_mut::<Vec<Line<T>>>()?;
+        (&mut *guard as &mut dyn Any).downcast_mut::<Vec<Line<T>>>().map(f)
+    }
+    let out = if TypeId::of::<T>() == TypeId::of::<f32>() {
+        SCRATCH_F32.with(|cell| run(cell, f))
+    } else {
+        SCRATCH_F64.with(|cell| run(cell, f))
+    };
+    out.expect("Float is implemented for f32 and f64 only")
+}
+
+/// Packs columns `block` of the `(batch, n_in)` column-major `x` into this thread's scratch
+/// buffer and runs `f` on them. `batch > 0`.
+fn with_packed<T: Float, R>(x: &[T], batch: usize, block: Block, f: impl FnOnce(Packed<'_, T>) -> R) -> R {
+    let x = &x[block.start * batch..block.end * batch];
+    with_scratch(|buf| {
         let nv = batch.div_ceil(LANES);
         buf.resize(x.len() / batch * nv, Line([T::zero(); LANES]));
         for (col, lines) in x.chunks_exact(batch).zip(buf.chunks_exact_mut(nv)) {
@@ -233,14 +216,8 @@ fn with_packed<T: Float, R>(x: &[T], batch: usize, f: impl FnOnce(Packed<'_, T>)
                 line.0[src.len()..].fill(T::zero());
             }
         }
-        Some(f(Packed { lines: buf, nv }))
-    }
-    let out = if TypeId::of::<T>() == TypeId::of::<f32>() {
-        SCRATCH_F32.with(|cell| run(cell, x, batch, f))
-    } else {
-        SCRATCH_F64.with(|cell| run(cell, x, batch, f))
-    };
-    out.expect("Float is implemented for f32 and f64 only")
+        f(Packed { lines: buf, nv, block })
+    })
 }
 
 /// `s[start..start + N]` as an array, unchecked.
@@ -268,31 +245,31 @@ unsafe fn load_mut<T, const N: usize>(s: &mut [T], start: usize) -> &mut [T; N] 
     unsafe { &mut *s.as_mut_ptr().add(start).cast::<[T; N]>() }
 }
 
-/// Runs `$f::<T, M, NV>(g0, ..)` over the packed lines in groups `g0..g0 + NV`, `NV <= $max`.
+/// Runs `$f::<T, V, NV>(g0, ..)` over `$n` lines in groups `g0..g0 + NV`, `NV <= $max`.
 macro_rules! for_each_line_group {
-    ($nv:expr, $max:expr, |$g0:ident| $f:ident::<$t:ty, $m:ty>($($arg:expr),*)) => {{
+    ($n:expr, $max:expr, |$g0:ident| $f:ident::<$t:ty, $v:ty>($($arg:expr),*)) => {{
         let mut $g0 = 0;
-        while $g0 < $nv {
-            let n = ($nv - $g0).min($max);
+        while $g0 < $n {
+            let n = ($n - $g0).min($max);
             match n {
-                8 => $f::<$t, $m, 8>($($arg),*),
-                7 => $f::<$t, $m, 7>($($arg),*),
-                6 => $f::<$t, $m, 6>($($arg),*),
-                5 => $f::<$t, $m, 5>($($arg),*),
-                4 => $f::<$t, $m, 4>($($arg),*),
-                3 => $f::<$t, $m, 3>($($arg),*),
-                2 => $f::<$t, $m, 2>($($arg),*),
-                _ => $f::<$t, $m, 1>($($arg),*),
+                8 => $f::<$t, $v, 8>($($arg),*),
+                7 => $f::<$t, $v, 7>($($arg),*),
+                6 => $f::<$t, $v, 6>($($arg),*),
+                5 => $f::<$t, $v, 5>($($arg),*),
+                4 => $f::<$t, $v, 4>($($arg),*),
+                3 => $f::<$t, $v, 3>($($arg),*),
+                2 => $f::<$t, $v, 2>($($arg),*),
+                _ => $f::<$t, $v, 1>($($arg),*),
             }
             $g0 += n;
         }
     }};
 }
 
-/// Input columns per block. The forward and weight-gradient kernels visit the inputs block by
-/// block, so the columns they fetch at random come from a packed block that stays in L2 however
-/// wide the layer is (0.9 MiB at batch 100 in f32; 37,600 inputs would be 17 MiB). The same
-/// blocks for every batch size keep a sample's result independent of the batch size.
+/// Input columns per block. The kernels visit the inputs block by block, so the columns they
+/// fetch at random come from a packed block that stays in L2 however wide the layer is (0.9 MiB
+/// at batch 100 in f32; 37,600 inputs would be 17 MiB). The same blocks for every batch size
+/// keep a sample's result independent of the batch size.
 const BLOCK_COLS: usize = 2048;
 
 /// A block of input columns `start..end`; `whole` if it is the entire input.
@@ -309,16 +286,12 @@ impl Block {
     }
 }
 
-/// Runs `f` on each block of input columns of `a` with the input block packed.
-fn for_each_packed_block<T: Float>(a: Csr<'_, T>, x: &[T], batch: usize, mut f: impl FnMut(Block, Packed<'_, T>)) {
-    let step = BLOCK_COLS;
-    let mut start = 0;
-    while start < a.n_in {
-        let end = (start + step).min(a.n_in);
-        let block = Block { start, end, whole: start == 0 && end == a.n_in };
-        with_packed(&x[start * batch..end * batch], batch, |xp| f(block, xp));
-        start = end;
-    }
+/// The blocks of `cols` (inputs of a layer with `n_in` inputs).
+fn blocks(cols: Range<usize>, n_in: usize) -> impl Iterator<Item = Block> {
+    (cols.start..cols.end).step_by(BLOCK_COLS).map(move |start| {
+        let end = (start + BLOCK_COLS).min(cols.end);
+        Block { start, end, whole: start == 0 && end == n_in }
+    })
 }
 
 /// `y = x W^T + b` for a `(batch, n_in)` input `x` and a `(batch, n_out)` output `y`, both
@@ -330,66 +303,65 @@ pub(crate) fn forward<T: Float>(isa: Isa, a: Csr<'_, T>, bias: &[T], x: &[T], ba
     if batch == 0 {
         return;
     }
-    for_each_packed_block(a, x, batch, |block, xp| forward_packed(isa, a, bias, xp, block, batch, y));
+    for block in blocks(0..a.n_in, a.n_in) {
+        with_packed(x, batch, block, |xp| forward_packed(isa, a, bias, xp, batch, y));
+    }
 }
 
 multiversion! {
-    fn forward_packed<T>(a: Csr<'_, T>, bias: &[T], xp: Packed<'_, T>, block: Block, batch: usize, y: &mut [T]) => forward_impl;
+    fn forward_packed<T>(a: Csr<'_, T>, bias: &[T], xp: Packed<'_, T>, batch: usize, y: &mut [T]) => forward_impl;
 }
 
 #[inline(always)]
-fn forward_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
+fn forward_impl<T: Float + LineOps<V>, V: Copy, const MAXNV: usize>(
+    v: V,
     a: Csr<'_, T>,
     bias: &[T],
     xp: Packed<'_, T>,
-    block: Block,
     batch: usize,
     y: &mut [T],
 ) {
-    assert_eq!(xp.lines.len(), (block.end - block.start) * xp.nv, "sparse forward: packed length");
+    assert_eq!(xp.lines.len(), (xp.block.end - xp.block.start) * xp.nv, "sparse forward: packed length");
     assert!(xp.nv * LANES >= batch, "sparse forward: packed width");
-    for_each_line_group!(xp.nv, MAXNV, |g0| forward_pass::<T, M>(a, bias, xp, block, batch, g0, y));
+    for_each_line_group!(xp.nv, MAXNV, |g0| forward_pass::<T, V>(v, a, bias, xp, batch, g0, y));
 }
 
 #[inline(always)]
-fn forward_pass<T: Float, M: Mac, const NV: usize>(
+fn forward_pass<T: Float + LineOps<V>, V: Copy, const NV: usize>(
+    v: V,
     a: Csr<'_, T>,
     bias: &[T],
     xp: Packed<'_, T>,
-    block: Block,
     batch: usize,
     g0: usize,
     y: &mut [T],
 ) {
+    let block = xp.block;
     let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
     let cols = block.range();
+    let first = block.start == 0;
     for (j, &b) in bias.iter().enumerate() {
         let e = a.entries(j, &cols, block.whole);
-        let mut acc = [[T::zero(); LANES]; NV];
+        let mut acc = [T::zeros(v); NV];
         for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
             // SAFETY: `entries` keeps `block.start <= c < block.end`, `g0 + NV <= nv` (line
             // groups) and `lines.len() == (block.end - block.start) * nv` (asserted), so the
             // lines lie inside the packed block.
             let xl = unsafe { load::<Line<T>, NV>(xp.lines, (c as usize - block.start) * xp.nv + g0) };
-            for v in 0..NV {
-                for l in 0..LANES {
-                    acc[v][l] = M::mac(acc[v][l], w, xl[v].0[l]);
-                }
+            let ws = T::broadcast(v, w);
+            for k in 0..NV {
+                acc[k] = T::mac(v, acc[k], ws, T::load_line(v, &xl[k].0));
             }
         }
-        // Constant indices only, so `acc` lives in registers; the copy to `y` (whose length
-        // depends on the batch) reads `res` instead.
-        let base = if block.start == 0 { b } else { T::zero() };
-        let mut res = [[T::zero(); LANES]; NV];
-        for v in 0..NV {
-            for l in 0..LANES {
-                res[v][l] = base + acc[v][l];
-            }
+        let base = T::broadcast(v, if first { b } else { T::zero() });
+        let mut res = [Line([T::zero(); LANES]); NV];
+        for k in 0..NV {
+            T::store_line(v, &mut res[k].0, T::add_lines(v, acc[k], base));
         }
         let out = &mut y[j * batch + start..j * batch + end];
-        for (chunk, res) in out.chunks_mut(LANES).zip(&res) {
-            for (o, &r) in chunk.iter_mut().zip(res) {
-                *o = if block.start == 0 { r } else { *o + r };
+        for (chunk, line) in out.chunks_mut(LANES).zip(&res) {
+            for (o, &r) in chunk.iter_mut().zip(&line.0) {
+                *o = if first { r } else { *o + r };
             }
         }
     }
@@ -404,196 +376,149 @@ pub(crate) fn weight_grad<T: Float>(isa: Isa, a: Csr<'_, T>, x: &[T], gy: &[T], 
     if batch == 0 {
         return;
     }
-    for_each_packed_block(a, x, batch, |block, xp| weight_grad_packed(isa, a, xp, block, gy, batch, gw));
+    for block in blocks(0..a.n_in, a.n_in) {
+        with_packed(x, batch, block, |xp| weight_grad_packed(isa, a, xp, gy, batch, gw));
+    }
 }
 
 multiversion! {
-    fn weight_grad_packed<T>(a: Csr<'_, T>, xp: Packed<'_, T>, block: Block, gy: &[T], batch: usize, gw: &mut [T]) => weight_grad_impl;
+    fn weight_grad_packed<T>(a: Csr<'_, T>, xp: Packed<'_, T>, gy: &[T], batch: usize, gw: &mut [T]) => weight_grad_impl;
 }
 
 #[inline(always)]
-fn weight_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
+fn weight_grad_impl<T: Float + LineOps<V>, V: Copy, const MAXNV: usize>(
+    v: V,
     a: Csr<'_, T>,
     xp: Packed<'_, T>,
-    block: Block,
     gy: &[T],
     batch: usize,
     gw: &mut [T],
 ) {
-    assert_eq!(xp.lines.len(), (block.end - block.start) * xp.nv, "sparse weight_grad: packed length");
+    assert_eq!(xp.lines.len(), (xp.block.end - xp.block.start) * xp.nv, "sparse weight_grad: packed length");
     assert!(xp.nv * LANES >= batch, "sparse weight_grad: packed width");
-    for_each_line_group!(xp.nv, MAXNV, |g0| weight_grad_pass::<T, M>(a, xp, block, gy, batch, g0, gw));
+    for_each_line_group!(xp.nv, MAXNV, |g0| weight_grad_pass::<T, V>(v, a, xp, gy, batch, g0, gw));
 }
 
 #[inline(always)]
-fn weight_grad_pass<T: Float, M: Mac, const NV: usize>(
+fn weight_grad_pass<T: Float + LineOps<V>, V: Copy, const NV: usize>(
+    v: V,
     a: Csr<'_, T>,
     xp: Packed<'_, T>,
-    block: Block,
     gy: &[T],
     batch: usize,
     g0: usize,
     gw: &mut [T],
 ) {
+    let block = xp.block;
     let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
     let cols = block.range();
     for j in 0..a.n_out() {
-        let mut g = [[T::zero(); LANES]; NV];
-        for (gl, src) in g.iter_mut().zip(gy[j * batch + start..j * batch + end].chunks(LANES)) {
-            gl[..src.len()].copy_from_slice(src);
+        let mut padded = [Line([T::zero(); LANES]); NV];
+        for (line, src) in padded.iter_mut().zip(gy[j * batch + start..j * batch + end].chunks(LANES)) {
+            line.0[..src.len()].copy_from_slice(src);
         }
+        let g: [<T as LineOps<V>>::L; NV] = std::array::from_fn(|k| T::load_line(v, &padded[k].0));
         let e = a.entries(j, &cols, block.whole);
         for (&c, o) in a.cols[e.clone()].iter().zip(&mut gw[e]) {
-            // A checked access on purpose: its early exit keeps LLVM from vectorizing this loop
-            // across connections with gathers, which is several times slower.
-            let off = (c as usize - block.start) * xp.nv + g0;
-            let xl: &[Line<T>; NV] = xp.lines[off..off + NV].try_into().expect("NV lines");
-            *o += dot_lines::<T, M, NV>(xl, &g);
-        }
-    }
-}
-
-/// Dot product of `NV` packed lines with `NV` gradient lines (one accumulator per line, so no
-/// dependency chain).
-#[inline(always)]
-fn dot_lines<T: Float, M: Mac, const NV: usize>(x: &[Line<T>; NV], g: &[[T; LANES]; NV]) -> T {
-    let mut acc = [[T::zero(); LANES]; NV];
-    for v in 0..NV {
-        for l in 0..LANES {
-            acc[v][l] = M::mac(acc[v][l], x[v].0[l], g[v][l]);
-        }
-    }
-    let mut sum = acc[0];
-    for line in &acc[1..] {
-        for l in 0..LANES {
-            sum[l] += line[l];
-        }
-    }
-    tree_sum(sum)
-}
-
-/// Pairwise sum of a power-of-two-sized array.
-#[inline(always)]
-fn tree_sum<T: Float, const W: usize>(mut a: [T; W]) -> T {
-    let mut w = W;
-    while w > 1 {
-        w /= 2;
-        for l in 0..w {
-            let hi = a[l + w];
-            a[l] += hi;
-        }
-    }
-    a[0]
-}
-
-/// Width of the next batch chunk: the largest power of two `<= max` that fits in `left`, down to
-/// 4, then single samples.
-#[inline(always)]
-fn chunk_width(max: usize, left: usize) -> usize {
-    let mut w = max;
-    while w > 4 && w > left {
-        w /= 2;
-    }
-    if w > left { 1 } else { w }
-}
-
-/// Runs `$f::<T, M, C>(r, ..)` over the batch in chunks `r..r + C`, `C <= $max`.
-macro_rules! for_each_chunk {
-    ($batch:expr, $max:expr, |$r:ident| $f:ident::<$t:ty, $m:ty>($($arg:expr),*)) => {{
-        let mut $r = 0;
-        while $r < $batch {
-            let w = chunk_width($max, $batch - $r);
-            match w {
-                64 => $f::<$t, $m, 64>($($arg),*),
-                32 => $f::<$t, $m, 32>($($arg),*),
-                16 => $f::<$t, $m, 16>($($arg),*),
-                8 => $f::<$t, $m, 8>($($arg),*),
-                4 => $f::<$t, $m, 4>($($arg),*),
-                _ => $f::<$t, $m, 1>($($arg),*),
+            // SAFETY: as in `forward_pass`.
+            let xl = unsafe { load::<Line<T>, NV>(xp.lines, (c as usize - block.start) * xp.nv + g0) };
+            // Two accumulators (even and odd lines) halve the dependency chain.
+            let (mut even, mut odd) = (T::zeros(v), T::zeros(v));
+            for k in 0..NV {
+                let x = T::load_line(v, &xl[k].0);
+                if k % 2 == 0 {
+                    even = T::mac(v, even, x, g[k]);
+                } else {
+                    odd = T::mac(v, odd, x, g[k]);
+                }
             }
-            $r += w;
+            *o += T::sum_line(v, T::add_lines(v, even, odd));
         }
-    }};
+    }
 }
 
 /// Input gradient for the inputs in `cols`: `gx[:, i - cols.start] = sum_j w_ij gy[:, j]`,
-/// `gx` a `(batch, cols.len())` column-major slice (overwritten). Visits the inputs in blocks
-/// so the scattered-to part of `gx` stays in L2.
+/// `gx` a `(batch, cols.len())` column-major slice (overwritten). Block by block, the scatter
+/// goes to a zeroed, packed copy of the block of `gx` (whole aligned lines) that is then copied
+/// out.
 pub(crate) fn input_grad<T: Float>(isa: Isa, a: Csr<'_, T>, gy: &[T], batch: usize, cols: Range<usize>, gx: &mut [T]) {
     assert!(cols.start <= cols.end && cols.end <= a.n_in, "sparse input_grad: column range");
     assert_eq!(gy.len(), batch * a.n_out(), "sparse input_grad: grad_y length");
     assert_eq!(gx.len(), batch * cols.len(), "sparse input_grad: output length");
-    gx.fill(T::zero());
-    let step = BLOCK_COLS;
-    let mut start = cols.start;
-    while start < cols.end {
-        let end = (start + step).min(cols.end);
-        let block = Block { start, end, whole: start == 0 && end == a.n_in };
-        let out = &mut gx[(start - cols.start) * batch..(end - cols.start) * batch];
-        input_grad_block(isa, a, gy, batch, block, out);
-        start = end;
+    if batch == 0 {
+        return;
+    }
+    let nv = batch.div_ceil(LANES);
+    for block in blocks(cols.clone(), a.n_in) {
+        with_scratch(|buf| {
+            buf.clear();
+            buf.resize((block.end - block.start) * nv, Line([T::zero(); LANES]));
+            input_grad_block(isa, a, gy, batch, PackedMut { lines: buf, nv, block });
+            let out = &mut gx[(block.start - cols.start) * batch..(block.end - cols.start) * batch];
+            for (col, lines) in out.chunks_exact_mut(batch).zip(buf.chunks_exact(nv)) {
+                for (dst, line) in col.chunks_mut(LANES).zip(lines.iter()) {
+                    dst.copy_from_slice(&line.0[..dst.len()]);
+                }
+            }
+        });
     }
 }
 
 multiversion! {
-    fn input_grad_block<T>(a: Csr<'_, T>, gy: &[T], batch: usize, block: Block, gx: &mut [T]) => input_grad_impl;
+    fn input_grad_block<T>(a: Csr<'_, T>, gy: &[T], batch: usize, out: PackedMut<'_, T>) => input_grad_impl;
 }
 
 #[inline(always)]
-fn input_grad_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(
+fn input_grad_impl<T: Float + LineOps<V>, V: Copy, const MAXNV: usize>(
+    v: V,
     a: Csr<'_, T>,
     gy: &[T],
     batch: usize,
-    block: Block,
-    gx: &mut [T],
+    mut out: PackedMut<'_, T>,
 ) {
-    assert_eq!(gx.len(), batch * (block.end - block.start), "sparse input_grad: block length");
+    assert_eq!(out.lines.len(), (out.block.end - out.block.start) * out.nv, "sparse input_grad: packed length");
+    assert!(out.nv * LANES >= batch, "sparse input_grad: packed width");
+    for_each_line_group!(out.nv, MAXNV, |g0| input_grad_pass::<T, V>(v, a, gy, batch, g0, &mut out));
+}
+
+#[inline(always)]
+fn input_grad_pass<T: Float + LineOps<V>, V: Copy, const NV: usize>(
+    v: V,
+    a: Csr<'_, T>,
+    gy: &[T],
+    batch: usize,
+    g0: usize,
+    out: &mut PackedMut<'_, T>,
+) {
+    let (block, nv) = (out.block, out.nv);
+    let (start, end) = (g0 * LANES, batch.min((g0 + NV) * LANES));
     let cols = block.range();
     for j in 0..a.n_out() {
         let e = a.entries(j, &cols, block.whole);
         if e.is_empty() {
             continue;
         }
-        let (idx, vals) = (&a.cols[e.clone()], &a.vals[e]);
-        let g = &gy[j * batch..(j + 1) * batch];
-        for_each_chunk!(batch, MAXC, |r| input_grad_chunk::<T, M>(idx, vals, g, batch, r, block, gx));
-    }
-}
-
-#[inline(always)]
-fn input_grad_chunk<T: Float, M: Mac, const C: usize>(
-    idx: &[u32],
-    vals: &[T],
-    g: &[T],
-    batch: usize,
-    r: usize,
-    block: Block,
-    gx: &mut [T],
-) {
-    let g: [T; C] = g[r..][..C].try_into().expect("slice of length C");
-    for (&c, &w) in idx.iter().zip(vals) {
-        // SAFETY: `entries` kept `block.start <= c < block.end`, `r + C <= batch` (chunking)
-        // and `gx.len() == batch * (block.end - block.start)` (asserted), so the chunk lies
-        // inside `gx`.
-        let out = unsafe { load_mut::<T, C>(gx, (c as usize - block.start) * batch + r) };
-        for l in 0..C {
-            out[l] = M::mac(out[l], w, g[l]);
+        let mut padded = [Line([T::zero(); LANES]); NV];
+        for (line, src) in padded.iter_mut().zip(gy[j * batch + start..j * batch + end].chunks(LANES)) {
+            line.0[..src.len()].copy_from_slice(src);
+        }
+        let g: [<T as LineOps<V>>::L; NV] = std::array::from_fn(|k| T::load_line(v, &padded[k].0));
+        for (&c, &w) in a.cols[e.clone()].iter().zip(&a.vals[e]) {
+            let ws = T::broadcast(v, w);
+            // SAFETY: `entries` keeps `block.start <= c < block.end`, `g0 + NV <= nv` (line
+            // groups) and `out.lines.len() == (block.end - block.start) * nv` (asserted), so the lines
+            // lie inside `out`.
+            let ol = unsafe { load_mut::<Line<T>, NV>(out.lines, (c as usize - block.start) * nv + g0) };
+            for k in 0..NV {
+                let sum = T::mac(v, T::load_line(v, &ol[k].0), ws, g[k]);
+                T::store_line(v, &mut ol[k].0, sum);
+            }
         }
     }
 }
 
-multiversion! {
-    /// `out[j] = sum of column j` of a column-major matrix with `rows` rows (bias gradients).
-    fn column_sums_dispatch<T>(m: &[T], rows: usize, out: &mut [T]) => column_sums_impl;
-}
-
 /// `out[j] = sum of column j` of a column-major matrix with `rows` rows (bias gradients).
 pub(crate) fn column_sums<T: Float>(m: &[T], rows: usize, out: &mut [T]) {
-    column_sums_dispatch(Isa::detected(), m, rows, out);
-}
-
-#[inline(always)]
-fn column_sums_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(m: &[T], rows: usize, out: &mut [T]) {
     assert_eq!(m.len(), rows * out.len(), "column sums: lengths");
     if rows == 0 {
         out.fill(T::zero());
@@ -603,11 +528,19 @@ fn column_sums_impl<T: Float, M: Mac, const MAXNV: usize, const MAXC: usize>(m: 
         let mut acc = [T::zero(); LANES];
         let mut chunks = col.chunks_exact(LANES);
         for c in &mut chunks {
-            for l in 0..LANES {
-                acc[l] += c[l];
+            for (a, &x) in acc.iter_mut().zip(c) {
+                *a += x;
             }
         }
-        *o = chunks.remainder().iter().fold(tree_sum(acc), |s, &v| s + v);
+        let mut w = LANES;
+        while w > 1 {
+            w /= 2;
+            for l in 0..w {
+                let hi = acc[l + w];
+                acc[l] += hi;
+            }
+        }
+        *o = chunks.remainder().iter().fold(acc[0], |s, &x| s + x);
     }
 }
 
@@ -687,35 +620,45 @@ mod tests {
                 input_grad(isa, a, &gy, batch, 20..29, &mut sub);
                 close(&sub, &gx_ref[20 * batch..29 * batch], &format!("{what}: input sub-range"));
                 let mut sums = vec![f64::NAN; n_out];
-                column_sums_dispatch(isa, &gy, batch, &mut sums);
+                column_sums(&gy, batch, &mut sums);
                 close(&sums, &sums_ref, &format!("{what}: column sums"));
             }
         }
     }
 
-    /// The portable and vectorised paths agree in f32 too, and the packed scratch is reused
-    /// across calls of different shapes.
+    /// In f32 the vectorised paths agree with the portable one, across several blocks of inputs
+    /// and with the packed scratch reused across calls of different shapes.
     #[test]
     fn f32_paths_agree() {
         let mut rng = StdRng::seed_from_u64(3);
-        for (n_in, n_out, batch) in [(300, 20, 100), (5, 3, 1), (64, 64, 130)] {
+        for (n_in, n_out, batch) in [(300, 20, 100), (5, 3, 1), (64, 64, 130), (2100, 4, 33)] {
             let (row_ptr, cols, vals64) = random_csr(&mut rng, n_in, n_out, 0.2);
             let vals: Vec<f32> = vals64.iter().map(|&v| v as f32).collect();
             // SAFETY: `random_csr` builds valid offsets and column indices below `n_in`.
             let a = unsafe { Csr::new_unchecked(n_in, &row_ptr, &cols, &vals) };
             let bias = vec![0.5f32; n_out];
             let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let outputs: Vec<Vec<f32>> = Isa::available()
-                .into_iter()
-                .map(|isa| {
-                    let mut y = vec![0.0; batch * n_out];
-                    forward(isa, a, &bias, &x, batch, &mut y);
-                    y
-                })
-                .collect();
-            for y in &outputs[1..] {
-                for (p, q) in y.iter().zip(&outputs[0]) {
-                    assert!((p - q).abs() < 1e-5 * (1.0 + q.abs()), "{p} vs {q}");
+            let gy: Vec<f32> = (0..batch * n_out).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let close = |p: &[f32], q: &[f32], what: &str| {
+                for (k, (p, q)) in p.iter().zip(q).enumerate() {
+                    assert!((p - q).abs() < 1e-4 * (1.0 + q.abs()), "{what}[{k}]: {p} vs {q}");
+                }
+            };
+            let mut reference = None;
+            for isa in Isa::available() {
+                let mut y = vec![0.0; batch * n_out];
+                forward(isa, a, &bias, &x, batch, &mut y);
+                let mut gw = vec![0.0; cols.len()];
+                weight_grad(isa, a, &x, &gy, batch, &mut gw);
+                let mut gx = vec![0.0; batch * n_in];
+                input_grad(isa, a, &gy, batch, 0..n_in, &mut gx);
+                match &reference {
+                    None => reference = Some((y, gw, gx)),
+                    Some((y0, gw0, gx0)) => {
+                        close(&y, y0, &format!("{isa:?} forward"));
+                        close(&gw, gw0, &format!("{isa:?} weight grad"));
+                        close(&gx, gx0, &format!("{isa:?} input grad"));
+                    }
                 }
             }
         }

@@ -55,6 +55,7 @@ mod mlp;
 pub mod reference;
 mod scalar;
 mod set;
+mod simd;
 mod sparse;
 mod sparsity;
 

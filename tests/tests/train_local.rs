@@ -60,11 +60,32 @@ fn anf_logs_connectivity_at_every_topology_update() {
     // (the evaluations at 1000 and 2000 log again).
     assert!(rows.len() >= 3 * 4, "{} rows", rows.len());
     let first: Vec<&str> = rows[0].split(',').collect();
-    let per_input: Vec<u32> = first[5].split(' ').map(|v| v.parse().unwrap()).collect();
+    let per_input: Vec<u32> = first[6].split(' ').map(|v| v.parse().unwrap()).collect();
     assert_eq!(per_input.len(), 170, "the actor's input layer has d_ene inputs");
     assert_eq!(per_input.iter().sum::<u32>(), (170.0 * 256.0 * 0.2f64).round() as u32);
     for c in &summary.connectivity {
         let initial = (c.per_input.len() as f64 * 256.0 * 0.2).round() as u32;
         assert_eq!(c.per_input.iter().sum::<u32>(), initial, "{}: SET keeps the connection count", c.network);
     }
+}
+
+/// The paper's connectivity effect (Figure "connectivity over time"): on
+/// HalfCheetah with 90% noise features ANF-SAC's input layers connect more to
+/// the original features than to the noise. Run with
+/// `cargo test --release -p tests --test train_local -- --ignored`.
+#[test]
+#[ignore = "long: 100k training steps, about 10 minutes on 2 cores"]
+fn anf_sac_prefers_the_original_features_of_half_cheetah_at_nf_0_9() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = short_run("ANF-SAC", TaskName::HalfCheetah, 0.9, 25_000, 100_000);
+    config.eval_every = 10_000;
+    config.replay.capacity = 1_000_000;
+    let summary = train_local(&config, &Assets::locate(None), Some(&dir.path().join("run")), &mut |_| {}).unwrap();
+    for c in summary.connectivity.iter().filter(|c| c.layer == 0) {
+        eprintln!("{}: original {:.1}, noise {:.1}", c.network, c.mean_original, c.mean_noise);
+        assert!(c.mean_original > c.mean_noise + 10.0, "{}: {:.1} vs {:.1}", c.network, c.mean_original, c.mean_noise);
+    }
+    let returns: Vec<f64> = summary.evals.iter().map(|e| mean(&e.returns)).collect();
+    eprintln!("evaluation returns: {returns:?}");
+    assert!(returns.last().unwrap() > &1000.0, "HalfCheetah should run forward after 100k steps");
 }

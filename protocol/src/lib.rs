@@ -1,0 +1,1 @@
+//! The contract between anf processes (being written).
