@@ -12,7 +12,8 @@
 //! - A dense layer's weights are `(n_out, n_in)`, biases `(n_out)`; `y = x W^T + b`.
 //! - A sparse layer stores only existing connections, by output neuron (CSR over outputs); see
 //!   [`SparseLayer`] for why.
-//! - Forward and backward write into caller-provided matrices and do not allocate; gradients are
+//! - Forward and backward write into caller-provided matrices and do not allocate (the sparse
+//!   kernels' per-thread scratch grows once, to the largest layer seen); gradients are
 //!   overwritten, not accumulated. The input gradient is computed only when asked, optionally for
 //!   a sub-range of input columns, and can be computed without any weight gradient
 //!   ([`Mlp::backward`] with `grads = None`).

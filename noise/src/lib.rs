@@ -11,6 +11,7 @@
 //! This crate knows nothing about physics (see `tasks`) or learning; it does
 //! no I/O except loading and saving feature-histogram files.
 
+mod gaussian;
 mod histogram;
 mod permutation;
 mod stream;
@@ -19,7 +20,6 @@ pub use histogram::{FeatureHistogram, FeatureHistograms, HistogramError, Histogr
 pub use permutation::{PermutationCache, permutation};
 pub use stream::{NoiseKey, actor_stream};
 
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -304,15 +304,10 @@ fn fill_noise(sampler: &Sampler, key: NoiseKey, out: &mut [f32]) {
     if out.is_empty() {
         return;
     }
-    let mut rng = key.rng();
     match sampler {
-        Sampler::Gaussian { mean, std } => {
-            for value in out.iter_mut() {
-                let z: f32 = StandardNormal.sample(&mut rng);
-                *value = mean + std * z;
-            }
-        }
+        Sampler::Gaussian { mean, std } => gaussian::fill_gaussian(key.seed(), *mean, *std, out),
         Sampler::Imitated(histograms) => {
+            let mut rng = key.rng();
             let features = &histograms.features;
             for (k, value) in out.iter_mut().enumerate() {
                 *value = features[k % features.len()].sample(&mut rng) as f32;

@@ -33,11 +33,16 @@ pub struct NoiseKey {
 }
 
 impl NoiseKey {
-    /// The random generator for this observation's noise values. Seeding a
-    /// small generator per observation from (stream, index) keeps the scheme
-    /// counter-based: no state is carried between observations.
+    /// The random generator for this observation's imitated-noise values.
+    /// Seeding a small generator per observation from (stream, index) keeps
+    /// the scheme counter-based: no state is carried between observations.
     pub(crate) fn rng(self) -> Xoshiro256PlusPlus {
-        Xoshiro256PlusPlus::seed_from_u64(mix64(self.stream ^ mix64(self.obs_index.wrapping_mul(GOLDEN_GAMMA))))
+        Xoshiro256PlusPlus::seed_from_u64(self.seed())
+    }
+
+    /// The 64-bit seed of this observation's noise values.
+    pub(crate) fn seed(self) -> u64 {
+        mix64(self.stream ^ mix64(self.obs_index.wrapping_mul(GOLDEN_GAMMA)))
     }
 }
 

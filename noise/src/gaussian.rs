@@ -1,0 +1,139 @@
+//! Counter-based standard normal values, written so the compiler vectorises
+//! them: pair `p` of a stream comes from SplitMix64 of `seed + p·γ`
+//! through the Box–Muller transform, with polynomial `ln` and `sin`/`cos`
+//! accurate to a few f32 ulps.
+//!
+//! Hand-written because the noise is generated for every observation an
+//! actor emits and again for every replayed one (up to 7.5 M values per
+//! minibatch at Humanoid n_f 0.99): the ziggurat of `rand_distr` costs about
+//! 2.5 ns per value here, branching and table lookups included; this runs
+//! branch-free on SIMD lanes. Values beyond 5.9 sigma cannot occur (24-bit
+//! uniforms), a probability of 4e-9 per value.
+
+const GOLDEN_GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// SplitMix64's output function.
+#[inline(always)]
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// `ln(x)` for `x` in `(0, 1]`: exponent times ln 2 plus the atanh series of
+/// the mantissa folded into `[0.707, 1.414)`.
+#[inline(always)]
+fn ln_unit(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut exponent = ((bits >> 23) & 0xff) as i32 - 127;
+    let mut mantissa = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let fold = mantissa > std::f32::consts::SQRT_2;
+    mantissa = if fold { mantissa * 0.5 } else { mantissa };
+    exponent += i32::from(fold);
+    let s = (mantissa - 1.0) / (mantissa + 1.0);
+    let s2 = s * s;
+    let series = s * (2.0 + s2 * (2.0 / 3.0 + s2 * (2.0 / 5.0 + s2 * (2.0 / 7.0 + s2 * (2.0 / 9.0)))));
+    exponent as f32 * std::f32::consts::LN_2 + series
+}
+
+/// `(sin 2πt, cos 2πt)` for `t` in `[0, 1)`: reduced to an eighth of a turn,
+/// Taylor polynomials there, then rotated by the quadrant with selects.
+#[inline(always)]
+fn sincos_turns(t: f32) -> (f32, f32) {
+    let quarter = (t * 4.0 + 0.5).floor();
+    let phi = (t - quarter * 0.25) * std::f32::consts::TAU;
+    let p2 = phi * phi;
+    let sin = phi * (1.0 + p2 * (-1.0 / 6.0 + p2 * (1.0 / 120.0 + p2 * (-1.0 / 5040.0 + p2 * (1.0 / 362_880.0)))));
+    let cos =
+        1.0 + p2 * (-0.5 + p2 * (1.0 / 24.0 + p2 * (-1.0 / 720.0 + p2 * (1.0 / 40_320.0 + p2 * (-1.0 / 3_628_800.0)))));
+    // Quadrant q: (sin, cos) of phi + q·π/2 is (s, c), (c, -s), (-s, -c), (-c, s).
+    let q = quarter as i32;
+    let swap = q & 1 != 0;
+    let (s, c) = if swap { (cos, sin) } else { (sin, cos) };
+    let s = if q & 2 != 0 { -s } else { s };
+    let c = if (q + 1) & 2 != 0 { -c } else { c };
+    (s, c)
+}
+
+/// Box–Muller pairs `first..first + BLOCK` of stream `seed`: cosines into
+/// the first half of `z`, sines into the second.
+#[inline(always)]
+fn pairs(seed: u64, first: u64, z: &mut [f32; 2 * BLOCK]) {
+    let scale = 1.0 / (1u32 << 24) as f32;
+    let (a, b) = z.split_at_mut(BLOCK);
+    for k in 0..BLOCK {
+        let h = mix64(seed.wrapping_add((first + k as u64).wrapping_mul(GOLDEN_GAMMA)));
+        let u1 = ((h >> 40) as u32 as f32 + 0.5) * scale;
+        let u2 = (((h >> 16) & 0x00ff_ffff) as u32 as f32) * scale;
+        let r = (-2.0 * ln_unit(u1)).sqrt();
+        let (s, c) = sincos_turns(u2);
+        a[k] = r * c;
+        b[k] = r * s;
+    }
+}
+
+/// Pairs per block: wide enough for the widest SIMD registers.
+const BLOCK: usize = 16;
+
+/// Fills `out` with `mean + std * z`, z standard normal. Block `k` of 32
+/// values holds the cosines of pairs `16k..16k + 16`, then their sines.
+pub fn fill_gaussian(seed: u64, mean: f32, std: f32, out: &mut [f32]) {
+    let mut z = [0.0f32; 2 * BLOCK];
+    for (block, chunk) in out.chunks_mut(2 * BLOCK).enumerate() {
+        pairs(seed, (block * BLOCK) as u64, &mut z);
+        for (value, z) in chunk.iter_mut().zip(&z) {
+            *value = mean + std * z;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ln_and_sincos_are_accurate() {
+        for i in 1..=100_000u32 {
+            let x = i as f32 / 100_000.0;
+            let err = (ln_unit(x) as f64 - (x as f64).ln()).abs();
+            assert!(err < 2e-6 * (x as f64).ln().abs().max(1.0), "ln({x}): {err}");
+            let t = (i - 1) as f32 / 100_000.0;
+            let (s, c) = sincos_turns(t);
+            let angle = std::f64::consts::TAU * t as f64;
+            assert!((s as f64 - angle.sin()).abs() < 1e-6 && (c as f64 - angle.cos()).abs() < 1e-6, "sincos({t})");
+        }
+        assert!(ln_unit(0.5 / (1u32 << 24) as f32).is_finite());
+    }
+
+    #[test]
+    fn values_follow_the_standard_normal() {
+        let mut values = vec![0.0f32; 1_000_001];
+        fill_gaussian(12345, 0.0, 1.0, &mut values);
+        let n = values.len() as f64;
+        let mean = values.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = values.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        let kurtosis = values.iter().map(|&v| (v as f64 - mean).powi(4)).sum::<f64>() / n / (var * var);
+        assert!(mean.abs() < 0.005 && (var - 1.0).abs() < 0.005, "mean {mean} var {var}");
+        assert!((kurtosis - 3.0).abs() < 0.05, "kurtosis {kurtosis}");
+        // The normal CDF at a few points (standard errors below 5e-4).
+        for (x, cdf) in [(-1.96f32, 0.025), (-1.0, 0.158_655), (0.0, 0.5), (0.5, 0.691_462), (2.5, 0.993_790)] {
+            let below = values.iter().filter(|&&v| v < x).count() as f64 / n;
+            assert!((below - cdf).abs() < 0.002, "P(z < {x}) = {below}, expected {cdf}");
+        }
+        assert!(values.iter().all(|v| v.abs() < 6.0));
+    }
+
+    #[test]
+    fn streams_are_counter_based() {
+        let (mut a, mut b) = (vec![0.0f32; 101], vec![0.0f32; 60]);
+        fill_gaussian(7, 0.0, 1.0, &mut a);
+        fill_gaussian(7, 0.0, 1.0, &mut b);
+        assert_eq!(&a[..60], &b[..], "a prefix of a stream is the shorter stream");
+        let mut c = vec![0.0f32; 101];
+        fill_gaussian(8, 0.0, 1.0, &mut c);
+        assert!(a.iter().zip(&c).all(|(x, y)| x != y), "another seed gives other values");
+        let mut d = vec![0.0f32; 101];
+        fill_gaussian(7, 4.0, 2.0, &mut d);
+        assert!(a.iter().zip(&d).all(|(x, y)| (4.0 + 2.0 * x - y).abs() < 1e-5));
+    }
+}

@@ -1,0 +1,234 @@
+//! The lossless transition channel, actors -> learner.
+
+use core::time::Duration;
+use std::time::Instant;
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::{AllocationStrategy, BackpressureStrategy, PortFactory as _};
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+
+use super::{BACKPRESSURE_BOUND, POLL_INTERVAL, PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
+use crate::error::{OpenError, ReceiveError, SendError, WaitError};
+use crate::run::{Ipc, ProcessNode};
+use crate::transition::{Transition, TransitionDims, TransitionError, TransitionView, header_for};
+use crate::wire::{Role, TransitionHeader};
+
+type Factory = PortFactory<Ipc, [f32], TransitionHeader>;
+
+fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
+    let (service, builder) =
+        pubsub_builder::<[f32]>(node, names::TRANSITIONS, PubSubQos::transitions(&node.capacity()))?;
+    let factory = builder.user_header::<TransitionHeader>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
+    Ok((service, factory))
+}
+
+/// An actor's sending end. Lossless: a sample is either queued for the
+/// learner or [`Self::send`] says why not.
+#[derive(Debug)]
+pub struct TransitionPublisher {
+    service: String,
+    factory: Factory,
+    publisher: Publisher<Ipc, [f32], TransitionHeader>,
+    actor_id: u32,
+    generation: u32,
+    max_actors: u32,
+    dims: TransitionDims,
+}
+
+impl TransitionPublisher {
+    /// Opens the channel for the actor `node` (restart `generation`) with the
+    /// run's `dims`; the whole slice is allocated up front.
+    pub fn open(node: &ProcessNode, dims: TransitionDims, generation: u32) -> Result<Self, OpenError> {
+        if node.role() != Role::Actor {
+            return Err(OpenError::Role {
+                role: node.role(),
+                id: node.id(),
+                endpoint: "a TransitionPublisher",
+                reason: "only training actors send transitions".into(),
+            });
+        }
+        let (service, factory) = open_service(node)?;
+        let publisher = factory
+            .publisher_builder()
+            .initial_max_slice_len(dims.slice_len())
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(|info: &BackpressureInfo| {
+                if info.elapsed_time < BACKPRESSURE_BOUND {
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardDataAndFail
+                }
+            })
+            .create()
+            .map_err(|e| port_error(&service, "publisher", e))?;
+        Ok(Self {
+            service,
+            factory,
+            publisher,
+            actor_id: node.id(),
+            generation,
+            max_actors: node.capacity().max_actors,
+            dims,
+        })
+    }
+
+    /// The run's dims this publisher sends.
+    pub fn dims(&self) -> TransitionDims {
+        self.dims
+    }
+
+    /// Waits until the learner's subscriber exists and this publisher is
+    /// connected to it, so the next [`Self::send`] reaches it.
+    pub fn wait_for_subscriber(&self, timeout: Duration) -> Result<(), WaitError> {
+        let start = Instant::now();
+        loop {
+            self.publisher
+                .update_connections()
+                .map_err(|e| WaitError::Ipc { service: self.service.clone(), detail: format!("{e:?}") })?;
+            if self.factory.dynamic_config().number_of_subscribers() > 0 {
+                return Ok(());
+            }
+            if start.elapsed() >= timeout {
+                return Err(WaitError::Timeout { what: "the transition subscriber", peer: "learner", waited: timeout });
+            }
+            std::thread::sleep(POLL_INTERVAL);
+        }
+    }
+
+    /// Checks `t` and queues it for the learner. `Ok` means it was delivered
+    /// to the learner's queue; on [`SendError::NotDelivered`] and
+    /// [`SendError::Backpressure`] nothing was delivered and the same
+    /// transition may be sent again.
+    pub fn send(&self, t: &Transition<'_>) -> Result<(), SendError> {
+        let header = header_for(t, self.actor_id, self.generation, self.dims, self.max_actors)?;
+        let (obs, next_obs, action) = (t.obs, t.next_obs, t.action);
+        let d = obs.len();
+        self.send_raw(header, self.dims.slice_len(), |i| {
+            if i < d {
+                obs[i]
+            } else if i < 2 * d {
+                next_obs[i - d]
+            } else {
+                action[i - 2 * d]
+            }
+        })
+    }
+
+    /// Sends a header and payload without any checks (also used by tests to
+    /// put malformed samples on the channel).
+    pub(crate) fn send_raw(
+        &self,
+        header: TransitionHeader,
+        len: usize,
+        value: impl FnMut(usize) -> f32,
+    ) -> Result<(), SendError> {
+        let ipc = |e: &dyn core::fmt::Debug| SendError::Ipc { service: self.service.clone(), detail: format!("{e:?}") };
+        let mut sample = self.publisher.loan_slice_uninit(len).map_err(|e| ipc(&e))?;
+        *sample.user_header_mut() = header;
+        match sample.write_from_fn(value).send() {
+            Ok(0) => Err(SendError::NotDelivered { service: self.service.clone() }),
+            Ok(_) => Ok(()),
+            Err(iceoryx2::port::SendError::UnableToDeliver) => {
+                Err(SendError::Backpressure { service: self.service.clone(), waited: BACKPRESSURE_BOUND })
+            }
+            Err(e) => Err(ipc(&e)),
+        }
+    }
+}
+
+/// A received transition that passed every check; holds the shared-memory
+/// sample until dropped.
+#[derive(Debug)]
+pub struct TransitionSample {
+    sample: Sample<Ipc, [f32], TransitionHeader>,
+}
+
+impl TransitionSample {
+    /// Typed access.
+    pub fn view(&self) -> TransitionView<'_> {
+        TransitionView::new(self.sample.user_header(), self.sample.payload())
+            .expect("the shape was checked when the sample was received")
+    }
+}
+
+/// A received sample that failed the checks; it has been dropped.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rejection {
+    /// Actor id claimed by the header (unchecked).
+    pub actor_id: u32,
+    /// Why it was refused.
+    pub error: TransitionError,
+}
+
+/// What [`TransitionSubscriber::receive`] took off the channel.
+#[derive(Debug)]
+pub enum Incoming {
+    /// A valid transition.
+    Transition(TransitionSample),
+    /// A refused sample (already counted).
+    Rejected(Rejection),
+}
+
+/// The learner's receiving end.
+#[derive(Debug)]
+pub struct TransitionSubscriber {
+    service: String,
+    subscriber: Subscriber<Ipc, [f32], TransitionHeader>,
+    dims: TransitionDims,
+    max_actors: u32,
+    accepted: u64,
+    rejected: u64,
+}
+
+impl TransitionSubscriber {
+    /// Opens the channel for the learner, accepting only transitions of `dims`.
+    pub fn open(node: &ProcessNode, dims: TransitionDims) -> Result<Self, OpenError> {
+        if node.role() != Role::Learner {
+            return Err(OpenError::Role {
+                role: node.role(),
+                id: node.id(),
+                endpoint: "a TransitionSubscriber",
+                reason: "only the learner receives transitions".into(),
+            });
+        }
+        let (service, factory) = open_service(node)?;
+        let subscriber = factory.subscriber_builder().create().map_err(|e| port_error(&service, "subscriber", e))?;
+        Ok(Self { service, subscriber, dims, max_actors: node.capacity().max_actors, accepted: 0, rejected: 0 })
+    }
+
+    /// The next queued sample, checked; `None` when the queue is empty.
+    pub fn receive(&mut self) -> Result<Option<Incoming>, ReceiveError> {
+        let Some(sample) = self.subscriber.receive().map_err(|e| receive_error(&self.service, e))? else {
+            return Ok(None);
+        };
+        let actor_id = sample.user_header().actor_id;
+        let checked = TransitionView::new(sample.user_header(), sample.payload())
+            .and_then(|view| view.validate(self.dims, self.max_actors));
+        Ok(Some(match checked {
+            Ok(()) => {
+                self.accepted += 1;
+                Incoming::Transition(TransitionSample { sample })
+            }
+            Err(error) => {
+                self.rejected += 1;
+                Incoming::Rejected(Rejection { actor_id, error })
+            }
+        }))
+    }
+
+    /// Valid transitions received so far.
+    pub fn accepted(&self) -> u64 {
+        self.accepted
+    }
+
+    /// Samples refused so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+}

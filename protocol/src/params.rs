@@ -1,0 +1,769 @@
+//! Policy params snapshots: the owned form, its wire encoding and a plain
+//! forward pass.
+//!
+//! # Wire layout
+//!
+//! A snapshot travels as a [`ParamsHeader`] plus a `[u32]` slice of words.
+//! For each layer in order:
+//! - dense: `n_out * n_in` weight bits (`f32::to_bits`), column-major as
+//!   nalgebra stores an `(n_out, n_in)` matrix (element `(j, i)` at
+//!   `i * n_out + j`), then `n_out` bias bits;
+//! - sparse (CSR by output neuron): `n_out + 1` row offsets, `nnz` column
+//!   indices, `nnz` value bits, then `n_out` bias bits.
+//!
+//! Decoding checks everything a forward pass relies on, so a decoded
+//! snapshot can be evaluated without further checks.
+
+use crate::wire::{Head, LayerDesc, LayerKind, MAX_ACTIONS, MAX_LAYERS, ParamsHeader, PayloadError};
+
+/// One layer of a policy MLP.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SnapshotLayer {
+    /// A dense layer.
+    Dense {
+        /// Input width.
+        n_in: u32,
+        /// Output width.
+        n_out: u32,
+        /// `n_out * n_in` weights, column-major: `(j, i)` at `i * n_out + j`.
+        weights: Vec<f32>,
+        /// `n_out` biases.
+        bias: Vec<f32>,
+    },
+    /// A sparse layer in CSR form by output neuron.
+    Sparse {
+        /// Input width.
+        n_in: u32,
+        /// Output width.
+        n_out: u32,
+        /// `n_out + 1` offsets: `row_ptr[j]..row_ptr[j + 1]` are output `j`'s entries.
+        row_ptr: Vec<u32>,
+        /// Input index of each entry, strictly increasing within a row.
+        cols: Vec<u32>,
+        /// Weight of each entry.
+        values: Vec<f32>,
+        /// `n_out` biases.
+        bias: Vec<f32>,
+    },
+}
+
+impl SnapshotLayer {
+    /// Input width.
+    pub fn n_in(&self) -> u32 {
+        match self {
+            Self::Dense { n_in, .. } | Self::Sparse { n_in, .. } => *n_in,
+        }
+    }
+
+    /// Output width.
+    pub fn n_out(&self) -> u32 {
+        match self {
+            Self::Dense { n_out, .. } | Self::Sparse { n_out, .. } => *n_out,
+        }
+    }
+
+    /// Number of existing connections (biases not counted).
+    pub fn connections(&self) -> u64 {
+        match self {
+            Self::Dense { n_in, n_out, .. } => u64::from(*n_in) * u64::from(*n_out),
+            Self::Sparse { values, .. } => values.len() as u64,
+        }
+    }
+
+    fn kind(&self) -> LayerKind {
+        match self {
+            Self::Dense { .. } => LayerKind::Dense,
+            Self::Sparse { .. } => LayerKind::Sparse,
+        }
+    }
+
+    fn words(&self) -> u64 {
+        let n_out = u64::from(self.n_out());
+        match self {
+            Self::Dense { .. } => self.connections() + n_out,
+            Self::Sparse { .. } => (n_out + 1) + 2 * self.connections() + n_out,
+        }
+    }
+}
+
+/// A complete policy: what the learner publishes and actors act with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamsSnapshot {
+    /// Version of these params.
+    pub policy_version: u64,
+    /// How the MLP output becomes an action.
+    pub head: Head,
+    /// Input width (the noisy observation dimension).
+    pub obs_dim: u32,
+    /// Action dimension (at most [`MAX_ACTIONS`]).
+    pub action_dim: u32,
+    /// `action = action_offset + action_scale * tanh(...)`, `action_dim` values.
+    pub action_scale: Vec<f32>,
+    /// See `action_scale`.
+    pub action_offset: Vec<f32>,
+    /// The layers, input first (at most [`MAX_LAYERS`]); ReLU between layers,
+    /// the last layer linear.
+    pub layers: Vec<SnapshotLayer>,
+}
+
+/// A snapshot or its wire form is inconsistent.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// The header is from another protocol version.
+    #[error(transparent)]
+    Version(#[from] PayloadError),
+    /// The head code is unknown.
+    #[error("params head code {0} is unknown (0: tanh-Gaussian, 1: deterministic tanh)")]
+    UnknownHead(u32),
+    /// Layer count out of range.
+    #[error("params have {0} layers; 1..={MAX_LAYERS} are supported")]
+    LayerCount(usize),
+    /// Action dimension out of range.
+    #[error("params action_dim is {0}; 1..={MAX_ACTIONS} are supported")]
+    ActionDim(u32),
+    /// `action_scale` / `action_offset` length or values are wrong.
+    #[error("params {field} is invalid: {reason}")]
+    ActionAffine {
+        /// `action_scale` or `action_offset`.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A layer kind code is unknown.
+    #[error("layer {layer} has the unknown kind code {code} (0: dense, 1: sparse)")]
+    UnknownKind {
+        /// Layer index.
+        layer: usize,
+        /// The code found.
+        code: u32,
+    },
+    /// Consecutive layers do not chain, or the ends do not match the dims.
+    #[error("layer {layer} {what} is {found} but must be {expected}")]
+    Width {
+        /// Layer index.
+        layer: usize,
+        /// Which width.
+        what: &'static str,
+        /// The width found.
+        found: u64,
+        /// The width required.
+        expected: u64,
+    },
+    /// A layer has more connections than a `u32` count can describe.
+    #[error("layer {layer} has {connections} connections; at most 4294967295 are supported")]
+    TooLarge {
+        /// Layer index.
+        layer: usize,
+        /// Connections found.
+        connections: u64,
+    },
+    /// A part of a layer has the wrong number of entries.
+    #[error("layer {layer} {part} has {found} entries but must have {expected}")]
+    Length {
+        /// Layer index.
+        layer: usize,
+        /// Which part.
+        part: &'static str,
+        /// Entries found.
+        found: u64,
+        /// Entries required.
+        expected: u64,
+    },
+    /// CSR structure is broken.
+    #[error("layer {layer} sparse structure is invalid: {reason}")]
+    Csr {
+        /// Layer index.
+        layer: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A weight or bias is NaN or infinite.
+    #[error("layer {layer} {part}[{index}] is not finite")]
+    NonFinite {
+        /// Layer index.
+        layer: usize,
+        /// `weights`, `values` or `bias`.
+        part: &'static str,
+        /// Entry index.
+        index: usize,
+    },
+    /// The word slice does not have the length the header implies.
+    #[error("params payload has {found} words but the header describes {expected}")]
+    PayloadLength {
+        /// Words found.
+        found: u64,
+        /// Words required.
+        expected: u64,
+    },
+    /// An encode target has the wrong length.
+    #[error("encode target has {found} words but the snapshot needs {expected}; size it with encoded_len()")]
+    TargetLength {
+        /// Words available.
+        found: usize,
+        /// Words required.
+        expected: usize,
+    },
+}
+
+fn check_len(layer: usize, part: &'static str, found: usize, expected: u64) -> Result<(), DecodeError> {
+    if found as u64 == expected { Ok(()) } else { Err(DecodeError::Length { layer, part, found: found as u64, expected }) }
+}
+
+fn check_finite(layer: usize, part: &'static str, values: &[f32]) -> Result<(), DecodeError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(DecodeError::NonFinite { layer, part, index }),
+        None => Ok(()),
+    }
+}
+
+fn check_csr(layer: usize, n_in: u32, n_out: u32, row_ptr: &[u32], cols: &[u32]) -> Result<(), DecodeError> {
+    let csr = |reason: String| DecodeError::Csr { layer, reason };
+    check_len(layer, "row_ptr", row_ptr.len(), u64::from(n_out) + 1)?;
+    if row_ptr[0] != 0 {
+        return Err(csr(format!("row_ptr[0] is {} but must be 0", row_ptr[0])));
+    }
+    let last = row_ptr[row_ptr.len() - 1];
+    if last as usize != cols.len() {
+        return Err(csr(format!("row_ptr[n_out] is {last} but there are {} entries", cols.len())));
+    }
+    for (j, w) in row_ptr.windows(2).enumerate() {
+        if w[0] > w[1] {
+            return Err(csr(format!("row_ptr decreases at row {j}: {} > {}", w[0], w[1])));
+        }
+        let row = &cols[w[0] as usize..w[1] as usize];
+        if let Some(&c) = row.iter().find(|&&c| c >= n_in) {
+            return Err(csr(format!("row {j} has column {c} >= n_in {n_in}")));
+        }
+        if row.windows(2).any(|p| p[0] >= p[1]) {
+            return Err(csr(format!("row {j} columns are not strictly increasing")));
+        }
+    }
+    Ok(())
+}
+
+impl ParamsSnapshot {
+    /// Checks everything [`Self::encode_into`] and [`policy_forward`] rely on.
+    pub fn validate(&self) -> Result<(), DecodeError> {
+        if !(1..=MAX_ACTIONS as u32).contains(&self.action_dim) {
+            return Err(DecodeError::ActionDim(self.action_dim));
+        }
+        for (field, values) in [("action_scale", &self.action_scale), ("action_offset", &self.action_offset)] {
+            if values.len() != self.action_dim as usize {
+                return Err(DecodeError::ActionAffine {
+                    field,
+                    reason: format!("{} values for action_dim {}", values.len(), self.action_dim),
+                });
+            }
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(DecodeError::ActionAffine { field, reason: "a value is not finite".into() });
+            }
+        }
+        if !(1..=MAX_LAYERS).contains(&self.layers.len()) {
+            return Err(DecodeError::LayerCount(self.layers.len()));
+        }
+        let mut width = u64::from(self.obs_dim);
+        for (k, layer) in self.layers.iter().enumerate() {
+            let what = if k == 0 { "n_in (obs_dim)" } else { "n_in (previous n_out)" };
+            if u64::from(layer.n_in()) != width {
+                return Err(DecodeError::Width { layer: k, what, found: layer.n_in().into(), expected: width });
+            }
+            if layer.n_out() == 0 {
+                return Err(DecodeError::Width { layer: k, what: "n_out", found: 0, expected: 1 });
+            }
+            width = layer.n_out().into();
+            match layer {
+                SnapshotLayer::Dense { n_in, n_out, weights, bias } => {
+                    let connections = u64::from(*n_in) * u64::from(*n_out);
+                    if connections > u64::from(u32::MAX) {
+                        return Err(DecodeError::TooLarge { layer: k, connections });
+                    }
+                    check_len(k, "weights", weights.len(), u64::from(*n_in) * u64::from(*n_out))?;
+                    check_len(k, "bias", bias.len(), (*n_out).into())?;
+                    check_finite(k, "weights", weights)?;
+                    check_finite(k, "bias", bias)?;
+                }
+                SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias } => {
+                    check_len(k, "values", values.len(), cols.len() as u64)?;
+                    if cols.len() as u64 > u64::from(u32::MAX) {
+                        return Err(DecodeError::TooLarge { layer: k, connections: cols.len() as u64 });
+                    }
+                    check_csr(k, *n_in, *n_out, row_ptr, cols)?;
+                    check_len(k, "bias", bias.len(), (*n_out).into())?;
+                    check_finite(k, "values", values)?;
+                    check_finite(k, "bias", bias)?;
+                }
+            }
+        }
+        let expected = self.head.output_dim(self.action_dim);
+        if width != expected {
+            let what = match self.head {
+                Head::TanhGaussian => "n_out (2 * action_dim for the tanh-Gaussian head)",
+                Head::DeterministicTanh => "n_out (action_dim for the deterministic head)",
+            };
+            return Err(DecodeError::Width { layer: self.layers.len() - 1, what, found: width, expected });
+        }
+        Ok(())
+    }
+
+    /// Number of payload words of the encoding.
+    pub fn encoded_len(&self) -> usize {
+        self.layers.iter().map(SnapshotLayer::words).sum::<u64>() as usize
+    }
+
+    /// Number of existing connections over all layers (biases not counted).
+    pub fn connections(&self) -> u64 {
+        self.layers.iter().map(SnapshotLayer::connections).sum()
+    }
+
+    /// The wire header (validates the snapshot).
+    pub fn header(&self) -> Result<ParamsHeader, DecodeError> {
+        self.validate()?;
+        let mut header = ParamsHeader::empty();
+        header.head = self.head.code();
+        header.policy_version = self.policy_version;
+        header.obs_dim = self.obs_dim;
+        header.action_dim = self.action_dim;
+        header.n_layers = self.layers.len() as u32;
+        for (desc, layer) in header.layers.iter_mut().zip(&self.layers) {
+            *desc = LayerDesc {
+                n_in: layer.n_in(),
+                n_out: layer.n_out(),
+                kind: layer.kind().code(),
+                nnz: layer.connections() as u32,
+            };
+        }
+        let n = self.action_dim as usize;
+        header.action_scale[..n].copy_from_slice(&self.action_scale);
+        header.action_offset[..n].copy_from_slice(&self.action_offset);
+        Ok(header)
+    }
+
+    /// Writes the payload words into `out`, which must be exactly
+    /// [`Self::encoded_len`] long (validates the snapshot).
+    pub fn encode_into(&self, out: &mut [u32]) -> Result<(), DecodeError> {
+        self.validate()?;
+        let expected = self.encoded_len();
+        if out.len() != expected {
+            return Err(DecodeError::TargetLength { found: out.len(), expected });
+        }
+        let mut at = 0;
+        let mut put = |words: &mut dyn Iterator<Item = u32>| {
+            for w in words {
+                out[at] = w;
+                at += 1;
+            }
+        };
+        for layer in &self.layers {
+            match layer {
+                SnapshotLayer::Dense { weights, bias, .. } => {
+                    put(&mut weights.iter().map(|v| v.to_bits()));
+                    put(&mut bias.iter().map(|v| v.to_bits()));
+                }
+                SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
+                    put(&mut row_ptr.iter().copied());
+                    put(&mut cols.iter().copied());
+                    put(&mut values.iter().map(|v| v.to_bits()));
+                    put(&mut bias.iter().map(|v| v.to_bits()));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Decodes and validates a received snapshot.
+    pub fn decode(header: &ParamsHeader, words: &[u32]) -> Result<Self, DecodeError> {
+        crate::wire::check_version("params", header.protocol_version)?;
+        let head = Head::from_code(header.head).ok_or(DecodeError::UnknownHead(header.head))?;
+        let n_layers = header.n_layers as usize;
+        if !(1..=MAX_LAYERS).contains(&n_layers) {
+            return Err(DecodeError::LayerCount(n_layers));
+        }
+        if !(1..=MAX_ACTIONS as u32).contains(&header.action_dim) {
+            return Err(DecodeError::ActionDim(header.action_dim));
+        }
+        for (field, values) in [("action_scale", &header.action_scale), ("action_offset", &header.action_offset)] {
+            if values[header.action_dim as usize..].iter().any(|&v| v != 0.0) {
+                return Err(DecodeError::ActionAffine { field, reason: "entries past action_dim are not zero".into() });
+            }
+        }
+        let descs = &header.layers[..n_layers];
+        let mut expected_words = 0u64;
+        for (k, desc) in descs.iter().enumerate() {
+            let n_out = u64::from(desc.n_out);
+            let dense = u64::from(desc.n_in) * n_out;
+            expected_words += match LayerKind::from_code(desc.kind) {
+                Some(LayerKind::Dense) => {
+                    if u64::from(desc.nnz) != dense {
+                        return Err(DecodeError::Length { layer: k, part: "nnz", found: desc.nnz.into(), expected: dense });
+                    }
+                    dense + n_out
+                }
+                Some(LayerKind::Sparse) => (n_out + 1) + 2 * u64::from(desc.nnz) + n_out,
+                None => return Err(DecodeError::UnknownKind { layer: k, code: desc.kind }),
+            };
+        }
+        if words.len() as u64 != expected_words {
+            return Err(DecodeError::PayloadLength { found: words.len() as u64, expected: expected_words });
+        }
+        let mut words = Words(words);
+        let mut layers = Vec::with_capacity(n_layers);
+        for desc in descs {
+            let (n_in, n_out) = (desc.n_in, desc.n_out);
+            let layer = if desc.kind == LayerKind::Dense.code() {
+                let weights = words.floats(desc.nnz.into());
+                SnapshotLayer::Dense { n_in, n_out, weights, bias: words.floats(n_out.into()) }
+            } else {
+                let row_ptr = words.take(u64::from(n_out) + 1).to_vec();
+                let cols = words.take(desc.nnz.into()).to_vec();
+                let values = words.floats(desc.nnz.into());
+                SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias: words.floats(n_out.into()) }
+            };
+            layers.push(layer);
+        }
+        let n = header.action_dim as usize;
+        let snapshot = Self {
+            policy_version: header.policy_version,
+            head,
+            obs_dim: header.obs_dim,
+            action_dim: header.action_dim,
+            action_scale: header.action_scale[..n].to_vec(),
+            action_offset: header.action_offset[..n].to_vec(),
+            layers,
+        };
+        snapshot.validate()?;
+        Ok(snapshot)
+    }
+}
+
+/// Reads a payload front to back; the total length is checked beforehand.
+struct Words<'a>(&'a [u32]);
+
+impl<'a> Words<'a> {
+    fn take(&mut self, n: u64) -> &'a [u32] {
+        let (head, tail) = self.0.split_at(n as usize);
+        self.0 = tail;
+        head
+    }
+
+    fn floats(&mut self, n: u64) -> Vec<f32> {
+        self.take(n).iter().map(|&bits| f32::from_bits(bits)).collect()
+    }
+}
+
+/// Reusable buffers for [`policy_forward`]; they grow to the widest layer
+/// once and are reused after that.
+#[derive(Debug, Default, Clone)]
+pub struct ForwardScratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// Why [`policy_forward`] refused to run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ForwardError {
+    /// The snapshot is inconsistent.
+    #[error("cannot evaluate an invalid params snapshot: {0}")]
+    Snapshot(#[from] DecodeError),
+    /// `obs` or `out` has the wrong length.
+    #[error("{what} has {found} values but the policy needs {expected}")]
+    Length {
+        /// `obs` or `out`.
+        what: &'static str,
+        /// Values given.
+        found: usize,
+        /// Values required.
+        expected: usize,
+    },
+}
+
+fn layer_forward(layer: &SnapshotLayer, x: &[f32], y: &mut [f32]) {
+    match layer {
+        SnapshotLayer::Dense { n_out, weights, bias, .. } => {
+            y.copy_from_slice(bias);
+            for (column, &xi) in weights.chunks_exact(*n_out as usize).zip(x) {
+                for (yj, &w) in y.iter_mut().zip(column) {
+                    *yj += w * xi;
+                }
+            }
+        }
+        SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
+            for (j, yj) in y.iter_mut().enumerate() {
+                let entries = row_ptr[j] as usize..row_ptr[j + 1] as usize;
+                let dot: f32 = cols[entries.clone()].iter().zip(&values[entries]).map(|(&c, &w)| w * x[c as usize]).sum();
+                *yj = bias[j] + dot;
+            }
+        }
+    }
+}
+
+/// Computes the raw MLP output of `snapshot` for `obs` into `out` (ReLU
+/// between layers, last layer linear; the head is applied by the caller).
+/// `obs` has `obs_dim` values, `out` has `head.output_dim(action_dim)`.
+/// Validates the snapshot on every call (correctness over speed); does not
+/// allocate once `scratch` has grown.
+pub fn policy_forward(
+    snapshot: &ParamsSnapshot,
+    obs: &[f32],
+    out: &mut [f32],
+    scratch: &mut ForwardScratch,
+) -> Result<(), ForwardError> {
+    snapshot.validate()?;
+    if obs.len() != snapshot.obs_dim as usize {
+        return Err(ForwardError::Length { what: "obs", found: obs.len(), expected: snapshot.obs_dim as usize });
+    }
+    let out_dim = snapshot.head.output_dim(snapshot.action_dim) as usize;
+    if out.len() != out_dim {
+        return Err(ForwardError::Length { what: "out", found: out.len(), expected: out_dim });
+    }
+    let widest = snapshot.layers.iter().map(|l| l.n_out() as usize).max().unwrap_or(0).max(obs.len());
+    for buffer in [&mut scratch.a, &mut scratch.b] {
+        if buffer.len() < widest {
+            buffer.resize(widest, 0.0);
+        }
+    }
+    let ForwardScratch { a, b } = scratch;
+    a[..obs.len()].copy_from_slice(obs);
+    let (mut x, mut y) = (a, b);
+    let last = snapshot.layers.len() - 1;
+    for (k, layer) in snapshot.layers.iter().enumerate() {
+        let input = &x[..layer.n_in() as usize];
+        let output = &mut y[..layer.n_out() as usize];
+        layer_forward(layer, input, output);
+        if k < last {
+            output.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        core::mem::swap(&mut x, &mut y);
+    }
+    out.copy_from_slice(&x[..out_dim]);
+    Ok(())
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::wire::PROTOCOL_VERSION;
+
+    /// A small deterministic pseudo-random sequence for test data.
+    pub(crate) struct Lcg(pub u64);
+
+    impl Lcg {
+        pub(crate) fn next_f32(&mut self) -> f32 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        }
+
+        pub(crate) fn below(&mut self, n: u32) -> u32 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((self.0 >> 33) % u64::from(n)) as u32
+        }
+    }
+
+    pub(crate) fn dense(n_in: u32, n_out: u32, rng: &mut Lcg) -> SnapshotLayer {
+        SnapshotLayer::Dense {
+            n_in,
+            n_out,
+            weights: (0..n_in * n_out).map(|_| rng.next_f32()).collect(),
+            bias: (0..n_out).map(|_| rng.next_f32()).collect(),
+        }
+    }
+
+    /// A sparse layer keeping roughly `density` of the connections.
+    pub(crate) fn sparse(n_in: u32, n_out: u32, density: f32, rng: &mut Lcg) -> SnapshotLayer {
+        let (mut row_ptr, mut cols, mut values) = (vec![0], Vec::new(), Vec::new());
+        for _ in 0..n_out {
+            for i in 0..n_in {
+                if (rng.next_f32() + 1.0) / 2.0 < density {
+                    cols.push(i);
+                    values.push(rng.next_f32());
+                }
+            }
+            row_ptr.push(cols.len() as u32);
+        }
+        SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias: (0..n_out).map(|_| rng.next_f32()).collect() }
+    }
+
+    pub(crate) fn anf_policy(obs_dim: u32, hidden: u32, action_dim: u32, head: Head, seed: u64) -> ParamsSnapshot {
+        let mut rng = Lcg(seed);
+        let out = head.output_dim(action_dim) as u32;
+        ParamsSnapshot {
+            policy_version: seed,
+            head,
+            obs_dim,
+            action_dim,
+            action_scale: (0..action_dim).map(|_| 0.4).collect(),
+            action_offset: vec![0.0; action_dim as usize],
+            layers: vec![
+                sparse(obs_dim, hidden, 0.2, &mut rng),
+                dense(hidden, hidden, &mut rng),
+                dense(hidden, out, &mut rng),
+            ],
+        }
+    }
+
+    /// Reference forward pass straight from the definitions, in f64.
+    fn naive_forward(s: &ParamsSnapshot, obs: &[f32]) -> Vec<f64> {
+        let mut x: Vec<f64> = obs.iter().map(|&v| f64::from(v)).collect();
+        for (k, layer) in s.layers.iter().enumerate() {
+            let (n_in, n_out) = (layer.n_in() as usize, layer.n_out() as usize);
+            let mut w = vec![vec![0.0f64; n_in]; n_out];
+            let b = match layer {
+                SnapshotLayer::Dense { weights, bias, .. } => {
+                    for (j, row) in w.iter_mut().enumerate() {
+                        for (i, wji) in row.iter_mut().enumerate() {
+                            *wji = f64::from(weights[i * n_out + j]);
+                        }
+                    }
+                    bias
+                }
+                SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
+                    for (j, row) in w.iter_mut().enumerate() {
+                        for e in row_ptr[j] as usize..row_ptr[j + 1] as usize {
+                            row[cols[e] as usize] = f64::from(values[e]);
+                        }
+                    }
+                    bias
+                }
+            };
+            x = (0..n_out)
+                .map(|j| {
+                    let v = f64::from(b[j]) + (0..n_in).map(|i| w[j][i] * x[i]).sum::<f64>();
+                    if k + 1 < s.layers.len() { v.max(0.0) } else { v }
+                })
+                .collect();
+        }
+        x
+    }
+
+    #[test]
+    fn encode_decode_round_trip_dense_and_sparse() {
+        for head in [Head::TanhGaussian, Head::DeterministicTanh] {
+            let snapshot = anf_policy(170, 32, 6, head, 3);
+            let header = snapshot.header().unwrap();
+            let mut words = vec![0u32; snapshot.encoded_len()];
+            snapshot.encode_into(&mut words).unwrap();
+            assert_eq!(ParamsSnapshot::decode(&header, &words).unwrap(), snapshot);
+        }
+    }
+
+    #[test]
+    fn encoded_len_matches_the_layout() {
+        let snapshot = anf_policy(10, 8, 2, Head::DeterministicTanh, 1);
+        let nnz = snapshot.layers[0].connections() as usize;
+        assert_eq!(snapshot.encoded_len(), (8 + 1) + 2 * nnz + 8 + (8 * 8 + 8) + (8 * 2 + 2));
+    }
+
+    #[test]
+    fn forward_matches_naive_reference() {
+        let mut scratch = ForwardScratch::default();
+        for (seed, head) in [(5, Head::TanhGaussian), (6, Head::DeterministicTanh)] {
+            let snapshot = anf_policy(40, 24, 3, head, seed);
+            let mut rng = Lcg(seed + 100);
+            let obs: Vec<f32> = (0..40).map(|_| rng.next_f32() * 3.0).collect();
+            let mut out = vec![0.0; head.output_dim(3) as usize];
+            policy_forward(&snapshot, &obs, &mut out, &mut scratch).unwrap();
+            for (got, want) in out.iter().zip(naive_forward(&snapshot, &obs)) {
+                assert!((f64::from(*got) - want).abs() <= 1e-4 * (1.0 + want.abs()), "{got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn forward_refuses_wrong_lengths() {
+        let snapshot = anf_policy(4, 3, 2, Head::DeterministicTanh, 1);
+        let mut scratch = ForwardScratch::default();
+        let err = policy_forward(&snapshot, &[0.0; 5], &mut [0.0; 2], &mut scratch).unwrap_err();
+        assert_eq!(err, ForwardError::Length { what: "obs", found: 5, expected: 4 });
+        let err = policy_forward(&snapshot, &[0.0; 4], &mut [0.0; 4], &mut scratch).unwrap_err();
+        assert_eq!(err, ForwardError::Length { what: "out", found: 4, expected: 2 });
+    }
+
+    fn encoded(snapshot: &ParamsSnapshot) -> (ParamsHeader, Vec<u32>) {
+        let mut words = vec![0; snapshot.encoded_len()];
+        snapshot.encode_into(&mut words).unwrap();
+        (snapshot.header().unwrap(), words)
+    }
+
+    #[test]
+    fn decode_rejects_inconsistent_wire_data() {
+        let snapshot = anf_policy(6, 4, 2, Head::TanhGaussian, 9);
+        let (header, words) = encoded(&snapshot);
+
+        let mut h = header;
+        h.protocol_version = PROTOCOL_VERSION + 1;
+        assert!(matches!(ParamsSnapshot::decode(&h, &words), Err(DecodeError::Version(_))));
+
+        assert!(matches!(
+            ParamsSnapshot::decode(&header, &words[1..]),
+            Err(DecodeError::PayloadLength { found, expected }) if found + 1 == expected
+        ));
+
+        let mut h = header;
+        h.layers[1].n_in = 5;
+        h.layers[1].nnz = 5 * 4;
+        let mut longer = words.clone();
+        longer.extend([0; 4]);
+        assert!(matches!(ParamsSnapshot::decode(&h, &longer), Err(DecodeError::Width { layer: 1, .. })));
+
+        let mut h = header;
+        h.layers[0].n_in = 7;
+        assert!(matches!(ParamsSnapshot::decode(&h, &words), Err(DecodeError::Width { layer: 0, .. })));
+
+        let mut h = header;
+        h.head = Head::DeterministicTanh.code();
+        assert!(matches!(ParamsSnapshot::decode(&h, &words), Err(DecodeError::Width { layer: 2, .. })));
+
+        let mut h = header;
+        h.layers[2].kind = 9;
+        assert_eq!(ParamsSnapshot::decode(&h, &words), Err(DecodeError::UnknownKind { layer: 2, code: 9 }));
+
+        let mut h = header;
+        h.action_scale[5] = 1.0;
+        assert!(matches!(ParamsSnapshot::decode(&h, &words), Err(DecodeError::ActionAffine { .. })));
+
+        let mut bad = words.clone();
+        bad[0] = 1;
+        assert!(matches!(ParamsSnapshot::decode(&header, &bad), Err(DecodeError::Csr { layer: 0, .. })));
+
+        let SnapshotLayer::Sparse { ref row_ptr, ref cols, .. } = snapshot.layers[0] else { unreachable!() };
+        let nnz = cols.len();
+        let row = row_ptr.windows(2).find(|w| w[1] - w[0] >= 2).expect("test data needs a row with two entries");
+        let first = 5 + row[0] as usize;
+        let mut bad = words.clone();
+        bad.swap(first, first + 1);
+        let err = ParamsSnapshot::decode(&header, &bad).unwrap_err();
+        assert!(matches!(err, DecodeError::Csr { layer: 0, .. }), "{err}");
+
+        let mut bad = words.clone();
+        bad[5 + nnz] = f32::NAN.to_bits();
+        assert_eq!(
+            ParamsSnapshot::decode(&header, &bad),
+            Err(DecodeError::NonFinite { layer: 0, part: "values", index: 0 })
+        );
+
+        let mut bad = words.clone();
+        bad[5] = 6;
+        let err = ParamsSnapshot::decode(&header, &bad).unwrap_err();
+        assert!(matches!(err, DecodeError::Csr { layer: 0, .. }), "{err}");
+    }
+
+    #[test]
+    fn validate_rejects_bad_owned_snapshots() {
+        let good = anf_policy(6, 4, 2, Head::TanhGaussian, 2);
+        let mut s = good.clone();
+        s.layers.clear();
+        assert_eq!(s.validate(), Err(DecodeError::LayerCount(0)));
+        let mut s = good.clone();
+        s.action_dim = 33;
+        assert_eq!(s.validate(), Err(DecodeError::ActionDim(33)));
+        let mut s = good.clone();
+        s.action_scale.pop();
+        assert!(matches!(s.validate(), Err(DecodeError::ActionAffine { field: "action_scale", .. })));
+        let mut s = good.clone();
+        if let SnapshotLayer::Dense { bias, .. } = &mut s.layers[1] {
+            bias[2] = f32::INFINITY;
+        }
+        assert_eq!(s.validate(), Err(DecodeError::NonFinite { layer: 1, part: "bias", index: 2 }));
+        let mut words = vec![0; good.encoded_len() + 1];
+        assert!(matches!(good.encode_into(&mut words), Err(DecodeError::TargetLength { .. })));
+    }
+}

@@ -1,0 +1,457 @@
+//! Runs and process nodes: naming, isolation, capacity, clean-up.
+//!
+//! Every iceoryx2 file of a run (shared memory in `/dev/shm`, service and
+//! node files under `/tmp/iceoryx2`) starts with the run's prefix
+//! `anf.<run_id>.`, and every service name starts with `anf/<run_id>/`, so
+//! two runs never share anything and one run's leftovers can be found and
+//! removed without touching others.
+
+use core::time::Duration;
+use std::path::Path;
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::{
+    CallbackProgression, FileName, Node, NodeBuilder, NodeName, NodeState, SemanticString, SignalHandlingMode,
+    ipc_threadsafe,
+};
+
+use crate::error::OpenError;
+use crate::wire::Role;
+
+/// The iceoryx2 service flavour used everywhere: inter-process, with ports
+/// that may be moved between threads.
+pub(crate) type Ipc = ipc_threadsafe::Service;
+
+/// Longest run id.
+pub const MAX_RUN_ID_LEN: usize = 32;
+
+/// Largest `max_actors` (and `max_eval_actors`) accepted.
+pub const MAX_ACTORS: u32 = 1024;
+
+/// Name of one run: 1..=32 characters of `[A-Za-z0-9_-]`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunId(String);
+
+/// A string that is not a valid [`RunId`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RunIdError {
+    /// The id is empty.
+    #[error("run id is empty; use 1..=32 characters of A-Z a-z 0-9 _ -")]
+    Empty,
+    /// The id is too long.
+    #[error("run id {id:?} has {len} characters; at most {MAX_RUN_ID_LEN} are allowed")]
+    TooLong {
+        /// The id.
+        id: String,
+        /// Its length.
+        len: usize,
+    },
+    /// The id contains a character outside `[A-Za-z0-9_-]`.
+    #[error("run id {id:?} contains {ch:?}; only A-Z a-z 0-9 _ - are allowed")]
+    Character {
+        /// The id.
+        id: String,
+        /// The first bad character.
+        ch: char,
+    },
+}
+
+impl RunId {
+    /// Validates `id`.
+    pub fn new(id: &str) -> Result<Self, RunIdError> {
+        if id.is_empty() {
+            return Err(RunIdError::Empty);
+        }
+        if let Some(ch) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-')) {
+            return Err(RunIdError::Character { id: id.to_owned(), ch });
+        }
+        if id.len() > MAX_RUN_ID_LEN {
+            return Err(RunIdError::TooLong { id: id.to_owned(), len: id.len() });
+        }
+        Ok(Self(id.to_owned()))
+    }
+
+    /// The id as text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// Prefix of every iceoryx2 file of the run. The final `.` cannot occur in
+    /// a run id, so no run's prefix is a prefix of another's.
+    pub(crate) fn file_prefix(&self) -> String {
+        format!("anf.{}.", self.0)
+    }
+
+    /// Full service name of a channel of this run.
+    pub(crate) fn service_name(&self, channel: &str) -> String {
+        format!("anf/{}/{channel}", self.0)
+    }
+
+    /// The iceoryx2 configuration of this run: defaults (no config file is
+    /// read, so every process agrees) with the run's file prefix.
+    pub(crate) fn config(&self) -> Config {
+        let mut config = Config::default();
+        config.global.prefix =
+            FileName::new(self.file_prefix().as_bytes()).expect("a validated run id makes a valid file name");
+        config
+    }
+}
+
+impl core::fmt::Display for RunId {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl core::str::FromStr for RunId {
+    type Err = RunIdError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::new(s)
+    }
+}
+
+/// How many processes a run is sized for. Every service's limits are derived
+/// from it, so every process of a run must use the same value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Capacity {
+    /// Training actors, ids `0..max_actors`.
+    pub max_actors: u32,
+    /// Evaluation actors, ids `0..max_eval_actors`.
+    pub max_eval_actors: u32,
+}
+
+impl Capacity {
+    /// Checks the bounds: `1..=MAX_ACTORS` actors, `0..=MAX_ACTORS` evaluation actors.
+    pub fn validate(&self) -> Result<(), OpenError> {
+        if !(1..=MAX_ACTORS).contains(&self.max_actors) {
+            return Err(OpenError::Capacity { reason: format!("max_actors is {}; use 1..={MAX_ACTORS}", self.max_actors) });
+        }
+        if self.max_eval_actors > MAX_ACTORS {
+            return Err(OpenError::Capacity {
+                reason: format!("max_eval_actors is {}; use 0..={MAX_ACTORS}", self.max_eval_actors),
+            });
+        }
+        Ok(())
+    }
+
+    /// Processes of a full run: actors, evaluation actors, learner, launcher.
+    pub(crate) fn processes(&self) -> usize {
+        self.max_actors as usize + self.max_eval_actors as usize + 2
+    }
+}
+
+/// Number of dead nodes handled by a clean-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CleanupReport {
+    /// Dead nodes whose resources were removed.
+    pub cleaned: u64,
+    /// Dead nodes that could not be cleaned (e.g. another process is at it).
+    pub failed: u64,
+}
+
+/// A run's resources could not be cleaned up.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CleanupError {
+    /// Processes of the run are still alive.
+    #[error("{alive} process(es) of run {run} are still alive (pids {pids:?}); stop them before removing the run's resources")]
+    StillRunning {
+        /// The run.
+        run: String,
+        /// Number of live nodes.
+        alive: usize,
+        /// Their pids, where readable.
+        pids: Vec<u32>,
+    },
+    /// Listing the run's nodes failed.
+    #[error("cannot list the nodes of run {run}: {detail}")]
+    List {
+        /// The run.
+        run: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// A file could not be removed.
+    #[error("cannot remove {path}: {detail}")]
+    Remove {
+        /// The file.
+        path: String,
+        /// The OS error.
+        detail: String,
+    },
+}
+
+/// Removes the resources of dead nodes of `run` (processes that crashed or
+/// were killed). Safe while other processes of the run are alive.
+pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, CleanupError> {
+    let mut report = CleanupReport::default();
+    Node::<Ipc>::list(&run.config(), |state| {
+        if let NodeState::Dead(dead) = state {
+            match dead.try_remove_stale_resources() {
+                Ok(()) => report.cleaned += 1,
+                Err(_) => report.failed += 1,
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| CleanupError::List { run: run.to_string(), detail: format!("{e:?}") })?;
+    Ok(report)
+}
+
+/// Files removed by [`remove_run_resources`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RemovalReport {
+    /// Dead nodes cleaned through iceoryx2.
+    pub dead_nodes: CleanupReport,
+    /// Leftover files (and emptied node directories) removed.
+    pub files_removed: usize,
+}
+
+/// Where iceoryx2 keeps shared memory objects.
+const SHM_DIR: &str = "/dev/shm";
+
+/// Removes every shared-memory object and iceoryx2 file of `run`, for the
+/// launcher after all processes of the run have exited. Refuses while a node
+/// of the run is alive. Cleans dead nodes through iceoryx2 first, then
+/// deletes what is left with the run's prefix (after a clean shutdown that is
+/// one small management file in `/dev/shm`).
+pub fn remove_run_resources(run: &RunId) -> Result<RemovalReport, CleanupError> {
+    let config = run.config();
+    let mut pids = Vec::new();
+    let mut alive = 0;
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state {
+            alive += 1;
+            if let Some(details) = iceoryx2::node::NodeView::details(view) {
+                pids.push(details.process_id().value() as u32);
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| CleanupError::List { run: run.to_string(), detail: format!("{e:?}") })?;
+    if alive > 0 {
+        return Err(CleanupError::StillRunning { run: run.to_string(), alive, pids });
+    }
+    let dead_nodes = cleanup_dead_nodes(run)?;
+    let prefix = run.file_prefix();
+    let mut files_removed = remove_prefixed(Path::new(SHM_DIR), &prefix, false)?;
+    files_removed += remove_prefixed(Path::new(config.global.root_path().as_str()), &prefix, true)?;
+    Ok(RemovalReport { dead_nodes, files_removed })
+}
+
+/// Removes the files in `dir` whose names start with `prefix`; with
+/// `recurse`, also in subdirectories, removing those left empty that held
+/// such files. Returns the number of entries removed.
+fn remove_prefixed(dir: &Path, prefix: &str, recurse: bool) -> Result<usize, CleanupError> {
+    let remove_error = |path: &Path, e: std::io::Error| CleanupError::Remove { path: path.display().to_string(), detail: e.to_string() };
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(remove_error(dir, e)),
+    };
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry.map_err(|e| remove_error(dir, e))?;
+        let path = entry.path();
+        let file_type = entry.file_type().map_err(|e| remove_error(&path, e))?;
+        if file_type.is_dir() {
+            if recurse {
+                let inner = remove_prefixed(&path, prefix, true)?;
+                removed += inner;
+                let now_empty = std::fs::read_dir(&path).map(|mut d| d.next().is_none()).unwrap_or(false);
+                if inner > 0 && now_empty {
+                    std::fs::remove_dir(&path).map_err(|e| remove_error(&path, e))?;
+                    removed += 1;
+                }
+            }
+        } else if entry.file_name().to_string_lossy().starts_with(prefix) {
+            match std::fs::remove_file(&path) {
+                Ok(()) => removed += 1,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(remove_error(&path, e)),
+            }
+        }
+    }
+    Ok(removed)
+}
+
+/// /dev/shm cannot hold what the run needs.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ShmError {
+    /// Not enough free space.
+    #[error(
+        "/dev/shm has {available} bytes free but the run needs about {needed}; enlarge it \
+         (docker: --shm-size; otherwise mount -o remount,size=...) or run fewer actors"
+    )]
+    TooSmall {
+        /// Bytes free.
+        available: u64,
+        /// Bytes needed.
+        needed: u64,
+    },
+    /// The free space could not be determined.
+    #[error("cannot determine the free space of /dev/shm: {detail}")]
+    Unknown {
+        /// What failed.
+        detail: String,
+    },
+}
+
+/// Free bytes in /dev/shm, via POSIX `df -P -k`.
+pub fn shm_available() -> Result<u64, ShmError> {
+    let unknown = |detail: String| ShmError::Unknown { detail };
+    let output = std::process::Command::new("df")
+        .args(["-P", "-k", SHM_DIR])
+        .output()
+        .map_err(|e| unknown(format!("running df failed: {e}")))?;
+    if !output.status.success() {
+        return Err(unknown(format!("df failed: {}", String::from_utf8_lossy(&output.stderr).trim())));
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    let kib = text
+        .lines()
+        .nth(1)
+        .and_then(|line| line.split_whitespace().nth(3))
+        .and_then(|field| field.parse::<u64>().ok())
+        .ok_or_else(|| unknown(format!("unexpected df output {text:?}")))?;
+    Ok(kib * 1024)
+}
+
+/// Fails clearly if /dev/shm has less than `needed` bytes free (a full
+/// /dev/shm kills publishers with SIGBUS, without any error first). Returns
+/// the free bytes.
+pub fn check_shm_space(needed: u64) -> Result<u64, ShmError> {
+    let available = shm_available()?;
+    if available < needed { Err(ShmError::TooSmall { available, needed }) } else { Ok(available) }
+}
+
+/// The iceoryx2 node of one process of a run; every endpoint is opened
+/// through it.
+///
+/// Creating it removes the resources of dead nodes of the run and installs
+/// iceoryx2's SIGINT/SIGTERM handling, so that a terminated process still
+/// cleans up: poll [`ProcessNode::termination_requested`] in the main loop
+/// and return normally when it says so.
+#[derive(Debug)]
+pub struct ProcessNode {
+    node: Node<Ipc>,
+    run: RunId,
+    role: Role,
+    id: u32,
+    capacity: Capacity,
+    stale_cleanup: CleanupReport,
+}
+
+impl ProcessNode {
+    /// The node of process `role` `id` in `run`, for a run sized `capacity`.
+    pub fn new(run: &RunId, role: Role, id: u32, capacity: Capacity) -> Result<Self, OpenError> {
+        capacity.validate()?;
+        let limit = match role {
+            Role::Actor => Some(capacity.max_actors),
+            Role::EvalActor => Some(capacity.max_eval_actors),
+            Role::Learner | Role::Launcher => None,
+        };
+        if let Some(limit) = limit.filter(|&limit| id >= limit) {
+            return Err(OpenError::Role {
+                role,
+                id,
+                endpoint: "a node",
+                reason: format!("ids of this role are 0..{limit} in this run's capacity"),
+            });
+        }
+        let name = format!("{role}-{id}");
+        let node_error = |detail: String| OpenError::Node { name: name.clone(), detail };
+        let node_name = NodeName::new(&name).map_err(|e| node_error(format!("{e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&run.config())
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Ipc>()
+            .map_err(|e| node_error(format!("{e:?}")))?;
+        let state = node.try_cleanup_dead_nodes();
+        let stale_cleanup = CleanupReport { cleaned: state.cleanups, failed: state.failed_cleanups };
+        Ok(Self { node, run: run.clone(), role, id, capacity, stale_cleanup })
+    }
+
+    /// The run.
+    pub fn run_id(&self) -> &RunId {
+        &self.run
+    }
+
+    /// This process's role.
+    pub fn role(&self) -> Role {
+        self.role
+    }
+
+    /// This process's id within its role.
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// The run's capacity.
+    pub fn capacity(&self) -> Capacity {
+        self.capacity
+    }
+
+    /// Dead nodes cleaned when this node was created.
+    pub fn stale_cleanup(&self) -> CleanupReport {
+        self.stale_cleanup
+    }
+
+    /// Removes the resources of dead nodes now, e.g. after a
+    /// [`crate::SendError::Backpressure`] caused by a killed subscriber.
+    pub fn cleanup_dead_nodes(&self) -> CleanupReport {
+        let state = self.node.try_cleanup_dead_nodes();
+        CleanupReport { cleaned: state.cleanups, failed: state.failed_cleanups }
+    }
+
+    /// Whether SIGINT or SIGTERM has been received.
+    pub fn termination_requested(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+
+    pub(crate) fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    pub(crate) fn service_name(&self, channel: &str) -> String {
+        self.run.service_name(channel)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_validated() {
+        assert!(RunId::new("run_1-a").is_ok());
+        assert_eq!(RunId::new(""), Err(RunIdError::Empty));
+        assert_eq!(RunId::new("a.b"), Err(RunIdError::Character { id: "a.b".into(), ch: '.' }));
+        assert_eq!(RunId::new("a/b"), Err(RunIdError::Character { id: "a/b".into(), ch: '/' }));
+        let long = "x".repeat(33);
+        assert_eq!(RunId::new(&long), Err(RunIdError::TooLong { id: long.clone(), len: 33 }));
+        assert!(RunId::new(&long[..32]).is_ok());
+    }
+
+    #[test]
+    fn prefixes_of_different_runs_never_nest() {
+        let a = RunId::new("a").unwrap().file_prefix();
+        let b = RunId::new("a-b").unwrap().file_prefix();
+        assert!(!b.starts_with(&a) && !a.starts_with(&b));
+    }
+
+    #[test]
+    fn capacity_is_validated() {
+        assert!(Capacity { max_actors: 4, max_eval_actors: 1 }.validate().is_ok());
+        assert!(Capacity { max_actors: 0, max_eval_actors: 1 }.validate().is_err());
+        assert!(Capacity { max_actors: 4, max_eval_actors: MAX_ACTORS + 1 }.validate().is_err());
+    }
+
+    #[test]
+    fn shm_space_is_reported() {
+        assert!(shm_available().unwrap() > 0);
+        assert!(check_shm_space(0).is_ok());
+        assert!(matches!(check_shm_space(u64::MAX), Err(ShmError::TooSmall { needed: u64::MAX, .. })));
+    }
+}
