@@ -5,6 +5,7 @@
 mod bench;
 mod env_cmd;
 mod options;
+mod system_cmd;
 mod train_cmd;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +26,9 @@ enum Command {
     /// Print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Train with a learner process and actor processes over shared memory
+    /// (defaults: ANF-SAC on HalfCheetah-v3 at n_f 0.9, the paper's settings).
+    Train(system_cmd::SystemArgs),
     /// Train an agent in one process (the task is stepped in the learner).
     TrainLocal(train_cmd::TrainArgs),
 }
@@ -33,6 +37,7 @@ fn main() -> std::process::ExitCode {
     let result = match Cli::parse().command {
         Command::Env(command) => env_cmd::run(command),
         Command::Bench(command) => bench::run(command),
+        Command::Train(args) => system_cmd::run(args),
         Command::TrainLocal(args) => train_cmd::run(args),
     };
     match result {

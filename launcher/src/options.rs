@@ -11,7 +11,7 @@ use tasks::{Assets, ContactForces, TaskConfig, TaskName};
 #[derive(Debug, Clone, Args)]
 pub struct TaskArgs {
     /// Task: HalfCheetah-v3, Hopper-v3, Walker2d-v3 or Humanoid-v3.
-    #[arg(long, value_parser = parse_task)]
+    #[arg(long, value_parser = parse_task, default_value = "HalfCheetah-v3")]
     pub task: TaskName,
     /// Humanoid's contact-force features: zero as in Gym's v3 (the paper),
     /// or computed with mj_rnePostConstraint and charged as contact cost.
@@ -54,7 +54,8 @@ fn parse_task(value: &str) -> Result<TaskName, String> {
 /// The extremely noisy environment on top of the task.
 #[derive(Debug, Clone, Args)]
 pub struct NoiseArgs {
-    /// Fraction n_f of the observation that is noise, in [0, 1) (paper: 0.8 to 0.99).
+    /// Fraction n_f of the observation that is noise, in [0, 1) (paper: 0.8 to
+    /// 0.99) [default: 0; 0.9 for training].
     #[arg(long, value_name = "F", allow_negative_numbers = true)]
     pub noise_fraction: Option<f64>,
     /// Mean of the Gaussian noise features.
@@ -78,10 +79,16 @@ impl NoiseArgs {
         self.noise_fraction.is_some() || self.noise_histograms.is_some() || self.permute_every.is_some()
     }
 
-    /// The validated noise specification.
+    /// The validated noise specification (n_f 0 unless given).
     pub fn spec(&self) -> anyhow::Result<NoiseSpec> {
+        self.spec_with_default(0.0)
+    }
+
+    /// The validated noise specification, with `default_fraction` when
+    /// `--noise-fraction` is not given.
+    pub fn spec_with_default(&self, default_fraction: f64) -> anyhow::Result<NoiseSpec> {
         let noise_fraction =
-            NoiseFraction::new(self.noise_fraction.unwrap_or(0.0)).context("invalid --noise-fraction")?;
+            NoiseFraction::new(self.noise_fraction.unwrap_or(default_fraction)).context("invalid --noise-fraction")?;
         let distribution = match &self.noise_histograms {
             Some(path) => NoiseDistribution::Imitated { histograms: path.clone() },
             None => NoiseDistribution::Gaussian { mean: self.noise_mean, std: self.noise_std },

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     #[command(flatten)]
-    task: TaskArgs,
+    pub task: TaskArgs,
     #[command(flatten)]
     noise: NoiseArgs,
     /// SAC, TD3, ANF-SAC, ANF-TD3, Static-ANF-SAC, Static-ANF-TD3, DS-SAC,
@@ -59,7 +59,7 @@ pub struct TrainArgs {
     current_replay_permutation: bool,
     /// Run folder [default: runs/<algorithm>-<task>-nf<n_f>-seed<seed>].
     #[arg(long, value_name = "DIR")]
-    run_dir: Option<PathBuf>,
+    pub run_dir: Option<PathBuf>,
 }
 
 /// `--replay-storage` values.
@@ -72,8 +72,8 @@ pub enum StorageArg {
 }
 
 impl TrainArgs {
-    fn config(&self) -> anyhow::Result<TrainConfig> {
-        let noise = self.noise.spec()?;
+    pub fn config(&self) -> anyhow::Result<TrainConfig> {
+        let noise = self.noise.spec_with_default(0.9)?;
         let mut variant = self.algorithm;
         if let Some(value) = &self.input_sparsity {
             let s_i = if value == "match-noise" {
@@ -128,9 +128,9 @@ impl TrainArgs {
     }
 }
 
-pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let config = args.config()?;
-    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+/// The run folder: `--run-dir`, or `runs/<algorithm>-<task>-nf<n_f>-seed<seed>`.
+pub fn run_dir(args: &TrainArgs, config: &TrainConfig) -> PathBuf {
+    args.run_dir.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "{}-{}-nf{}-seed{}",
             config.agent.variant,
@@ -138,14 +138,24 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             config.noise.noise_fraction.get(),
             config.seed
         ))
-    });
-    let total = config.random_steps + config.train_steps;
+    })
+}
+
+/// A progress bar over the run's env steps.
+pub fn progress_bar(total: u64) -> ProgressBar {
     let bar = ProgressBar::new(total);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps ({per_sec}) {msg}")
             .expect("valid template")
             .progress_chars("=> "),
     );
+    bar
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let config = args.config()?;
+    let run_dir = run_dir(&args, &config);
+    let bar = progress_bar(config.random_steps + config.train_steps);
     let mut on_progress = |p: &Progress| {
         bar.set_position(p.env_step);
         let eval = p.last_eval.map_or("-".to_owned(), |r| format!("{r:.1}"));
@@ -160,7 +170,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         "env_steps": summary.env_steps,
         "updates": summary.updates,
         "final_eval_return": last,
-        "connectivity": summary.connectivity.iter().map(|c| serde_json::json!({
+        "connectivity": summary.connectivity.iter().filter(|c| c.layer == 0).map(|c| serde_json::json!({
             "network": c.network, "mean_original": c.mean_original, "mean_noise": c.mean_noise
         })).collect::<Vec<_>>(),
     });

@@ -2,60 +2,15 @@
 //! replay buffer and updates the agent, one update per training step. It is
 //! the reference the distributed system reproduces.
 
-use crate::config::TrainConfig;
-use crate::run_dir::{ConnectivityRow, EvalRow, MetricsRow, RunDir, RunDirError};
-use agents::{Agent, AgentError, BatchRef, Connectivity, UpdateMetrics};
+use crate::logs::{MetricsBlock, log_connectivity};
+use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, RunDirError, Streams, TrainConfig};
+use agents::{Agent, AgentError, BatchRef, Connectivity};
 use noise::{NoiseConfigError, NoiseSource};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use replay::{Batch, ReplayBuffer};
 use std::path::Path;
-use std::time::Instant;
 use tasks::{Assets, NoisyTask, StepError, Task, TaskError};
-
-/// The evaluation environment's actor id: its own noise and reset streams.
-pub const EVAL_ACTOR_ID: u32 = u32::MAX;
-
-/// SplitMix64's finaliser of `seed ^ salt`: unrelated seeds for unrelated
-/// streams of one run.
-fn mix(seed: u64, salt: u64) -> u64 {
-    let mut z = seed ^ salt;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// Seeds of the learner's random streams, derived from the run seed.
-#[derive(Debug, Clone, Copy)]
-pub struct Streams {
-    /// Network initialisation, the update's policy samples, SET growth.
-    pub agent: u64,
-    /// Replay sampling.
-    pub sampling: u64,
-}
-
-/// Seeds of one actor's random streams (its noise and reset streams come
-/// from `noise::actor_stream`).
-#[derive(Debug, Clone, Copy)]
-pub struct ActorStreams {
-    /// Uniform actions of the random phase.
-    pub random_actions: u64,
-    /// Exploration noise of the policy.
-    pub exploration: u64,
-}
-
-impl Streams {
-    /// The learner's streams of a run seed.
-    pub fn of(seed: u64) -> Streams {
-        Streams { agent: mix(seed, 0xa9e7), sampling: mix(seed, 0x5a3b) }
-    }
-
-    /// Actor `actor_id`'s streams (the single-process trainer is actor 0).
-    pub fn actor(seed: u64, actor_id: u32) -> ActorStreams {
-        let base = mix(seed, 0x7a1d ^ (u64::from(actor_id) << 32));
-        ActorStreams { random_actions: mix(base, 1), exploration: mix(base, 2) }
-    }
-}
 
 /// A run could not start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -81,6 +36,9 @@ pub enum TrainError {
     /// The environment refused an action.
     #[error(transparent)]
     Step(#[from] StepError),
+    /// The final policy could not be saved.
+    #[error(transparent)]
+    Policy(#[from] actor::policy_file::PolicyFileError),
 }
 
 /// Where a run is, for a progress display.
@@ -149,7 +107,7 @@ pub fn train_local(
         let train_step = env_step.saturating_sub(config.random_steps);
         if training && train_step % config.eval_every == 0 {
             let row = evaluate(&mut agent, &mut eval_env, config, train_step, env_step)?;
-            log_connectivity(&agent, &mut positions, env.key().permutation, env_step, run_dir.as_mut())?;
+            log_connectivity(&agent, &mut positions, env.key().permutation, env_step, run_dir.as_mut().map(|d| &mut d.connectivity))?;
             finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
         }
         let action: Vec<f64> = if training {
@@ -190,13 +148,13 @@ pub fn train_local(
             })?;
             block.add(&metrics);
             if metrics.topology_updated {
-                log_connectivity(&agent, &mut positions, env.key().permutation, env_step + 1, run_dir.as_mut())?;
+                log_connectivity(&agent, &mut positions, env.key().permutation, env_step + 1, run_dir.as_mut().map(|d| &mut d.connectivity))?;
             }
             if agent.updates() % config.log_every == 0 {
                 let row = block.finish(env_step + 1, agent.updates());
                 progress.updates_per_second = row.updates_per_second;
                 if let Some(dir) = run_dir.as_mut() {
-                    dir.metrics(&row)?;
+                    dir.metrics.write(&row)?;
                 }
             }
         }
@@ -210,7 +168,11 @@ pub fn train_local(
         let row = evaluate(&mut agent, &mut eval_env, config, config.train_steps, total)?;
         finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
     }
-    log_connectivity(&agent, &mut positions, env.key().permutation, total, run_dir.as_mut())?;
+    log_connectivity(&agent, &mut positions, env.key().permutation, total, run_dir.as_mut().map(|d| &mut d.connectivity))?;
+    if let Some(dir) = &run_dir {
+        let final_policy = actor::params::snapshot_of(agent.actor(), agent.head(), agent.updates(), &spec.action_low, &spec.action_high);
+        actor::policy_file::save_policy(&final_policy, &dir.path().join("final_policy.bin"))?;
+    }
     let connectivity = agent.connectivity(&positions.original_positions(env.key().permutation));
     Ok(RunSummary { evals, env_steps: total, updates: agent.updates(), connectivity })
 }
@@ -223,7 +185,7 @@ fn finish_eval(
     on_progress: &mut dyn FnMut(&Progress),
 ) -> Result<(), TrainError> {
     if let Some(dir) = run_dir {
-        dir.eval(&row)?;
+        dir.eval.write(&row)?;
     }
     progress.last_eval = Some(row.returns.iter().sum::<f64>() / row.returns.len() as f64);
     on_progress(progress);
@@ -256,83 +218,3 @@ pub fn evaluate(
     Ok(EvalRow { train_step, env_step, update: agent.updates(), returns })
 }
 
-fn log_connectivity(
-    agent: &Agent<f32>,
-    positions: &mut NoiseSource,
-    permutation: u32,
-    env_step: u64,
-    run_dir: Option<&mut RunDir>,
-) -> Result<(), TrainError> {
-    let Some(dir) = run_dir else { return Ok(()) };
-    if !agent.config().variant.topology.is_dynamic() && agent.updates() > 0 {
-        return Ok(());
-    }
-    let stats = agent.connectivity(&positions.original_positions(permutation));
-    let rows: Vec<ConnectivityRow<'_>> = stats
-        .iter()
-        .map(|c| ConnectivityRow {
-            env_step,
-            update: agent.updates(),
-            network: c.network,
-            layer: c.layer,
-            mean_original: c.mean_original,
-            mean_noise: c.mean_noise,
-            per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
-        })
-        .collect();
-    dir.connectivity(&rows)?;
-    Ok(())
-}
-
-/// Sums of update metrics over a logging block.
-struct MetricsBlock {
-    started: Instant,
-    updates: u64,
-    actor_updates: u64,
-    sums: UpdateMetrics,
-    actor_loss: f64,
-}
-
-impl MetricsBlock {
-    fn new() -> MetricsBlock {
-        MetricsBlock {
-            started: Instant::now(),
-            updates: 0,
-            actor_updates: 0,
-            sums: UpdateMetrics::default(),
-            actor_loss: 0.0,
-        }
-    }
-
-    fn add(&mut self, m: &UpdateMetrics) {
-        self.updates += 1;
-        self.sums.qf1_loss += m.qf1_loss;
-        self.sums.qf2_loss += m.qf2_loss;
-        self.sums.qf1_mean += m.qf1_mean;
-        self.sums.qf2_mean += m.qf2_mean;
-        if let Some(loss) = m.actor_loss {
-            self.actor_loss += loss;
-            self.actor_updates += 1;
-        }
-        self.sums.alpha = m.alpha;
-        self.sums.log_prob_mean = m.log_prob_mean;
-    }
-
-    fn finish(&mut self, env_step: u64, update: u64) -> MetricsRow {
-        let n = self.updates.max(1) as f64;
-        let row = MetricsRow {
-            env_step,
-            update,
-            qf1_loss: self.sums.qf1_loss / n,
-            qf2_loss: self.sums.qf2_loss / n,
-            qf1_mean: self.sums.qf1_mean / n,
-            qf2_mean: self.sums.qf2_mean / n,
-            actor_loss: self.actor_loss / self.actor_updates.max(1) as f64,
-            alpha: self.sums.alpha,
-            log_prob: self.sums.log_prob_mean,
-            updates_per_second: self.updates as f64 / self.started.elapsed().as_secs_f64(),
-        };
-        *self = MetricsBlock::new();
-        row
-    }
-}

@@ -127,7 +127,12 @@ impl EnvSpec {
             learner.original_dim.to_string(),
             self.original_dim.to_string(),
         );
-        check("noisy_dim", self.noisy_dim == learner.noisy_dim, learner.noisy_dim.to_string(), self.noisy_dim.to_string());
+        check(
+            "noisy_dim",
+            self.noisy_dim == learner.noisy_dim,
+            learner.noisy_dim.to_string(),
+            self.noisy_dim.to_string(),
+        );
         check(
             "action_dim",
             self.action_dim == learner.action_dim,
@@ -211,7 +216,11 @@ pub(crate) mod tests {
         let text: Vec<String> = ours.differences(&learner).iter().map(|d| d.describe(Role::Actor)).collect();
         assert_eq!(
             text,
-            ["noisy_dim: learner 170, actor 340", "noise_fraction: learner 0.9, actor 0.95", "run_seed: learner 7, actor 8"]
+            [
+                "noisy_dim: learner 170, actor 340",
+                "noise_fraction: learner 0.9, actor 0.95",
+                "run_seed: learner 7, actor 8"
+            ]
         );
         assert!(learner.differences(&halfcheetah()).is_empty());
     }

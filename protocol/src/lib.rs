@@ -68,7 +68,7 @@ pub use channel::latest::{
 };
 pub use channel::params::{ParamsPublisher, ParamsSubscriber};
 pub use channel::transitions::{Incoming, Rejection, TransitionPublisher, TransitionSample, TransitionSubscriber};
-pub use channel::{BACKPRESSURE_BOUND, TRANSITION_BUFFER, shm_bytes_needed};
+pub use channel::{ATTACH_BOUND, BACKPRESSURE_BOUND, TRANSITION_BUFFER, shm_bytes_needed};
 pub use env_spec::{EnvSpec, SpecDifference, SpecError};
 pub use error::{OpenError, ReceiveError, SendError, WaitError};
 pub use params::{DecodeError, ForwardError, ForwardScratch, ParamsSnapshot, SnapshotLayer, policy_forward};

@@ -87,6 +87,12 @@ impl SnapshotLayer {
 }
 
 /// A complete policy: what the learner publishes and actors act with.
+///
+/// On the wire it is a [`ParamsHeader`] plus a `[u32]` slice holding, for
+/// each layer in order: dense, `n_out * n_in` weight bits (`f32::to_bits`,
+/// column-major, element `(j, i)` at `i * n_out + j`) then `n_out` bias bits;
+/// sparse, `n_out + 1` row offsets, `nnz` column indices, `nnz` value bits,
+/// then `n_out` bias bits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamsSnapshot {
     /// Version of these params.
@@ -206,7 +212,11 @@ pub enum DecodeError {
 }
 
 fn check_len(layer: usize, part: &'static str, found: usize, expected: u64) -> Result<(), DecodeError> {
-    if found as u64 == expected { Ok(()) } else { Err(DecodeError::Length { layer, part, found: found as u64, expected }) }
+    if found as u64 == expected {
+        Ok(())
+    } else {
+        Err(DecodeError::Length { layer, part, found: found as u64, expected })
+    }
 }
 
 fn check_finite(layer: usize, part: &'static str, values: &[f32]) -> Result<(), DecodeError> {
@@ -394,7 +404,12 @@ impl ParamsSnapshot {
             expected_words += match LayerKind::from_code(desc.kind) {
                 Some(LayerKind::Dense) => {
                     if u64::from(desc.nnz) != dense {
-                        return Err(DecodeError::Length { layer: k, part: "nnz", found: desc.nnz.into(), expected: dense });
+                        return Err(DecodeError::Length {
+                            layer: k,
+                            part: "nnz",
+                            found: desc.nnz.into(),
+                            expected: dense,
+                        });
                     }
                     dense + n_out
                 }
@@ -489,7 +504,8 @@ fn layer_forward(layer: &SnapshotLayer, x: &[f32], y: &mut [f32]) {
         SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
             for (j, yj) in y.iter_mut().enumerate() {
                 let entries = row_ptr[j] as usize..row_ptr[j + 1] as usize;
-                let dot: f32 = cols[entries.clone()].iter().zip(&values[entries]).map(|(&c, &w)| w * x[c as usize]).sum();
+                let dot: f32 =
+                    cols[entries.clone()].iter().zip(&values[entries]).map(|(&c, &w)| w * x[c as usize]).sum();
                 *yj = bias[j] + dot;
             }
         }
@@ -550,11 +566,6 @@ pub(crate) mod tests {
         pub(crate) fn next_f32(&mut self) -> f32 {
             self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        }
-
-        pub(crate) fn below(&mut self, n: u32) -> u32 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((self.0 >> 33) % u64::from(n)) as u32
         }
     }
 

@@ -125,7 +125,9 @@ impl Capacity {
     /// Checks the bounds: `1..=MAX_ACTORS` actors, `0..=MAX_ACTORS` evaluation actors.
     pub fn validate(&self) -> Result<(), OpenError> {
         if !(1..=MAX_ACTORS).contains(&self.max_actors) {
-            return Err(OpenError::Capacity { reason: format!("max_actors is {}; use 1..={MAX_ACTORS}", self.max_actors) });
+            return Err(OpenError::Capacity {
+                reason: format!("max_actors is {}; use 1..={MAX_ACTORS}", self.max_actors),
+            });
         }
         if self.max_eval_actors > MAX_ACTORS {
             return Err(OpenError::Capacity {
@@ -154,7 +156,9 @@ pub struct CleanupReport {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CleanupError {
     /// Processes of the run are still alive.
-    #[error("{alive} process(es) of run {run} are still alive (pids {pids:?}); stop them before removing the run's resources")]
+    #[error(
+        "{alive} process(es) of run {run} are still alive (pids {pids:?}); stop them before removing the run's resources"
+    )]
     StillRunning {
         /// The run.
         run: String,
@@ -243,7 +247,10 @@ pub fn remove_run_resources(run: &RunId) -> Result<RemovalReport, CleanupError> 
 /// `recurse`, also in subdirectories, removing those left empty that held
 /// such files. Returns the number of entries removed.
 fn remove_prefixed(dir: &Path, prefix: &str, recurse: bool) -> Result<usize, CleanupError> {
-    let remove_error = |path: &Path, e: std::io::Error| CleanupError::Remove { path: path.display().to_string(), detail: e.to_string() };
+    let remove_error = |path: &Path, e: std::io::Error| CleanupError::Remove {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    };
     let entries = match std::fs::read_dir(dir) {
         Ok(entries) => entries,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),

@@ -75,7 +75,9 @@ pub enum TransitionError {
         found_action: u32,
     },
     /// The payload slice does not match the header dims.
-    #[error("transition payload has {found} values but its header dims need {expected} (2 * original_dim + action_dim)")]
+    #[error(
+        "transition payload has {found} values but its header dims need {expected} (2 * original_dim + action_dim)"
+    )]
     SliceLength {
         /// Values the header implies.
         expected: usize,

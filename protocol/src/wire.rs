@@ -53,7 +53,11 @@ pub enum PayloadError {
 }
 
 pub(crate) fn check_version(what: &'static str, theirs: u32) -> Result<(), PayloadError> {
-    if theirs == PROTOCOL_VERSION { Ok(()) } else { Err(PayloadError::ProtocolVersion { what, ours: PROTOCOL_VERSION, theirs }) }
+    if theirs == PROTOCOL_VERSION {
+        Ok(())
+    } else {
+        Err(PayloadError::ProtocolVersion { what, ours: PROTOCOL_VERSION, theirs })
+    }
 }
 
 /// Declares a `u32`-coded enum with `code()` and `from_code()`.
@@ -230,7 +234,7 @@ pub struct LayerDesc {
 }
 
 /// User header of a params sample (learner -> actors). The sample's `[u32]`
-/// payload holds every layer in order; see [`crate::params`] for the layout.
+/// payload holds every layer in order; see [`crate::ParamsSnapshot`] for the layout.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("anf::ParamsHeader")]
 #[repr(C)]

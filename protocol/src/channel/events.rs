@@ -141,4 +141,3 @@ impl<K: EventKind> EventListener<K> {
         Ok(notified)
     }
 }
-

@@ -97,7 +97,9 @@ impl EnvSpecSubscriber {
                 break wire;
             }
             if start.elapsed() >= timeout {
-                return Err(WaitError::Timeout { what: "the learner's env spec", peer: "learner", waited: timeout }.into());
+                return Err(
+                    WaitError::Timeout { what: "the learner's env spec", peer: "learner", waited: timeout }.into()
+                );
             }
             std::thread::sleep(super::POLL_INTERVAL);
         };
@@ -110,6 +112,10 @@ impl EnvSpecSubscriber {
         }
         let learner = EnvSpec::from_wire(&wire)?;
         let differences = ours.differences(&learner);
-        if differences.is_empty() { Ok(learner) } else { Err(HandshakeError::Mismatch { role: self.role, differences }) }
+        if differences.is_empty() {
+            Ok(learner)
+        } else {
+            Err(HandshakeError::Mismatch { role: self.role, differences })
+        }
     }
 }

@@ -3,16 +3,18 @@
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use super::{PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
 use crate::error::{OpenError, ReceiveError, SendError};
 use crate::run::{Ipc, ProcessNode};
 use crate::wire::{Heartbeat, PayloadError, Role, check_version};
 
-fn open_service(
-    node: &ProcessNode,
-) -> Result<(String, iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, Heartbeat, ()>), OpenError> {
-    let (service, builder) = pubsub_builder::<Heartbeat>(node, names::HEARTBEAT, PubSubQos::heartbeats(&node.capacity()))?;
+type Factory = PortFactory<Ipc, Heartbeat, ()>;
+
+fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
+    let (service, builder) =
+        pubsub_builder::<Heartbeat>(node, names::HEARTBEAT, PubSubQos::heartbeats(&node.capacity()))?;
     let factory = builder.open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
     Ok((service, factory))
 }
@@ -32,7 +34,11 @@ impl HeartbeatPublisher {
     /// Opens the channel for the process `node` in restart `generation`.
     pub fn open(node: &ProcessNode, generation: u32) -> Result<Self, OpenError> {
         let (service, factory) = open_service(node)?;
-        let publisher = factory.publisher_builder().max_loaned_samples(1).create().map_err(|e| port_error(&service, "publisher", e))?;
+        let publisher = factory
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| port_error(&service, "publisher", e))?;
         Ok(Self { service, publisher, role: node.role(), id: node.id(), generation, counter: 0 })
     }
 

@@ -104,7 +104,11 @@ impl<T: LatestValue> LatestPublisher<T> {
         }
         let (service, builder) = pubsub_builder::<T>(node, T::CHANNEL, PubSubQos::latest(&node.capacity()))?;
         let factory = builder.open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
-        let publisher = factory.publisher_builder().max_loaned_samples(1).create().map_err(|e| port_error(&service, "publisher", e))?;
+        let publisher = factory
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| port_error(&service, "publisher", e))?;
         Ok(Self { service, publisher })
     }
 

@@ -48,6 +48,11 @@ pub const TRANSITION_BUFFER: usize = 256;
 /// it fails with [`crate::SendError::Backpressure`].
 pub const BACKPRESSURE_BOUND: Duration = Duration::from_millis(50);
 
+/// How long a transition send waits for an existing subscriber to attach to
+/// a new publisher (subscribers attach when they next receive) before it
+/// fails with [`crate::SendError::NotDelivered`].
+pub const ATTACH_BOUND: Duration = Duration::from_secs(1);
+
 /// Sleep between checks while polling for a first value or a subscriber.
 pub(crate) const POLL_INTERVAL: Duration = Duration::from_millis(1);
 
@@ -65,7 +70,7 @@ pub(crate) struct PubSubQos {
 
 /// Limits of an event service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct EventQos {
+pub struct EventQos {
     pub(crate) notifiers: usize,
     pub(crate) listeners: usize,
     pub(crate) nodes: usize,

@@ -5,6 +5,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::AllocationStrategy;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use super::{PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
 use crate::error::{OpenError, ReceiveError, SendError, WaitError};
@@ -12,10 +13,9 @@ use crate::params::ParamsSnapshot;
 use crate::run::{Ipc, ProcessNode};
 use crate::wire::{ParamsHeader, Role};
 
-fn open_service(
-    node: &ProcessNode,
-) -> Result<(String, iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u32], ParamsHeader>), OpenError>
-{
+type Factory = PortFactory<Ipc, [u32], ParamsHeader>;
+
+fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
     let (service, builder) = pubsub_builder::<[u32]>(node, names::PARAMS, PubSubQos::params(&node.capacity()))?;
     let factory = builder.user_header::<ParamsHeader>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
     Ok((service, factory))

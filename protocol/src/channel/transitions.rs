@@ -11,7 +11,10 @@ use iceoryx2::prelude::{AllocationStrategy, BackpressureStrategy, PortFactory as
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
-use super::{BACKPRESSURE_BOUND, POLL_INTERVAL, PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
+use super::{
+    ATTACH_BOUND, BACKPRESSURE_BOUND, POLL_INTERVAL, PubSubQos, names, port_error, pubsub_builder, pubsub_open_error,
+    receive_error,
+};
 use crate::error::{OpenError, ReceiveError, SendError, WaitError};
 use crate::run::{Ipc, ProcessNode};
 use crate::transition::{Transition, TransitionDims, TransitionError, TransitionView, header_for};
@@ -22,12 +25,19 @@ type Factory = PortFactory<Ipc, [f32], TransitionHeader>;
 fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
     let (service, builder) =
         pubsub_builder::<[f32]>(node, names::TRANSITIONS, PubSubQos::transitions(&node.capacity()))?;
-    let factory = builder.user_header::<TransitionHeader>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
+    let factory =
+        builder.user_header::<TransitionHeader>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
     Ok((service, factory))
 }
 
 /// An actor's sending end. Lossless: a sample is either queued for the
 /// learner or [`Self::send`] says why not.
+///
+/// Queued samples stay readable after the publisher is dropped, provided the
+/// learner's subscriber had attached to this publisher (it does on its next
+/// receive after the publisher appeared); samples queued before that are lost
+/// if the actor exits first, which only matters for an actor that exits
+/// moments after starting.
 #[derive(Debug)]
 pub struct TransitionPublisher {
     service: String,
@@ -83,8 +93,8 @@ impl TransitionPublisher {
         self.dims
     }
 
-    /// Waits until the learner's subscriber exists and this publisher is
-    /// connected to it, so the next [`Self::send`] reaches it.
+    /// Waits until the learner's subscriber exists and this publisher has
+    /// connected to it, so that [`Self::send`] reaches it.
     pub fn wait_for_subscriber(&self, timeout: Duration) -> Result<(), WaitError> {
         let start = Instant::now();
         loop {
@@ -105,19 +115,34 @@ impl TransitionPublisher {
     /// to the learner's queue; on [`SendError::NotDelivered`] and
     /// [`SendError::Backpressure`] nothing was delivered and the same
     /// transition may be sent again.
+    ///
+    /// A subscriber that exists but has not attached to this publisher yet
+    /// (it attaches on its next receive) queues up to [`crate::TRANSITION_BUFFER`]
+    /// samples, after which iceoryx2 drops them; this send then retries for
+    /// up to [`ATTACH_BOUND`] before reporting `NotDelivered`.
     pub fn send(&self, t: &Transition<'_>) -> Result<(), SendError> {
         let header = header_for(t, self.actor_id, self.generation, self.dims, self.max_actors)?;
         let (obs, next_obs, action) = (t.obs, t.next_obs, t.action);
         let d = obs.len();
-        self.send_raw(header, self.dims.slice_len(), |i| {
-            if i < d {
-                obs[i]
-            } else if i < 2 * d {
-                next_obs[i - d]
-            } else {
-                action[i - 2 * d]
+        let start = Instant::now();
+        loop {
+            let sent = self.send_raw(header, self.dims.slice_len(), |i| {
+                if i < d {
+                    obs[i]
+                } else if i < 2 * d {
+                    next_obs[i - d]
+                } else {
+                    action[i - 2 * d]
+                }
+            });
+            let attaching = || self.factory.dynamic_config().number_of_subscribers() > 0;
+            match sent {
+                Err(SendError::NotDelivered { .. }) if start.elapsed() < ATTACH_BOUND && attaching() => {
+                    std::thread::sleep(POLL_INTERVAL);
+                }
+                other => return other,
             }
-        })
+        }
     }
 
     /// Sends a header and payload without any checks (also used by tests to

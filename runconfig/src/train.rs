@@ -1,11 +1,12 @@
-//! The full configuration of a training run, saved as `config.json` in its
-//! run folder.
+//! What defines the learning run: task, noise, algorithm, replay, schedule.
 
 use agents::AgentConfig;
 use noise::NoiseSpec;
 use replay::ReplayConfig;
 use serde::{Deserialize, Serialize};
 use tasks::TaskConfig;
+
+use crate::system::SystemConfig;
 
 /// Everything that defines a run (with the code version, its results).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,6 +33,9 @@ pub struct TrainConfig {
     pub eval_episodes: u32,
     /// Write averaged update metrics every this many updates (1,000).
     pub log_every: u64,
+    /// How the run is spread over processes (ignored by `train-local`).
+    #[serde(default)]
+    pub system: SystemConfig,
 }
 
 impl TrainConfig {
@@ -48,6 +52,7 @@ impl TrainConfig {
             eval_every: 5_000,
             eval_episodes: 10,
             log_every: 1_000,
+            system: SystemConfig::default(),
         }
     }
 
@@ -66,6 +71,7 @@ impl TrainConfig {
                 return Err(format!("{field} must be at least 1"));
             }
         }
+        self.system.validate()?;
         if self.random_steps + self.train_steps == 0 {
             return Err("a run needs at least one env step (random_steps + train_steps > 0)".to_owned());
         }

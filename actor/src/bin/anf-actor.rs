@@ -1,0 +1,54 @@
+//! `anf-actor`: one actor process of a run (started by `anf train`).
+
+use anyhow::Context;
+use clap::Parser;
+use protocol::RunId;
+use std::path::PathBuf;
+
+/// One actor of an anf run: steps a noisy task with the newest params and
+/// sends every transition to the learner. Started by `anf train`.
+#[derive(Debug, Parser)]
+#[command(name = "anf-actor", version)]
+struct Args {
+    /// The run folder (holds config.json).
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// The run's id (its shared-memory namespace).
+    #[arg(long, value_parser = |s: &str| RunId::new(s).map_err(|e| e.to_string()))]
+    run_id: RunId,
+    /// This actor's id, 0..actors.
+    #[arg(long, conflicts_with = "eval")]
+    actor_id: Option<u32>,
+    /// Restarts of this actor so far.
+    #[arg(long, default_value_t = 0)]
+    generation: u32,
+    /// Be the evaluation actor instead.
+    #[arg(long)]
+    eval: bool,
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    let result = if args.eval {
+        actor::run_eval_actor(&args.run_dir, &args.run_id)
+            .map(|n| eprintln!("evaluation actor: {n} evaluations"))
+            .context("evaluation actor failed")
+    } else {
+        let who = actor::ActorIdentity {
+            run_dir: args.run_dir.clone(),
+            run_id: args.run_id.clone(),
+            actor_id: args.actor_id.unwrap_or(0),
+            generation: args.generation,
+        };
+        actor::run_actor(&who)
+            .map(|r| eprintln!("actor {}: {} steps, {} episodes", who.actor_id, r.steps, r.episodes))
+            .with_context(|| format!("actor {} (generation {}) failed", who.actor_id, who.generation))
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,94 @@
+//! The evaluation actor: evaluates every policy the learner saved at an
+//! evaluation point, in order, with deterministic episodes on its own env
+//! instance, and writes `eval.csv`. Training never waits for it.
+
+use crate::params::policy_of;
+use crate::policy_file::{load_policy, policy_path};
+use crate::process::{ActorError, STARTUP_TIMEOUT, capacity, env_spec};
+use protocol::{
+    Command, ControlSubscriber, EnvSpecSubscriber, HeartbeatPublisher, ProcessNode, ProgressListener,
+    ProgressSubscriber, Role, RunId, RunState,
+};
+use rand::rngs::Xoshiro256PlusPlus;
+use runconfig::{EVAL_ACTOR_ID, EvalLog, EvalRow};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tasks::{Assets, NoisyTask, Task};
+
+/// Why the evaluation actor stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// As for a training actor.
+    #[error(transparent)]
+    Actor(#[from] ActorError),
+    /// A policy file is damaged.
+    #[error(transparent)]
+    Policy(#[from] crate::policy_file::PolicyFileError),
+    /// `eval.csv` could not be written.
+    #[error(transparent)]
+    Log(#[from] runconfig::RunDirError),
+}
+
+/// The folder of a run's saved policies.
+pub fn policies_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("policies")
+}
+
+/// Runs the evaluation actor until every evaluation point of the run is
+/// evaluated or the run stops. Returns the evaluations done.
+pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> {
+    let config = runconfig::load(&run_dir.join("config.json")).map_err(ActorError::from)?;
+    let task = Task::new(config.task, &Assets::locate(None)).map_err(ActorError::from)?;
+    let mut env = NoisyTask::new(task, &config.noise, config.seed, EVAL_ACTOR_ID).map_err(ActorError::from)?;
+    let spec = env.task_spec().clone();
+    let node = ProcessNode::new(run_id, Role::EvalActor, 0, capacity(&config)).map_err(ActorError::from)?;
+    let ours = env_spec(&config, spec.obs_dim, env.obs_dim(), spec.action_dim);
+    EnvSpecSubscriber::open(&node).map_err(ActorError::from)?.handshake(&ours, STARTUP_TIMEOUT).map_err(ActorError::from)?;
+    let mut progress = ProgressSubscriber::open(&node).map_err(ActorError::from)?;
+    let listener = ProgressListener::open(&node).map_err(ActorError::from)?;
+    let mut control = ControlSubscriber::open(&node).map_err(ActorError::from)?;
+    let mut heartbeat = HeartbeatPublisher::open(&node, 0).map_err(ActorError::from)?;
+    let mut log = EvalLog::create(run_dir, config.eval_episodes)?;
+    let dir = policies_dir(run_dir);
+    let mut next = 0u64;
+    let mut done = 0u64;
+    while next <= config.train_steps && config.train_steps > 0 {
+        let path = policy_path(&dir, next);
+        if !path.exists() {
+            let stopping = progress.latest().map_err(ActorError::from)?.is_some_and(|p| p.run_state() == Some(RunState::Stopping));
+            let stop = matches!(control.latest().map_err(ActorError::from)?.and_then(|c| c.command()), Some(Command::Stop));
+            if (stopping || stop || node.termination_requested()) && !path.exists() {
+                break;
+            }
+            listener.wait(Duration::from_millis(200)).map_err(ActorError::from)?;
+            continue;
+        }
+        let snapshot = load_policy(&path)?;
+        let mut policy = policy_of(&snapshot, config.agent.exploration_noise, &spec.action_low, &spec.action_high)
+            .map_err(ActorError::from)?;
+        let mut returns = Vec::with_capacity(config.eval_episodes as usize);
+        for _ in 0..config.eval_episodes {
+            env.reset();
+            let mut episode_return = 0.0;
+            loop {
+                let action = policy.act(env.observation(), None::<&mut Xoshiro256PlusPlus>);
+                let step = env.step(&action).map_err(ActorError::from)?;
+                episode_return += step.reward;
+                if step.terminated || step.truncated {
+                    break;
+                }
+            }
+            returns.push(episode_return);
+        }
+        log.write(&EvalRow {
+            train_step: next,
+            env_step: config.random_steps + next,
+            update: snapshot.policy_version,
+            returns,
+        })?;
+        heartbeat.beat().map_err(ActorError::from)?;
+        done += 1;
+        next += config.eval_every;
+    }
+    Ok(done)
+}

@@ -1,0 +1,252 @@
+//! `anf train`: the launcher. Writes the run folder, starts the learner, the
+//! evaluation actor and N actors as processes, shows their progress,
+//! restarts crashed actors, and shuts everything down cleanly.
+
+use crate::train_cmd::{TrainArgs, progress_bar, run_dir};
+use anyhow::{Context, bail};
+use clap::Args;
+use protocol::{Capacity, Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
+use runconfig::{Sync, SystemConfig};
+use std::fs::OpenOptions;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// Options of a multi-process run.
+#[derive(Debug, Args)]
+pub struct SystemArgs {
+    #[command(flatten)]
+    train: TrainArgs,
+    /// Training actor processes.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    actors: u32,
+    /// Each actor step waits for the learner (one actor only): the run then
+    /// equals `anf train-local` bit for bit.
+    #[arg(long)]
+    lockstep: bool,
+    /// Env steps the actors together may run ahead of the learner.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
+    max_lead: u64,
+    /// Publish params every this many updates.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    params_every: u64,
+    /// The learner binary [default: anf-learner next to anf].
+    #[arg(long, value_name = "PATH")]
+    learner_bin: Option<PathBuf>,
+    /// The actor binary [default: anf-actor next to anf].
+    #[arg(long, value_name = "PATH")]
+    actor_bin: Option<PathBuf>,
+}
+
+fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the anf binary")?;
+    Ok(exe.with_file_name(name))
+}
+
+fn checked_binary(given: Option<&PathBuf>, default: &str, flag: &str) -> anyhow::Result<PathBuf> {
+    let path = match given {
+        Some(path) => path.clone(),
+        None => sibling_binary(default)?,
+    };
+    if !path.is_file() {
+        bail!("{} does not exist: build it (`bash scripts/setup.sh`) or pass {flag} PATH", path.display());
+    }
+    Ok(path)
+}
+
+/// A fresh run id: unique per launch, so a killed run's leftovers never
+/// collide with the next run.
+fn new_run_id() -> RunId {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let mixed = (nanos as u64) ^ (u64::from(std::process::id()) << 40);
+    RunId::new(&format!("r{mixed:016x}")).expect("hex run ids are valid")
+}
+
+/// One supervised child process.
+struct Proc {
+    name: String,
+    child: Child,
+    log: PathBuf,
+}
+
+fn spawn(bin: &Path, args: &[String], name: &str, log: &Path, assets: Option<&Path>) -> anyhow::Result<Proc> {
+    let file = OpenOptions::new().create(true).append(true).open(log).with_context(|| format!("cannot open {}", log.display()))?;
+    let mut command = std::process::Command::new(bin);
+    command.args(args).stdin(Stdio::null()).stdout(file.try_clone()?).stderr(file);
+    if let Some(assets) = assets {
+        command.env(tasks::ASSETS_ENV, assets);
+    }
+    let child = command.spawn().with_context(|| format!("cannot start {} ({})", name, bin.display()))?;
+    Ok(Proc { name: name.to_owned(), child, log: log.to_owned() })
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exit code {code}"),
+        (None, Some(signal)) => format!("signal {signal}"),
+        _ => "unknown status".to_owned(),
+    }
+}
+
+fn note(log: &mut std::fs::File, line: &str) {
+    use std::io::Write;
+    let _ = writeln!(log, "{line}");
+}
+
+pub fn run(args: SystemArgs) -> anyhow::Result<()> {
+    let mut config = args.train.config()?;
+    config.system = SystemConfig {
+        actors: args.actors,
+        sync: if args.lockstep { Sync::Lockstep } else { Sync::Bounded { max_lead: args.max_lead } },
+        params_every: args.params_every,
+    };
+    config.validate().map_err(|e| anyhow::anyhow!("invalid run configuration: {e}"))?;
+    let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
+    let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
+    let run_dir = run_dir(&args.train, &config);
+    runconfig::create_run_dir(&run_dir, &config)?;
+    let logs = run_dir.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    let mut launcher_log = OpenOptions::new().create(true).append(true).open(logs.join("launcher.log"))?;
+    let run_id = new_run_id();
+    let capacity = Capacity { max_actors: config.system.actors, max_eval_actors: 1 };
+    protocol::check_shm_space(64 << 20).context("shared memory (/dev/shm) is too small for a run")?;
+    note(&mut launcher_log, &format!("run id {}, {} actors, {:?}", run_id.as_str(), config.system.actors, config.system.sync));
+    let node = ProcessNode::new(&run_id, Role::Launcher, 0, capacity).context("cannot join the run's shared memory")?;
+    let control = ControlPublisher::open(&node)?;
+    control.publish(&Control::new(Command::Start))?;
+    let mut progress = ProgressSubscriber::open(&node)?;
+    let assets = args.train.task.assets.as_deref();
+    let dir_arg = run_dir.to_string_lossy().into_owned();
+    let id_arg = run_id.as_str().to_owned();
+    let base = vec!["--run-dir".to_owned(), dir_arg, "--run-id".to_owned(), id_arg];
+
+    let mut learner = spawn(&learner_bin, &base, "learner", &logs.join("learner.log"), assets)?;
+    let eval_args: Vec<String> = base.iter().cloned().chain(["--eval".to_owned()]).collect();
+    let mut eval = Some(spawn(&actor_bin, &eval_args, "evaluation actor", &logs.join("eval-actor.log"), assets)?);
+    let actor_args = |id: u32, generation: u32| -> Vec<String> {
+        let mut a = base.clone();
+        a.extend(["--actor-id".to_owned(), id.to_string(), "--generation".to_owned(), generation.to_string()]);
+        a
+    };
+    let mut actors: Vec<(Proc, u32)> = (0..config.system.actors)
+        .map(|id| spawn(&actor_bin, &actor_args(id, 0), &format!("actor {id}"), &logs.join(format!("actor-{id}.log")), assets).map(|p| (p, 0)))
+        .collect::<anyhow::Result<_>>()?;
+
+    let total = config.random_steps + config.train_steps;
+    let bar = progress_bar(total);
+    let (mut last_updates, mut last_time) = (0u64, Instant::now());
+    let mut updates_per_second = 0.0;
+    let outcome: anyhow::Result<()> = loop {
+        std::thread::sleep(Duration::from_millis(200));
+        if node.termination_requested() {
+            break Err(anyhow::anyhow!("interrupted: the run was stopped before its end (logs in {})", logs.display()));
+        }
+        if let Some(p) = progress.latest()? {
+            bar.set_position(p.transitions_received);
+            let elapsed = last_time.elapsed().as_secs_f64();
+            if elapsed > 2.0 {
+                updates_per_second = (p.updates - last_updates) as f64 / elapsed;
+                (last_updates, last_time) = (p.updates, Instant::now());
+            }
+            let eval_return = last_eval(&run_dir.join("eval.csv")).map_or("-".to_owned(), |r| format!("{r:.1}"));
+            let lag = last_lag(&run_dir.join("metrics.csv")).map_or("-".to_owned(), |l| format!("{l:.1}"));
+            bar.set_message(format!(
+                "updates {} ({updates_per_second:.0}/s), eval return {eval_return}, policy lag {lag}",
+                p.updates
+            ));
+        }
+        if let Some(status) = learner.child.try_wait()? {
+            if status.success() {
+                break Ok(());
+            }
+            break Err(anyhow::anyhow!("the learner stopped with {}: see {}", describe(status), learner.log.display()));
+        }
+        for (proc_, generation) in actors.iter_mut() {
+            if let Some(status) = proc_.child.try_wait()? {
+                let id: u32 = proc_.name.trim_start_matches("actor ").parse().expect("actor names end with the id");
+                *generation += 1;
+                let message = format!("{} stopped with {}; restarting it as generation {generation}", proc_.name, describe(status));
+                bar.println(&message);
+                note(&mut launcher_log, &message);
+                *proc_ = spawn(&actor_bin, &actor_args(id, *generation), &proc_.name, &proc_.log, assets)?;
+            }
+        }
+        if let Some(e) = eval.as_mut()
+            && let Some(status) = e.child.try_wait()?
+        {
+            if !status.success() {
+                let message = format!("the evaluation actor stopped with {}: see {}", describe(status), e.log.display());
+                bar.println(&message);
+                note(&mut launcher_log, &message);
+            }
+            eval = None;
+        }
+    };
+    bar.finish_and_clear();
+    // The learner is done (or failed): let the evaluation actor finish the
+    // saved policies, then stop everything.
+    if outcome.is_ok()
+        && let Some(e) = eval.as_mut()
+    {
+        let deadline = Instant::now() + Duration::from_secs(600);
+        while e.child.try_wait()?.is_none() && Instant::now() < deadline && !node.termination_requested() {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    control.publish(&Control::new(Command::Stop))?;
+    let mut everyone: Vec<&mut Proc> = actors.iter_mut().map(|(p, _)| p).collect();
+    everyone.push(&mut learner);
+    if let Some(e) = eval.as_mut() {
+        everyone.push(e);
+    }
+    stop_all(&mut everyone, &mut launcher_log);
+    drop(progress);
+    drop(control);
+    drop(node);
+    match protocol::remove_run_resources(&run_id) {
+        Ok(report) => note(&mut launcher_log, &format!("removed shared memory: {report:?}")),
+        Err(e) => note(&mut launcher_log, &format!("could not remove shared memory: {e}")),
+    }
+    outcome?;
+    let summary = serde_json::json!({
+        "run_dir": run_dir,
+        "final_eval_return": last_eval(&run_dir.join("eval.csv")),
+        "actor_restarts": actors.iter().map(|(_, g)| g).sum::<u32>(),
+    });
+    println!("{summary}");
+    Ok(())
+}
+
+/// Waits up to 10 s for every child to exit after the stop command, then
+/// kills the rest.
+fn stop_all(procs: &mut [&mut Proc], log: &mut std::fs::File) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let running = procs.iter_mut().map(|p| matches!(p.child.try_wait(), Ok(None))).filter(|running| *running).count();
+        if running == 0 || Instant::now() > deadline {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    for p in procs.iter_mut() {
+        if matches!(p.child.try_wait(), Ok(None)) {
+            note(log, &format!("{} did not stop in time; killing it", p.name));
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+    }
+}
+
+/// Mean return of the newest row of an `eval.csv`.
+fn last_eval(path: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.lines().skip(1).last()?.split(',').nth(3)?.parse().ok()
+}
+
+/// Policy lag of the newest row of a `metrics.csv`.
+fn last_lag(path: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.lines().skip(1).last()?.split(',').last()?.parse().ok()
+}

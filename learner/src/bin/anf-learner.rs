@@ -1,0 +1,40 @@
+//! `anf-learner`: the learner process of a run (started by `anf train`).
+
+use anyhow::Context;
+use clap::Parser;
+use protocol::RunId;
+use std::path::PathBuf;
+
+/// The learner of an anf run: trains on the actors' transitions and
+/// publishes params. Started by `anf train`; any binary that speaks the
+/// protocol can take its place (`anf train --learner-bin`).
+#[derive(Debug, Parser)]
+#[command(name = "anf-learner", version)]
+struct Args {
+    /// The run folder (holds config.json).
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// The run's id (its shared-memory namespace).
+    #[arg(long, value_parser = |s: &str| RunId::new(s).map_err(|e| e.to_string()))]
+    run_id: RunId,
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    match learner::run_learner(&args.run_dir, &args.run_id).context("learner failed") {
+        Ok(report) => {
+            eprintln!(
+                "learner: {} transitions ({} rejected), {} updates, {}",
+                report.transitions,
+                report.rejected,
+                report.updates,
+                if report.completed { "run complete" } else { "stopped early" }
+            );
+            std::process::ExitCode::SUCCESS
+        }
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,98 @@
+//! Logging shared by the single-process trainer and the learner process:
+//! connectivity rows and averaged update metrics.
+
+use agents::{Agent, UpdateMetrics};
+use noise::NoiseSource;
+use runconfig::{ConnectivityLog, ConnectivityRow, MetricsRow, RunDirError};
+use std::time::Instant;
+
+/// Writes the connectivity of every sparse layer (input layer: with the
+/// original features located through the current permutation). Dense and
+/// static topologies are logged once, at update 0.
+pub(crate) fn log_connectivity(
+    agent: &Agent<f32>,
+    positions: &mut NoiseSource,
+    permutation: u32,
+    env_step: u64,
+    log: Option<&mut ConnectivityLog>,
+) -> Result<(), RunDirError> {
+    let Some(log) = log else { return Ok(()) };
+    if !agent.config().variant.topology.is_dynamic() && agent.updates() > 0 {
+        return Ok(());
+    }
+    let stats = agent.connectivity(&positions.original_positions(permutation));
+    let rows: Vec<ConnectivityRow<'_>> = stats
+        .iter()
+        .map(|c| ConnectivityRow {
+            env_step,
+            update: agent.updates(),
+            network: c.network,
+            layer: c.layer,
+            mean_original: c.mean_original,
+            mean_noise: c.mean_noise,
+            per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
+        })
+        .collect();
+    log.write(&rows)?;
+    Ok(())
+}
+
+/// Sums of update metrics over a logging block.
+pub(crate) struct MetricsBlock {
+    /// Whether an update of the block changed the topology (cleared by the reader).
+    pub(crate) topology_updated: bool,
+    started: Instant,
+    updates: u64,
+    actor_updates: u64,
+    sums: UpdateMetrics,
+    actor_loss: f64,
+}
+
+impl MetricsBlock {
+    pub(crate) fn new() -> MetricsBlock {
+        MetricsBlock {
+            topology_updated: false,
+            started: Instant::now(),
+            updates: 0,
+            actor_updates: 0,
+            sums: UpdateMetrics::default(),
+            actor_loss: 0.0,
+        }
+    }
+
+    pub(crate) fn add(&mut self, m: &UpdateMetrics) {
+        self.updates += 1;
+        self.topology_updated |= m.topology_updated;
+        self.sums.qf1_loss += m.qf1_loss;
+        self.sums.qf2_loss += m.qf2_loss;
+        self.sums.qf1_mean += m.qf1_mean;
+        self.sums.qf2_mean += m.qf2_mean;
+        if let Some(loss) = m.actor_loss {
+            self.actor_loss += loss;
+            self.actor_updates += 1;
+        }
+        self.sums.alpha = m.alpha;
+        self.sums.log_prob_mean = m.log_prob_mean;
+    }
+
+    pub(crate) fn finish(&mut self, env_step: u64, update: u64) -> MetricsRow {
+        let n = self.updates.max(1) as f64;
+        let row = MetricsRow {
+            env_step,
+            update,
+            qf1_loss: self.sums.qf1_loss / n,
+            qf2_loss: self.sums.qf2_loss / n,
+            qf1_mean: self.sums.qf1_mean / n,
+            qf2_mean: self.sums.qf2_mean / n,
+            actor_loss: self.actor_loss / self.actor_updates.max(1) as f64,
+            alpha: self.sums.alpha,
+            log_prob: self.sums.log_prob_mean,
+            updates_per_second: self.updates as f64 / self.started.elapsed().as_secs_f64(),
+            policy_lag: 0.0,
+        };
+        let topology_updated = self.topology_updated;
+        *self = MetricsBlock::new();
+        self.topology_updated = topology_updated;
+        row
+    }
+}

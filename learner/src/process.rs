@@ -1,0 +1,251 @@
+//! The learner process: takes in transitions from every actor, trains at
+//! one update per training transition, publishes params and progress, and
+//! saves a policy file at every evaluation point for the evaluation actor.
+
+use crate::logs::{MetricsBlock, log_connectivity};
+use actor::params::snapshot_of;
+use actor::policy_file::{policy_path, save_policy};
+use agents::{Agent, BatchRef};
+use noise::{NoiseKey, NoiseSource};
+use protocol::{
+    Command, ControlSubscriber, EnvSpecPublisher, HeartbeatPublisher, Incoming, ParamsPublisher, ProcessNode,
+    Progress, ProgressNotifier, ProgressPublisher, Role, RunId, RunState, TransitionDims, TransitionListener,
+    TransitionSubscriber,
+};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+use replay::{Batch, ReplayBuffer, TransitionRef};
+use runconfig::{ConnectivityLog, MetricsLog, Streams, Sync, TrainConfig};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use tasks::{Assets, Task};
+
+/// How long a learner with nothing to do sleeps before looking again
+/// (a transition event wakes it sooner).
+const IDLE_WAIT: Duration = Duration::from_millis(50);
+
+/// Why the learner stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// The run config is unreadable.
+    #[error(transparent)]
+    Config(#[from] runconfig::ConfigFileError),
+    /// Training failed.
+    #[error(transparent)]
+    Train(#[from] crate::TrainError),
+    /// A channel could not be opened.
+    #[error("cannot open a channel: {0}")]
+    Open(#[from] protocol::OpenError),
+    /// The env-spec record could not be published.
+    #[error(transparent)]
+    Handshake(#[from] protocol::HandshakeError),
+    /// Publishing failed.
+    #[error("publishing to the actors: {0}")]
+    Send(#[from] protocol::SendError),
+    /// Receiving failed.
+    #[error("receiving from the actors: {0}")]
+    Receive(#[from] protocol::ReceiveError),
+    /// Waiting failed.
+    #[error("waiting for actors: {0}")]
+    Wait(#[from] protocol::WaitError),
+    /// A log could not be written.
+    #[error(transparent)]
+    Log(#[from] runconfig::RunDirError),
+    /// A policy file could not be written.
+    #[error(transparent)]
+    Policy(#[from] actor::policy_file::PolicyFileError),
+}
+
+/// What a learner run did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LearnerReport {
+    /// Transitions taken in.
+    pub transitions: u64,
+    /// Transitions refused as malformed.
+    pub rejected: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Whether the run reached its last step (false: stopped early).
+    pub completed: bool,
+}
+
+/// The folder of a run's saved policies.
+pub fn policies_dir(run_dir: &Path) -> PathBuf {
+    actor::policies_dir(run_dir)
+}
+
+/// Runs the learner of the run in `run_dir` until every env step of the run
+/// has been trained on, or the launcher stops it.
+pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, LearnerError> {
+    let config: TrainConfig = runconfig::load(&run_dir.join("config.json"))?;
+    let task = Task::new(config.task, &Assets::locate(None)).map_err(crate::TrainError::from)?;
+    let spec = task.spec().clone();
+    let noise = NoiseSource::new(&config.noise, spec.obs_dim, config.seed).map_err(crate::TrainError::from)?;
+    let (d_og, d_ene, a) = (spec.obs_dim, noise.noisy_dim(), spec.action_dim);
+    let streams = Streams::of(config.seed);
+    let mut agent = Agent::<f32>::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)
+        .map_err(crate::TrainError::from)?;
+    let mut positions = noise.clone();
+    let mut replay = ReplayBuffer::new(config.replay.clone(), noise, a)
+        .map_err(|e| crate::TrainError::Replay(e.to_string()))?;
+    let mut sample_rng = Xoshiro256PlusPlus::seed_from_u64(streams.sampling);
+    let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
+    let mut metrics_log = MetricsLog::create(run_dir)?;
+    let mut connectivity_log = ConnectivityLog::create(run_dir)?;
+    let policies = policies_dir(run_dir);
+    std::fs::create_dir_all(&policies)
+        .map_err(|source| runconfig::RunDirError::Io { path: policies.clone(), source })?;
+
+    let node = ProcessNode::new(run_id, Role::Learner, 0, actor::capacity(&config))?;
+    let env_spec = actor::env_spec(&config, d_og, d_ene, a);
+    let spec_publisher = EnvSpecPublisher::open(&node, &env_spec)?;
+    let dims = TransitionDims { original_dim: d_og as u32, action_dim: a as u32 };
+    let mut transitions = TransitionSubscriber::open(&node, dims)?;
+    let listener = TransitionListener::open(&node)?;
+    let snapshot = |agent: &Agent<f32>| snapshot_of(agent.actor(), agent.head(), agent.updates(), &spec.action_low, &spec.action_high);
+    let first = snapshot(&agent);
+    let params = ParamsPublisher::open(&node, first.encoded_len())?;
+    let progress_publisher = ProgressPublisher::open(&node)?;
+    let progress_notifier = ProgressNotifier::open(&node)?;
+    let mut control = ControlSubscriber::open(&node)?;
+    let mut heartbeat = HeartbeatPublisher::open(&node, 0)?;
+
+    let total = config.random_steps + config.train_steps;
+    let mut progress = Progress::new(RunState::Running);
+    progress.random_steps = config.random_steps;
+    let allowed = |received: u64| match config.system.sync {
+        Sync::Lockstep => received + 1,
+        Sync::Bounded { max_lead } => received + max_lead,
+    };
+    params.publish(&first)?;
+    if config.train_steps > 0 {
+        save_policy(&first, &policy_path(&policies, 0))?;
+    }
+    log_connectivity(&agent, &mut positions, 0, 0, Some(&mut connectivity_log))?;
+    progress.env_steps_allowed = allowed(0).min(total);
+    progress_publisher.publish(&progress)?;
+    progress_notifier.notify()?;
+
+    let mut block = MetricsBlock::new();
+    let mut lag_sum = 0u64;
+    let mut lag_count = 0u64;
+    let mut permutation = 0u32;
+    let mut last_refresh = Instant::now();
+    let mut completed = false;
+    loop {
+        let stop = matches!(control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
+        if stop || node.termination_requested() {
+            break;
+        }
+        let mut took_any = false;
+        while progress.transitions_received < total {
+            let Some(incoming) = transitions.receive()? else { break };
+            let sample = match incoming {
+                Incoming::Transition(sample) => sample,
+                Incoming::Rejected(rejection) => {
+                    eprintln!("learner: rejected a transition: {rejection:?}");
+                    continue;
+                }
+            };
+            took_any = true;
+            let view = sample.view();
+            let header = view.header();
+            let key = |k: &protocol::WireNoiseKey| NoiseKey { stream: k.stream, obs_index: k.obs_index, permutation: k.permutation };
+            let (obs_key, next_obs_key) = (key(&header.obs_key), key(&header.next_obs_key));
+            replay
+                .push(TransitionRef {
+                    obs: view.obs(),
+                    obs_key,
+                    action: view.action(),
+                    reward: header.reward,
+                    terminated: header.terminated != 0,
+                    next_obs: view.next_obs(),
+                    next_obs_key,
+                })
+                .map_err(|e| crate::TrainError::Replay(e.to_string()))?;
+            if next_obs_key.permutation > permutation {
+                permutation = next_obs_key.permutation;
+                replay.set_current_permutation(permutation);
+            }
+            progress.transitions_received += 1;
+            if progress.transitions_received > config.random_steps {
+                lag_sum += agent.updates().saturating_sub(header.policy_version);
+                lag_count += 1;
+                update(&mut agent, &mut replay, &mut sample_rng, &mut batch, &config, &mut block)?;
+                let updates = agent.updates();
+                if updates % config.system.params_every == 0 {
+                    params.publish(&snapshot(&agent))?;
+                    progress.policy_version = updates;
+                }
+                if updates % config.eval_every == 0 {
+                    save_policy(&snapshot(&agent), &policy_path(&policies, updates))?;
+                    log_connectivity(&agent, &mut positions, permutation, progress.transitions_received, Some(&mut connectivity_log))?;
+                }
+                if block.topology_updated {
+                    log_connectivity(&agent, &mut positions, permutation, progress.transitions_received, Some(&mut connectivity_log))?;
+                    block.topology_updated = false;
+                }
+                if updates % config.log_every == 0 {
+                    let mut row = block.finish(progress.transitions_received, updates);
+                    row.policy_lag = lag_sum as f64 / lag_count.max(1) as f64;
+                    (lag_sum, lag_count) = (0, 0);
+                    metrics_log.write(&row)?;
+                }
+            }
+            progress.updates = agent.updates();
+            progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
+            progress_publisher.publish(&progress)?;
+            progress_notifier.notify()?;
+            if progress.transitions_received % 1000 == 0 {
+                heartbeat.beat()?;
+            }
+        }
+        if progress.transitions_received >= total {
+            completed = true;
+            break;
+        }
+        if last_refresh.elapsed() > Duration::from_secs(1) {
+            spec_publisher.refresh()?;
+            params.refresh()?;
+            progress_publisher.refresh()?;
+            heartbeat.beat()?;
+            last_refresh = Instant::now();
+        }
+        if !took_any {
+            listener.wait(IDLE_WAIT)?;
+        }
+    }
+    log_connectivity(&agent, &mut positions, permutation, progress.transitions_received, Some(&mut connectivity_log))?;
+    save_policy(&snapshot(&agent), &run_dir.join("final_policy.bin"))?;
+    progress.state = RunState::Stopping.code();
+    progress_publisher.publish(&progress)?;
+    progress_notifier.notify()?;
+    Ok(LearnerReport {
+        transitions: progress.transitions_received,
+        rejected: transitions.rejected(),
+        updates: agent.updates(),
+        completed,
+    })
+}
+
+fn update(
+    agent: &mut Agent<f32>,
+    replay: &mut ReplayBuffer,
+    rng: &mut Xoshiro256PlusPlus,
+    batch: &mut Batch,
+    config: &TrainConfig,
+    block: &mut MetricsBlock,
+) -> Result<(), LearnerError> {
+    replay.sample(config.agent.batch_size, rng, batch).map_err(|e| crate::TrainError::Replay(e.to_string()))?;
+    let metrics = agent
+        .update(BatchRef {
+            obs: &batch.obs,
+            actions: &batch.actions,
+            rewards: &batch.rewards,
+            terminated: &batch.terminated,
+            next_obs: &batch.next_obs,
+        })
+        .map_err(crate::TrainError::from)?;
+    block.add(&metrics);
+    Ok(())
+}

@@ -1,0 +1,55 @@
+//! Removal of a run's resources.
+
+use std::path::Path;
+
+use super::transitions::DIMS;
+use super::{TestRun, watchdog};
+use crate::{
+    CleanupError, HeartbeatPublisher, ParamsPublisher, ProgressListener, Role, RunId, TransitionPublisher,
+    TransitionSubscriber, remove_run_resources,
+};
+
+/// Every file under /dev/shm and /tmp/iceoryx2 that belongs to `run`.
+pub(crate) fn files_of(run: &RunId) -> Vec<String> {
+    fn walk(dir: &Path, prefix: &str, out: &mut Vec<String>) {
+        let Ok(entries) = std::fs::read_dir(dir) else { return };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                walk(&path, prefix, out);
+            } else if entry.file_name().to_string_lossy().starts_with(prefix) {
+                out.push(path.display().to_string());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    let prefix = run.file_prefix();
+    walk(Path::new("/dev/shm"), &prefix, &mut out);
+    walk(Path::new("/tmp/iceoryx2"), &prefix, &mut out);
+    out
+}
+
+#[test]
+fn run_resources_are_removed_only_after_every_process_is_gone() {
+    watchdog(|| {
+        let run = TestRun::new("rm");
+        {
+            let learner = run.node(Role::Learner, 0);
+            let actor = run.node(Role::Actor, 0);
+            let _subscriber = TransitionSubscriber::open(&learner, DIMS).unwrap();
+            let _params = ParamsPublisher::open(&learner, 1000).unwrap();
+            let _publisher = TransitionPublisher::open(&actor, DIMS, 0).unwrap();
+            let _listener = ProgressListener::open(&actor).unwrap();
+            let _beat = HeartbeatPublisher::open(&actor, 0).unwrap();
+            assert!(!files_of(&run.id).is_empty());
+            match remove_run_resources(&run.id) {
+                Err(CleanupError::StillRunning { alive: 2, pids, .. }) => {
+                    assert_eq!(pids, [std::process::id(); 2]);
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        remove_run_resources(&run.id).unwrap();
+        assert_eq!(files_of(&run.id), Vec::<String>::new());
+    });
+}

@@ -1,0 +1,218 @@
+//! A run folder: `config.json`, `metrics.csv`, `eval.csv`,
+//! `connectivity.csv`. Rows are flushed as they are written, so a killed run
+//! keeps everything it logged.
+
+use crate::TrainConfig;
+use serde::Serialize;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// A run folder could not be created or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// The folder already holds a run.
+    #[error("run folder {0} already holds a run (config.json exists): choose another --run-dir or remove it")]
+    Exists(PathBuf),
+    /// A file operation failed.
+    #[error("run folder {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// A CSV row could not be written.
+    #[error("run folder {path}: {source}")]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// The writer's error.
+        source: csv::Error,
+    },
+}
+
+/// One averaged block of update metrics.
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricsRow {
+    /// Env steps so far (random phase included).
+    pub env_step: u64,
+    /// Updates so far.
+    pub update: u64,
+    /// Mean of `qf1_loss` over the block.
+    pub qf1_loss: f64,
+    /// Mean of `qf2_loss`.
+    pub qf2_loss: f64,
+    /// Mean of the Q1 values.
+    pub qf1_mean: f64,
+    /// Mean of the Q2 values.
+    pub qf2_mean: f64,
+    /// Mean actor loss over the updates that stepped the actor.
+    pub actor_loss: f64,
+    /// SAC's temperature at the end of the block (empty for TD3).
+    pub alpha: Option<f64>,
+    /// SAC's mean log pi (empty for TD3).
+    pub log_prob: Option<f64>,
+    /// Updates per second over the block (wall clock, env steps included).
+    pub updates_per_second: f64,
+    /// Mean policy lag of the block's transitions: updates done when a
+    /// transition arrived minus the policy version that chose its action
+    /// (0 in a single process).
+    pub policy_lag: f64,
+}
+
+/// One evaluation: the mean and every episode's return.
+#[derive(Debug, Clone)]
+pub struct EvalRow {
+    /// Training steps done (0 = before training).
+    pub train_step: u64,
+    /// Env steps so far.
+    pub env_step: u64,
+    /// Updates so far.
+    pub update: u64,
+    /// Episode returns.
+    pub returns: Vec<f64>,
+}
+
+/// Connectivity of one network's input layer at one moment.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConnectivityRow<'a> {
+    /// Env steps so far.
+    pub env_step: u64,
+    /// Updates so far.
+    pub update: u64,
+    /// "actor", "critic1", "critic2".
+    pub network: &'a str,
+    /// Layer index (0 = input layer).
+    pub layer: usize,
+    /// Mean connections per original feature (critics: and per action input).
+    pub mean_original: f64,
+    /// Mean connections per noise feature.
+    pub mean_noise: f64,
+    /// Connections of every input neuron, space-separated.
+    pub per_input: String,
+}
+
+/// `metrics.csv`: averaged update metrics.
+pub struct MetricsLog {
+    path: PathBuf,
+    writer: csv::Writer<File>,
+}
+
+/// `eval.csv`: one row per evaluation.
+pub struct EvalLog {
+    path: PathBuf,
+    file: File,
+}
+
+/// `connectivity.csv`: connections per input neuron over time.
+pub struct ConnectivityLog {
+    path: PathBuf,
+    writer: csv::Writer<File>,
+}
+
+fn create_file(path: &Path) -> Result<File, RunDirError> {
+    File::create(path).map_err(|source| RunDirError::Io { path: path.to_owned(), source })
+}
+
+impl MetricsLog {
+    /// Creates `metrics.csv` in `dir`.
+    pub fn create(dir: &Path) -> Result<MetricsLog, RunDirError> {
+        let path = dir.join("metrics.csv");
+        Ok(MetricsLog { writer: csv::Writer::from_writer(create_file(&path)?), path })
+    }
+
+    /// Appends a row.
+    pub fn write(&mut self, row: &MetricsRow) -> Result<(), RunDirError> {
+        let path = &self.path;
+        self.writer
+            .serialize(row)
+            .and_then(|()| self.writer.flush().map_err(csv::Error::from))
+            .map_err(|source| RunDirError::Csv { path: path.clone(), source })
+    }
+}
+
+impl EvalLog {
+    /// Creates `eval.csv` in `dir` with one return column per episode.
+    pub fn create(dir: &Path, episodes: u32) -> Result<EvalLog, RunDirError> {
+        let path = dir.join("eval.csv");
+        let mut file = create_file(&path)?;
+        let header: Vec<String> = ["train_step", "env_step", "update", "mean_return"]
+            .into_iter()
+            .map(str::to_owned)
+            .chain((0..episodes).map(|i| format!("return_{i}")))
+            .collect();
+        writeln!(file, "{}", header.join(",")).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
+        Ok(EvalLog { path, file })
+    }
+
+    /// Appends a row.
+    pub fn write(&mut self, row: &EvalRow) -> Result<(), RunDirError> {
+        let mean = row.returns.iter().sum::<f64>() / row.returns.len().max(1) as f64;
+        let mut fields = vec![row.train_step.to_string(), row.env_step.to_string(), row.update.to_string()];
+        fields.push(mean.to_string());
+        fields.extend(row.returns.iter().map(f64::to_string));
+        writeln!(self.file, "{}", fields.join(","))
+            .and_then(|()| self.file.flush())
+            .map_err(|source| RunDirError::Io { path: self.path.clone(), source })
+    }
+}
+
+impl ConnectivityLog {
+    /// Creates `connectivity.csv` in `dir`.
+    pub fn create(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
+        let path = dir.join("connectivity.csv");
+        Ok(ConnectivityLog { writer: csv::Writer::from_writer(create_file(&path)?), path })
+    }
+
+    /// Appends rows.
+    pub fn write(&mut self, rows: &[ConnectivityRow<'_>]) -> Result<(), RunDirError> {
+        let path = &self.path;
+        rows.iter()
+            .try_for_each(|row| self.writer.serialize(row))
+            .and_then(|()| self.writer.flush().map_err(csv::Error::from))
+            .map_err(|source| RunDirError::Csv { path: path.clone(), source })
+    }
+}
+
+/// Writes `config.json` into a new run folder (creating it), refusing a
+/// folder that already holds a run.
+pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<(), RunDirError> {
+    let config_path = dir.join("config.json");
+    if config_path.exists() {
+        return Err(RunDirError::Exists(dir.to_owned()));
+    }
+    std::fs::create_dir_all(dir).map_err(|source| RunDirError::Io { path: dir.to_owned(), source })?;
+    let text = serde_json::to_string_pretty(config).expect("configs always serialise") + "\n";
+    std::fs::write(&config_path, text).map_err(|source| RunDirError::Io { path: config_path, source })
+}
+
+/// A run folder with all its logs, as one process (the single-process
+/// trainer) writes them.
+pub struct RunDir {
+    dir: PathBuf,
+    /// `metrics.csv`.
+    pub metrics: MetricsLog,
+    /// `eval.csv`.
+    pub eval: EvalLog,
+    /// `connectivity.csv`.
+    pub connectivity: ConnectivityLog,
+}
+
+impl RunDir {
+    /// Creates the folder with `config.json` and every log.
+    pub fn create(dir: &Path, config: &TrainConfig) -> Result<RunDir, RunDirError> {
+        create_run_dir(dir, config)?;
+        Ok(RunDir {
+            dir: dir.to_owned(),
+            metrics: MetricsLog::create(dir)?,
+            eval: EvalLog::create(dir, config.eval_episodes)?,
+            connectivity: ConnectivityLog::create(dir)?,
+        })
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.dir
+    }
+}
