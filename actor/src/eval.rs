@@ -43,7 +43,10 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> 
     let spec = env.task_spec().clone();
     let node = ProcessNode::new(run_id, Role::EvalActor, 0, capacity(&config)).map_err(ActorError::from)?;
     let ours = env_spec(&config, spec.obs_dim, env.obs_dim(), spec.action_dim);
-    EnvSpecSubscriber::open(&node).map_err(ActorError::from)?.handshake(&ours, STARTUP_TIMEOUT).map_err(ActorError::from)?;
+    EnvSpecSubscriber::open(&node)
+        .map_err(ActorError::from)?
+        .handshake(&ours, STARTUP_TIMEOUT)
+        .map_err(ActorError::from)?;
     let mut progress = ProgressSubscriber::open(&node).map_err(ActorError::from)?;
     let listener = ProgressListener::open(&node).map_err(ActorError::from)?;
     let mut control = ControlSubscriber::open(&node).map_err(ActorError::from)?;
@@ -55,8 +58,10 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> 
     while next <= config.train_steps && config.train_steps > 0 {
         let path = policy_path(&dir, next);
         if !path.exists() {
-            let stopping = progress.latest().map_err(ActorError::from)?.is_some_and(|p| p.run_state() == Some(RunState::Stopping));
-            let stop = matches!(control.latest().map_err(ActorError::from)?.and_then(|c| c.command()), Some(Command::Stop));
+            let stopping =
+                progress.latest().map_err(ActorError::from)?.is_some_and(|p| p.run_state() == Some(RunState::Stopping));
+            let stop =
+                matches!(control.latest().map_err(ActorError::from)?.and_then(|c| c.command()), Some(Command::Stop));
             if (stopping || stop || node.termination_requested()) && !path.exists() {
                 break;
             }

@@ -13,4 +13,6 @@ pub mod policy_file;
 mod process;
 
 pub use eval::{EvalError, policies_dir, run_eval_actor};
-pub use process::{ActorError, ActorIdentity, ActorReport, STARTUP_TIMEOUT, capacity, env_spec, random_share, run_actor};
+pub use process::{
+    ActorError, ActorIdentity, ActorReport, STARTUP_TIMEOUT, capacity, env_spec, random_share, run_actor,
+};

@@ -69,7 +69,9 @@ pub fn save_policy(snapshot: &ParamsSnapshot, path: &Path) -> Result<(), PolicyF
             .layers
             .iter()
             .map(|l| match l.clone() {
-                SnapshotLayer::Dense { n_in, n_out, weights, bias } => StoredLayer::Dense { n_in, n_out, weights, bias },
+                SnapshotLayer::Dense { n_in, n_out, weights, bias } => {
+                    StoredLayer::Dense { n_in, n_out, weights, bias }
+                }
                 SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias } => {
                     StoredLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias }
                 }
@@ -87,15 +89,16 @@ pub fn save_policy(snapshot: &ParamsSnapshot, path: &Path) -> Result<(), PolicyF
 pub fn load_policy(path: &Path) -> Result<ParamsSnapshot, PolicyFileError> {
     let bytes = std::fs::read(path).map_err(|source| PolicyFileError::Io { path: path.to_owned(), source })?;
     let format = |message: String| PolicyFileError::Format { path: path.to_owned(), message };
-    let (stored, used): (Stored, usize) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-        .map_err(|e| format(e.to_string()))?;
+    let (stored, used): (Stored, usize) =
+        bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).map_err(|e| format(e.to_string()))?;
     if used != bytes.len() {
         return Err(format(format!("{} trailing bytes", bytes.len() - used)));
     }
     if stored.magic != MAGIC || stored.format_version != FORMAT_VERSION {
         return Err(format(format!("magic {:?}, format version {}", stored.magic, stored.format_version)));
     }
-    let head = wire::Head::from_code(stored.head).ok_or_else(|| format(format!("unknown head code {}", stored.head)))?;
+    let head =
+        wire::Head::from_code(stored.head).ok_or_else(|| format(format!("unknown head code {}", stored.head)))?;
     let snapshot = ParamsSnapshot {
         policy_version: stored.policy_version,
         head,
@@ -107,7 +110,9 @@ pub fn load_policy(path: &Path) -> Result<ParamsSnapshot, PolicyFileError> {
             .layers
             .into_iter()
             .map(|l| match l {
-                StoredLayer::Dense { n_in, n_out, weights, bias } => SnapshotLayer::Dense { n_in, n_out, weights, bias },
+                StoredLayer::Dense { n_in, n_out, weights, bias } => {
+                    SnapshotLayer::Dense { n_in, n_out, weights, bias }
+                }
                 StoredLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias } => {
                     SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias }
                 }
@@ -127,7 +132,8 @@ mod tests {
     #[test]
     fn policies_round_trip_and_damaged_files_are_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let agent = Agent::<f32>::new(AgentConfig::paper("ANF-SAC".parse().unwrap()), 30, &[-1.0; 2], &[1.0; 2], 1).unwrap();
+        let agent =
+            Agent::<f32>::new(AgentConfig::paper("ANF-SAC".parse().unwrap()), 30, &[-1.0; 2], &[1.0; 2], 1).unwrap();
         let snapshot = snapshot_of(agent.actor(), agent.head(), 5000, &[-1.0; 2], &[1.0; 2]);
         let path = policy_path(dir.path(), 5000);
         assert!(path.ends_with("policy-000000005000.bin"));

@@ -228,7 +228,8 @@ fn refresh_policy(
     let exploration = config.agent.exploration_noise;
     if policy.is_none() && config.system.sync != Sync::Lockstep {
         let snapshot = params.wait_for_params(STARTUP_TIMEOUT)?;
-        *policy = Some((snapshot.policy_version, policy_of(&snapshot, exploration, &spec.action_low, &spec.action_high)?));
+        *policy =
+            Some((snapshot.policy_version, policy_of(&snapshot, exploration, &spec.action_low, &spec.action_high)?));
     }
     if let Some(snapshot) = params.receive_latest()? {
         let newer = policy.as_ref().is_none_or(|(v, _)| snapshot.policy_version != *v);

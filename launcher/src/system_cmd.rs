@@ -70,7 +70,11 @@ struct Proc {
 }
 
 fn spawn(bin: &Path, args: &[String], name: &str, log: &Path, assets: Option<&Path>) -> anyhow::Result<Proc> {
-    let file = OpenOptions::new().create(true).append(true).open(log).with_context(|| format!("cannot open {}", log.display()))?;
+    let file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .with_context(|| format!("cannot open {}", log.display()))?;
     let mut command = std::process::Command::new(bin);
     command.args(args).stdin(Stdio::null()).stdout(file.try_clone()?).stderr(file);
     if let Some(assets) = assets {
@@ -112,7 +116,10 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let run_id = new_run_id();
     let capacity = Capacity { max_actors: config.system.actors, max_eval_actors: 1 };
     protocol::check_shm_space(64 << 20).context("shared memory (/dev/shm) is too small for a run")?;
-    note(&mut launcher_log, &format!("run id {}, {} actors, {:?}", run_id.as_str(), config.system.actors, config.system.sync));
+    note(
+        &mut launcher_log,
+        &format!("run id {}, {} actors, {:?}", run_id.as_str(), config.system.actors, config.system.sync),
+    );
     let node = ProcessNode::new(&run_id, Role::Launcher, 0, capacity).context("cannot join the run's shared memory")?;
     let control = ControlPublisher::open(&node)?;
     control.publish(&Control::new(Command::Start))?;
@@ -131,7 +138,10 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         a
     };
     let mut actors: Vec<(Proc, u32)> = (0..config.system.actors)
-        .map(|id| spawn(&actor_bin, &actor_args(id, 0), &format!("actor {id}"), &logs.join(format!("actor-{id}.log")), assets).map(|p| (p, 0)))
+        .map(|id| {
+            spawn(&actor_bin, &actor_args(id, 0), &format!("actor {id}"), &logs.join(format!("actor-{id}.log")), assets)
+                .map(|p| (p, 0))
+        })
         .collect::<anyhow::Result<_>>()?;
 
     let total = config.random_steps + config.train_steps;
@@ -167,7 +177,11 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
             if let Some(status) = proc_.child.try_wait()? {
                 let id: u32 = proc_.name.trim_start_matches("actor ").parse().expect("actor names end with the id");
                 *generation += 1;
-                let message = format!("{} stopped with {}; restarting it as generation {generation}", proc_.name, describe(status));
+                let message = format!(
+                    "{} stopped with {}; restarting it as generation {generation}",
+                    proc_.name,
+                    describe(status)
+                );
                 bar.println(&message);
                 note(&mut launcher_log, &message);
                 *proc_ = spawn(&actor_bin, &actor_args(id, *generation), &proc_.name, &proc_.log, assets)?;
@@ -177,7 +191,8 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
             && let Some(status) = e.child.try_wait()?
         {
             if !status.success() {
-                let message = format!("the evaluation actor stopped with {}: see {}", describe(status), e.log.display());
+                let message =
+                    format!("the evaluation actor stopped with {}: see {}", describe(status), e.log.display());
                 bar.println(&message);
                 note(&mut launcher_log, &message);
             }
@@ -224,7 +239,8 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
 fn stop_all(procs: &mut [&mut Proc], log: &mut std::fs::File) {
     let deadline = Instant::now() + Duration::from_secs(10);
     loop {
-        let running = procs.iter_mut().map(|p| matches!(p.child.try_wait(), Ok(None))).filter(|running| *running).count();
+        let running =
+            procs.iter_mut().map(|p| matches!(p.child.try_wait(), Ok(None))).filter(|running| *running).count();
         if running == 0 || Instant::now() > deadline {
             break;
         }

@@ -11,8 +11,8 @@ mod local;
 mod logs;
 mod process;
 
-pub use runconfig::TrainConfig;
 pub use local::{Progress, RunSummary, TrainError, evaluate, train_local};
 pub use process::{LearnerError, LearnerReport, policies_dir, run_learner};
+pub use runconfig::TrainConfig;
 pub use runconfig::{ActorStreams, EVAL_ACTOR_ID, Streams};
 pub use runconfig::{ConnectivityRow, EvalRow, MetricsRow, RunDir, RunDirError};

@@ -3,12 +3,12 @@
 //! the reference the distributed system reproduces.
 
 use crate::logs::{MetricsBlock, log_connectivity};
-use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, RunDirError, Streams, TrainConfig};
 use agents::{Agent, AgentError, BatchRef, Connectivity};
 use noise::{NoiseConfigError, NoiseSource};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use replay::{Batch, ReplayBuffer};
+use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, RunDirError, Streams, TrainConfig};
 use std::path::Path;
 use tasks::{Assets, NoisyTask, StepError, Task, TaskError};
 
@@ -107,7 +107,13 @@ pub fn train_local(
         let train_step = env_step.saturating_sub(config.random_steps);
         if training && train_step % config.eval_every == 0 {
             let row = evaluate(&mut agent, &mut eval_env, config, train_step, env_step)?;
-            log_connectivity(&agent, &mut positions, env.key().permutation, env_step, run_dir.as_mut().map(|d| &mut d.connectivity))?;
+            log_connectivity(
+                &agent,
+                &mut positions,
+                env.key().permutation,
+                env_step,
+                run_dir.as_mut().map(|d| &mut d.connectivity),
+            )?;
             finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
         }
         let action: Vec<f64> = if training {
@@ -148,7 +154,13 @@ pub fn train_local(
             })?;
             block.add(&metrics);
             if metrics.topology_updated {
-                log_connectivity(&agent, &mut positions, env.key().permutation, env_step + 1, run_dir.as_mut().map(|d| &mut d.connectivity))?;
+                log_connectivity(
+                    &agent,
+                    &mut positions,
+                    env.key().permutation,
+                    env_step + 1,
+                    run_dir.as_mut().map(|d| &mut d.connectivity),
+                )?;
             }
             if agent.updates() % config.log_every == 0 {
                 let row = block.finish(env_step + 1, agent.updates());
@@ -168,9 +180,21 @@ pub fn train_local(
         let row = evaluate(&mut agent, &mut eval_env, config, config.train_steps, total)?;
         finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
     }
-    log_connectivity(&agent, &mut positions, env.key().permutation, total, run_dir.as_mut().map(|d| &mut d.connectivity))?;
+    log_connectivity(
+        &agent,
+        &mut positions,
+        env.key().permutation,
+        total,
+        run_dir.as_mut().map(|d| &mut d.connectivity),
+    )?;
     if let Some(dir) = &run_dir {
-        let final_policy = actor::params::snapshot_of(agent.actor(), agent.head(), agent.updates(), &spec.action_low, &spec.action_high);
+        let final_policy = actor::params::snapshot_of(
+            agent.actor(),
+            agent.head(),
+            agent.updates(),
+            &spec.action_low,
+            &spec.action_high,
+        );
         actor::policy_file::save_policy(&final_policy, &dir.path().join("final_policy.bin"))?;
     }
     let connectivity = agent.connectivity(&positions.original_positions(env.key().permutation));
@@ -217,4 +241,3 @@ pub fn evaluate(
     }
     Ok(EvalRow { train_step, env_step, update: agent.updates(), returns })
 }
-

@@ -8,8 +8,8 @@ use actor::policy_file::{policy_path, save_policy};
 use agents::{Agent, BatchRef};
 use noise::{NoiseKey, NoiseSource};
 use protocol::{
-    Command, ControlSubscriber, EnvSpecPublisher, HeartbeatPublisher, Incoming, ParamsPublisher, ProcessNode,
-    Progress, ProgressNotifier, ProgressPublisher, Role, RunId, RunState, TransitionDims, TransitionListener,
+    Command, ControlSubscriber, EnvSpecPublisher, HeartbeatPublisher, Incoming, ParamsPublisher, ProcessNode, Progress,
+    ProgressNotifier, ProgressPublisher, Role, RunId, RunState, TransitionDims, TransitionListener,
     TransitionSubscriber,
 };
 use rand::SeedableRng;
@@ -86,8 +86,8 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
     let mut agent = Agent::<f32>::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)
         .map_err(crate::TrainError::from)?;
     let mut positions = noise.clone();
-    let mut replay = ReplayBuffer::new(config.replay.clone(), noise, a)
-        .map_err(|e| crate::TrainError::Replay(e.to_string()))?;
+    let mut replay =
+        ReplayBuffer::new(config.replay.clone(), noise, a).map_err(|e| crate::TrainError::Replay(e.to_string()))?;
     let mut sample_rng = Xoshiro256PlusPlus::seed_from_u64(streams.sampling);
     let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
     let mut metrics_log = MetricsLog::create(run_dir)?;
@@ -102,7 +102,9 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
     let dims = TransitionDims { original_dim: d_og as u32, action_dim: a as u32 };
     let mut transitions = TransitionSubscriber::open(&node, dims)?;
     let listener = TransitionListener::open(&node)?;
-    let snapshot = |agent: &Agent<f32>| snapshot_of(agent.actor(), agent.head(), agent.updates(), &spec.action_low, &spec.action_high);
+    let snapshot = |agent: &Agent<f32>| {
+        snapshot_of(agent.actor(), agent.head(), agent.updates(), &spec.action_low, &spec.action_high)
+    };
     let first = snapshot(&agent);
     let params = ParamsPublisher::open(&node, first.encoded_len())?;
     let progress_publisher = ProgressPublisher::open(&node)?;
@@ -150,7 +152,11 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
             took_any = true;
             let view = sample.view();
             let header = view.header();
-            let key = |k: &protocol::WireNoiseKey| NoiseKey { stream: k.stream, obs_index: k.obs_index, permutation: k.permutation };
+            let key = |k: &protocol::WireNoiseKey| NoiseKey {
+                stream: k.stream,
+                obs_index: k.obs_index,
+                permutation: k.permutation,
+            };
             let (obs_key, next_obs_key) = (key(&header.obs_key), key(&header.next_obs_key));
             replay
                 .push(TransitionRef {
@@ -179,10 +185,22 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
                 }
                 if updates % config.eval_every == 0 {
                     save_policy(&snapshot(&agent), &policy_path(&policies, updates))?;
-                    log_connectivity(&agent, &mut positions, permutation, progress.transitions_received, Some(&mut connectivity_log))?;
+                    log_connectivity(
+                        &agent,
+                        &mut positions,
+                        permutation,
+                        progress.transitions_received,
+                        Some(&mut connectivity_log),
+                    )?;
                 }
                 if block.topology_updated {
-                    log_connectivity(&agent, &mut positions, permutation, progress.transitions_received, Some(&mut connectivity_log))?;
+                    log_connectivity(
+                        &agent,
+                        &mut positions,
+                        permutation,
+                        progress.transitions_received,
+                        Some(&mut connectivity_log),
+                    )?;
                     block.topology_updated = false;
                 }
                 if updates % config.log_every == 0 {

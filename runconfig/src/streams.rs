@@ -45,7 +45,6 @@ impl Streams {
     }
 }
 
-
 /// The noise and seed stream id of actor `actor_id` after `generation`
 /// restarts: the actor id itself at first (so one actor's first life is the
 /// single-process trainer's stream 0), a fresh stream after each restart.

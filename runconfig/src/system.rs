@@ -46,9 +46,10 @@ impl SystemConfig {
             return Err("params_every must be at least 1".to_owned());
         }
         match self.sync {
-            Sync::Lockstep if self.actors != 1 => {
-                Err(format!("lockstep needs exactly 1 actor (it repeats the single-process trainer), got {}", self.actors))
-            }
+            Sync::Lockstep if self.actors != 1 => Err(format!(
+                "lockstep needs exactly 1 actor (it repeats the single-process trainer), got {}",
+                self.actors
+            )),
             Sync::Lockstep if self.params_every != 1 => Err("lockstep needs params_every = 1".to_owned()),
             Sync::Bounded { max_lead: 0 } => Err("max_lead must be at least 1 env step".to_owned()),
             _ => Ok(()),

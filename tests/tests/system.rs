@@ -1,0 +1,236 @@
+//! The distributed system with real processes and real iceoryx2: `anf train`
+//! spawning `anf-learner`, `anf-actor`s and the evaluation actor. Every wait
+//! has a watchdog so a hung process fails the test instead of hanging CI;
+//! no test asserts a duration.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use tests::anf_bin;
+
+/// Generous: a stuck run fails after this instead of hanging CI.
+const WATCHDOG: Duration = Duration::from_secs(300);
+
+fn bin(name: &str) -> PathBuf {
+    anf_bin().with_file_name(name)
+}
+
+/// A short Hopper run: `random` random steps, then `train` training steps.
+fn train_args(run_dir: &Path, random: u64, train: u64, seed: u64) -> Vec<String> {
+    let args = format!(
+        "--task Hopper-v3 --noise-fraction 0.9 --algorithm ANF-SAC --random-steps {random} --steps {train} \
+         --eval-every {} --eval-episodes 2 --seed {seed} --replay-capacity 20000 --run-dir",
+        train / 2
+    );
+    args.split_whitespace().map(str::to_owned).chain([run_dir.to_string_lossy().into_owned()]).collect()
+}
+
+/// Waits for `child` under the watchdog and returns its output.
+fn finish(mut child: Child, what: &str) -> Output {
+    let deadline = Instant::now() + WATCHDOG;
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("{what} hung: killed by the watchdog after {WATCHDOG:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn spawn_anf(args: &[String]) -> Child {
+    Command::new(anf_bin()).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn assert_success(output: &Output, what: &str) {
+    assert!(
+        output.status.success(),
+        "{what} failed: {}\n{}",
+        String::from_utf8_lossy(&output.stderr),
+        String::from_utf8_lossy(&output.stdout)
+    );
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// `learner: N transitions (R rejected), U updates, run complete`.
+fn learner_counts(run_dir: &Path) -> (u64, u64, u64) {
+    let log = read(&run_dir.join("logs/learner.log"));
+    let line = log.lines().find(|l| l.starts_with("learner: ")).unwrap_or_else(|| panic!("no summary in {log}"));
+    let numbers: Vec<u64> =
+        line.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
+    assert!(line.ends_with("run complete"), "{line}");
+    (numbers[0], numbers[1], numbers[2])
+}
+
+#[test]
+fn a_short_run_with_two_actors_completes_and_leaves_a_complete_run_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
+    args.extend(train_args(&run, 1000, 2000, 1));
+    let output = finish(spawn_anf(&args), "anf train");
+    assert_success(&output, "anf train");
+    for file in ["config.json", "metrics.csv", "eval.csv", "connectivity.csv", "final_policy.bin"] {
+        assert!(run.join(file).is_file(), "{file} missing");
+    }
+    for log in ["learner", "actor-0", "actor-1", "eval-actor", "launcher"] {
+        assert!(run.join(format!("logs/{log}.log")).is_file(), "{log}.log missing");
+    }
+    let policies: Vec<_> = std::fs::read_dir(run.join("policies")).unwrap().collect();
+    assert_eq!(policies.len(), 3, "policies saved at training steps 0, 1000, 2000");
+    assert_eq!(read(&run.join("eval.csv")).lines().count(), 4, "header + 3 evaluations");
+    assert_eq!(learner_counts(&run), (3000, 0, 2000), "every env step taken in once, one update per training step");
+    let actor_steps: u64 = ["actor-0", "actor-1"]
+        .iter()
+        .map(|a| {
+            let log = read(&run.join(format!("logs/{a}.log")));
+            log.split_whitespace().nth(2).unwrap().parse::<u64>().unwrap()
+        })
+        .sum();
+    assert_eq!(actor_steps, 3000, "the actors sent exactly the run's env steps");
+}
+
+#[test]
+fn lockstep_with_one_actor_equals_the_single_process_trainer_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let (local, distributed) = (dir.path().join("local"), dir.path().join("distributed"));
+    let mut local_args = vec!["train-local".to_owned()];
+    local_args.extend(train_args(&local, 500, 2000, 7));
+    assert_success(&finish(spawn_anf(&local_args), "anf train-local"), "anf train-local");
+    let mut system_args = vec!["train".to_owned(), "--lockstep".to_owned()];
+    system_args.extend(train_args(&distributed, 500, 2000, 7));
+    assert_success(&finish(spawn_anf(&system_args), "anf train --lockstep"), "anf train --lockstep");
+    assert_eq!(read(&local.join("eval.csv")), read(&distributed.join("eval.csv")), "evaluation returns differ");
+    let (a, b) = (
+        std::fs::read(local.join("final_policy.bin")).unwrap(),
+        std::fs::read(distributed.join("final_policy.bin")).unwrap(),
+    );
+    assert!(a == b, "final params differ");
+    assert_eq!(read(&local.join("eval.csv")).lines().count(), 4);
+}
+
+/// Pids of running `anf-actor` processes of `run_dir` with `--actor-id id`.
+fn actor_pids(run_dir: &Path, id: u32) -> Vec<u32> {
+    let needle = run_dir.to_string_lossy().into_owned();
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            let args: Vec<String> =
+                cmdline.split(|&b| b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+            args.first().is_some_and(|a| a.ends_with("anf-actor"))
+                && args.iter().any(|a| a == &needle)
+                && args.windows(2).any(|w| w[0] == "--actor-id" && w[1] == id.to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_actor_is_restarted_and_no_transition_is_counted_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
+    args.extend(train_args(&run, 1000, 4000, 2));
+    let child = spawn_anf(&args);
+    // Kill actor 1 with SIGKILL once training is under way.
+    let deadline = Instant::now() + WATCHDOG;
+    let killed = loop {
+        assert!(Instant::now() < deadline, "the run never got going");
+        if read_or_empty(&run.join("metrics.csv")).lines().count() >= 2 {
+            let pids = actor_pids(&run, 1);
+            if let Some(&pid) = pids.first() {
+                let status = Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap();
+                assert!(status.success());
+                break pid;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let output = finish(child, "anf train");
+    assert_success(&output, "anf train after killing an actor");
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(launcher.contains("actor 1 stopped with signal 9; restarting it as generation 1"), "{launcher}");
+    assert!(!actor_pids(&run, 1).contains(&killed));
+    assert_eq!(learner_counts(&run), (5000, 0, 4000), "each transition counted once, one update per training step");
+}
+
+fn read_or_empty(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_default()
+}
+
+#[test]
+fn two_runs_at_once_do_not_interfere() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = [dir.path().join("a"), dir.path().join("b")];
+    let children: Vec<Child> = runs
+        .iter()
+        .enumerate()
+        .map(|(i, run)| {
+            let mut args = vec!["train".to_owned()];
+            args.extend(train_args(run, 500, 1000, 10 + i as u64));
+            spawn_anf(&args)
+        })
+        .collect();
+    for (child, run) in children.into_iter().zip(&runs) {
+        assert_success(&finish(child, "concurrent anf train"), "concurrent anf train");
+        assert_eq!(learner_counts(run), (1500, 0, 1000));
+    }
+    assert_ne!(read(&runs[0].join("eval.csv")), read(&runs[1].join("eval.csv")), "different seeds, different runs");
+}
+
+#[test]
+fn an_actor_with_another_environment_is_refused_naming_both_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let (learner_dir, actor_dir) = (dir.path().join("learner"), dir.path().join("actor"));
+    // Two run folders that differ in the noise fraction only.
+    for (run, n_f) in [(&learner_dir, "0.9"), (&actor_dir, "0.8")] {
+        let mut args = vec!["train-local".to_owned()];
+        args.extend(train_args(run, 0, 2, 1));
+        let noise = args.iter().position(|a| a == "0.9").unwrap();
+        args[noise] = n_f.to_owned();
+        assert_success(&finish(spawn_anf(&args), "setting up a run folder"), "setting up a run folder");
+    }
+    let run_id = format!("mismatch{}", std::process::id());
+    let learner = Command::new(bin("anf-learner"))
+        .args(["--run-dir", learner_dir.to_str().unwrap(), "--run-id", &run_id])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let actor = Command::new(bin("anf-actor"))
+        .args(["--run-dir", actor_dir.to_str().unwrap(), "--run-id", &run_id, "--actor-id", "0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let output = finish(actor, "mismatched actor");
+    let mut learner = learner;
+    let _ = learner.kill();
+    let _ = learner.wait();
+    assert!(!output.status.success(), "a mismatched actor must not run");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("noisy_dim: learner 110, actor 55"), "{stderr}");
+    assert!(stderr.contains("noise_fraction: learner 0.9, actor 0.8"), "{stderr}");
+}
+
+#[test]
+fn bad_system_options_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let cases: [(&[&str], &str); 3] = [
+        (&["train", "--lockstep", "--actors", "2"], "lockstep needs exactly 1 actor"),
+        (&["train", "--learner-bin", "/nonexistent/learner"], "/nonexistent/learner does not exist"),
+        (&["train", "--actors", "0"], "0 is not in 1..=1024"),
+    ];
+    for (args, expected) in cases {
+        let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        all.extend(["--run-dir".to_owned(), run.to_string_lossy().into_owned()]);
+        let output = finish(spawn_anf(&all), "anf train with bad options");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success() && stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}
