@@ -36,10 +36,19 @@ pub enum BenchCommand {
         #[arg(long, value_delimiter = ',')]
         algorithms: Option<Vec<String>>,
     },
+    /// The multi-process system: actor-only env steps/s with 1, 2 and 4
+    /// actors, params broadcast latency, and full training updates/s of
+    /// `anf train` against `anf train-local`.
+    System {
+        /// Env steps of each actor-only run.
+        #[arg(long, default_value_t = 200_000, value_parser = clap::value_parser!(u64).range(1000..))]
+        steps: u64,
+    },
 }
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
+        BenchCommand::System { steps } => bench_system(steps),
         BenchCommand::Learner { seconds, algorithms } => {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
             let names = algorithms.unwrap_or_else(|| ["SAC", "ANF-SAC", "TD3", "ANF-TD3"].map(str::to_owned).to_vec());
@@ -264,4 +273,141 @@ fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
         calls += 1;
     }
     (calls as f64 / start.elapsed().as_secs_f64(), calls)
+}
+
+/// Processes of the system benchmark, run from this binary's folder.
+fn system_run(args: &[String]) -> anyhow::Result<(f64, f64)> {
+    let dir = std::env::temp_dir().join(format!("anf-bench-{}-{}", std::process::id(), rand::random::<u32>()));
+    let mut all = args.to_vec();
+    all.extend(["--run-dir".to_owned(), dir.to_string_lossy().into_owned()]);
+    let exe = std::env::current_exe()?;
+    let output = std::process::Command::new(&exe).args(&all).output()?;
+    anyhow::ensure!(output.status.success(), "benchmark run failed: {}", String::from_utf8_lossy(&output.stderr));
+    let learner_log = std::fs::read_to_string(dir.join("logs/learner.log")).unwrap_or_default();
+    let rates = learner_log
+        .lines()
+        .find(|l| l.contains("env steps/s"))
+        .map(|l| {
+            let numbers: Vec<f64> = l.split([' ', ',']).filter_map(|w| w.parse::<f64>().ok()).collect();
+            (numbers.get(1).copied().unwrap_or(0.0), numbers.get(2).copied().unwrap_or(0.0))
+        })
+        .unwrap_or((0.0, 0.0));
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(rates)
+}
+
+fn local_updates_per_second(args: &[String]) -> anyhow::Result<f64> {
+    let dir = std::env::temp_dir().join(format!("anf-bench-local-{}", std::process::id()));
+    let mut all = args.to_vec();
+    all.extend(["--run-dir".to_owned(), dir.to_string_lossy().into_owned()]);
+    let start = Instant::now();
+    let output = std::process::Command::new(std::env::current_exe()?).args(&all).output()?;
+    anyhow::ensure!(output.status.success(), "benchmark run failed: {}", String::from_utf8_lossy(&output.stderr));
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
+    let rates: Vec<f64> = metrics.lines().skip(2).filter_map(|l| l.split(',').nth(9)?.parse().ok()).collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = start;
+    Ok(rates.iter().sum::<f64>() / rates.len().max(1) as f64)
+}
+
+pub fn bench_system(steps: u64) -> anyhow::Result<()> {
+    let words = |s: &str| s.split_whitespace().map(str::to_owned).collect::<Vec<_>>();
+    println!(
+        "actor-only throughput: HalfCheetah-v3, n_f 0.9, uniform random actions, learner taking in without training"
+    );
+    println!("{:>7} {:>16}", "actors", "env steps/s");
+    for actors in [1u32, 2, 4] {
+        let args = words(&format!(
+            "train --task HalfCheetah-v3 --noise-fraction 0.9 --random-steps {steps} --steps 0 --actors {actors} --max-lead 4096"
+        ));
+        let (env_rate, _) = system_run(&args)?;
+        println!("{actors:>7} {env_rate:>16.0}");
+    }
+    println!("(the single-env rate of the plain task: `anf bench env --task HalfCheetah-v3`)");
+    println!();
+    println!("params broadcast latency (publish -> every subscriber has it), 2 subscriber threads, real iceoryx2");
+    for (label, d_og, actions) in
+        [("HalfCheetah n_f 0.9 ANF-SAC", 17usize, 6usize), ("Humanoid n_f 0.9 ANF-SAC", 376, 17)]
+    {
+        let latency = broadcast_latency(d_og, actions)?;
+        println!("  {label}: median {:.0} us, max {:.0} us over 200 publishes", latency.0, latency.1);
+    }
+    println!();
+    println!("full training throughput, HalfCheetah-v3 n_f 0.9 ANF-SAC, 1000 random + 4000 training steps");
+    let base = "--task HalfCheetah-v3 --noise-fraction 0.9 --algorithm ANF-SAC --random-steps 1000 --steps 4000 --eval-every 2000 --eval-episodes 1";
+    let local = local_updates_per_second(&words(&format!("train-local {base}")))?;
+    let (_, distributed) = system_run(&words(&format!("train {base} --actors 1")))?;
+    let (_, lockstep) = system_run(&words(&format!("train {base} --lockstep")))?;
+    println!("  train-local: {local:.1} updates/s");
+    println!("  train, 1 actor, max lead 64: {distributed:.1} updates/s (learner's own clock)");
+    println!("  train, lockstep: {lockstep:.1} updates/s");
+    Ok(())
+}
+
+/// (median, max) microseconds from publish until both subscriber threads
+/// have the new params.
+fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> {
+    use protocol::{Capacity, ParamsPublisher, ParamsSubscriber, ProcessNode, Role, RunId};
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::{Arc, Barrier};
+    let run = RunId::new(&format!("bench{}", std::process::id()))?;
+    let capacity = Capacity { max_actors: 2, max_eval_actors: 0 };
+    let spec = NoiseSpec { noise_fraction: NoiseFraction::new(0.9)?, ..NoiseSpec::default() };
+    let d_ene = noise::NoiseSource::new(&spec, d_og, 0)?.noisy_dim();
+    let agent = agents::Agent::<f32>::new(
+        agents::AgentConfig::paper("ANF-SAC".parse().map_err(|e| anyhow::anyhow!("{e}"))?),
+        d_ene,
+        &vec![-1.0; actions],
+        &vec![1.0; actions],
+        0,
+    )?;
+    let mut snapshot =
+        actor::params::snapshot_of(agent.actor(), agent.head(), 0, &vec![-1.0; actions], &vec![1.0; actions]);
+    let learner = ProcessNode::new(&run, Role::Learner, 0, capacity)?;
+    let publisher = ParamsPublisher::open(&learner, snapshot.encoded_len())?;
+    let start = Instant::now();
+    let received: Arc<[AtomicU64; 2]> = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+    let ready = Arc::new(Barrier::new(3));
+    let rounds = 200u64;
+    let threads: Vec<_> = (0..2u32)
+        .map(|id| {
+            let (run, received, ready) = (run.clone(), received.clone(), ready.clone());
+            std::thread::spawn(move || -> anyhow::Result<Vec<u64>> {
+                let node = ProcessNode::new(&run, Role::Actor, id, capacity)?;
+                let mut sub = ParamsSubscriber::open(&node)?;
+                ready.wait();
+                let mut arrivals = Vec::new();
+                while arrivals.len() < rounds as usize {
+                    if let Some(s) = sub.receive_latest()? {
+                        if s.policy_version >= 1 {
+                            arrivals.push(start.elapsed().as_nanos() as u64);
+                            received[id as usize].store(s.policy_version, Ordering::Release);
+                        }
+                    } else {
+                        std::hint::spin_loop();
+                    }
+                }
+                Ok(arrivals)
+            })
+        })
+        .collect();
+    ready.wait();
+    let mut latencies = Vec::new();
+    for version in 1..=rounds {
+        snapshot.policy_version = version;
+        let sent = start.elapsed().as_nanos() as u64;
+        publisher.publish(&snapshot)?;
+        while received.iter().any(|r| r.load(Ordering::Acquire) < version) {
+            std::hint::spin_loop();
+        }
+        latencies.push((start.elapsed().as_nanos() as u64 - sent) as f64 / 1000.0);
+    }
+    for t in threads {
+        t.join().map_err(|_| anyhow::anyhow!("subscriber thread panicked"))??;
+    }
+    drop(publisher);
+    drop(learner);
+    let _ = protocol::remove_run_resources(&run);
+    latencies.sort_by(f64::total_cmp);
+    Ok((latencies[latencies.len() / 2], *latencies.last().expect("rounds > 0")))
 }

@@ -57,7 +57,7 @@ pub enum LearnerError {
 }
 
 /// What a learner run did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearnerReport {
     /// Transitions taken in.
     pub transitions: u64,
@@ -67,6 +67,8 @@ pub struct LearnerReport {
     pub updates: u64,
     /// Whether the run reached its last step (false: stopped early).
     pub completed: bool,
+    /// Seconds from the first transition taken in to the last.
+    pub seconds: f64,
 }
 
 /// The folder of a run's saved policies.
@@ -134,6 +136,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
     let mut permutation = 0u32;
     let mut last_refresh = Instant::now();
     let mut completed = false;
+    let mut first_transition: Option<Instant> = None;
     loop {
         let stop = matches!(control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
         if stop || node.termination_requested() {
@@ -150,6 +153,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
                 }
             };
             took_any = true;
+            first_transition.get_or_insert_with(Instant::now);
             let view = sample.view();
             let header = view.header();
             let key = |k: &protocol::WireNoiseKey| NoiseKey {
@@ -243,6 +247,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
         rejected: transitions.rejected(),
         updates: agent.updates(),
         completed,
+        seconds: first_transition.map_or(0.0, |t| t.elapsed().as_secs_f64()),
     })
 }
 

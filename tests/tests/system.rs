@@ -58,7 +58,7 @@ fn read(path: &Path) -> String {
 /// `learner: N transitions (R rejected), U updates, run complete`.
 fn learner_counts(run_dir: &Path) -> (u64, u64, u64) {
     let log = read(&run_dir.join("logs/learner.log"));
-    let line = log.lines().find(|l| l.starts_with("learner: ")).unwrap_or_else(|| panic!("no summary in {log}"));
+    let line = log.lines().find(|l| l.contains(" transitions (")).unwrap_or_else(|| panic!("no summary in {log}"));
     let numbers: Vec<u64> =
         line.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
     assert!(line.ends_with("run complete"), "{line}");

@@ -24,6 +24,12 @@ fn main() -> std::process::ExitCode {
     match learner::run_learner(&args.run_dir, &args.run_id).context("learner failed") {
         Ok(report) => {
             eprintln!(
+                "learner: {:.1} s, {:.0} env steps/s, {:.1} updates/s",
+                report.seconds,
+                report.transitions as f64 / report.seconds.max(1e-9),
+                report.updates as f64 / report.seconds.max(1e-9)
+            );
+            eprintln!(
                 "learner: {} transitions ({} rejected), {} updates, {}",
                 report.transitions,
                 report.rejected,
