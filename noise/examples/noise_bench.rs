@@ -34,7 +34,16 @@ fn main() {
         }
         ziggurat = ziggurat.min(start.elapsed().as_secs_f64() * 1e9 / (200.0 * out.len() as f64));
     }
+    let mut raw = f64::INFINITY;
+    for round in 0..5u64 {
+        let start = Instant::now();
+        for i in 0..200 {
+            noise::fill_standard_normal(round * 1000 + i, &mut out);
+        }
+        raw = raw.min(start.elapsed().as_secs_f64() * 1e9 / (200.0 * out.len() as f64));
+    }
     println!("ns per noise value (best of 5 rounds of 200 Humanoid n_f 0.99 observations):");
+    println!("  anf Box-Muller alone:         {raw:.3}");
     println!("  anf counter-based Box-Muller: {ours:.3}");
     println!("  rand_distr ziggurat:          {ziggurat:.3}");
 }

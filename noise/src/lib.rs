@@ -16,6 +16,12 @@ mod histogram;
 mod permutation;
 mod stream;
 
+/// Standard normal values of stream `seed` (the Gaussian noise features
+/// before mean and scale).
+pub fn fill_standard_normal(seed: u64, out: &mut [f32]) {
+    gaussian::fill_gaussian(seed, 0.0, 1.0, out);
+}
+
 pub use histogram::{FeatureHistogram, FeatureHistograms, HistogramError, HistogramRecorder};
 pub use permutation::{PermutationCache, permutation};
 pub use stream::{NoiseKey, actor_stream};

@@ -74,7 +74,7 @@ fn anf_logs_connectivity_at_every_topology_update() {
 /// the original features than to the noise. Run with
 /// `cargo test --release -p tests --test train_local -- --ignored`.
 #[test]
-#[ignore = "long: 100k training steps, about 10 minutes on 2 cores"]
+#[ignore = "long: 125k env steps and 100k updates, 10 to 30 minutes on 2 cores"]
 fn anf_sac_prefers_the_original_features_of_half_cheetah_at_nf_0_9() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = short_run("ANF-SAC", TaskName::HalfCheetah, 0.9, 25_000, 100_000);
