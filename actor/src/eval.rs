@@ -4,10 +4,10 @@
 
 use crate::params::policy_of;
 use crate::policy_file::{load_policy, policy_path};
-use crate::process::{ActorError, STARTUP_TIMEOUT, capacity, env_spec};
+use crate::process::{ActorError, capacity};
 use protocol::{
-    Command, ControlSubscriber, EnvSpecSubscriber, HeartbeatPublisher, ProcessNode, ProgressListener,
-    ProgressSubscriber, Role, RunId, RunState,
+    Command, ControlSubscriber, HeartbeatPublisher, ProcessNode, ProgressListener, ProgressSubscriber, Role, RunId,
+    RunState,
 };
 use rand::rngs::Xoshiro256PlusPlus;
 use runconfig::{EVAL_ACTOR_ID, EvalLog, EvalRow};
@@ -27,6 +27,16 @@ pub enum EvalError {
     /// `eval.csv` could not be written.
     #[error(transparent)]
     Log(#[from] runconfig::RunDirError),
+    /// A saved policy does not fit this run's environment.
+    #[error("policy {path} has (obs_dim, action_dim) {found:?}, the run's environment has {expected:?}")]
+    Mismatch {
+        /// The policy file.
+        path: PathBuf,
+        /// Its dimensions.
+        found: (u32, u32),
+        /// The environment's.
+        expected: (u32, u32),
+    },
 }
 
 /// The folder of a run's saved policies.
@@ -41,17 +51,16 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> 
     let task = Task::new(config.task, &Assets::locate(None)).map_err(ActorError::from)?;
     let mut env = NoisyTask::new(task, &config.noise, config.seed, EVAL_ACTOR_ID).map_err(ActorError::from)?;
     let spec = env.task_spec().clone();
+    // The log first: a run whose learner finishes before this actor is up
+    // still gets its evaluations. No handshake with the learner: policies
+    // come from files (checked against this env below), and the learner may
+    // already have exited when the last ones are evaluated.
+    let mut log = EvalLog::create(run_dir, config.eval_episodes)?;
     let node = ProcessNode::new(run_id, Role::EvalActor, 0, capacity(&config)).map_err(ActorError::from)?;
-    let ours = env_spec(&config, spec.obs_dim, env.obs_dim(), spec.action_dim);
-    EnvSpecSubscriber::open(&node)
-        .map_err(ActorError::from)?
-        .handshake(&ours, STARTUP_TIMEOUT)
-        .map_err(ActorError::from)?;
     let mut progress = ProgressSubscriber::open(&node).map_err(ActorError::from)?;
     let listener = ProgressListener::open(&node).map_err(ActorError::from)?;
     let mut control = ControlSubscriber::open(&node).map_err(ActorError::from)?;
     let mut heartbeat = HeartbeatPublisher::open(&node, 0).map_err(ActorError::from)?;
-    let mut log = EvalLog::create(run_dir, config.eval_episodes)?;
     let dir = policies_dir(run_dir);
     let mut next = 0u64;
     let mut done = 0u64;
@@ -69,6 +78,13 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> 
             continue;
         }
         let snapshot = load_policy(&path)?;
+        if snapshot.obs_dim as usize != env.obs_dim() || snapshot.action_dim as usize != spec.action_dim {
+            return Err(EvalError::Mismatch {
+                path,
+                found: (snapshot.obs_dim, snapshot.action_dim),
+                expected: (env.obs_dim() as u32, spec.action_dim as u32),
+            });
+        }
         let mut policy = policy_of(&snapshot, config.agent.exploration_noise, &spec.action_low, &spec.action_high)
             .map_err(ActorError::from)?;
         let mut returns = Vec::with_capacity(config.eval_episodes as usize);
