@@ -45,8 +45,9 @@ pub fn policies_dir(run_dir: &Path) -> PathBuf {
 }
 
 /// Runs the evaluation actor until every evaluation point of the run is
-/// evaluated or the run stops. Returns the evaluations done.
-pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> {
+/// evaluated or the run stops. Returns the evaluations done. With `resume`,
+/// it appends to `eval.csv` and skips the points it already has a row for.
+pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u64, EvalError> {
     let config = runconfig::load(&run_dir.join("config.json")).map_err(ActorError::from)?;
     let task = Task::new(config.task, &Assets::locate(None)).map_err(ActorError::from)?;
     let mut env = NoisyTask::new(task, &config.noise, config.seed, EVAL_ACTOR_ID).map_err(ActorError::from)?;
@@ -55,7 +56,8 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> 
     // still gets its evaluations. No handshake with the learner: policies
     // come from files (checked against this env below), and the learner may
     // already have exited when the last ones are evaluated.
-    let mut log = EvalLog::create(run_dir, config.eval_episodes)?;
+    let (mut log, evaluated) =
+        if resume { EvalLog::append(run_dir)? } else { (EvalLog::create(run_dir, config.eval_episodes)?, Vec::new()) };
     let node = ProcessNode::new(run_id, Role::EvalActor, 0, capacity(&config)).map_err(ActorError::from)?;
     let mut progress = ProgressSubscriber::open(&node).map_err(ActorError::from)?;
     let listener = ProgressListener::open(&node).map_err(ActorError::from)?;
@@ -65,6 +67,10 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId) -> Result<u64, EvalError> 
     let mut next = 0u64;
     let mut done = 0u64;
     while next <= config.train_steps && config.train_steps > 0 {
+        if evaluated.contains(&next) {
+            next += config.eval_every;
+            continue;
+        }
         let path = policy_path(&dir, next);
         if !path.exists() {
             let stopping =

@@ -31,6 +31,10 @@ pub struct ActorIdentity {
     pub actor_id: u32,
     /// Restarts of this actor so far (0 for the first start).
     pub generation: u32,
+    /// The run is resumed from a checkpoint: this actor's step count starts
+    /// at its share of the transitions the learner already has, so the
+    /// random phase continues where the killed run left it.
+    pub resume: bool,
 }
 
 /// Why an actor stopped with an error.
@@ -156,6 +160,9 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
     let random = random_share(config.random_steps, actors, who.actor_id);
     let mut policy: Option<(u64, Policy)> = None;
     let mut progress = progress_sub.wait_for_value(STARTUP_TIMEOUT)?;
+    // A resumed actor counts the steps before the checkpoint as if it had
+    // made its share of them (the first progress holds the learner's count).
+    let resumed_steps = if who.resume { progress.transitions_received / u64::from(actors) } else { 0 };
     let (mut obs, mut action_f32) = (vec![0.0f32; d_og], vec![0.0f32; a]);
     let mut report = ActorReport { steps: 0, episodes: 0 };
     env.reset();
@@ -167,11 +174,12 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         if node.termination_requested() || stop_requested || progress.run_state() == Some(RunState::Stopping) {
             return Ok(report);
         }
-        if !may_step(config.system.sync, &progress, report.steps, actors) {
+        let steps = resumed_steps + report.steps;
+        if !may_step(config.system.sync, &progress, steps, actors) {
             progress_listener.wait(POLL)?;
             continue;
         }
-        let (action, policy_version) = if report.steps < random {
+        let (action, policy_version) = if steps < random {
             let action: Vec<f64> =
                 spec.action_low.iter().zip(&spec.action_high).map(|(l, h)| action_rng.random_range(*l..*h)).collect();
             (action, 0)
@@ -192,7 +200,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         }
         let next_key = env.key();
         publisher.send(&Transition {
-            env_step: report.steps,
+            env_step: steps,
             policy_version,
             obs_key: WireNoiseKey::new(obs_key.stream, obs_key.obs_index, obs_key.permutation),
             next_obs_key: WireNoiseKey::new(next_key.stream, next_key.obs_index, next_key.permutation),

@@ -6,6 +6,7 @@
 //! environment, no files, no processes. Generic over the float type so the
 //! whole update can be checked in `f64` against finite differences.
 
+mod checkpoint;
 mod common;
 mod config;
 mod heads;
@@ -13,6 +14,7 @@ mod policy;
 mod sac;
 mod td3;
 
+pub use checkpoint::CheckpointError;
 pub use common::{AgentError, BatchRef, Connectivity, UpdateMetrics};
 pub use config::{AgentConfig, Algorithm, ConfigError, Temperature, Topology, UnknownAlgorithm, Variant};
 pub use heads::{ActionScale, LOG_STD_MAX, LOG_STD_MIN};

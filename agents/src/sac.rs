@@ -2,6 +2,7 @@
 //! two critics with clipped double-Q and Polyak-averaged targets, and SET
 //! topology updates for the sparse variants.
 
+use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
     AgentError, BatchRef, Connectivity, TrainedNet, UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan,
     set_critic_actions,
@@ -14,6 +15,7 @@ use nn::{AdamConfig, Float, Init, InputGrad, Mlp, MlpWorkspace, Moments};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 
 /// A SAC agent: actor, two critics and their targets.
 #[derive(Debug, Clone)]
@@ -33,6 +35,19 @@ pub struct Sac<T: Float> {
     updates: u64,
     rng: Xoshiro256PlusPlus,
     scratch: Scratch<T>,
+}
+
+/// What [`crate::Agent::checkpoint`] stores of a [`Sac`].
+#[derive(Serialize, Deserialize)]
+#[serde(bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>"))]
+pub(crate) struct SacState<T> {
+    actor: NetState<T>,
+    critics: [NetState<T>; 2],
+    targets: [Mlp<T>; 2],
+    log_alpha: T,
+    alpha_moments: Option<Moments<T>>,
+    updates: u64,
+    rng: Xoshiro256PlusPlus,
 }
 
 /// Buffers reused by every update.
@@ -113,6 +128,42 @@ impl<T: Float> Sac<T> {
             scratch,
             config,
         })
+    }
+
+    pub(crate) fn state(&self) -> SacState<T> {
+        SacState {
+            actor: NetState::of(&self.actor),
+            critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
+            targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
+            log_alpha: self.log_alpha,
+            alpha_moments: self.alpha_moments.clone(),
+            updates: self.updates,
+            rng: self.rng.clone(),
+        }
+    }
+
+    /// Replaces the learned state of this freshly built agent by `state`.
+    pub(crate) fn install(&mut self, state: SacState<T>) -> Result<(), CheckpointError> {
+        let SacState { actor, critics, targets, log_alpha, alpha_moments, updates, rng } = state;
+        let alpha_ok = match (&alpha_moments, &self.alpha_moments) {
+            (Some(m), Some(_)) => [&m.m, &m.v].iter().all(|v| v.len() == 1 && v[0].is_finite()),
+            (None, None) => true,
+            _ => false,
+        };
+        if !(alpha_ok && log_alpha.is_finite()) {
+            return Err(CheckpointError::Temperature);
+        }
+        actor.install("actor", &mut self.actor, &mut [])?;
+        for ((critic, fresh), (mut target, slot)) in
+            critics.into_iter().zip(&mut self.critics).zip(targets.into_iter().zip(&mut self.targets))
+        {
+            critic.install("critic", fresh, &mut [&mut target])?;
+            let ws = target.workspace();
+            *slot = (target, ws);
+        }
+        self.scratch.act_ws = self.actor.net.workspace();
+        (self.log_alpha, self.alpha_moments, self.updates, self.rng) = (log_alpha, alpha_moments, updates, rng);
+        Ok(())
     }
 
     /// The configuration.

@@ -2,6 +2,7 @@
 //! target policy smoothing, delayed actor and target updates, and SET
 //! topology updates for the sparse variants.
 
+use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
     AgentError, BatchRef, Connectivity, TrainedNet, UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan,
     set_critic_actions,
@@ -14,6 +15,7 @@ use nalgebra::{DMatrix, DVector};
 use nn::{Float, Init, InputGrad, Mlp, MlpWorkspace};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
 
 /// A TD3 agent: actor, two critics and the three targets.
 #[derive(Debug, Clone)]
@@ -32,6 +34,18 @@ pub struct Td3<T: Float> {
     updates: u64,
     rng: Xoshiro256PlusPlus,
     scratch: Scratch<T>,
+}
+
+/// What [`crate::Agent::checkpoint`] stores of a [`Td3`].
+#[derive(Serialize, Deserialize)]
+#[serde(bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>"))]
+pub(crate) struct Td3State<T> {
+    actor: NetState<T>,
+    actor_target: Mlp<T>,
+    critics: [NetState<T>; 2],
+    targets: [Mlp<T>; 2],
+    updates: u64,
+    rng: Xoshiro256PlusPlus,
 }
 
 #[derive(Debug, Clone)]
@@ -104,6 +118,35 @@ impl<T: Float> Td3<T> {
             scratch,
             config,
         })
+    }
+
+    pub(crate) fn state(&self) -> Td3State<T> {
+        Td3State {
+            actor: NetState::of(&self.actor),
+            actor_target: self.actor_target.0.clone(),
+            critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
+            targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
+            updates: self.updates,
+            rng: self.rng.clone(),
+        }
+    }
+
+    /// Replaces the learned state of this freshly built agent by `state`.
+    pub(crate) fn install(&mut self, state: Td3State<T>) -> Result<(), CheckpointError> {
+        let Td3State { actor, mut actor_target, critics, targets, updates, rng } = state;
+        actor.install("actor", &mut self.actor, &mut [&mut actor_target])?;
+        let ws = actor_target.workspace();
+        self.actor_target = (actor_target, ws);
+        for ((critic, fresh), (mut target, slot)) in
+            critics.into_iter().zip(&mut self.critics).zip(targets.into_iter().zip(&mut self.targets))
+        {
+            critic.install("critic", fresh, &mut [&mut target])?;
+            let ws = target.workspace();
+            *slot = (target, ws);
+        }
+        self.scratch.act_ws = self.actor.net.workspace();
+        (self.updates, self.rng) = (updates, rng);
+        Ok(())
     }
 
     /// The configuration.

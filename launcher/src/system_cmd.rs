@@ -6,7 +6,7 @@ use crate::train_cmd::{TrainArgs, progress_bar, run_dir};
 use anyhow::{Context, bail};
 use clap::Args;
 use protocol::{Capacity, Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
-use runconfig::{Sync, SystemConfig};
+use runconfig::{Sync, SystemConfig, TrainConfig};
 use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
@@ -36,6 +36,14 @@ pub struct SystemArgs {
     /// The actor binary [default: anf-actor next to anf].
     #[arg(long, value_name = "PATH")]
     actor_bin: Option<PathBuf>,
+    /// The learner writes checkpoint.bin every this many updates and when it
+    /// stops (0: never).
+    #[arg(long, value_name = "N", default_value_t = 50_000)]
+    checkpoint_every: u64,
+    /// Continue the killed run in RUN_DIR from its checkpoint.bin, with the
+    /// config in RUN_DIR/config.json (every other run option is ignored).
+    #[arg(long, value_name = "RUN_DIR")]
+    resume: Option<PathBuf>,
 }
 
 fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
@@ -98,27 +106,56 @@ fn note(log: &mut std::fs::File, line: &str) {
     let _ = writeln!(log, "{line}");
 }
 
-pub fn run(args: SystemArgs) -> anyhow::Result<()> {
+/// The run's config and folder: a new one from the options, or the one to
+/// resume.
+fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf)> {
+    if let Some(dir) = &args.resume {
+        let config = runconfig::load(&dir.join("config.json")).context("cannot resume the run")?;
+        if !dir.join(learner::CHECKPOINT_FILE).is_file() {
+            bail!(
+                "cannot resume {}: it has no {} (the learner writes one every checkpoint_every updates)",
+                dir.display(),
+                learner::CHECKPOINT_FILE
+            );
+        }
+        return Ok((config, dir.clone()));
+    }
     let mut config = args.train.config()?;
     config.system = SystemConfig {
         actors: args.actors,
         sync: if args.lockstep { Sync::Lockstep } else { Sync::Bounded { max_lead: args.max_lead } },
         params_every: args.params_every,
     };
+    config.checkpoint_every = args.checkpoint_every;
     config.validate().map_err(|e| anyhow::anyhow!("invalid run configuration: {e}"))?;
-    let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
-    let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
     let run_dir = run_dir(&args.train, &config);
     runconfig::create_run_dir(&run_dir, &config)?;
+    Ok((config, run_dir))
+}
+
+pub fn run(args: SystemArgs) -> anyhow::Result<()> {
+    let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
+    let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
+    let (config, run_dir) = config_and_dir(&args)?;
+    let resume = args.resume.is_some();
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let mut launcher_log = OpenOptions::new().create(true).append(true).open(logs.join("launcher.log"))?;
+    if resume {
+        remove_stale_resources(&logs.join("launcher.log"), &mut launcher_log);
+    }
     let run_id = new_run_id();
     let capacity = Capacity { max_actors: config.system.actors, max_eval_actors: 1 };
     protocol::check_shm_space(64 << 20).context("shared memory (/dev/shm) is too small for a run")?;
     note(
         &mut launcher_log,
-        &format!("run id {}, {} actors, {:?}", run_id.as_str(), config.system.actors, config.system.sync),
+        &format!(
+            "run id {}, {} actors, {:?}{}",
+            run_id.as_str(),
+            config.system.actors,
+            config.system.sync,
+            if resume { ", resumed from checkpoint.bin" } else { "" }
+        ),
     );
     let node = ProcessNode::new(&run_id, Role::Launcher, 0, capacity).context("cannot join the run's shared memory")?;
     let control = ControlPublisher::open(&node)?;
@@ -127,7 +164,10 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let assets = args.train.task.assets.as_deref();
     let dir_arg = run_dir.to_string_lossy().into_owned();
     let id_arg = run_id.as_str().to_owned();
-    let base = vec!["--run-dir".to_owned(), dir_arg, "--run-id".to_owned(), id_arg];
+    let mut base = vec!["--run-dir".to_owned(), dir_arg, "--run-id".to_owned(), id_arg];
+    if resume {
+        base.push("--resume".to_owned());
+    }
 
     let mut learner = spawn(&learner_bin, &base, "learner", &logs.join("learner.log"), assets)?;
     let eval_args: Vec<String> = base.iter().cloned().chain(["--eval".to_owned()]).collect();
@@ -232,6 +272,24 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     });
     println!("{summary}");
     Ok(())
+}
+
+/// Removes what earlier, killed launches of a resumed run (their ids are in
+/// `launcher.log`) left in shared memory; refused for a launch with a live
+/// process.
+fn remove_stale_resources(launcher_log: &Path, log: &mut std::fs::File) {
+    let text = std::fs::read_to_string(launcher_log).unwrap_or_default();
+    let ids =
+        text.lines().filter_map(|l| l.strip_prefix("run id ")?.split(',').next().and_then(|id| RunId::new(id).ok()));
+    for id in ids {
+        match protocol::remove_run_resources(&id) {
+            Ok(report) if report.files_removed > 0 => {
+                note(log, &format!("removed the shared memory left by launch {}: {report:?}", id.as_str()));
+            }
+            Ok(_) => {}
+            Err(e) => note(log, &format!("could not remove the shared memory of launch {}: {e}", id.as_str())),
+        }
+    }
 }
 
 /// Waits up to 10 s for every child to exit after the stop command, then

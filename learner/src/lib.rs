@@ -7,10 +7,14 @@
 //! the tasks in `tasks`; this crate only wires them together and writes
 //! files.
 
+mod checkpoint;
 mod local;
 mod logs;
 mod process;
 
+pub use checkpoint::{
+    CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint, save as save_checkpoint,
+};
 pub use local::{Progress, RunSummary, TrainError, evaluate, train_local};
 pub use process::{LearnerError, LearnerReport, policies_dir, run_learner};
 pub use runconfig::TrainConfig;

@@ -2,6 +2,7 @@
 //! one update per training transition, publishes params and progress, and
 //! saves a policy file at every evaluation point for the evaluation actor.
 
+use crate::checkpoint::{self, CheckpointError, LearnerState};
 use crate::logs::{MetricsBlock, log_connectivity};
 use actor::params::snapshot_of;
 use actor::policy_file::{policy_path, save_policy};
@@ -54,13 +55,20 @@ pub enum LearnerError {
     /// A policy file could not be written.
     #[error(transparent)]
     Policy(#[from] actor::policy_file::PolicyFileError),
+    /// The checkpoint could not be written, or the one to resume from is refused.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
 }
 
 /// What a learner run did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearnerReport {
-    /// Transitions taken in.
+    /// Transitions taken in over the whole run (a resumed run: including
+    /// those of its checkpoint).
     pub transitions: u64,
+    /// Transitions and updates of this process alone (a resumed run: after
+    /// its checkpoint).
+    pub this_process: (u64, u64),
     /// Transitions refused as malformed.
     pub rejected: u64,
     /// Updates done.
@@ -77,24 +85,47 @@ pub fn policies_dir(run_dir: &Path) -> PathBuf {
 }
 
 /// Runs the learner of the run in `run_dir` until every env step of the run
-/// has been trained on, or the launcher stops it.
-pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, LearnerError> {
+/// has been trained on, or the launcher stops it. With `resume`, it continues
+/// from the run's `checkpoint.bin` (counters, agent, replay, streams) and
+/// appends to its logs.
+pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<LearnerReport, LearnerError> {
     let config: TrainConfig = runconfig::load(&run_dir.join("config.json"))?;
     let task = Task::new(config.task, &Assets::locate(None)).map_err(crate::TrainError::from)?;
     let spec = task.spec().clone();
     let noise = NoiseSource::new(&config.noise, spec.obs_dim, config.seed).map_err(crate::TrainError::from)?;
     let (d_og, d_ene, a) = (spec.obs_dim, noise.noisy_dim(), spec.action_dim);
     let streams = Streams::of(config.seed);
-    let mut agent = Agent::<f32>::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)
-        .map_err(crate::TrainError::from)?;
     let mut positions = noise.clone();
-    let mut replay =
-        ReplayBuffer::new(config.replay.clone(), noise, a).map_err(|e| crate::TrainError::Replay(e.to_string()))?;
-    let mut sample_rng = Xoshiro256PlusPlus::seed_from_u64(streams.sampling);
-    let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
-    let mut metrics_log = MetricsLog::create(run_dir)?;
-    let mut connectivity_log = ConnectivityLog::create(run_dir)?;
     let policies = policies_dir(run_dir);
+    let mut state = if resume {
+        let started = Instant::now();
+        let state = checkpoint::load(run_dir, &config, d_ene, (&spec.action_low, &spec.action_high), noise)?;
+        remove_policies_after(&policies, state.agent.updates())?;
+        eprintln!(
+            "learner: resumed from {} at update {} ({} transitions) in {:.2} s",
+            checkpoint::CHECKPOINT_FILE,
+            state.agent.updates(),
+            state.transitions_received,
+            started.elapsed().as_secs_f64()
+        );
+        state
+    } else {
+        LearnerState {
+            agent: Agent::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)
+                .map_err(crate::TrainError::from)?,
+            replay: ReplayBuffer::new(config.replay, noise, a).map_err(|e| crate::TrainError::Replay(e.to_string()))?,
+            sample_rng: Xoshiro256PlusPlus::seed_from_u64(streams.sampling),
+            transitions_received: 0,
+            permutation: 0,
+        }
+    };
+    let resumed_at = (state.transitions_received, state.agent.updates());
+    let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
+    let (mut metrics_log, mut connectivity_log) = if resume {
+        (MetricsLog::append(run_dir)?, ConnectivityLog::append(run_dir)?)
+    } else {
+        (MetricsLog::create(run_dir)?, ConnectivityLog::create(run_dir)?)
+    };
     std::fs::create_dir_all(&policies)
         .map_err(|source| runconfig::RunDirError::Io { path: policies.clone(), source })?;
 
@@ -107,7 +138,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
     let snapshot = |agent: &Agent<f32>| {
         snapshot_of(agent.actor(), agent.head(), agent.updates(), &spec.action_low, &spec.action_high)
     };
-    let first = snapshot(&agent);
+    let first = snapshot(&state.agent);
     let params = ParamsPublisher::open(&node, first.encoded_len())?;
     let progress_publisher = ProgressPublisher::open(&node)?;
     let progress_notifier = ProgressNotifier::open(&node)?;
@@ -117,23 +148,27 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
     let total = config.random_steps + config.train_steps;
     let mut progress = Progress::new(RunState::Running);
     progress.random_steps = config.random_steps;
+    progress.transitions_received = state.transitions_received;
+    progress.updates = state.agent.updates();
+    progress.policy_version = state.agent.updates();
     let allowed = |received: u64| match config.system.sync {
         Sync::Lockstep => received + 1,
         Sync::Bounded { max_lead } => received + max_lead,
     };
     params.publish(&first)?;
-    if config.train_steps > 0 {
-        save_policy(&first, &policy_path(&policies, 0))?;
+    if !resume {
+        if config.train_steps > 0 {
+            save_policy(&first, &policy_path(&policies, 0))?;
+        }
+        log_connectivity(&state.agent, &mut positions, 0, 0, Some(&mut connectivity_log))?;
     }
-    log_connectivity(&agent, &mut positions, 0, 0, Some(&mut connectivity_log))?;
-    progress.env_steps_allowed = allowed(0).min(total);
+    progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
     progress_publisher.publish(&progress)?;
     progress_notifier.notify()?;
 
     let mut block = MetricsBlock::new();
     let mut lag_sum = 0u64;
     let mut lag_count = 0u64;
-    let mut permutation = 0u32;
     let mut last_refresh = Instant::now();
     let mut completed = false;
     let mut first_transition: Option<Instant> = None;
@@ -162,7 +197,8 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
                 permutation: k.permutation,
             };
             let (obs_key, next_obs_key) = (key(&header.obs_key), key(&header.next_obs_key));
-            replay
+            state
+                .replay
                 .push(TransitionRef {
                     obs: view.obs(),
                     obs_key,
@@ -173,35 +209,35 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
                     next_obs_key,
                 })
                 .map_err(|e| crate::TrainError::Replay(e.to_string()))?;
-            if next_obs_key.permutation > permutation {
-                permutation = next_obs_key.permutation;
-                replay.set_current_permutation(permutation);
+            if next_obs_key.permutation > state.permutation {
+                state.permutation = next_obs_key.permutation;
+                state.replay.set_current_permutation(state.permutation);
             }
             progress.transitions_received += 1;
             if progress.transitions_received > config.random_steps {
-                lag_sum += agent.updates().saturating_sub(header.policy_version);
+                lag_sum += state.agent.updates().saturating_sub(header.policy_version);
                 lag_count += 1;
-                update(&mut agent, &mut replay, &mut sample_rng, &mut batch, &config, &mut block)?;
-                let updates = agent.updates();
+                update(&mut state, &mut batch, &config, &mut block)?;
+                let updates = state.agent.updates();
                 if updates % config.system.params_every == 0 {
-                    params.publish(&snapshot(&agent))?;
+                    params.publish(&snapshot(&state.agent))?;
                     progress.policy_version = updates;
                 }
                 if updates % config.eval_every == 0 {
-                    save_policy(&snapshot(&agent), &policy_path(&policies, updates))?;
+                    save_policy(&snapshot(&state.agent), &policy_path(&policies, updates))?;
                     log_connectivity(
-                        &agent,
+                        &state.agent,
                         &mut positions,
-                        permutation,
+                        state.permutation,
                         progress.transitions_received,
                         Some(&mut connectivity_log),
                     )?;
                 }
                 if block.topology_updated {
                     log_connectivity(
-                        &agent,
+                        &state.agent,
                         &mut positions,
-                        permutation,
+                        state.permutation,
                         progress.transitions_received,
                         Some(&mut connectivity_log),
                     )?;
@@ -213,8 +249,11 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
                     (lag_sum, lag_count) = (0, 0);
                     metrics_log.write(&row)?;
                 }
+                if config.checkpoint_every > 0 && updates % config.checkpoint_every == 0 {
+                    save_checkpoint(run_dir, &config, &mut state, progress.transitions_received)?;
+                }
             }
-            progress.updates = agent.updates();
+            progress.updates = state.agent.updates();
             progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
             progress_publisher.publish(&progress)?;
             progress_notifier.notify()?;
@@ -237,29 +276,39 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId) -> Result<LearnerReport, Lear
             listener.wait(IDLE_WAIT)?;
         }
     }
-    log_connectivity(&agent, &mut positions, permutation, progress.transitions_received, Some(&mut connectivity_log))?;
-    save_policy(&snapshot(&agent), &run_dir.join("final_policy.bin"))?;
+    log_connectivity(
+        &state.agent,
+        &mut positions,
+        state.permutation,
+        progress.transitions_received,
+        Some(&mut connectivity_log),
+    )?;
+    save_policy(&snapshot(&state.agent), &run_dir.join("final_policy.bin"))?;
+    // Unless the last update's checkpoint already holds every transition.
+    if config.checkpoint_every > 0 && state.transitions_received != progress.transitions_received {
+        save_checkpoint(run_dir, &config, &mut state, progress.transitions_received)?;
+    }
     progress.state = RunState::Stopping.code();
     progress_publisher.publish(&progress)?;
     progress_notifier.notify()?;
     Ok(LearnerReport {
         transitions: progress.transitions_received,
+        this_process: (progress.transitions_received - resumed_at.0, state.agent.updates() - resumed_at.1),
         rejected: transitions.rejected(),
-        updates: agent.updates(),
+        updates: state.agent.updates(),
         completed,
         seconds: first_transition.map_or(0.0, |t| t.elapsed().as_secs_f64()),
     })
 }
 
 fn update(
-    agent: &mut Agent<f32>,
-    replay: &mut ReplayBuffer,
-    rng: &mut Xoshiro256PlusPlus,
+    state: &mut LearnerState,
     batch: &mut Batch,
     config: &TrainConfig,
     block: &mut MetricsBlock,
 ) -> Result<(), LearnerError> {
-    replay.sample(config.agent.batch_size, rng, batch).map_err(|e| crate::TrainError::Replay(e.to_string()))?;
+    let LearnerState { agent, replay, sample_rng, .. } = state;
+    replay.sample(config.agent.batch_size, sample_rng, batch).map_err(|e| crate::TrainError::Replay(e.to_string()))?;
     let metrics = agent
         .update(BatchRef {
             obs: &batch.obs,
@@ -270,5 +319,43 @@ fn update(
         })
         .map_err(crate::TrainError::from)?;
     block.add(&metrics);
+    Ok(())
+}
+
+/// Writes the checkpoint after `received` transitions and logs its size and
+/// duration.
+fn save_checkpoint(
+    run_dir: &Path,
+    config: &TrainConfig,
+    state: &mut LearnerState,
+    received: u64,
+) -> Result<(), LearnerError> {
+    let started = Instant::now();
+    state.transitions_received = received;
+    let bytes = checkpoint::save(run_dir, config, state)?;
+    eprintln!(
+        "learner: checkpoint at update {}: {:.1} MB in {:.2} s",
+        state.agent.updates(),
+        bytes as f64 / 1e6,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// Removes the policy files of evaluation points after update `updates`: a
+/// killed run wrote them after its last checkpoint, and the resumed run
+/// writes its own.
+fn remove_policies_after(policies: &Path, updates: u64) -> Result<(), LearnerError> {
+    let io = |source| runconfig::RunDirError::Io { path: policies.to_owned(), source };
+    let Ok(entries) = std::fs::read_dir(policies) else { return Ok(()) };
+    for entry in entries {
+        let path = entry.map_err(io)?.path();
+        let name = path.file_name().and_then(|s| s.to_str()).unwrap_or_default();
+        let update =
+            name.strip_prefix("policy-").and_then(|n| n.strip_suffix(".bin")).and_then(|n| n.parse::<u64>().ok());
+        if update.is_some_and(|u| u > updates) {
+            std::fs::remove_file(&path).map_err(io)?;
+        }
+    }
     Ok(())
 }

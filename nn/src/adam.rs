@@ -1,6 +1,8 @@
 //! Adam with L2 weight decay, PyTorch semantics (`torch.optim.Adam`, `amsgrad = False`), with
 //! moments only for existing connections of sparse layers ("MaskAdam" made truly sparse).
 
+use serde::{Deserialize, Serialize};
+
 use crate::Float;
 use crate::error::{AdamConfigError, StructureError};
 use crate::layer::Layer;
@@ -9,7 +11,7 @@ use crate::set::TopologyUpdate;
 use crate::sparse::TopologyId;
 
 /// Adam hyperparameters. The defaults are the paper's shared ones (SPEC §3).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AdamConfig {
     /// Learning rate (1e-3).
     pub lr: f64,
@@ -53,7 +55,7 @@ impl AdamConfig {
 }
 
 /// First and second moments of one flat parameter tensor.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Moments<T> {
     /// First moment (`exp_avg`).
     pub m: Vec<T>,
@@ -98,7 +100,7 @@ impl<T: Float> Moments<T> {
 
 /// Moments of one layer: weights in storage order (existing connections only for a sparse
 /// layer) and biases.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LayerMoments<T> {
     /// Moments of the stored weights.
     pub weights: Moments<T>,
@@ -108,8 +110,9 @@ pub struct LayerMoments<T> {
     topology: Option<TopologyId>,
 }
 
-/// Adam over all parameters of one [`Mlp`], with one step counter shared by all of them.
-#[derive(Debug, Clone)]
+/// Adam over all parameters of one [`Mlp`], with one step counter shared by all of them. A
+/// deserialized optimizer is checked against its network by [`crate::relink_restored`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Adam<T> {
     config: AdamConfig,
     steps: u64,
@@ -145,6 +148,30 @@ impl<T: Float> Adam<T> {
     /// The moments of layer `k`.
     pub fn moments(&self, k: usize) -> &LayerMoments<T> {
         &self.layers[k]
+    }
+
+    /// Checks that the moments fit `net`: one entry per layer, lengths, and for a sparse layer
+    /// its connection set.
+    pub(crate) fn check_aligned(&self, net: &Mlp<T>) -> Result<(), StructureError> {
+        if self.layers.len() != net.layers().len() {
+            return Err(StructureError::LayerCount { expected: net.layers().len(), found: self.layers.len() });
+        }
+        for (k, (layer, mom)) in net.layers().iter().zip(&self.layers).enumerate() {
+            let (w, n) = (layer.weight_count(), layer.n_out());
+            if [mom.weights.m.len(), mom.weights.v.len()] != [w, w] || [mom.bias.m.len(), mom.bias.v.len()] != [n, n] {
+                return Err(StructureError::Shape { layer: k });
+            }
+            if mom.topology != layer.as_sparse().map(|s| s.topology_id()) {
+                return Err(StructureError::Topology { layer: k });
+            }
+        }
+        Ok(())
+    }
+
+    /// Points the moments of sparse layer `k` at connection set `id` (see
+    /// [`crate::relink_restored`]).
+    pub(crate) fn set_topology(&mut self, k: usize, id: TopologyId) {
+        self.layers[k].topology = Some(id);
     }
 
     /// One optimizer step on `net` with gradients `grads`. Checks first that moments, gradients

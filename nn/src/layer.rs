@@ -5,6 +5,7 @@ use std::ops::Range;
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector, Dyn};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::Float;
 use crate::error::{LayerError, PolyakError, StructureError};
@@ -29,11 +30,31 @@ impl<T: Float> LayerGrads<T> {
     }
 }
 
-/// A dense linear layer `y = x W^T + b`, `W` of shape `(n_out, n_in)`.
-#[derive(Debug, Clone, PartialEq)]
+/// A dense linear layer `y = x W^T + b`, `W` of shape `(n_out, n_in)`. A deserialized layer goes
+/// through [`DenseLayer::from_parts`]'s checks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(
+    try_from = "DenseParts<T>",
+    bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>")
+)]
 pub struct DenseLayer<T> {
     weights: DMatrix<T>,
     bias: DVector<T>,
+}
+
+/// The serialized form of a [`DenseLayer`], validated on the way in.
+#[derive(Deserialize)]
+struct DenseParts<T: nalgebra::Scalar> {
+    weights: DMatrix<T>,
+    bias: DVector<T>,
+}
+
+impl<T: Float> TryFrom<DenseParts<T>> for DenseLayer<T> {
+    type Error = LayerError;
+
+    fn try_from(p: DenseParts<T>) -> Result<Self, LayerError> {
+        DenseLayer::from_parts(p.weights, p.bias)
+    }
 }
 
 impl<T: Float> DenseLayer<T> {
@@ -172,7 +193,8 @@ impl<T: Float> DenseLayer<T> {
 }
 
 /// Either kind of linear layer, with the same operations.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>"))]
 pub enum Layer<T> {
     /// All `n_in * n_out` weights stored.
     Dense(DenseLayer<T>),

@@ -54,6 +54,7 @@ mod kernels;
 mod layer;
 mod mlp;
 pub mod reference;
+mod restore;
 mod scalar;
 mod set;
 mod simd;
@@ -65,6 +66,7 @@ pub use error::{AdamConfigError, LayerError, PolyakError, SetError, SpecError, S
 pub use init::Init;
 pub use layer::{DenseLayer, Layer, LayerGrads};
 pub use mlp::{InputGrad, Mlp, MlpGrads, MlpTopologyUpdate, MlpWorkspace};
+pub use restore::{RestoreError, relink_restored};
 pub use scalar::Float;
 pub use set::TopologyUpdate;
 pub use sparse::{SparseLayer, TopologyId};

@@ -5,6 +5,7 @@ use std::ops::Range;
 
 use nalgebra::DMatrix;
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::Float;
 use crate::error::{PolyakError, SetError, SpecError, StructureError};
@@ -14,10 +15,23 @@ use crate::set::TopologyUpdate;
 use crate::sparse::SparseLayer;
 use crate::sparsity::{Connectivity, MlpSpec};
 
-/// An MLP: `layers[0]` takes the input, ReLU after every layer but the last.
-#[derive(Debug, Clone)]
+/// An MLP: `layers[0]` takes the input, ReLU after every layer but the last. A deserialized
+/// network goes through [`Mlp::from_layers`]'s checks.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(
+    try_from = "Vec<Layer<T>>",
+    bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>")
+)]
 pub struct Mlp<T> {
     layers: Vec<Layer<T>>,
+}
+
+impl<T: Float> TryFrom<Vec<Layer<T>>> for Mlp<T> {
+    type Error = SpecError;
+
+    fn try_from(layers: Vec<Layer<T>>) -> Result<Self, SpecError> {
+        Mlp::from_layers(layers)
+    }
 }
 
 /// Gradients of every layer of an [`Mlp`], input layer first.

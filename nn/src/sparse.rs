@@ -21,6 +21,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::Float;
 use crate::error::{LayerError, PolyakError, StructureError};
@@ -33,7 +34,7 @@ use crate::sparsity::connections_for_sparsity;
 /// Identifies one connection set. Cloning a layer keeps the id; every topology change creates a
 /// fresh one. Polyak averaging and Adam moments check ids to catch a topology update
 /// that was not propagated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct TopologyId(u64);
 
 impl TopologyId {
@@ -43,8 +44,14 @@ impl TopologyId {
     }
 }
 
-/// A sparse linear layer `y = x W^T + b` storing only its existing connections.
-#[derive(Debug, Clone)]
+/// A sparse linear layer `y = x W^T + b` storing only its existing connections. A deserialized
+/// layer goes through [`SparseLayer::from_parts`]'s checks and keeps its stored [`TopologyId`]
+/// (give restored networks fresh ids with [`crate::relink_restored`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(
+    try_from = "SparseParts<T>",
+    bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>")
+)]
 pub struct SparseLayer<T> {
     pub(crate) n_in: usize,
     pub(crate) n_out: usize,
@@ -56,6 +63,27 @@ pub struct SparseLayer<T> {
     pub(crate) values: Vec<T>,
     pub(crate) bias: DVector<T>,
     pub(crate) topology: TopologyId,
+}
+
+/// The serialized form of a [`SparseLayer`], validated on the way in.
+#[derive(Deserialize)]
+struct SparseParts<T: nalgebra::Scalar> {
+    n_in: usize,
+    n_out: usize,
+    row_ptr: Vec<usize>,
+    cols: Vec<u32>,
+    values: Vec<T>,
+    bias: DVector<T>,
+    topology: TopologyId,
+}
+
+impl<T: Float> TryFrom<SparseParts<T>> for SparseLayer<T> {
+    type Error = LayerError;
+
+    fn try_from(p: SparseParts<T>) -> Result<Self, LayerError> {
+        let layer = SparseLayer::from_parts(p.n_in, p.n_out, p.row_ptr, p.cols, p.values, p.bias)?;
+        Ok(SparseLayer { topology: p.topology, ..layer })
+    }
 }
 
 /// Storage slots are addressed by `u32` (one value is reserved as a marker).

@@ -122,6 +122,10 @@ enum Side {
     NextObs = 1,
 }
 
+mod checkpoint;
+
+pub use checkpoint::RestoreError;
+
 /// A fixed-capacity ring of transitions, sampled uniformly with replacement.
 ///
 /// Storage is struct-of-arrays: one contiguous `Vec` per field, row `i` of

@@ -10,8 +10,9 @@
 //! current PENE permutation instead, as the authors' public code does
 //! ([`NoiseReplay`], [`PermutationReplay`]).
 //!
-//! This crate is not a transport: it does not receive transitions from actors,
-//! prioritise them, or save and restore its contents. It knows nothing of the
+//! Its contents can be saved and restored ([`ReplayBuffer::checkpoint`]). This
+//! crate is not a transport: it does not receive transitions from actors or
+//! prioritise them. It knows nothing of the
 //! algorithms beyond the fields a transition has; `terminated` alone decides
 //! bootstrapping, and handling truncation is the caller's business.
 
@@ -21,5 +22,5 @@ mod config;
 mod rows;
 
 pub use batch::{Batch, BatchShape};
-pub use buffer::{Field, NewError, PushError, ReplayBuffer, SampleError, TransitionRef};
+pub use buffer::{Field, NewError, PushError, ReplayBuffer, RestoreError, SampleError, TransitionRef};
 pub use config::{NoiseReplay, PermutationReplay, ReplayConfig, Storage, bytes_per_transition};

@@ -1,11 +1,13 @@
 //! One field of the buffer's struct-of-arrays storage: fixed-width rows, one
 //! per transition, contiguous in one `Vec` that grows up to the capacity.
 
+use serde::{Deserialize, Serialize};
+
 /// Rows reserved on first use, so a small buffer does not reallocate often.
 const FIRST_ROWS: usize = 1024;
 
 /// `width` values per transition, row `i` at `data[i * width..(i + 1) * width]`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct Rows<T> {
     width: usize,
     data: Vec<T>,
@@ -37,6 +39,16 @@ impl<T: Copy> Rows<T> {
             self.data.resize(end, fill);
         }
         &mut self.data[start..end]
+    }
+
+    /// Whether these are `rows` rows as wide as `other`'s.
+    pub(crate) fn has_shape(&self, other: &Rows<T>, rows: usize) -> bool {
+        self.width == other.width && self.data.len() == rows * self.width
+    }
+
+    /// Every value, row after row.
+    pub(crate) fn values(&self) -> &[T] {
+        &self.data
     }
 
     /// Forgets every row, keeping the allocation.

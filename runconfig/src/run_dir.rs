@@ -115,11 +115,27 @@ fn create_file(path: &Path) -> Result<File, RunDirError> {
     File::create(path).map_err(|source| RunDirError::Io { path: path.to_owned(), source })
 }
 
+/// An existing log, opened to add rows after its last one.
+fn append_file(path: &Path) -> Result<File, RunDirError> {
+    File::options().append(true).open(path).map_err(|source| RunDirError::Io { path: path.to_owned(), source })
+}
+
+/// A csv writer that adds rows to an existing file without a second header.
+fn append_csv(path: &Path) -> Result<csv::Writer<File>, RunDirError> {
+    Ok(csv::WriterBuilder::new().has_headers(false).from_writer(append_file(path)?))
+}
+
 impl MetricsLog {
     /// Creates `metrics.csv` in `dir`.
     pub fn create(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
         Ok(MetricsLog { writer: csv::Writer::from_writer(create_file(&path)?), path })
+    }
+
+    /// Opens the existing `metrics.csv` in `dir` (a resumed run) to add rows.
+    pub fn append(dir: &Path) -> Result<MetricsLog, RunDirError> {
+        let path = dir.join("metrics.csv");
+        Ok(MetricsLog { writer: append_csv(&path)?, path })
     }
 
     /// Appends a row.
@@ -146,6 +162,22 @@ impl EvalLog {
         Ok(EvalLog { path, file })
     }
 
+    /// Opens the existing `eval.csv` in `dir` (a resumed run) to add rows,
+    /// with the training steps it already has a row for.
+    pub fn append(dir: &Path) -> Result<(EvalLog, Vec<u64>), RunDirError> {
+        let path = dir.join("eval.csv");
+        let text = std::fs::read_to_string(&path).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
+        // A row is complete once its newline is written; a kill mid-row
+        // leaves a fragment, which the next row must not extend.
+        let keep = text.rfind('\n').map_or(0, |end| end + 1);
+        let done = text[..keep].lines().skip(1).filter_map(|l| l.split(',').next()?.parse().ok()).collect();
+        let file = append_file(&path)?;
+        if keep != text.len() {
+            file.set_len(keep as u64).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
+        }
+        Ok((EvalLog { path, file }, done))
+    }
+
     /// Appends a row.
     pub fn write(&mut self, row: &EvalRow) -> Result<(), RunDirError> {
         let mean = row.returns.iter().sum::<f64>() / row.returns.len().max(1) as f64;
@@ -163,6 +195,12 @@ impl ConnectivityLog {
     pub fn create(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
         let path = dir.join("connectivity.csv");
         Ok(ConnectivityLog { writer: csv::Writer::from_writer(create_file(&path)?), path })
+    }
+
+    /// Opens the existing `connectivity.csv` in `dir` (a resumed run) to add rows.
+    pub fn append(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
+        let path = dir.join("connectivity.csv");
+        Ok(ConnectivityLog { writer: append_csv(&path)?, path })
     }
 
     /// Appends rows.
@@ -214,5 +252,48 @@ impl RunDir {
     /// The folder.
     pub fn path(&self) -> &Path {
         &self.dir
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn appended_logs_keep_one_header_and_drop_a_cut_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let row = |update| MetricsRow {
+            env_step: update,
+            update,
+            qf1_loss: 0.0,
+            qf2_loss: 0.0,
+            qf1_mean: 0.0,
+            qf2_mean: 0.0,
+            actor_loss: 0.0,
+            alpha: None,
+            log_prob: None,
+            updates_per_second: 0.0,
+            policy_lag: 0.0,
+        };
+        MetricsLog::create(dir.path()).unwrap().write(&row(1)).unwrap();
+        MetricsLog::append(dir.path()).unwrap().write(&row(2)).unwrap();
+        let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+        assert_eq!(metrics.lines().count(), 3, "{metrics}");
+        assert_eq!(metrics.matches("env_step").count(), 1, "{metrics}");
+
+        let eval = |train_step| EvalRow { train_step, env_step: train_step, update: train_step, returns: vec![1.0] };
+        let mut log = EvalLog::create(dir.path(), 1).unwrap();
+        log.write(&eval(0)).unwrap();
+        log.write(&eval(5)).unwrap();
+        let path = dir.path().join("eval.csv");
+        std::fs::write(&path, std::fs::read_to_string(&path).unwrap() + "10,10,1").unwrap();
+        let (mut log, done) = EvalLog::append(dir.path()).unwrap();
+        assert_eq!(done, [0, 5], "the cut row is not an evaluation");
+        log.write(&eval(10)).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(
+            text.lines().map(|l| l.split(',').next().unwrap()).collect::<Vec<_>>(),
+            ["train_step", "0", "5", "10"]
+        );
     }
 }

@@ -33,9 +33,18 @@ pub struct TrainConfig {
     pub eval_episodes: u32,
     /// Write averaged update metrics every this many updates (1,000).
     pub log_every: u64,
+    /// The learner writes `checkpoint.bin` every this many updates and when
+    /// it stops (0: never; ignored by `train-local`).
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
     /// How the run is spread over processes (ignored by `train-local`).
     #[serde(default)]
     pub system: SystemConfig,
+}
+
+/// Updates between checkpoints of a config written before checkpoints existed.
+fn default_checkpoint_every() -> u64 {
+    50_000
 }
 
 impl TrainConfig {
@@ -52,6 +61,7 @@ impl TrainConfig {
             eval_every: 5_000,
             eval_episodes: 10,
             log_every: 1_000,
+            checkpoint_every: default_checkpoint_every(),
             system: SystemConfig::default(),
         }
     }
@@ -76,5 +86,25 @@ impl TrainConfig {
             return Err("a run needs at least one env step (random_steps + train_steps > 0)".to_owned());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_from_before_checkpoints_gets_the_default_period() {
+        let config = TrainConfig::paper(
+            TaskConfig::new(tasks::TaskName::Hopper),
+            NoiseSpec::default(),
+            AgentConfig::paper("SAC".parse().unwrap()),
+            0,
+        );
+        let mut json = serde_json::to_value(&config).unwrap();
+        json.as_object_mut().unwrap().remove("checkpoint_every");
+        let old: TrainConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(old.checkpoint_every, 50_000);
+        assert_eq!(old, config);
     }
 }

@@ -162,6 +162,65 @@ fn read_or_empty(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_default()
 }
 
+/// Whether a process of process group `group` still runs (zombies aside).
+fn group_alive(group: u32) -> bool {
+    std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).any(|pid| {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, rest)| rest).split_whitespace().collect();
+        fields.len() > 2 && fields[0] != "Z" && fields[2] == group.to_string()
+    })
+}
+
+#[test]
+fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--checkpoint-every".to_owned(), "500".to_owned()];
+    args.extend(train_args(&run, 1000, 3000, 3));
+    // Its own process group, so one signal kills the launcher and every child.
+    let mut child = Command::new(anf_bin())
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + WATCHDOG;
+    while !run.join("checkpoint.bin").is_file() {
+        assert!(Instant::now() < deadline, "no checkpoint was written");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let group = format!("-{}", child.id());
+    assert!(Command::new("kill").args(["-9", "--", &group]).status().unwrap().success());
+    child.wait().unwrap();
+    while group_alive(child.id()) {
+        assert!(Instant::now() < deadline, "the killed processes never exited");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(!read_or_empty(&run.join("logs/learner.log")).contains("run complete"), "killed before its end");
+    let launcher = read(&run.join("logs/launcher.log"));
+    let killed_id = launcher.strip_prefix("run id ").and_then(|l| l.split(',').next()).unwrap().to_owned();
+    let leftovers = || {
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(&killed_id))
+            .count()
+    };
+    assert!(leftovers() > 0, "the killed launch leaves shared memory behind");
+
+    let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    assert_success(&finish(spawn_anf(&resume), "anf train --resume"), "anf train --resume");
+    assert!(read(&run.join("logs/launcher.log")).contains("resumed from checkpoint.bin"));
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert_eq!(leftovers(), 0, "the resumed launch removes the killed launch's shared memory:\n{launcher}");
+    assert_eq!(learner_counts(&run), (4000, 0, 3000), "the full transition count, one update per training step");
+    let eval = read(&run.join("eval.csv"));
+    let points: Vec<&str> = eval.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(points, ["0", "1500", "3000"], "one row per evaluation point:\n{eval}");
+}
+
 #[test]
 fn two_runs_at_once_do_not_interfere() {
     let dir = tempfile::tempdir().unwrap();
@@ -221,10 +280,11 @@ fn an_actor_with_another_environment_is_refused_naming_both_values() {
 fn bad_system_options_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 4] = [
         (&["train", "--lockstep", "--actors", "2"], "lockstep needs exactly 1 actor"),
         (&["train", "--learner-bin", "/nonexistent/learner"], "/nonexistent/learner does not exist"),
         (&["train", "--actors", "0"], "0 is not in 1..=1024"),
+        (&["train", "--resume", "/nonexistent/run"], "cannot resume the run"),
     ];
     for (args, expected) in cases {
         let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();

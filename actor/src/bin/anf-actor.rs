@@ -25,12 +25,15 @@ struct Args {
     /// Be the evaluation actor instead.
     #[arg(long)]
     eval: bool,
+    /// The run is resumed from a checkpoint (see `anf train --resume`).
+    #[arg(long)]
+    resume: bool,
 }
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     let result = if args.eval {
-        actor::run_eval_actor(&args.run_dir, &args.run_id)
+        actor::run_eval_actor(&args.run_dir, &args.run_id, args.resume)
             .map(|n| eprintln!("evaluation actor: {n} evaluations"))
             .context("evaluation actor failed")
     } else {
@@ -39,6 +42,7 @@ fn main() -> std::process::ExitCode {
             run_id: args.run_id.clone(),
             actor_id: args.actor_id.unwrap_or(0),
             generation: args.generation,
+            resume: args.resume,
         };
         actor::run_actor(&who)
             .map(|r| eprintln!("actor {}: {} steps, {} episodes", who.actor_id, r.steps, r.episodes))

@@ -17,17 +17,20 @@ struct Args {
     /// The run's id (its shared-memory namespace).
     #[arg(long, value_parser = |s: &str| RunId::new(s).map_err(|e| e.to_string()))]
     run_id: RunId,
+    /// Continue from the run folder's checkpoint.bin instead of starting anew.
+    #[arg(long)]
+    resume: bool,
 }
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    match learner::run_learner(&args.run_dir, &args.run_id).context("learner failed") {
+    match learner::run_learner(&args.run_dir, &args.run_id, args.resume).context("learner failed") {
         Ok(report) => {
             eprintln!(
                 "learner: {:.1} s, {:.0} env steps/s, {:.1} updates/s",
                 report.seconds,
-                report.transitions as f64 / report.seconds.max(1e-9),
-                report.updates as f64 / report.seconds.max(1e-9)
+                report.this_process.0 as f64 / report.seconds.max(1e-9),
+                report.this_process.1 as f64 / report.seconds.max(1e-9)
             );
             eprintln!(
                 "learner: {} transitions ({} rejected), {} updates, {}",

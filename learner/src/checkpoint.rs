@@ -1,0 +1,364 @@
+//! `checkpoint.bin`: what the learner needs to continue a killed run. The
+//! file is `MAGIC | format version (u32 LE) | body length (u64 LE) | body |
+//! SHA-256 of the body`; the body (bincode) holds the run config as JSON, the
+//! counters, the sampling stream, the agent state and the replay contents.
+//! It is written to `checkpoint.partial`, synced and renamed, so a kill at
+//! any moment leaves the previous checkpoint or the new one, never a mix.
+
+use agents::Agent;
+use noise::NoiseSource;
+use rand::rngs::Xoshiro256PlusPlus;
+use replay::ReplayBuffer;
+use runconfig::TrainConfig;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The checkpoint's file name in the run folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+const PARTIAL_FILE: &str = "checkpoint.partial";
+const MAGIC: &[u8; 8] = b"ANFCKPT\n";
+/// The layout this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER: usize = MAGIC.len() + 4 + 8;
+const DIGEST: usize = 32;
+
+/// A checkpoint could not be written or is refused.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// A file operation failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The file does not start with the checkpoint magic.
+    #[error("{0} is not an anf checkpoint")]
+    Magic(PathBuf),
+    /// Another layout.
+    #[error("{path} has format version {found}, this build reads version {FORMAT_VERSION}")]
+    Version {
+        /// The file.
+        path: PathBuf,
+        /// Its version.
+        found: u32,
+    },
+    /// Shorter than its header announces.
+    #[error("{path} is truncated: {found} bytes, its header announces {expected}")]
+    Truncated {
+        /// The file.
+        path: PathBuf,
+        /// Bytes present.
+        found: u64,
+        /// Bytes announced.
+        expected: u64,
+    },
+    /// The contents do not match the checksum.
+    #[error("{0} is corrupted: its checksum does not match its contents")]
+    Checksum(PathBuf),
+    /// The body does not decode.
+    #[error("{path} cannot be decoded: {message}")]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's message.
+        message: String,
+    },
+    /// The checkpoint belongs to another config.
+    #[error("checkpoint.bin is from another run config: field {0} differs")]
+    OtherConfig(String),
+    /// The agent state is refused.
+    #[error("checkpoint.bin: {0}")]
+    Agent(#[from] agents::CheckpointError),
+    /// The replay contents are refused.
+    #[error("checkpoint.bin: {0}")]
+    Replay(#[from] replay::RestoreError),
+    /// Counters that must agree do not.
+    #[error("checkpoint.bin: {0}")]
+    Counters(String),
+}
+
+/// The learner's state, as saved and restored.
+pub struct LearnerState {
+    /// Networks, optimizers, update count.
+    pub agent: Agent<f32>,
+    /// The stored transitions.
+    pub replay: ReplayBuffer,
+    /// The stream replay batches are drawn with.
+    pub sample_rng: Xoshiro256PlusPlus,
+    /// Transitions taken in.
+    pub transitions_received: u64,
+    /// The newest PENE permutation index seen.
+    pub permutation: u32,
+}
+
+#[derive(Serialize)]
+struct BodyRef<'a> {
+    config: &'a str,
+    transitions_received: u64,
+    permutation: u32,
+    sample_rng: &'a Xoshiro256PlusPlus,
+    agent: &'a [u8],
+    replay: &'a [u8],
+}
+
+#[derive(Deserialize)]
+struct Body {
+    config: String,
+    transitions_received: u64,
+    permutation: u32,
+    sample_rng: Xoshiro256PlusPlus,
+    agent: Vec<u8>,
+    replay: Vec<u8>,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io { path: path.to_owned(), source }
+}
+
+/// Writes `state` as `run_dir/checkpoint.bin`, atomically; returns its size
+/// in bytes.
+pub fn save(run_dir: &Path, config: &TrainConfig, state: &LearnerState) -> Result<u64, CheckpointError> {
+    let config = serde_json::to_string(config).expect("configs always serialise");
+    let (agent, replay) = (state.agent.checkpoint(), state.replay.checkpoint());
+    let body = BodyRef {
+        config: &config,
+        transitions_received: state.transitions_received,
+        permutation: state.permutation,
+        sample_rng: &state.sample_rng,
+        agent: &agent,
+        replay: &replay,
+    };
+    let body = bincode::serde::encode_to_vec(body, bincode::config::standard()).expect("checkpoints always encode");
+    let partial = run_dir.join(PARTIAL_FILE);
+    let mut file = std::fs::File::create(&partial).map_err(io(&partial))?;
+    file.write_all(MAGIC)
+        .and_then(|()| file.write_all(&FORMAT_VERSION.to_le_bytes()))
+        .and_then(|()| file.write_all(&(body.len() as u64).to_le_bytes()))
+        .and_then(|()| file.write_all(&body))
+        .and_then(|()| file.write_all(&Sha256::digest(&body)))
+        .and_then(|()| file.sync_all())
+        .map_err(io(&partial))?;
+    let path = run_dir.join(CHECKPOINT_FILE);
+    std::fs::rename(&partial, &path).map_err(io(&path))?;
+    std::fs::File::open(run_dir).and_then(|dir| dir.sync_all()).map_err(io(run_dir))?;
+    Ok((HEADER + body.len() + DIGEST) as u64)
+}
+
+/// Reads `run_dir/checkpoint.bin`, checking it belongs to `config` and that
+/// every part fits the task (`obs_dim` noisy features, the action box,
+/// `noise` for the replay buffer).
+pub fn load(
+    run_dir: &Path,
+    config: &TrainConfig,
+    obs_dim: usize,
+    action_box: (&[f64], &[f64]),
+    noise: NoiseSource,
+) -> Result<LearnerState, CheckpointError> {
+    let path = run_dir.join(CHECKPOINT_FILE);
+    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    let body = body_of(&path, &bytes)?;
+    let (body, read): (Body, usize) = bincode::serde::decode_from_slice(body, bincode::config::standard())
+        .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
+    if read != body_len(&bytes) {
+        return Err(CheckpointError::Decode { path, message: "trailing bytes in the body".to_owned() });
+    }
+    let stored: serde_json::Value = serde_json::from_str(&body.config)
+        .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
+    let ours = serde_json::to_value(config).expect("configs always serialise");
+    if let Some(field) = first_difference(&stored, &ours, "") {
+        return Err(CheckpointError::OtherConfig(field));
+    }
+    let (low, high) = action_box;
+    let agent = Agent::restore(config.agent.clone(), obs_dim, low, high, &body.agent)?;
+    let replay = ReplayBuffer::restore(config.replay, noise, low.len(), &body.replay)?;
+    let received = body.transitions_received;
+    let total = config.random_steps + config.train_steps;
+    let expected_updates = received.saturating_sub(config.random_steps);
+    if received > total || agent.updates() != expected_updates {
+        return Err(CheckpointError::Counters(format!(
+            "{received} transitions and {} updates do not fit a run of {total} env steps after {} random ones",
+            agent.updates(),
+            config.random_steps
+        )));
+    }
+    if replay.len() as u64 != received.min(replay.capacity() as u64) {
+        return Err(CheckpointError::Counters(format!(
+            "{} stored transitions after {received} received",
+            replay.len()
+        )));
+    }
+    Ok(LearnerState {
+        agent,
+        replay,
+        sample_rng: body.sample_rng,
+        transitions_received: received,
+        permutation: body.permutation,
+    })
+}
+
+fn body_len(bytes: &[u8]) -> usize {
+    u64::from_le_bytes(bytes[MAGIC.len() + 4..HEADER].try_into().expect("8 bytes")) as usize
+}
+
+/// The checked body of a checkpoint file's bytes.
+fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8], CheckpointError> {
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err(CheckpointError::Magic(path.to_owned()));
+    }
+    let truncated =
+        |expected: u64| CheckpointError::Truncated { path: path.to_owned(), found: bytes.len() as u64, expected };
+    if bytes.len() < HEADER {
+        return Err(truncated(HEADER as u64));
+    }
+    let found = u32::from_le_bytes(bytes[MAGIC.len()..MAGIC.len() + 4].try_into().expect("4 bytes"));
+    if found != FORMAT_VERSION {
+        return Err(CheckpointError::Version { path: path.to_owned(), found });
+    }
+    let expected = (HEADER + DIGEST) as u64 + body_len(bytes) as u64;
+    if bytes.len() as u64 != expected {
+        return Err(truncated(expected));
+    }
+    let (body, digest) = bytes[HEADER..].split_at(body_len(bytes));
+    if Sha256::digest(body).as_slice() != digest {
+        return Err(CheckpointError::Checksum(path.to_owned()));
+    }
+    Ok(body)
+}
+
+/// The dotted name of the first field where `a` and `b` differ.
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Option<String> {
+    use serde_json::Value::Object;
+    let name = |key: &str| if at.is_empty() { key.to_owned() } else { format!("{at}.{key}") };
+    match (a, b) {
+        (Object(a), Object(b)) => {
+            let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
+            keys.into_iter().find_map(|k| match (a.get(k), b.get(k)) {
+                (Some(x), Some(y)) => first_difference(x, y, &name(k)),
+                _ => Some(name(k)),
+            })
+        }
+        _ if a == b => None,
+        _ => Some(if at.is_empty() { "(whole config)".to_owned() } else { at.to_owned() }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::{AgentConfig, BatchRef, Variant};
+    use noise::{NoiseFraction, NoiseKey, NoiseSpec};
+    use rand::SeedableRng;
+    use replay::{Batch, TransitionRef};
+    use tasks::{TaskConfig, TaskName};
+
+    const D_OG: usize = 5;
+    const LOW: [f64; 2] = [-1.0; 2];
+    const HIGH: [f64; 2] = [1.0; 2];
+
+    fn config() -> TrainConfig {
+        let noise = NoiseSpec { noise_fraction: NoiseFraction::new(0.5).unwrap(), ..NoiseSpec::default() };
+        let mut agent = AgentConfig::paper("ANF-SAC".parse::<Variant>().unwrap());
+        (agent.hidden, agent.batch_size) = (vec![8, 8], 4);
+        let mut config = TrainConfig::paper(TaskConfig::new(TaskName::Hopper), noise, agent, 1);
+        (config.random_steps, config.train_steps, config.replay.capacity) = (10, 20, 100);
+        config
+    }
+
+    /// A learner state after 12 transitions and 2 updates.
+    fn state(config: &TrainConfig) -> (LearnerState, NoiseSource) {
+        let noise = NoiseSource::new(&config.noise, D_OG, config.seed).unwrap();
+        let d_ene = noise.noisy_dim();
+        let mut state = LearnerState {
+            agent: Agent::new(config.agent.clone(), d_ene, &LOW, &HIGH, 3).unwrap(),
+            replay: ReplayBuffer::new(config.replay, noise.clone(), LOW.len()).unwrap(),
+            sample_rng: Xoshiro256PlusPlus::seed_from_u64(4),
+            transitions_received: 12,
+            permutation: 0,
+        };
+        for i in 0..12u64 {
+            let obs: Vec<f32> = (0..D_OG).map(|k| (i as f32 + k as f32 * 0.3).sin()).collect();
+            let key = |obs_index| NoiseKey { stream: 9, obs_index, permutation: 0 };
+            let t = TransitionRef {
+                obs: &obs,
+                obs_key: key(i),
+                action: &[0.1, -0.2],
+                reward: i as f32,
+                terminated: false,
+                next_obs: &obs,
+                next_obs_key: key(i + 1),
+            };
+            state.replay.push(t).unwrap();
+        }
+        let mut batch = Batch::new(4, d_ene, LOW.len());
+        for _ in 0..2 {
+            state.replay.sample(4, &mut state.sample_rng, &mut batch).unwrap();
+            let b = &batch;
+            let batch_ref = BatchRef {
+                obs: &b.obs,
+                actions: &b.actions,
+                rewards: &b.rewards,
+                terminated: &b.terminated,
+                next_obs: &b.next_obs,
+            };
+            state.agent.update(batch_ref).unwrap();
+        }
+        (state, noise)
+    }
+
+    fn load_from(dir: &Path, config: &TrainConfig, noise: &NoiseSource) -> Result<LearnerState, CheckpointError> {
+        load(dir, config, noise.noisy_dim(), (&LOW, &HIGH), noise.clone())
+    }
+
+    #[test]
+    fn a_checkpoint_round_trips_and_leaves_no_partial_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        save(dir.path(), &config, &state).unwrap();
+        assert!(!dir.path().join(PARTIAL_FILE).exists());
+        let loaded = load_from(dir.path(), &config, &noise).unwrap();
+        assert_eq!((loaded.transitions_received, loaded.agent.updates(), loaded.replay.len()), (12, 2, 12));
+        let weights = |s: &LearnerState| {
+            let layers = s.agent.actor().layers();
+            layers.iter().flat_map(|l| l.weights_flat().iter().map(|v| v.to_bits())).collect::<Vec<_>>()
+        };
+        assert!(weights(&loaded) == weights(&state), "same actor weights");
+        assert!(loaded.replay.checkpoint() == state.replay.checkpoint(), "same replay contents");
+        assert_eq!(loaded.sample_rng, state.sample_rng);
+    }
+
+    #[test]
+    fn damaged_or_foreign_checkpoints_are_refused_with_their_reason() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        save(dir.path(), &config, &state).unwrap();
+        let path = dir.path().join(CHECKPOINT_FILE);
+        let good = std::fs::read(&path).unwrap();
+        let refused = |bytes: &[u8], config: &TrainConfig| {
+            std::fs::write(&path, bytes).unwrap();
+            load_from(dir.path(), config, &noise).err().expect("refused").to_string()
+        };
+        let message = refused(&good[..good.len() - 100], &config);
+        assert!(message.contains("is truncated"), "{message}");
+        let mut flipped = good.clone();
+        flipped[HEADER + 40] ^= 1;
+        assert!(refused(&flipped, &config).contains("is corrupted"));
+        assert!(refused(b"not a checkpoint", &config).contains("is not an anf checkpoint"));
+        let mut newer = good.clone();
+        newer[MAGIC.len()] = 2;
+        assert!(refused(&newer, &config).contains("format version 2"));
+        let mut other = config.clone();
+        other.agent.lr = 3e-4;
+        assert_eq!(refused(&good, &other), "checkpoint.bin is from another run config: field agent.lr differs");
+        other = config.clone();
+        other.seed = 2;
+        assert_eq!(refused(&good, &other), "checkpoint.bin is from another run config: field seed differs");
+        std::fs::write(&path, &good).unwrap();
+        assert!(load_from(dir.path(), &config, &noise).is_ok());
+    }
+}
