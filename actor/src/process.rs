@@ -19,6 +19,11 @@ use tasks::{Assets, NoisyTask, Task};
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
 /// How often a waiting actor looks again (events usually wake it sooner).
 const POLL: Duration = Duration::from_millis(100);
+/// Transitions sent per wake-up of the learner. A wake-up is a syscall that
+/// costs about a fifth of a HalfCheetah step; the learner polls while it
+/// trains, and every wait of this actor is preceded by a wake-up, so nobody
+/// sleeps on unannounced transitions.
+const NOTIFY_EVERY: u64 = 32;
 
 /// Who this actor is.
 #[derive(Debug, Clone)]
@@ -165,6 +170,15 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
     let resumed_steps = if who.resume { progress.transitions_received / u64::from(actors) } else { 0 };
     let (mut obs, mut action_f32) = (vec![0.0f32; d_og], vec![0.0f32; a]);
     let mut report = ActorReport { steps: 0, episodes: 0 };
+    let mut unannounced = 0u64;
+    let wait_for_learner = |unannounced: &mut u64| -> Result<(), ActorError> {
+        if *unannounced > 0 {
+            notifier.notify()?;
+            *unannounced = 0;
+        }
+        progress_listener.wait(POLL)?;
+        Ok(())
+    };
     env.reset();
     loop {
         if let Some(latest) = progress_sub.latest()? {
@@ -176,7 +190,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         }
         let steps = resumed_steps + report.steps;
         if !may_step(config.system.sync, &progress, steps, actors) {
-            progress_listener.wait(POLL)?;
+            wait_for_learner(&mut unannounced)?;
             continue;
         }
         let (action, policy_version) = if steps < random {
@@ -187,7 +201,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
             refresh_policy(&mut policy, &mut params, &config, &spec, &progress)?;
             let Some((version, policy)) = policy.as_mut() else {
                 // Lockstep: the params of this step are not published yet.
-                progress_listener.wait(POLL)?;
+                wait_for_learner(&mut unannounced)?;
                 continue;
             };
             (policy.act(env.observation(), Some(&mut exploration_rng)), *version)
@@ -211,7 +225,11 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
             next_obs: env.original(),
             action: &action_f32,
         })?;
-        notifier.notify()?;
+        unannounced += 1;
+        if unannounced == NOTIFY_EVERY {
+            notifier.notify()?;
+            unannounced = 0;
+        }
         report.steps += 1;
         if step.terminated || step.truncated {
             report.episodes += 1;

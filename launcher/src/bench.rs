@@ -136,6 +136,8 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
         let mut env = NoisyTask::new(make()?, &spec, 3, 0)?;
         env.reset();
         Ok(Box::new(move |action: &[f64]| {
+            // A policy reads every observation (the noise is generated lazily).
+            std::hint::black_box(env.observation());
             let step = env.step(action).expect("valid action");
             if step.terminated || step.truncated {
                 env.reset();

@@ -155,6 +155,14 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         Sync::Lockstep => received + 1,
         Sync::Bounded { max_lead } => received + max_lead,
     };
+    // Progress wake-ups are syscalls: one per quarter of the allowed lead
+    // wakes a blocked actor long before it would starve, and one more goes
+    // out before the learner itself sleeps.
+    let notify_every = match config.system.sync {
+        Sync::Lockstep => 1,
+        Sync::Bounded { max_lead } => (max_lead / 4).max(1),
+    };
+    let mut unannounced = 0u64;
     params.publish(&first)?;
     if !resume {
         if config.train_steps > 0 {
@@ -256,7 +264,11 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
             progress.updates = state.agent.updates();
             progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
             progress_publisher.publish(&progress)?;
-            progress_notifier.notify()?;
+            unannounced += 1;
+            if unannounced >= notify_every {
+                progress_notifier.notify()?;
+                unannounced = 0;
+            }
             if progress.transitions_received % 1000 == 0 {
                 heartbeat.beat()?;
             }
@@ -273,6 +285,10 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
             last_refresh = Instant::now();
         }
         if !took_any {
+            if unannounced > 0 {
+                progress_notifier.notify()?;
+                unannounced = 0;
+            }
             listener.wait(IDLE_WAIT)?;
         }
     }

@@ -10,6 +10,10 @@ use rand::rngs::Xoshiro256PlusPlus;
 /// consume); each one is identified by a [`NoiseKey`] so that the original
 /// features plus the key regenerate it exactly
 /// ([`NoiseSource::noisy_observation`]).
+///
+/// The noise features are generated only when the noisy observation is
+/// read: an actor in its random-action phase sends only the compact form
+/// and never pays for them.
 pub struct NoisyTask {
     task: Task,
     noise: NoiseSource,
@@ -20,6 +24,8 @@ pub struct NoisyTask {
     reset_rng: Xoshiro256PlusPlus,
     original: Vec<f32>,
     obs: Vec<f32>,
+    /// `obs` holds the noisy form of the current `key`.
+    obs_current: bool,
     key: NoiseKey,
 }
 
@@ -48,6 +54,7 @@ impl NoisyTask {
             reset_rng,
             original: vec![0.0; d_og],
             obs: vec![0.0; d_ene],
+            obs_current: false,
             key: NoiseKey { stream, obs_index: 0, permutation: 0 },
         }
     }
@@ -77,8 +84,13 @@ impl NoisyTask {
         self.env_steps
     }
 
-    /// The current noisy observation.
-    pub fn observation(&self) -> &[f32] {
+    /// The current noisy observation (generated on the first read after a
+    /// step or reset).
+    pub fn observation(&mut self) -> &[f32] {
+        if !self.obs_current {
+            self.noise.noisy_observation(&self.original, self.key, &mut self.obs);
+            self.obs_current = true;
+        }
         &self.obs
     }
 
@@ -100,7 +112,7 @@ impl NoisyTask {
         self.permutation = self.noise.permutation_index(self.env_steps);
         self.task.reset(&mut self.reset_rng);
         self.emit();
-        &self.obs
+        self.observation()
     }
 
     /// Starts an episode from an exact state (see [`Task::set_state`]).
@@ -108,7 +120,7 @@ impl NoisyTask {
         self.permutation = self.noise.permutation_index(self.env_steps);
         self.task.set_state(qpos, qvel)?;
         self.emit();
-        Ok(&self.obs)
+        Ok(self.observation())
     }
 
     /// One env step of the task; the new noisy observation is then
@@ -126,6 +138,6 @@ impl NoisyTask {
         }
         self.key = NoiseKey { stream: self.stream, obs_index: self.next_obs_index, permutation: self.permutation };
         self.next_obs_index += 1;
-        self.noise.noisy_observation(&self.original, self.key, &mut self.obs);
+        self.obs_current = false;
     }
 }

@@ -87,7 +87,8 @@ fn pene_switches_permutation_at_the_first_reset_after_each_period() {
     let positions = source.original_positions(2);
     assert_ne!(positions, (0..17).collect::<Vec<_>>());
     for (feature, &position) in positions.iter().enumerate() {
-        assert_eq!(env.observation()[position], env.original()[feature]);
+        let original = env.original()[feature];
+        assert_eq!(env.observation()[position], original);
     }
 }
 
