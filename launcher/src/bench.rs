@@ -327,7 +327,9 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
     }
     println!("(the single-env rate of the plain task: `anf bench env --task HalfCheetah-v3`)");
     println!();
-    println!("params broadcast latency (publish -> every subscriber has it), 2 subscriber threads, real iceoryx2");
+    println!(
+        "params broadcast latency (publish -> both subscribers woken by the progress event hold the decoded policy), real iceoryx2"
+    );
     for (label, d_og, actions) in
         [("HalfCheetah n_f 0.9 ANF-SAC", 17usize, 6usize), ("Humanoid n_f 0.9 ANF-SAC", 376, 17)]
     {
@@ -346,69 +348,79 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// (median, max) microseconds from publish until both subscriber threads
-/// have the new params.
+/// (median, max) microseconds from the learner's publish until both
+/// subscriber threads hold the new params as a policy they can act with.
+/// The subscribers sleep on the progress event, as a waiting actor does
+/// (spinning readers on a 2-core machine would measure the scheduler), then
+/// take the snapshot and build the policy; they report back on a channel.
 fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> {
-    use protocol::{Capacity, ParamsPublisher, ParamsSubscriber, ProcessNode, Role, RunId};
-    use std::sync::atomic::{AtomicU64, Ordering};
-    use std::sync::{Arc, Barrier};
-    let run = RunId::new(&format!("bench{}", std::process::id()))?;
+    use protocol::{
+        Capacity, ParamsPublisher, ParamsSubscriber, ProcessNode, ProgressListener, ProgressNotifier, Role,
+    };
+    use std::sync::{Barrier, mpsc};
+    let run = protocol::RunId::new(&format!("bench{}", std::process::id()))?;
     let capacity = Capacity { max_actors: 2, max_eval_actors: 0 };
     let spec = NoiseSpec { noise_fraction: NoiseFraction::new(0.9)?, ..NoiseSpec::default() };
     let d_ene = noise::NoiseSource::new(&spec, d_og, 0)?.noisy_dim();
+    let (low, high) = (vec![-1.0; actions], vec![1.0; actions]);
     let agent = agents::Agent::<f32>::new(
         agents::AgentConfig::paper("ANF-SAC".parse().map_err(|e| anyhow::anyhow!("{e}"))?),
         d_ene,
-        &vec![-1.0; actions],
-        &vec![1.0; actions],
+        &low,
+        &high,
         0,
     )?;
-    let mut snapshot =
-        actor::params::snapshot_of(agent.actor(), agent.head(), 0, &vec![-1.0; actions], &vec![1.0; actions]);
+    let mut snapshot = actor::params::snapshot_of(agent.actor(), agent.head(), 0, &low, &high);
     let learner = ProcessNode::new(&run, Role::Learner, 0, capacity)?;
     let publisher = ParamsPublisher::open(&learner, snapshot.encoded_len())?;
-    let start = Instant::now();
-    let received: Arc<[AtomicU64; 2]> = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
-    let ready = Arc::new(Barrier::new(3));
+    let notifier = ProgressNotifier::open(&learner)?;
     let rounds = 200u64;
-    let threads: Vec<_> = (0..2u32)
-        .map(|id| {
-            let (run, received, ready) = (run.clone(), received.clone(), ready.clone());
-            std::thread::spawn(move || -> anyhow::Result<Vec<u64>> {
-                let node = ProcessNode::new(&run, Role::Actor, id, capacity)?;
-                let mut sub = ParamsSubscriber::open(&node)?;
-                ready.wait();
-                let mut arrivals = Vec::new();
-                while arrivals.len() < rounds as usize {
-                    if let Some(s) = sub.receive_latest()? {
-                        if s.policy_version >= 1 {
-                            arrivals.push(start.elapsed().as_nanos() as u64);
-                            received[id as usize].store(s.policy_version, Ordering::Release);
-                        }
-                    } else {
-                        std::hint::spin_loop();
-                    }
-                }
-                Ok(arrivals)
-            })
-        })
-        .collect();
-    ready.wait();
+    let ready = Barrier::new(3);
+    let (ack, acks) = mpsc::channel::<u64>();
     let mut latencies = Vec::new();
-    for version in 1..=rounds {
-        snapshot.policy_version = version;
-        let sent = start.elapsed().as_nanos() as u64;
-        publisher.publish(&snapshot)?;
-        while received.iter().any(|r| r.load(Ordering::Acquire) < version) {
-            std::hint::spin_loop();
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let subscribers: Vec<_> = (0..2u32)
+            .map(|id| {
+                let (run, ready, ack, low, high) = (&run, &ready, ack.clone(), &low, &high);
+                scope.spawn(move || -> anyhow::Result<()> {
+                    let node = ProcessNode::new(run, Role::Actor, id, capacity)?;
+                    let mut params = ParamsSubscriber::open(&node)?;
+                    let listener = ProgressListener::open(&node)?;
+                    ready.wait();
+                    let mut newest = 0;
+                    while newest < rounds {
+                        listener.wait(Duration::from_secs(10))?;
+                        if let Some(s) = params.receive_latest()?
+                            && s.policy_version > newest
+                        {
+                            let policy = actor::params::policy_of(&s, 0.1, low, high)?;
+                            std::hint::black_box(&policy);
+                            newest = s.policy_version;
+                            ack.send(newest)?;
+                        }
+                    }
+                    Ok(())
+                })
+            })
+            .collect();
+        ready.wait();
+        for version in 1..=rounds {
+            snapshot.policy_version = version;
+            let sent = Instant::now();
+            publisher.publish(&snapshot)?;
+            notifier.notify()?;
+            for _ in 0..2 {
+                let got = acks.recv_timeout(Duration::from_secs(10)).context("a subscriber did not get the params")?;
+                anyhow::ensure!(got == version, "a subscriber got version {got}, expected {version}");
+            }
+            latencies.push(sent.elapsed().as_secs_f64() * 1e6);
         }
-        latencies.push((start.elapsed().as_nanos() as u64 - sent) as f64 / 1000.0);
-    }
-    for t in threads {
-        t.join().map_err(|_| anyhow::anyhow!("subscriber thread panicked"))??;
-    }
-    drop(publisher);
-    drop(learner);
+        for s in subscribers {
+            s.join().map_err(|_| anyhow::anyhow!("subscriber thread panicked"))??;
+        }
+        Ok(())
+    })?;
+    drop((publisher, notifier, learner));
     let _ = protocol::remove_run_resources(&run);
     latencies.sort_by(f64::total_cmp);
     Ok((latencies[latencies.len() / 2], *latencies.last().expect("rounds > 0")))

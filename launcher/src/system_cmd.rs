@@ -140,10 +140,12 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let resume = args.resume.is_some();
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    let launcher_text = std::fs::read_to_string(logs.join("launcher.log")).unwrap_or_default();
     let mut launcher_log = OpenOptions::new().create(true).append(true).open(logs.join("launcher.log"))?;
     if resume {
         remove_stale_resources(&logs.join("launcher.log"), &mut launcher_log);
     }
+    sweep_stale_runs(&mut launcher_log);
     let run_id = new_run_id();
     let capacity = Capacity { max_actors: config.system.actors, max_eval_actors: 1 };
     protocol::check_shm_space(64 << 20).context("shared memory (/dev/shm) is too small for a run")?;
@@ -170,6 +172,26 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     }
 
     let mut learner = spawn(&learner_bin, &base, "learner", &logs.join("learner.log"), assets)?;
+    // The learner's first progress record comes after it has set up the run
+    // (on resume: loaded the checkpoint, cut the logs, removed newer policy
+    // files); the other processes read those, so they start after it.
+    loop {
+        if progress.latest()?.is_some() {
+            break;
+        }
+        if let Some(status) = learner.child.try_wait()? {
+            bail!(
+                "the learner stopped with {} before starting the run: see {}",
+                describe(status),
+                learner.log.display()
+            );
+        }
+        if node.termination_requested() {
+            let _ = learner.child.kill();
+            bail!("interrupted while the learner was starting (logs in {})", logs.display());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let eval_args: Vec<String> = base.iter().cloned().chain(["--eval".to_owned()]).collect();
     let mut eval = Some(spawn(&actor_bin, &eval_args, "evaluation actor", &logs.join("eval-actor.log"), assets)?);
     let actor_args = |id: u32, generation: u32| -> Vec<String> {
@@ -177,12 +199,19 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         a.extend(["--actor-id".to_owned(), id.to_string(), "--generation".to_owned(), generation.to_string()]);
         a
     };
-    let mut actors: Vec<(Proc, u32)> = (0..config.system.actors)
-        .map(|id| {
-            spawn(&actor_bin, &actor_args(id, 0), &format!("actor {id}"), &logs.join(format!("actor-{id}.log")), assets)
-                .map(|p| (p, 0))
-        })
-        .collect::<anyhow::Result<_>>()?;
+    // A resumed actor gets a generation (and so a noise and seed stream) that
+    // no earlier launch of the run used.
+    let first_generations = if resume { next_generations(&launcher_text, config.system.actors) } else { Vec::new() };
+    let mut actors: Vec<(Proc, u32)> = Vec::new();
+    for id in 0..config.system.actors {
+        let generation = first_generations.get(id as usize).copied().unwrap_or(0);
+        note(&mut launcher_log, &format!("actor {id} starts as generation {generation}"));
+        let name = format!("actor {id}");
+        actors.push((
+            spawn(&actor_bin, &actor_args(id, generation), &name, &logs.join(format!("actor-{id}.log")), assets)?,
+            generation,
+        ));
+    }
 
     let total = config.random_steps + config.train_steps;
     let bar = progress_bar(total);
@@ -224,6 +253,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
                 );
                 bar.println(&message);
                 note(&mut launcher_log, &message);
+                note(&mut launcher_log, &format!("actor {id} starts as generation {generation}"));
                 *proc_ = spawn(&actor_bin, &actor_args(id, *generation), &proc_.name, &proc_.log, assets)?;
             }
         }
@@ -274,6 +304,22 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The first generation of each actor in a resumed run: one past the
+/// newest that `launcher.log` (the earlier launches' log) records for it.
+fn next_generations(launcher_log: &str, actors: u32) -> Vec<u32> {
+    let mut next = vec![0u32; actors as usize];
+    let records = launcher_log.lines().filter_map(|line| {
+        let (id, generation) = line.strip_prefix("actor ")?.split_once(" starts as generation ")?;
+        Some((id.parse::<usize>().ok()?, generation.parse::<u32>().ok()?))
+    });
+    for (id, generation) in records {
+        if let Some(slot) = next.get_mut(id) {
+            *slot = (*slot).max(generation + 1);
+        }
+    }
+    next
+}
+
 /// Removes what earlier, killed launches of a resumed run (their ids are in
 /// `launcher.log`) left in shared memory; refused for a launch with a live
 /// process.
@@ -289,6 +335,25 @@ fn remove_stale_resources(launcher_log: &Path, log: &mut std::fs::File) {
             Ok(_) => {}
             Err(e) => note(log, &format!("could not remove the shared memory of launch {}: {e}", id.as_str())),
         }
+    }
+}
+
+/// Runs killed with all their processes (kill -9) leave shared memory
+/// behind; it is removed once it is older than this, so it never fills
+/// /dev/shm. Younger files may belong to a run that is starting.
+const STALE_RUN_AGE: Duration = Duration::from_secs(600);
+
+fn sweep_stale_runs(log: &mut std::fs::File) {
+    match protocol::remove_stale_runs(STALE_RUN_AGE) {
+        Ok(report) if report.runs_removed > 0 => note(
+            log,
+            &format!(
+                "removed the shared memory of {} earlier runs whose processes are gone ({} files)",
+                report.runs_removed, report.files_removed
+            ),
+        ),
+        Ok(_) => {}
+        Err(e) => note(log, &format!("could not sweep the shared memory of earlier runs: {e}")),
     }
 }
 
@@ -323,4 +388,15 @@ fn last_eval(path: &Path) -> Option<f64> {
 fn last_lag(path: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
     text.lines().skip(1).last()?.split(',').last()?.parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn resumed_actors_start_past_every_recorded_generation() {
+        let log = "run id r1, 2 actors, Bounded\nactor 0 starts as generation 0\nactor 1 starts as generation 0\n\
+                   actor 1 stopped with signal 9; restarting it as generation 1\nactor 1 starts as generation 1\n";
+        assert_eq!(super::next_generations(log, 2), [1, 2]);
+        assert_eq!(super::next_generations("", 2), [0, 0]);
+    }
 }

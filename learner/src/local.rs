@@ -2,9 +2,9 @@
 //! replay buffer and updates the agent, one update per training step. It is
 //! the reference the distributed system reproduces.
 
-use crate::logs::{MetricsBlock, log_connectivity};
+use crate::logs::{ConnectivityRecorder, MetricsBlock};
 use agents::{Agent, AgentError, BatchRef, Connectivity};
-use noise::{NoiseConfigError, NoiseSource};
+use noise::NoiseConfigError;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use replay::{Batch, ReplayBuffer};
@@ -86,7 +86,7 @@ pub fn train_local(
     let mut agent = Agent::<f32>::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)?;
     let mut replay = ReplayBuffer::new(config.replay.clone(), env.noise_source().clone(), a)
         .map_err(|e| TrainError::Replay(e.to_string()))?;
-    let mut positions: NoiseSource = env.noise_source().clone();
+    let mut connectivity = ConnectivityRecorder::new(env.noise_source().clone(), None);
     let mut run_dir = run_dir.map(|dir| RunDir::create(dir, config)).transpose()?;
     let actor_streams = Streams::actor(config.seed, 0);
     let mut action_rng = Xoshiro256PlusPlus::seed_from_u64(actor_streams.random_actions);
@@ -107,9 +107,8 @@ pub fn train_local(
         let train_step = env_step.saturating_sub(config.random_steps);
         if training && train_step % config.eval_every == 0 {
             let row = evaluate(&mut agent, &mut eval_env, config, train_step, env_step)?;
-            log_connectivity(
+            connectivity.record(
                 &agent,
-                &mut positions,
                 env.key().permutation,
                 env_step,
                 run_dir.as_mut().map(|d| &mut d.connectivity),
@@ -154,9 +153,8 @@ pub fn train_local(
             })?;
             block.add(&metrics);
             if metrics.topology_updated {
-                log_connectivity(
+                connectivity.record(
                     &agent,
-                    &mut positions,
                     env.key().permutation,
                     env_step + 1,
                     run_dir.as_mut().map(|d| &mut d.connectivity),
@@ -180,13 +178,7 @@ pub fn train_local(
         let row = evaluate(&mut agent, &mut eval_env, config, config.train_steps, total)?;
         finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
     }
-    log_connectivity(
-        &agent,
-        &mut positions,
-        env.key().permutation,
-        total,
-        run_dir.as_mut().map(|d| &mut d.connectivity),
-    )?;
+    connectivity.record(&agent, env.key().permutation, total, run_dir.as_mut().map(|d| &mut d.connectivity))?;
     if let Some(dir) = &run_dir {
         let final_policy = actor::params::snapshot_of(
             agent.actor(),
@@ -197,7 +189,7 @@ pub fn train_local(
         );
         actor::policy_file::save_policy(&final_policy, &dir.path().join("final_policy.bin"))?;
     }
-    let connectivity = agent.connectivity(&positions.original_positions(env.key().permutation));
+    let connectivity = agent.connectivity(&connectivity.original_positions(env.key().permutation));
     Ok(RunSummary { evals, env_steps: total, updates: agent.updates(), connectivity })
 }
 

@@ -7,34 +7,55 @@ use runconfig::{ConnectivityLog, ConnectivityRow, MetricsRow, RunDirError};
 use std::time::Instant;
 
 /// Writes the connectivity of every sparse layer (input layer: with the
-/// original features located through the current permutation). Dense and
-/// static topologies are logged once, at update 0.
-pub(crate) fn log_connectivity(
-    agent: &Agent<f32>,
-    positions: &mut NoiseSource,
-    permutation: u32,
-    env_step: u64,
-    log: Option<&mut ConnectivityLog>,
-) -> Result<(), RunDirError> {
-    let Some(log) = log else { return Ok(()) };
-    if !agent.config().variant.topology.is_dynamic() && agent.updates() > 0 {
-        return Ok(());
+/// original features located through the current permutation), at most once
+/// per update count: evaluation points, topology updates and the run's end
+/// often fall on one update. Dense and static topologies are logged once, at
+/// update 0.
+pub(crate) struct ConnectivityRecorder {
+    positions: NoiseSource,
+    last_update: Option<u64>,
+}
+
+impl ConnectivityRecorder {
+    /// `last_update`: the newest update already in the log (a resumed run).
+    pub(crate) fn new(positions: NoiseSource, last_update: Option<u64>) -> ConnectivityRecorder {
+        ConnectivityRecorder { positions, last_update }
     }
-    let stats = agent.connectivity(&positions.original_positions(permutation));
-    let rows: Vec<ConnectivityRow<'_>> = stats
-        .iter()
-        .map(|c| ConnectivityRow {
-            env_step,
-            update: agent.updates(),
-            network: c.network,
-            layer: c.layer,
-            mean_original: c.mean_original,
-            mean_noise: c.mean_noise,
-            per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
-        })
-        .collect();
-    log.write(&rows)?;
-    Ok(())
+
+    /// Where the original features are under `permutation`.
+    pub(crate) fn original_positions(&mut self, permutation: u32) -> Vec<usize> {
+        self.positions.original_positions(permutation)
+    }
+
+    pub(crate) fn record(
+        &mut self,
+        agent: &Agent<f32>,
+        permutation: u32,
+        env_step: u64,
+        log: Option<&mut ConnectivityLog>,
+    ) -> Result<(), RunDirError> {
+        let Some(log) = log else { return Ok(()) };
+        let update = agent.updates();
+        if self.last_update == Some(update) || (!agent.config().variant.topology.is_dynamic() && update > 0) {
+            return Ok(());
+        }
+        let stats = agent.connectivity(&self.positions.original_positions(permutation));
+        let rows: Vec<ConnectivityRow<'_>> = stats
+            .iter()
+            .map(|c| ConnectivityRow {
+                env_step,
+                update,
+                network: c.network,
+                layer: c.layer,
+                mean_original: c.mean_original,
+                mean_noise: c.mean_noise,
+                per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
+            })
+            .collect();
+        log.write(&rows)?;
+        self.last_update = Some(update);
+        Ok(())
+    }
 }
 
 /// Sums of update metrics over a logging block.

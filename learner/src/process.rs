@@ -3,7 +3,7 @@
 //! saves a policy file at every evaluation point for the evaluation actor.
 
 use crate::checkpoint::{self, CheckpointError, LearnerState};
-use crate::logs::{MetricsBlock, log_connectivity};
+use crate::logs::{ConnectivityRecorder, MetricsBlock};
 use actor::params::snapshot_of;
 use actor::policy_file::{policy_path, save_policy};
 use agents::{Agent, BatchRef};
@@ -86,8 +86,10 @@ pub fn policies_dir(run_dir: &Path) -> PathBuf {
 
 /// Runs the learner of the run in `run_dir` until every env step of the run
 /// has been trained on, or the launcher stops it. With `resume`, it continues
-/// from the run's `checkpoint.bin` (counters, agent, replay, streams) and
-/// appends to its logs.
+/// from the run's `checkpoint.bin` (counters, agent, replay, streams), cuts
+/// the logs back to the checkpoint's update and appends to them; the
+/// launcher starts the other processes only after the first progress record,
+/// so nobody reads the logs or policy files before that.
 pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<LearnerReport, LearnerError> {
     let config: TrainConfig = runconfig::load(&run_dir.join("config.json"))?;
     let task = Task::new(config.task, &Assets::locate(None)).map_err(crate::TrainError::from)?;
@@ -95,14 +97,15 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     let noise = NoiseSource::new(&config.noise, spec.obs_dim, config.seed).map_err(crate::TrainError::from)?;
     let (d_og, d_ene, a) = (spec.obs_dim, noise.noisy_dim(), spec.action_dim);
     let streams = Streams::of(config.seed);
-    let mut positions = noise.clone();
+    let positions = noise.clone();
     let policies = policies_dir(run_dir);
     let mut state = if resume {
         let started = Instant::now();
         let state = checkpoint::load(run_dir, &config, d_ene, (&spec.action_low, &spec.action_high), noise)?;
         remove_policies_after(&policies, state.agent.updates())?;
+        let cut = runconfig::truncate_logs_after(run_dir, state.agent.updates())?;
         eprintln!(
-            "learner: resumed from {} at update {} ({} transitions) in {:.2} s",
+            "learner: resumed from {} at update {} ({} transitions) in {:.2} s; removed {cut} log rows written after it",
             checkpoint::CHECKPOINT_FILE,
             state.agent.updates(),
             state.transitions_received,
@@ -120,6 +123,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         }
     };
     let resumed_at = (state.transitions_received, state.agent.updates());
+    let mut connectivity = ConnectivityRecorder::new(positions, resume.then_some(resumed_at.1));
     let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
     let (mut metrics_log, mut connectivity_log) = if resume {
         (MetricsLog::append(run_dir)?, ConnectivityLog::append(run_dir)?)
@@ -168,7 +172,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         if config.train_steps > 0 {
             save_policy(&first, &policy_path(&policies, 0))?;
         }
-        log_connectivity(&state.agent, &mut positions, 0, 0, Some(&mut connectivity_log))?;
+        connectivity.record(&state.agent, 0, 0, Some(&mut connectivity_log))?;
     }
     progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
     progress_publisher.publish(&progress)?;
@@ -191,7 +195,10 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
             let sample = match incoming {
                 Incoming::Transition(sample) => sample,
                 Incoming::Rejected(rejection) => {
-                    eprintln!("learner: rejected a transition: {rejection:?}");
+                    eprintln!(
+                        "learner: rejected a transition (claimed actor {}): {}",
+                        rejection.actor_id, rejection.error
+                    );
                     continue;
                 }
             };
@@ -233,18 +240,16 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
                 }
                 if updates % config.eval_every == 0 {
                     save_policy(&snapshot(&state.agent), &policy_path(&policies, updates))?;
-                    log_connectivity(
+                    connectivity.record(
                         &state.agent,
-                        &mut positions,
                         state.permutation,
                         progress.transitions_received,
                         Some(&mut connectivity_log),
                     )?;
                 }
                 if block.topology_updated {
-                    log_connectivity(
+                    connectivity.record(
                         &state.agent,
-                        &mut positions,
                         state.permutation,
                         progress.transitions_received,
                         Some(&mut connectivity_log),
@@ -260,6 +265,10 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
                 if config.checkpoint_every > 0 && updates % config.checkpoint_every == 0 {
                     save_checkpoint(run_dir, &config, &mut state, progress.transitions_received)?;
                 }
+            } else if progress.transitions_received == config.random_steps && config.checkpoint_every > 0 {
+                // A run killed during training resumes without redoing the
+                // random phase.
+                save_checkpoint(run_dir, &config, &mut state, progress.transitions_received)?;
             }
             progress.updates = state.agent.updates();
             progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
@@ -292,13 +301,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
             listener.wait(IDLE_WAIT)?;
         }
     }
-    log_connectivity(
-        &state.agent,
-        &mut positions,
-        state.permutation,
-        progress.transitions_received,
-        Some(&mut connectivity_log),
-    )?;
+    connectivity.record(&state.agent, state.permutation, progress.transitions_received, Some(&mut connectivity_log))?;
     save_policy(&snapshot(&state.agent), &run_dir.join("final_policy.bin"))?;
     // Unless the last update's checkpoint already holds every transition.
     if config.checkpoint_every > 0 && state.transitions_received != progress.transitions_received {

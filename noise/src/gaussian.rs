@@ -47,7 +47,9 @@ fn sincos_turns(t: f32) -> (f32, f32) {
     let cos =
         1.0 + p2 * (-0.5 + p2 * (1.0 / 24.0 + p2 * (-1.0 / 720.0 + p2 * (1.0 / 40_320.0 + p2 * (-1.0 / 3_628_800.0)))));
     // Quadrant q: (sin, cos) of phi + q·π/2 is (s, c), (c, -s), (-s, -c), (-c, s).
-    let q = quarter as i32;
+    // q in 0..=4 read from the mantissa after adding 2^23: an `as i32`
+    // would be a saturating conversion that keeps LLVM from vectorising.
+    let q = (quarter + 8_388_608.0).to_bits() & 7;
     let swap = q & 1 != 0;
     let (s, c) = if swap { (cos, sin) } else { (sin, cos) };
     let s = if q & 2 != 0 { -s } else { s };

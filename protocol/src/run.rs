@@ -243,6 +243,85 @@ pub fn remove_run_resources(run: &RunId) -> Result<RemovalReport, CleanupError> 
     Ok(RemovalReport { dead_nodes, files_removed })
 }
 
+/// What [`remove_stale_runs`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StaleRunsReport {
+    /// Runs whose every process was gone: their resources were removed.
+    pub runs_removed: usize,
+    /// Files removed for them.
+    pub files_removed: usize,
+    /// Runs left alone: a process of theirs is alive, starting, or their
+    /// files are younger than the minimum age.
+    pub runs_kept: usize,
+}
+
+/// Removes the shared memory of every earlier run on this machine whose
+/// processes are all gone (e.g. killed with `kill -9`), so leftovers never
+/// fill `/dev/shm`. A run is kept while any node of it is not dead, or while
+/// any of its files is younger than `min_age` (a run that is starting has
+/// files before its first node is listed).
+pub fn remove_stale_runs(min_age: Duration) -> Result<StaleRunsReport, CleanupError> {
+    let mut report = StaleRunsReport::default();
+    let root = Config::default().global.root_path().as_str().to_owned();
+    let mut runs = std::collections::BTreeMap::<String, bool>::new();
+    for dir in [Path::new(SHM_DIR), Path::new(&root)] {
+        collect_run_files(dir, min_age, &mut runs)?;
+    }
+    for (name, young) in runs {
+        let Ok(run) = RunId::new(&name) else { continue };
+        let mut settled = true;
+        Node::<Ipc>::list(&run.config(), |state| {
+            settled &= matches!(state, NodeState::Dead(_));
+            CallbackProgression::Continue
+        })
+        .map_err(|e| CleanupError::List { run: run.to_string(), detail: format!("{e:?}") })?;
+        if young || !settled {
+            report.runs_kept += 1;
+            continue;
+        }
+        match remove_run_resources(&run) {
+            Ok(removed) => {
+                report.runs_removed += 1;
+                report.files_removed += removed.files_removed;
+            }
+            Err(CleanupError::StillRunning { .. }) => report.runs_kept += 1,
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(report)
+}
+
+/// Adds the run id of every `anf.<run>.` file under `dir` to `runs`, marked
+/// young if one of its files was modified less than `min_age` ago.
+fn collect_run_files(
+    dir: &Path,
+    min_age: Duration,
+    runs: &mut std::collections::BTreeMap<String, bool>,
+) -> Result<(), CleanupError> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(CleanupError::Remove { path: dir.display().to_string(), detail: e.to_string() }),
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if entry.file_type().is_ok_and(|t| t.is_dir()) {
+            collect_run_files(&path, min_age, runs)?;
+            continue;
+        }
+        let file_name = entry.file_name();
+        let Some(run) = file_name.to_str().and_then(|n| n.strip_prefix("anf.")).and_then(|n| n.split('.').next())
+        else {
+            continue;
+        };
+        // A file whose age is unreadable counts as young: never remove what
+        // cannot be judged.
+        let young = entry.metadata().and_then(|m| m.modified()).map_or(true, |t| t.elapsed().map_or(true, |age| age < min_age));
+        *runs.entry(run.to_owned()).or_insert(false) |= young;
+    }
+    Ok(())
+}
+
 /// Removes the files in `dir` whose names start with `prefix`; with
 /// `recurse`, also in subdirectories, removing those left empty that held
 /// such files. Returns the number of entries removed.

@@ -12,6 +12,7 @@ mod train;
 
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
+    truncate_logs_after,
 };
 pub use streams::{ActorStreams, EVAL_ACTOR_ID, Streams, actor_stream_id};
 pub use system::{Sync, SystemConfig};

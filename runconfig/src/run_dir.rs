@@ -213,6 +213,46 @@ impl ConnectivityLog {
     }
 }
 
+/// The logs whose rows carry the update count (their second or third
+/// column), cut back to a checkpoint when a run resumes.
+const UPDATE_LOGS: [(&str, usize); 3] = [("metrics.csv", 1), ("eval.csv", 2), ("connectivity.csv", 1)];
+
+/// Cuts `metrics.csv`, `eval.csv` and `connectivity.csv` in `dir` back to
+/// the rows of updates `0..=update` (and drops a half-written last line), so
+/// a run resumed from the checkpoint at `update` does not repeat the rows
+/// the killed run wrote after it. Each file is replaced atomically. Returns
+/// the rows removed.
+pub fn truncate_logs_after(dir: &Path, update: u64) -> Result<usize, RunDirError> {
+    let mut removed = 0;
+    for (name, column) in UPDATE_LOGS {
+        let path = dir.join(name);
+        let io = |source| RunDirError::Io { path: path.clone(), source };
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(io(e)),
+        };
+        let complete = &text[..text.rfind('\n').map_or(0, |end| end + 1)];
+        let mut lines = complete.lines();
+        let mut kept: String = lines.next().map(|header| format!("{header}\n")).unwrap_or_default();
+        for line in lines {
+            let row_update = line.split(',').nth(column).and_then(|v| v.parse::<u64>().ok());
+            if row_update.is_some_and(|u| u <= update) {
+                kept.push_str(line);
+                kept.push('\n');
+            } else {
+                removed += 1;
+            }
+        }
+        if kept.len() != text.len() {
+            let partial = path.with_extension("csv.partial");
+            std::fs::write(&partial, &kept).map_err(io)?;
+            std::fs::rename(&partial, &path).map_err(io)?;
+        }
+    }
+    Ok(removed)
+}
+
 /// Writes `config.json` into a new run folder (creating it), refusing a
 /// folder that already holds a run.
 pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<(), RunDirError> {
@@ -295,5 +335,21 @@ mod tests {
             text.lines().map(|l| l.split(',').next().unwrap()).collect::<Vec<_>>(),
             ["train_step", "0", "5", "10"]
         );
+    }
+
+    #[test]
+    fn resumed_logs_are_cut_back_to_the_checkpoint_update() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
+        write("metrics.csv", "env_step,update,x\n1010,10,0.5\n1020,20,0.5\n1030,30,0.5\n10");
+        write("eval.csv", "train_step,env_step,update,mean_return\n0,1000,0,1.5\n20,1020,20,2.5\n");
+        write("connectivity.csv", "env_step,update,network\n1000,0,actor\n1030,30,actor\n");
+        assert_eq!(truncate_logs_after(dir.path(), 20).unwrap(), 2);
+        let read = |name: &str| std::fs::read_to_string(dir.path().join(name)).unwrap();
+        assert_eq!(read("metrics.csv"), "env_step,update,x\n1010,10,0.5\n1020,20,0.5\n");
+        assert_eq!(read("eval.csv"), "train_step,env_step,update,mean_return\n0,1000,0,1.5\n20,1020,20,2.5\n");
+        assert_eq!(read("connectivity.csv"), "env_step,update,network\n1000,0,actor\n");
+        assert_eq!(truncate_logs_after(dir.path(), 0).unwrap(), 3);
+        assert_eq!(read("metrics.csv"), "env_step,update,x\n");
     }
 }

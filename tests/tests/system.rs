@@ -176,7 +176,7 @@ fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
     use std::os::unix::process::CommandExt;
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let mut args = vec!["train".to_owned(), "--checkpoint-every".to_owned(), "500".to_owned()];
+    let mut args = vec!["train".to_owned(), "--checkpoint-every".to_owned(), "700".to_owned()];
     args.extend(train_args(&run, 1000, 3000, 3));
     // Its own process group, so one signal kills the launcher and every child.
     let mut child = Command::new(anf_bin())
@@ -186,12 +186,16 @@ fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
         .process_group(0)
         .spawn()
         .unwrap();
+    // Killed once the metrics row of update 1000 is written: the newest
+    // checkpoint is then usually the one at update 700, so the killed run
+    // leaves log rows after it that the resumed run must not repeat.
     let deadline = Instant::now() + WATCHDOG;
-    while !run.join("checkpoint.bin").is_file() {
-        assert!(Instant::now() < deadline, "no checkpoint was written");
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
-        std::thread::sleep(Duration::from_millis(20));
+    while !read_or_empty(&run.join("metrics.csv")).contains("\n2000,1000,") {
+        assert!(Instant::now() < deadline, "no metrics row for update 1000 was written");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it was killed");
+        std::thread::sleep(Duration::from_millis(10));
     }
+    assert!(run.join("checkpoint.bin").is_file(), "checkpoints at the end of the random phase and at update 700");
     let group = format!("-{}", child.id());
     assert!(Command::new("kill").args(["-9", "--", &group]).status().unwrap().success());
     child.wait().unwrap();
@@ -215,10 +219,29 @@ fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
     assert!(read(&run.join("logs/launcher.log")).contains("resumed from checkpoint.bin"));
     let launcher = read(&run.join("logs/launcher.log"));
     assert_eq!(leftovers(), 0, "the resumed launch removes the killed launch's shared memory:\n{launcher}");
-    assert_eq!(learner_counts(&run), (4000, 0, 3000), "the full transition count, one update per training step");
+    let learner_log = read(&run.join("logs/learner.log"));
+    assert_eq!(learner_counts(&run), (4000, 0, 3000), "the full count, one update per training step:\n{learner_log}");
     let eval = read(&run.join("eval.csv"));
     let points: Vec<&str> = eval.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
-    assert_eq!(points, ["0", "1500", "3000"], "one row per evaluation point:\n{eval}");
+    assert_eq!(points, ["0", "1500", "3000"], "one row per evaluation point:\n{eval}\n{learner_log}");
+    let metrics = read(&run.join("metrics.csv"));
+    let updates: Vec<&str> = metrics.lines().skip(1).map(|l| l.split(',').nth(1).unwrap()).collect();
+    assert_eq!(updates, ["1000", "2000", "3000"], "one metrics row per block:\n{metrics}\n{learner_log}");
+    let connectivity = read(&run.join("connectivity.csv"));
+    let rows: Vec<(u64, &str)> = connectivity
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let fields: Vec<&str> = l.split(',').collect();
+            (fields[1].parse().unwrap(), fields[2])
+        })
+        .collect();
+    let mut unique = rows.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(rows.len(), unique.len(), "connectivity rows repeat after the resume:\n{connectivity}");
+    assert!(rows.windows(2).all(|w| w[0].0 <= w[1].0), "connectivity rows out of order:\n{connectivity}");
+    assert!(launcher.contains("actor 0 starts as generation 1"), "a resumed actor takes a new stream:\n{launcher}");
 }
 
 #[test]
@@ -267,9 +290,7 @@ fn an_actor_with_another_environment_is_refused_naming_both_values() {
         .spawn()
         .unwrap();
     let output = finish(actor, "mismatched actor");
-    let mut learner = learner;
-    let _ = learner.kill();
-    let _ = learner.wait();
+    stop_and_clean(learner, &run_id);
     assert!(!output.status.success(), "a mismatched actor must not run");
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("noisy_dim: learner 110, actor 55"), "{stderr}");
@@ -293,4 +314,91 @@ fn bad_system_options_are_refused() {
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert!(!output.status.success() && stderr.contains(expected), "{args:?}: {stderr}");
     }
+}
+
+/// Kills a hand-started process and removes its run's shared memory.
+fn stop_and_clean(mut child: Child, run_id: &str) {
+    let _ = child.kill();
+    let _ = child.wait();
+    protocol::remove_run_resources(&protocol::RunId::new(run_id).unwrap()).unwrap();
+}
+
+/// The run id `anf train` chose, from its launcher log.
+fn wait_for_run_id(run_dir: &Path) -> String {
+    let deadline = Instant::now() + WATCHDOG;
+    loop {
+        let log = read_or_empty(&run_dir.join("logs/launcher.log"));
+        if let Some(id) = log.lines().find_map(|l| l.strip_prefix("run id ")?.split(',').next()) {
+            return id.to_owned();
+        }
+        assert!(Instant::now() < deadline, "no run id in the launcher log after {WATCHDOG:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn garbage_sent_to_a_running_learner_is_rejected_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned()];
+    args.extend(train_args(&run, 2000, 3000, 9));
+    let train = spawn_anf(&args);
+    let run_id = wait_for_run_id(&run);
+    let fault = Command::new(bin("anf-fault"))
+        .args(["--run-id", &run_id, "garbage", "--original-dim", "11", "--action-dim", "3"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    // The learner logs each rejection; the fault process stays until then,
+    // so that its queued samples are still there to be read.
+    let learner_log = run.join("logs/learner.log");
+    let deadline = Instant::now() + WATCHDOG;
+    while read_or_empty(&learner_log).matches("rejected a transition").count() < 5 {
+        assert!(Instant::now() < deadline, "the learner did not report 5 rejections: {}", read_or_empty(&learner_log));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut fault = fault;
+    let _ = fault.kill();
+    let _ = fault.wait();
+    assert_success(&finish(train, "anf train with garbage on its channel"), "anf train");
+    assert_eq!(learner_counts(&run), (5000, 5, 3000), "(transitions, rejected, updates)");
+    let log = read(&learner_log);
+    let version = protocol::PROTOCOL_VERSION;
+    for expected in [
+        "transition payload has 24 values but its header dims need 25".to_owned(),
+        "transition reward[0] is not finite".to_owned(),
+        "transition from actor 99 but the run has max_actors 1".to_owned(),
+        format!("transition from protocol version {}, this process speaks version {version}", version + 1),
+        "transition obs[0] is not finite".to_owned(),
+    ] {
+        assert!(log.contains(&expected), "no {expected:?} rejection in {log}");
+    }
+}
+
+#[test]
+fn an_actor_refuses_a_learner_of_another_protocol_version_naming_both() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train-local".to_owned()];
+    args.extend(train_args(&run, 0, 2, 1));
+    assert_success(&finish(spawn_anf(&args), "setting up a run folder"), "setting up a run folder");
+    let run_id = format!("version{}", std::process::id());
+    let theirs = protocol::PROTOCOL_VERSION + 1;
+    let learner = Command::new(bin("anf-fault"))
+        .args(["--run-id", &run_id, "learner", "--protocol-version", &theirs.to_string()])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let actor = Command::new(bin("anf-actor"))
+        .args(["--run-dir", run.to_str().unwrap(), "--run-id", &run_id, "--actor-id", "0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let output = finish(actor, "actor facing another protocol version");
+    stop_and_clean(learner, &run_id);
+    assert!(!output.status.success(), "an actor must not run with a learner of another protocol version");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let expected = format!("the learner speaks version {theirs}, this actor version {}", protocol::PROTOCOL_VERSION);
+    assert!(stderr.contains(&expected), "{stderr}");
 }

@@ -56,9 +56,10 @@ fn anf_logs_connectivity_at_every_topology_update() {
     let summary = train_local(&config, &Assets::locate(None), Some(&run), &mut |_| {}).unwrap();
     let text = std::fs::read_to_string(run.join("connectivity.csv")).unwrap();
     let rows: Vec<&str> = text.lines().skip(1).collect();
-    // 3 networks at training step 0, at updates 1000 and 2000, and at the end
-    // (the evaluations at 1000 and 2000 log again).
-    assert!(rows.len() >= 3 * 4, "{} rows", rows.len());
+    // 3 networks at update 0 and at the topology updates 1000 and 2000; the
+    // evaluations at 1000 and 2000 and the end fall on those and add nothing.
+    let updates: Vec<&str> = rows.iter().map(|r| r.split(',').nth(1).unwrap()).collect();
+    assert_eq!(updates, ["0", "0", "0", "1000", "1000", "1000", "2000", "2000", "2000"]);
     let first: Vec<&str> = rows[0].split(',').collect();
     let per_input: Vec<u32> = first[6].split(' ').map(|v| v.parse().unwrap()).collect();
     assert_eq!(per_input.len(), 170, "the actor's input layer has d_ene inputs");

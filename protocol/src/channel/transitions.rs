@@ -145,6 +145,25 @@ impl TransitionPublisher {
         }
     }
 
+    /// The header [`Self::send`] builds for `t`, for a test to corrupt and
+    /// send with [`Self::send_unchecked`].
+    #[cfg(feature = "fault-injection")]
+    pub fn header_of(&self, t: &Transition<'_>) -> Result<TransitionHeader, TransitionError> {
+        header_for(t, self.actor_id, self.generation, self.dims, self.max_actors)
+    }
+
+    /// Sends `header` and a payload of `len` values without any checks, so
+    /// a test can show that the learner refuses malformed transitions.
+    #[cfg(feature = "fault-injection")]
+    pub fn send_unchecked(
+        &self,
+        header: TransitionHeader,
+        len: usize,
+        value: impl FnMut(usize) -> f32,
+    ) -> Result<(), SendError> {
+        self.send_raw(header, len, value)
+    }
+
     /// Sends a header and payload without any checks (also used by tests to
     /// put malformed samples on the channel).
     pub(crate) fn send_raw(

@@ -53,3 +53,27 @@ fn run_resources_are_removed_only_after_every_process_is_gone() {
         assert_eq!(files_of(&run.id), Vec::<String>::new());
     });
 }
+
+#[test]
+fn stale_runs_are_swept_and_live_or_young_runs_kept() {
+    watchdog(|| {
+        let (dead, live) = (TestRun::new("stale"), TestRun::new("alive"));
+        let status = super::cross_process::spawn_child("crash", &dead.id).wait().unwrap();
+        assert!(status.success());
+        let learner = live.node(Role::Learner, 0);
+        let _subscriber = TransitionSubscriber::open(&learner, DIMS).unwrap();
+        let hour = std::time::Duration::from_secs(3600);
+        let kept = crate::remove_stale_runs(hour).unwrap();
+        assert!(kept.runs_kept >= 2, "{kept:?}");
+        assert!(!files_of(&dead.id).is_empty(), "a run with fresh files is kept");
+        // Age both runs' files past the limit: only the dead one goes.
+        let old = std::time::SystemTime::now() - 2 * hour;
+        for path in files_of(&dead.id).into_iter().chain(files_of(&live.id)) {
+            std::fs::File::options().write(true).open(&path).unwrap().set_modified(old).unwrap();
+        }
+        let report = crate::remove_stale_runs(hour).unwrap();
+        assert!(report.runs_removed >= 1 && report.files_removed > 0, "{report:?}");
+        assert_eq!(files_of(&dead.id), Vec::<String>::new());
+        assert!(!files_of(&live.id).is_empty(), "a run with a live process is kept");
+    });
+}

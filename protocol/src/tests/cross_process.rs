@@ -20,7 +20,7 @@ const CHILD_ENV: &str = "ANF_PROTOCOL_TEST_CHILD";
 const TRANSITIONS: u64 = 2000;
 const GENERATION: u32 = 5;
 
-fn spawn_child(mode: &str, run: &RunId) -> Child {
+pub(crate) fn spawn_child(mode: &str, run: &RunId) -> Child {
     Command::new(std::env::current_exe().expect("the test binary knows its path"))
         .args(["--exact", "tests::cross_process::child_process_entry", "--nocapture", "--test-threads=1"])
         .env(CHILD_ENV, format!("{mode}:{run}"))
