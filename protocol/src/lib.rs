@@ -74,7 +74,8 @@ pub use error::{OpenError, ReceiveError, SendError, WaitError};
 pub use params::{DecodeError, ForwardError, ForwardScratch, ParamsSnapshot, SnapshotLayer, policy_forward};
 pub use run::{
     Capacity, CleanupError, CleanupReport, MAX_ACTORS, MAX_RUN_ID_LEN, ProcessNode, RemovalReport, RunId, RunIdError,
-    ShmError, StaleRunsReport, check_shm_space, cleanup_dead_nodes, remove_run_resources, remove_stale_runs, shm_available,
+    ShmError, StaleRunsReport, check_shm_space, cleanup_dead_nodes, remove_run_resources, remove_stale_runs,
+    shm_available,
 };
 pub use transition::{Transition, TransitionDims, TransitionError, TransitionView};
 pub use wire::{

@@ -316,7 +316,8 @@ fn collect_run_files(
         };
         // A file whose age is unreadable counts as young: never remove what
         // cannot be judged.
-        let young = entry.metadata().and_then(|m| m.modified()).map_or(true, |t| t.elapsed().map_or(true, |age| age < min_age));
+        let young =
+            entry.metadata().and_then(|m| m.modified()).map_or(true, |t| t.elapsed().map_or(true, |age| age < min_age));
         *runs.entry(run.to_owned()).or_insert(false) |= young;
     }
     Ok(())
