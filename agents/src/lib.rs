@@ -26,6 +26,8 @@ use nn::{Float, Mlp};
 
 /// SAC or TD3 behind one interface.
 #[derive(Debug, Clone)]
+// A process holds one agent, so the larger variant costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 pub enum Agent<T: Float> {
     /// Soft actor-critic.
     Sac(Sac<T>),

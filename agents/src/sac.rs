@@ -220,7 +220,7 @@ impl<T: Float> Sac<T> {
         }
         polyak_pair(&mut self.targets, &self.critics, self.config.tau);
         self.updates += 1;
-        if self.config.variant.topology.is_dynamic() && self.updates % self.config.topology_period == 0 {
+        if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
             self.topology_update();
             metrics.topology_updated = true;
         }

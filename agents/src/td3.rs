@@ -226,7 +226,7 @@ impl<T: Float> Td3<T> {
             (qf1_loss, qf1_mean, qf2_loss, qf2_mean);
 
         self.updates += 1;
-        let actor_step = self.updates % u64::from(self.config.policy_delay) == 0;
+        let actor_step = self.updates.is_multiple_of(u64::from(self.config.policy_delay));
         if actor_step {
             // Actor: -mean Q1(s, pi(s)).
             let out = self.actor.net.forward(batch.obs, &mut self.actor.ws);
@@ -245,7 +245,7 @@ impl<T: Float> Td3<T> {
             polyak_pair(&mut self.targets, &self.critics, tau);
             self.actor_target.0.polyak_from(&self.actor.net, tau).expect("the actor target shares its topology");
         }
-        if self.config.variant.topology.is_dynamic() && self.updates % self.config.topology_period == 0 {
+        if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
             let drop = self.config.drop_fraction;
             for (critic, (target, _)) in self.critics.iter_mut().zip(&mut self.targets) {
                 critic.set_update(drop, &mut self.rng);

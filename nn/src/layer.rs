@@ -124,13 +124,55 @@ impl<T: Float> DenseLayer<T> {
 
     /// `y = x W^T + b` for `x` of shape `(batch, n_in)` into the preallocated `y`, `(batch, n_out)`.
     pub fn forward(&self, x: &DMatrix<T>, y: &mut DMatrix<T>) {
+        self.forward_act(x, y, false);
+    }
+
+    /// [`DenseLayer::forward`], followed by ReLU if `relu`, with the bias and the ReLU in one
+    /// pass over `y` after the product (nalgebra's column iterators would store one value at a
+    /// time).
+    pub(crate) fn forward_act(&self, x: &DMatrix<T>, y: &mut DMatrix<T>, relu: bool) {
         let batch = x.nrows();
         assert_eq!(x.ncols(), self.n_in(), "dense forward: input width");
         assert_eq!(y.shape(), (batch, self.n_out()), "dense forward: output shape");
-        for (mut col, &b) in y.column_iter_mut().zip(self.bias.iter()) {
-            col.fill(b);
+        if batch == 0 {
+            return;
         }
-        y.gemm(T::one(), x, &self.weights_t(), T::one());
+        if batch == 1 {
+            self.forward_one(x.as_slice(), y.as_mut_slice(), relu);
+            return;
+        }
+        y.gemm(T::one(), x, &self.weights_t(), T::zero());
+        for (col, &b) in y.as_mut_slice().chunks_exact_mut(batch).zip(self.bias.iter()) {
+            if relu {
+                for v in col {
+                    *v = (*v + b).max(T::zero());
+                }
+            } else {
+                for v in col {
+                    *v += b;
+                }
+            }
+        }
+    }
+
+    /// One sample (acting): `y = b + sum_i x_i W[:, i]` over the contiguous columns of `W`,
+    /// skipping inputs that are 0 (half of them after a ReLU). nalgebra's own loop, which it
+    /// uses for a 1-row product, walks the transposed view one scalar at a time and made acting
+    /// ten times slower.
+    fn forward_one(&self, x: &[T], y: &mut [T], relu: bool) {
+        y.copy_from_slice(self.bias.as_slice());
+        for (column, &xi) in self.weights.as_slice().chunks_exact(self.n_out()).zip(x) {
+            if xi != T::zero() {
+                for (out, &w) in y.iter_mut().zip(column) {
+                    *out += xi * w;
+                }
+            }
+        }
+        if relu {
+            for v in y {
+                *v = v.max(T::zero());
+            }
+        }
     }
 
     /// Weight and bias gradients, overwriting `grads`, and, if asked, the full input gradient
@@ -296,6 +338,21 @@ impl<T: Float> Layer<T> {
         match self {
             Layer::Dense(l) => l.forward(x, y),
             Layer::Sparse(l) => l.forward(x, y),
+        }
+    }
+
+    /// [`Layer::forward`], followed by ReLU if `relu`.
+    pub(crate) fn forward_act(&self, x: &DMatrix<T>, y: &mut DMatrix<T>, relu: bool) {
+        match self {
+            Layer::Dense(l) => l.forward_act(x, y, relu),
+            Layer::Sparse(l) => {
+                l.forward(x, y);
+                if relu {
+                    for v in y.as_mut_slice() {
+                        *v = v.max(T::zero());
+                    }
+                }
+            }
         }
     }
 

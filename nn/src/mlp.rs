@@ -174,12 +174,7 @@ impl<T: Float> Mlp<T> {
         for (k, layer) in self.layers.iter().enumerate() {
             let (done, rest) = ws.acts.split_at_mut(k);
             let input = if k == 0 { x } else { &done[k - 1] };
-            layer.forward(input, &mut rest[0]);
-            if k < last {
-                for v in rest[0].as_mut_slice() {
-                    *v = v.max(T::zero());
-                }
-            }
+            layer.forward_act(input, &mut rest[0], k < last);
         }
         &ws.acts[last]
     }

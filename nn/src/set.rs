@@ -201,10 +201,7 @@ impl<T: Float> SparseLayer<T> {
         }
         debug_assert_eq!(cols.len(), nnz);
 
-        self.row_ptr = row_ptr;
-        self.cols = cols;
-        self.values = values;
-        self.topology = TopologyId::fresh();
+        self.set_topology(row_ptr, cols, values, TopologyId::fresh());
         Ok(TopologyUpdate { before, after: self.topology, source, changed: n_drop })
     }
 }

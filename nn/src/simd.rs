@@ -64,6 +64,12 @@ pub trait LineOps<I: Copy>: Sized + Copy {
     fn add_lines(isa: I, a: Self::L, b: Self::L) -> Self::L;
     /// Sum of the lanes.
     fn sum_line(isa: I, v: Self::L) -> Self;
+    /// The sum of the lanes of every line; instruction sets with a cheaper transposing
+    /// reduction of many lines at once override it.
+    #[inline(always)]
+    fn sum_lines<const G: usize>(isa: I, v: &[Self::L; G]) -> [Self; G] {
+        std::array::from_fn(|e| Self::sum_line(isa, v[e]))
+    }
 }
 
 /// Every instruction set's line operations (a supertrait of the sealed `Float`).
@@ -166,6 +172,56 @@ mod x86 {
         fn sum_line(_: Avx512, v: __m512) -> f32 {
             // SAFETY: see the module comment.
             unsafe { _mm512_reduce_add_ps(v) }
+        }
+        #[inline(always)]
+        fn sum_lines<const G: usize>(isa: Avx512, v: &[__m512; G]) -> [f32; G] {
+            let mut out = [0.0; G];
+            let mut chunks = v.chunks_exact(LANES);
+            for (o, c) in out.chunks_exact_mut(LANES).zip(&mut chunks) {
+                let c: &[__m512; LANES] = c.try_into().expect("chunks of LANES lines");
+                // SAFETY: see the module comment; `o` is exactly 16 f32.
+                unsafe { _mm512_storeu_ps(o.as_mut_ptr(), transpose_sum(isa, c)) }
+            }
+            let done = out.len() - chunks.remainder().len();
+            for (o, &l) in out[done..].iter_mut().zip(chunks.remainder()) {
+                *o = Self::sum_line(isa, l);
+            }
+            out
+        }
+    }
+
+    /// Lane `e` of the result is the sum of the lanes of `v[e]`: a tree of 45 shuffles and
+    /// additions instead of 16 separate reductions of ~8 dependent steps each.
+    #[inline(always)]
+    fn transpose_sum(isa: Avx512, v: &[__m512; LANES]) -> __m512 {
+        // SAFETY: see the module comment (only register operations).
+        unsafe {
+            // Within each 128-bit chunk: lanes 0, 2 hold partial sums of `x`, lanes 1, 3 of `y`.
+            let mut pairs = [_mm512_setzero_ps(); 8];
+            for (i, p) in pairs.iter_mut().enumerate() {
+                let (x, y) = (v[2 * i], v[2 * i + 1]);
+                *p = _mm512_add_ps(_mm512_unpacklo_ps(x, y), _mm512_unpackhi_ps(x, y));
+            }
+            // Each 128-bit chunk: its part of the sums of 4 consecutive lines.
+            let mut quads = [_mm512_setzero_ps(); 4];
+            for (i, q) in quads.iter_mut().enumerate() {
+                let (x, y) = (_mm512_castps_pd(pairs[2 * i]), _mm512_castps_pd(pairs[2 * i + 1]));
+                let (lo, hi) = (_mm512_unpacklo_pd(x, y), _mm512_unpackhi_pd(x, y));
+                *q = _mm512_add_ps(_mm512_castpd_ps(lo), _mm512_castpd_ps(hi));
+            }
+            let octs = [fold(isa, quads[0], quads[1]), fold(isa, quads[2], quads[3])];
+            fold(isa, octs[0], octs[1])
+        }
+    }
+
+    /// Chunks `[x0 + x1, x2 + x3, y0 + y1, y2 + y3]` of the 128-bit chunks `x0..x3`, `y0..y3`.
+    #[inline(always)]
+    fn fold(_: Avx512, x: __m512, y: __m512) -> __m512 {
+        // SAFETY: see the module comment (only register operations).
+        unsafe {
+            let even = _mm512_shuffle_f32x4::<0b10_00_10_00>(x, y);
+            let odd = _mm512_shuffle_f32x4::<0b11_01_11_01>(x, y);
+            _mm512_add_ps(even, odd)
         }
     }
 
@@ -307,5 +363,28 @@ mod x86 {
                 _mm_cvtsd_f64(_mm_add_sd(q, _mm_unpackhi_pd(q, q)))
             }
         }
+    }
+}
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// The transposing reduction of 16 lines (and the remainder after it) against one sum per line.
+    #[test]
+    fn avx512_sum_lines_match_sum_line() {
+        let detected = |f: &str| match f {
+            "avx512f" => std::arch::is_x86_feature_detected!("avx512f"),
+            "avx2" => std::arch::is_x86_feature_detected!("avx2"),
+            _ => std::arch::is_x86_feature_detected!("fma"),
+        };
+        if !["avx512f", "avx2", "fma"].into_iter().all(detected) {
+            return;
+        }
+        // SAFETY: the three features the token stands for were just detected.
+        let isa = unsafe { Avx512::new_unchecked() };
+        let lines: [[f32; LANES]; 19] = std::array::from_fn(|e| std::array::from_fn(|l| (e * 100 + l * l) as f32));
+        let v = lines.map(|l| <f32 as LineOps<Avx512>>::load_line(isa, &l));
+        let expected: Vec<f32> = lines.iter().map(|l| l.iter().sum()).collect();
+        assert_eq!(<f32 as LineOps<Avx512>>::sum_lines(isa, &v).to_vec(), expected);
     }
 }

@@ -6,15 +6,16 @@
 //! feature-major (each feature's batch column contiguous), this is the layout in which
 //!
 //! - the forward pass keeps output `j`'s accumulators for the whole batch (100 samples) in
-//!   registers while the input columns of `j`'s connections stream by, and writes output
-//!   column `j` once;
+//!   registers while the input columns of `j`'s connections in one block of inputs stream by
+//!   (blocks small enough for L1; the layer keeps where each row's entries of each block start);
 //! - the weight gradient, needed only at existing connections, is a sampled dense-dense product:
 //!   at connection `(i, j)`, the dot product of input column `i` and output-gradient column `j`
 //!   over the batch, both contiguous;
 //! - the input gradient `grad_x[:, i] += w_ij * grad_y[:, j]` scatters by rows into contiguous
 //!   columns, and a sub-range of inputs is a binary search per row away.
 //!
-//! Nothing costs `n_in * n_out`. See `kernels.rs` for the loops.
+//! Nothing costs `n_in * n_out` (the block index has `n_out` entries per 64 inputs). See
+//! `kernels.rs` for the loops.
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -63,6 +64,10 @@ pub struct SparseLayer<T> {
     pub(crate) values: Vec<T>,
     pub(crate) bias: DVector<T>,
     pub(crate) topology: TopologyId,
+    /// Where each row's entries of each group of inputs start (`kernels::block_starts`), derived
+    /// from `row_ptr` and `cols` and rebuilt with them; not serialized.
+    #[serde(skip)]
+    pub(crate) block_starts: Vec<u32>,
 }
 
 /// The serialized form of a [`SparseLayer`], validated on the way in.
@@ -138,7 +143,7 @@ impl<T: Float> SparseLayer<T> {
         fill_uniform(&mut values, init.weight_bound(n_in, n_out), rng);
         let mut bias = DVector::zeros(n_out);
         fill_uniform(bias.as_mut_slice(), init.bias_bound(n_in), rng);
-        Ok(SparseLayer { n_in, n_out, row_ptr, cols, values, bias, topology: TopologyId::fresh() })
+        Ok(Self::assemble(n_in, n_out, row_ptr, cols, values, bias))
     }
 
     /// [`SparseLayer::new_random`] with `round((1 - sparsity) * n_in * n_out)` connections.
@@ -186,7 +191,26 @@ impl<T: Float> SparseLayer<T> {
                 return Err(LayerError::IndexOutOfRange { row: j, index, n_in });
             }
         }
-        Ok(SparseLayer { n_in, n_out, row_ptr, cols, values, bias, topology: TopologyId::fresh() })
+        Ok(Self::assemble(n_in, n_out, row_ptr, cols, values, bias))
+    }
+
+    /// A layer with a fresh topology id from valid parts.
+    fn assemble(
+        n_in: usize,
+        n_out: usize,
+        row_ptr: Vec<usize>,
+        cols: Vec<u32>,
+        values: Vec<T>,
+        bias: DVector<T>,
+    ) -> Self {
+        let block_starts = kernels::block_starts(n_in, &row_ptr, &cols);
+        SparseLayer { n_in, n_out, row_ptr, cols, values, bias, topology: TopologyId::fresh(), block_starts }
+    }
+
+    /// Replaces the connection set (valid parts) and gives it `topology`.
+    pub(crate) fn set_topology(&mut self, row_ptr: Vec<usize>, cols: Vec<u32>, values: Vec<T>, topology: TopologyId) {
+        self.block_starts = kernels::block_starts(self.n_in, &row_ptr, &cols);
+        (self.row_ptr, self.cols, self.values, self.topology) = (row_ptr, cols, values, topology);
     }
 
     /// The connections where `mask` is true, with the weights of `weights` (both `(n_out, n_in)`).
@@ -323,9 +347,11 @@ impl<T: Float> SparseLayer<T> {
     fn csr(&self) -> Csr<'_, T> {
         // SAFETY: every constructor and topology change of `SparseLayer` (new_random,
         // from_parts, set_update, adopt_topology) leaves `row_ptr` with `n_out + 1`
-        // non-decreasing offsets ending at `cols.len() == values.len()` and every column index
-        // below `n_in`; the fields are private to the crate and never resized elsewhere.
-        unsafe { Csr::new_unchecked(self.n_in, &self.row_ptr, &self.cols, &self.values) }
+        // non-decreasing offsets ending at `cols.len() == values.len()`, every row sorted with
+        // column indices below `n_in`, and goes through `assemble` or `set_topology`, which
+        // rebuild `block_starts` from them (`adopt_topology` copies all three from `online`); the
+        // fields are private to the crate and never resized elsewhere.
+        unsafe { Csr::new_unchecked(self.n_in, &self.row_ptr, &self.cols, &self.values, &self.block_starts) }
     }
 
     /// `y = x W^T + b` for `x` of shape `(batch, n_in)` into the preallocated `y`, `(batch, n_out)`.
@@ -394,6 +420,7 @@ impl<T: Float> SparseLayer<T> {
         }
         self.row_ptr.clone_from(&online.row_ptr);
         self.cols.clone_from(&online.cols);
+        self.block_starts.clone_from(&online.block_starts);
         self.values = values;
         self.topology = online.topology;
         Ok(())
@@ -412,5 +439,42 @@ impl<T: Float> SparseLayer<T> {
         polyak_slice(&mut self.values, &online.values, tau);
         polyak_slice(self.bias.as_mut_slice(), online.bias.as_slice(), tau);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+
+    use super::*;
+
+    fn assert_indexed(layer: &SparseLayer<f32>, what: &str) {
+        assert_eq!(layer.block_starts, kernels::block_starts(layer.n_in, &layer.row_ptr, &layer.cols), "{what}");
+    }
+
+    /// The block index follows the connection set through every way a layer gets one.
+    #[test]
+    fn block_index_follows_topology_changes() {
+        let mut rng = StdRng::seed_from_u64(11);
+        let mut online = SparseLayer::<f32>::with_sparsity(300, 20, 0.8, Init::PytorchDefault, &mut rng).unwrap();
+        assert_indexed(&online, "new_random");
+        let mut target = online.clone();
+        for round in 0..3 {
+            online.set_update(0.3, &mut rng).unwrap();
+            assert_indexed(&online, &format!("set_update {round}"));
+            target.adopt_topology(&online).unwrap();
+            assert_indexed(&target, &format!("adopt_topology {round}"));
+        }
+        let parts = SparseParts {
+            n_in: online.n_in,
+            n_out: online.n_out,
+            row_ptr: online.row_ptr.clone(),
+            cols: online.cols.clone(),
+            values: online.values.clone(),
+            bias: online.bias.clone(),
+            topology: online.topology,
+        };
+        assert_indexed(&SparseLayer::try_from(parts).unwrap(), "deserialized");
     }
 }

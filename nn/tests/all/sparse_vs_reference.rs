@@ -115,3 +115,36 @@ fn layout_round_trips() {
         }
     }
 }
+
+/// Rows without connections, odd batch sizes, and a layer after SET updates (a new connection
+/// set, so a new block index) still match the reference.
+#[test]
+fn empty_rows_and_updated_topologies_match_masked_dense() {
+    let (seed, mut rng) = rng("empty_rows_and_updated_topologies_match_masked_dense");
+    let dense = SparseLayer::<f64>::with_sparsity(700, 9, 0.7, Init::PytorchDefault, &mut rng).expect("valid layer");
+    let mut mask = dense.mask();
+    for j in [0, 4, 8] {
+        mask.row_mut(j).fill(false);
+    }
+    let mut layer = SparseLayer::from_dense_masked(&dense.to_dense(), &mask, dense.bias().clone()).expect("valid");
+    for round in 0..3 {
+        let reference = MaskedDenseReference::from_sparse(&layer);
+        for batch in [1, 7, 33, 100, 129] {
+            let ctx = format!("seed {seed}, round {round}, batch {batch}");
+            let x = uniform::<f64>(&mut rng, batch, 700);
+            let gy = uniform::<f64>(&mut rng, batch, 9);
+            let (mut ys, mut yd) = (DMatrix::zeros(batch, 9), DMatrix::zeros(batch, 9));
+            layer.forward(&x, &mut ys);
+            reference.forward(&x, &mut yd);
+            assert!(max_rel_err(ys.as_slice(), yd.as_slice()) < 1e-12, "{ctx}: forward");
+            let (mut gs, mut gd) = (layer.new_grads(), reference.new_grads());
+            layer.weight_grads(&x, &gy, &mut gs);
+            reference.backward(&x, &gy, &mut gd, None);
+            let gd_w = DMatrix::from_column_slice(9, 700, &gd.weights);
+            let at_connections: Vec<f64> =
+                (0..9).flat_map(|j| layer.row(j).0.iter().map(move |&i| (j, i as usize))).map(|p| gd_w[p]).collect();
+            assert!(max_rel_err(&gs.weights, &at_connections) < 1e-12, "{ctx}: weight gradient");
+        }
+        layer.set_update(0.3, &mut rng).expect("valid drop fraction");
+    }
+}
