@@ -163,11 +163,26 @@ fn read_or_empty(path: &Path) -> String {
 }
 
 /// Whether a process of process group `group` still runs (zombies aside).
+/// Every thread counts: a killed process's main thread can be a zombie
+/// while its other threads still tear down (and hold its locks).
 fn group_alive(group: u32) -> bool {
-    std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).any(|pid| {
-        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-        let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, rest)| rest).split_whitespace().collect();
-        fields.len() > 2 && fields[0] != "Z" && fields[2] == group.to_string()
+    let numbered = |dir: String| -> Vec<u32> {
+        std::fs::read_dir(dir)
+            .map(|d| d.filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).collect())
+            .unwrap_or_default()
+    };
+    let stat_fields = |path: String| -> Vec<String> {
+        let stat = std::fs::read_to_string(path).unwrap_or_default();
+        stat.rsplit_once(')').map_or("", |(_, rest)| rest).split_whitespace().map(str::to_owned).collect()
+    };
+    numbered("/proc".to_owned()).into_iter().any(|pid| {
+        let fields = stat_fields(format!("/proc/{pid}/stat"));
+        fields.len() > 2
+            && fields[2] == group.to_string()
+            && numbered(format!("/proc/{pid}/task")).into_iter().any(|task| {
+                let state = stat_fields(format!("/proc/{pid}/task/{task}/stat"));
+                state.first().is_some_and(|s| s != "Z" && s != "X")
+            })
     })
 }
 
