@@ -24,6 +24,9 @@ const POLL: Duration = Duration::from_millis(100);
 /// trains, and every wait of this actor is preceded by a wake-up, so nobody
 /// sleeps on unannounced transitions.
 const NOTIFY_EVERY: u64 = 32;
+/// Steps between reads of the learner's progress and the launcher's control
+/// while the cached progress allows stepping.
+const CHECK_EVERY: u64 = 32;
 
 /// Who this actor is.
 #[derive(Debug, Clone)]
@@ -180,18 +183,30 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         Ok(())
     };
     env.reset();
+    // The learner's progress and the launcher's control are read again
+    // whenever the cached progress forbids a step, after every wait, and
+    // every CHECK_EVERY steps (a stop is then seen within a millisecond or
+    // so); reading them at every step cost a few percent of the env rate.
+    let mut recheck = true;
     loop {
-        if let Some(latest) = progress_sub.latest()? {
-            progress = latest;
-        }
-        let stop_requested = matches!(control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
-        if node.termination_requested() || stop_requested || progress.run_state() == Some(RunState::Stopping) {
-            return Ok(report);
-        }
         let steps = resumed_steps + report.steps;
-        if !may_step(config.system.sync, &progress, steps, actors) {
-            wait_for_learner(&mut unannounced)?;
-            continue;
+        if recheck
+            || report.steps.is_multiple_of(CHECK_EVERY)
+            || !may_step(config.system.sync, &progress, steps, actors)
+        {
+            recheck = false;
+            if let Some(latest) = progress_sub.latest()? {
+                progress = latest;
+            }
+            let stop_requested = matches!(control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
+            if node.termination_requested() || stop_requested || progress.run_state() == Some(RunState::Stopping) {
+                return Ok(report);
+            }
+            if !may_step(config.system.sync, &progress, steps, actors) {
+                wait_for_learner(&mut unannounced)?;
+                recheck = true;
+                continue;
+            }
         }
         let (action, policy_version) = if steps < random {
             let action: Vec<f64> =
@@ -202,6 +217,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
             let Some((version, policy)) = policy.as_mut() else {
                 // Lockstep: the params of this step are not published yet.
                 wait_for_learner(&mut unannounced)?;
+                recheck = true;
                 continue;
             };
             (policy.act(env.observation(), Some(&mut exploration_rng)), *version)
@@ -235,7 +251,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
             report.episodes += 1;
             env.reset();
         }
-        if report.steps % 1000 == 0 {
+        if report.steps.is_multiple_of(1000) {
             heartbeat.beat()?;
         }
     }

@@ -85,6 +85,9 @@ fn actions(spec: &TaskSpec) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// One benchmarked way of taking an env step.
+type StepVariant = Box<dyn FnMut(&[f64])>;
+
 fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Result<()> {
     let config = TaskConfig::new(name);
     let make = || Task::new(config, assets).with_context(|| format!("cannot create {name}"));
@@ -131,7 +134,7 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
         }
     };
 
-    let noisy = |n_f: f64| -> anyhow::Result<Box<dyn FnMut(&[f64])>> {
+    let noisy = |n_f: f64| -> anyhow::Result<StepVariant> {
         let spec = NoiseSpec { noise_fraction: NoiseFraction::new(n_f)?, ..NoiseSpec::default() };
         let mut env = NoisyTask::new(make()?, &spec, 3, 0)?;
         env.reset();
@@ -144,7 +147,7 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
             }
         }))
     };
-    let mut variants: Vec<Box<dyn FnMut(&[f64])>> = vec![Box::new(raw), Box::new(plain), noisy(0.9)?, noisy(0.99)?];
+    let mut variants: Vec<StepVariant> = vec![Box::new(raw), Box::new(plain), noisy(0.9)?, noisy(0.99)?];
 
     // Interleaved rounds, best of each: another process's load then hurts
     // every variant alike instead of whichever ran during it.
@@ -277,39 +280,32 @@ fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
     (calls as f64 / start.elapsed().as_secs_f64(), calls)
 }
 
-/// Processes of the system benchmark, run from this binary's folder.
-fn system_run(args: &[String]) -> anyhow::Result<(f64, f64)> {
+/// The run's figures: (env steps/s and updates/s over the learner's whole
+/// run from its log, mean updates/s of the metrics blocks after the first).
+/// The first block holds the start-up (thread pools, first page faults), so
+/// the block mean compares single-process and distributed training alike.
+struct RunRates {
+    env_steps: f64,
+    block_updates: f64,
+}
+
+/// Runs `anf` with `args` (from this binary's folder) in a scratch run folder.
+fn system_run(args: &[String]) -> anyhow::Result<RunRates> {
     let dir = std::env::temp_dir().join(format!("anf-bench-{}-{}", std::process::id(), rand::random::<u32>()));
     let mut all = args.to_vec();
     all.extend(["--run-dir".to_owned(), dir.to_string_lossy().into_owned()]);
-    let exe = std::env::current_exe()?;
-    let output = std::process::Command::new(&exe).args(&all).output()?;
-    anyhow::ensure!(output.status.success(), "benchmark run failed: {}", String::from_utf8_lossy(&output.stderr));
-    let learner_log = std::fs::read_to_string(dir.join("logs/learner.log")).unwrap_or_default();
-    let rates = learner_log
-        .lines()
-        .find(|l| l.contains("env steps/s"))
-        .map(|l| {
-            let numbers: Vec<f64> = l.split([' ', ',']).filter_map(|w| w.parse::<f64>().ok()).collect();
-            (numbers.get(1).copied().unwrap_or(0.0), numbers.get(2).copied().unwrap_or(0.0))
-        })
-        .unwrap_or((0.0, 0.0));
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(rates)
-}
-
-fn local_updates_per_second(args: &[String]) -> anyhow::Result<f64> {
-    let dir = std::env::temp_dir().join(format!("anf-bench-local-{}", std::process::id()));
-    let mut all = args.to_vec();
-    all.extend(["--run-dir".to_owned(), dir.to_string_lossy().into_owned()]);
-    let start = Instant::now();
     let output = std::process::Command::new(std::env::current_exe()?).args(&all).output()?;
     anyhow::ensure!(output.status.success(), "benchmark run failed: {}", String::from_utf8_lossy(&output.stderr));
+    let learner_log = std::fs::read_to_string(dir.join("logs/learner.log")).unwrap_or_default();
+    let env_steps = learner_log
+        .lines()
+        .find(|l| l.contains("env steps/s"))
+        .and_then(|l| l.split([' ', ',']).filter_map(|w| w.parse::<f64>().ok()).nth(1))
+        .unwrap_or(0.0);
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
-    let rates: Vec<f64> = metrics.lines().skip(2).filter_map(|l| l.split(',').nth(9)?.parse().ok()).collect();
+    let blocks: Vec<f64> = metrics.lines().skip(2).filter_map(|l| l.split(',').nth(9)?.parse().ok()).collect();
     let _ = std::fs::remove_dir_all(&dir);
-    let _ = start;
-    Ok(rates.iter().sum::<f64>() / rates.len().max(1) as f64)
+    Ok(RunRates { env_steps, block_updates: blocks.iter().sum::<f64>() / blocks.len().max(1) as f64 })
 }
 
 pub fn bench_system(steps: u64) -> anyhow::Result<()> {
@@ -317,15 +313,20 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
     println!(
         "actor-only throughput: HalfCheetah-v3, n_f 0.9, uniform random actions, learner taking in without training"
     );
-    println!("{:>7} {:>16}", "actors", "env steps/s");
+    println!(
+        "(plain: the plain task stepped in this process for 2 s just before, as in `anf bench env`; the two vCPUs \
+         of a VM may differ by several percent)"
+    );
+    println!("{:>7} {:>16} {:>16} {:>13}", "actors", "env steps/s", "plain task", "per actor");
     for actors in [1u32, 2, 4] {
+        let plain = plain_task_rate(Duration::from_secs(2))?;
         let args = words(&format!(
             "train --task HalfCheetah-v3 --noise-fraction 0.9 --random-steps {steps} --steps 0 --actors {actors} --max-lead 4096"
         ));
-        let (env_rate, _) = system_run(&args)?;
-        println!("{actors:>7} {env_rate:>16.0}");
+        let env_rate = system_run(&args)?.env_steps;
+        let per_actor = env_rate / f64::from(actors) / plain * 100.0;
+        println!("{actors:>7} {env_rate:>16.0} {plain:>16.0} {per_actor:>12.1}%");
     }
-    println!("(the single-env rate of the plain task: `anf bench env --task HalfCheetah-v3`)");
     println!();
     println!(
         "params broadcast latency (publish -> both subscribers woken by the progress event hold the decoded policy), real iceoryx2"
@@ -339,13 +340,36 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
     println!();
     println!("full training throughput, HalfCheetah-v3 n_f 0.9 ANF-SAC, 1000 random + 4000 training steps");
     let base = "--task HalfCheetah-v3 --noise-fraction 0.9 --algorithm ANF-SAC --random-steps 1000 --steps 4000 --eval-every 2000 --eval-episodes 1";
-    let local = local_updates_per_second(&words(&format!("train-local {base}")))?;
-    let (_, distributed) = system_run(&words(&format!("train {base} --actors 1")))?;
-    let (_, lockstep) = system_run(&words(&format!("train {base} --lockstep")))?;
+    println!("  (mean updates/s of the metrics blocks after the first, wall clock; best of 2 runs each)");
+    let best = |command: &str| -> anyhow::Result<f64> {
+        let runs = [system_run(&words(command))?, system_run(&words(command))?];
+        Ok(runs.iter().map(|r| r.block_updates).fold(0.0, f64::max))
+    };
+    let local = best(&format!("train-local {base}"))?;
+    let distributed = best(&format!("train {base} --actors 1"))?;
+    let lockstep = best(&format!("train {base} --lockstep"))?;
     println!("  train-local: {local:.1} updates/s");
-    println!("  train, 1 actor, max lead 64: {distributed:.1} updates/s (learner's own clock)");
-    println!("  train, lockstep: {lockstep:.1} updates/s");
+    println!(
+        "  train, 1 actor, max lead 64: {distributed:.1} updates/s ({:+.1}%)",
+        (distributed / local - 1.0) * 100.0
+    );
+    println!("  train, lockstep: {lockstep:.1} updates/s ({:+.1}%)", (lockstep / local - 1.0) * 100.0);
     Ok(())
+}
+
+/// Env steps/s of the plain HalfCheetah task in this process.
+fn plain_task_rate(budget: Duration) -> anyhow::Result<f64> {
+    let mut task = Task::new(TaskConfig::new(TaskName::HalfCheetah), &Assets::locate(None))?;
+    let actions = actions(task.spec());
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    task.reset(&mut rng);
+    let (per_second, _) = rate(budget, |i| {
+        let step = task.step(&actions[i % actions.len()]).expect("valid action");
+        if step.terminated || step.truncated {
+            task.reset(&mut rng);
+        }
+    });
+    Ok(per_second)
 }
 
 /// (median, max) microseconds from the learner's publish until both

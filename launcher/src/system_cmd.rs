@@ -387,7 +387,7 @@ fn last_eval(path: &Path) -> Option<f64> {
 /// Policy lag of the newest row of a `metrics.csv`.
 fn last_lag(path: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
-    text.lines().skip(1).last()?.split(',').last()?.parse().ok()
+    text.lines().skip(1).last()?.split(',').next_back()?.parse().ok()
 }
 
 #[cfg(test)]

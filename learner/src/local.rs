@@ -84,7 +84,7 @@ pub fn train_local(
     let spec = env.task_spec().clone();
     let (d_og, d_ene, a) = (spec.obs_dim, env.obs_dim(), spec.action_dim);
     let mut agent = Agent::<f32>::new(config.agent.clone(), d_ene, &spec.action_low, &spec.action_high, streams.agent)?;
-    let mut replay = ReplayBuffer::new(config.replay.clone(), env.noise_source().clone(), a)
+    let mut replay = ReplayBuffer::new(config.replay, env.noise_source().clone(), a)
         .map_err(|e| TrainError::Replay(e.to_string()))?;
     let mut connectivity = ConnectivityRecorder::new(env.noise_source().clone(), None);
     let mut run_dir = run_dir.map(|dir| RunDir::create(dir, config)).transpose()?;
@@ -174,7 +174,7 @@ pub fn train_local(
             on_progress(&progress);
         }
     }
-    if config.train_steps > 0 && config.train_steps % config.eval_every == 0 {
+    if config.train_steps > 0 && config.train_steps.is_multiple_of(config.eval_every) {
         let row = evaluate(&mut agent, &mut eval_env, config, config.train_steps, total)?;
         finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
     }

@@ -278,7 +278,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
                 progress_notifier.notify()?;
                 unannounced = 0;
             }
-            if progress.transitions_received % 1000 == 0 {
+            if progress.transitions_received.is_multiple_of(1000) {
                 heartbeat.beat()?;
             }
         }
