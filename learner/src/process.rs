@@ -159,9 +159,10 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         Sync::Lockstep => received + 1,
         Sync::Bounded { max_lead } => received + max_lead,
     };
-    // Progress wake-ups are syscalls: one per quarter of the allowed lead
-    // wakes a blocked actor long before it would starve, and one more goes
-    // out before the learner itself sleeps.
+    // Progress goes out once per quarter of the allowed lead (a wake-up is a
+    // syscall, and every publish moves shared cache lines between the cores),
+    // which frees a blocked actor long before it would starve, and once more
+    // before the learner itself sleeps.
     let notify_every = match config.system.sync {
         Sync::Lockstep => 1,
         Sync::Bounded { max_lead } => (max_lead / 4).max(1),
@@ -272,9 +273,9 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
             }
             progress.updates = state.agent.updates();
             progress.env_steps_allowed = allowed(progress.transitions_received).min(total);
-            progress_publisher.publish(&progress)?;
             unannounced += 1;
             if unannounced >= notify_every {
+                progress_publisher.publish(&progress)?;
                 progress_notifier.notify()?;
                 unannounced = 0;
             }
@@ -295,6 +296,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         }
         if !took_any {
             if unannounced > 0 {
+                progress_publisher.publish(&progress)?;
                 progress_notifier.notify()?;
                 unannounced = 0;
             }
