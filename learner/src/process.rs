@@ -239,16 +239,11 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
                     params.publish(&snapshot(&state.agent))?;
                     progress.policy_version = updates;
                 }
-                if updates % config.eval_every == 0 {
+                let eval_point = updates.is_multiple_of(config.eval_every);
+                if eval_point {
                     save_policy(&snapshot(&state.agent), &policy_path(&policies, updates))?;
-                    connectivity.record(
-                        &state.agent,
-                        state.permutation,
-                        progress.transitions_received,
-                        Some(&mut connectivity_log),
-                    )?;
                 }
-                if block.topology_updated {
+                if eval_point || block.topology_updated {
                     connectivity.record(
                         &state.agent,
                         state.permutation,
