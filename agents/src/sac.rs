@@ -53,7 +53,9 @@ pub(crate) struct SacState<T> {
 /// Buffers reused by every update.
 #[derive(Debug, Clone)]
 struct Scratch<T: Float> {
+    next_eps: DMatrix<T>,
     eps: DMatrix<T>,
+    next_ws: MlpWorkspace<T>,
     next_sample: GaussianSample<T>,
     sample: GaussianSample<T>,
     next_in: DMatrix<T>,
@@ -96,7 +98,9 @@ impl<T: Float> Sac<T> {
         };
         let b = config.batch_size;
         let scratch = Scratch {
+            next_eps: DMatrix::zeros(b, a),
             eps: DMatrix::zeros(b, a),
+            next_ws: actor.net.workspace(),
             next_sample: GaussianSample::new(b, a),
             sample: GaussianSample::new(b, a),
             next_in: DMatrix::zeros(b, obs_dim + a),
@@ -162,6 +166,7 @@ impl<T: Float> Sac<T> {
             *slot = (target, ws);
         }
         self.scratch.act_ws = self.actor.net.workspace();
+        self.scratch.next_ws = self.actor.net.workspace();
         (self.log_alpha, self.alpha_moments, self.updates, self.rng) = (log_alpha, alpha_moments, updates, rng);
         Ok(())
     }
@@ -208,6 +213,7 @@ impl<T: Float> Sac<T> {
         check_batch(&batch, self.obs_dim, self.scale.dim())?;
         self.prepare(batch.obs.nrows());
         let mut metrics = UpdateMetrics::default();
+        self.batch_forwards(&batch);
         self.critic_step(&batch, &mut metrics);
         self.actor_step(&batch, &mut metrics);
         if let Some(moments) = &mut self.alpha_moments {
@@ -218,7 +224,6 @@ impl<T: Float> Sac<T> {
             moments.update(&self.alpha_config, self.updates + 1, &mut param, &[T::of_f64(-signal)]);
             self.log_alpha = param[0];
         }
-        polyak_pair(&mut self.targets, &self.critics, self.config.tau);
         self.updates += 1;
         if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
             self.topology_update();
@@ -230,6 +235,7 @@ impl<T: Float> Sac<T> {
     fn prepare(&mut self, n: usize) {
         let a = self.scale.dim();
         let s = &mut self.scratch;
+        resize(&mut s.next_eps, n, a);
         resize(&mut s.eps, n, a);
         resize(&mut s.grad_out, n, 2 * a);
         for m in s.grad_q.iter_mut() {
@@ -244,6 +250,27 @@ impl<T: Float> Sac<T> {
         }
     }
 
+    /// The forward passes that need only the batch, run together on both cores: the actor on
+    /// `next_obs` (for the target) and on `obs` (for its own step, its weights do not change
+    /// before then), and both critics on `(obs, actions)`. Both noise draws happen here, in the
+    /// order the two steps use them.
+    fn batch_forwards(&mut self, batch: &BatchRef<'_, T>) {
+        let s = &mut self.scratch;
+        fill_normal(&mut s.next_eps, &mut self.rng);
+        fill_normal(&mut s.eps, &mut self.rng);
+        critic_input(batch.obs, batch.actions, &mut s.cur_in);
+        let (actor, actor_ws, next_ws) = (&self.actor.net, &mut self.actor.ws, &mut s.next_ws);
+        let [c1, c2] = &mut self.critics;
+        let cur_in = &s.cur_in;
+        rayon::join(
+            || {
+                actor.forward(batch.next_obs, next_ws);
+                actor.forward(batch.obs, actor_ws);
+            },
+            || rayon::join(|| c1.net.forward(cur_in, &mut c1.ws), || c2.net.forward(cur_in, &mut c2.ws)),
+        );
+    }
+
     /// Both critics towards r + gamma (1 - terminated) (min Q'(s', a') -
     /// alpha log pi(a'|s')), a' ~ pi(s'), by mean squared TD error.
     fn critic_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
@@ -251,9 +278,7 @@ impl<T: Float> Sac<T> {
         let alpha = self.log_alpha.exp();
         let gamma = T::of_f64(self.config.discount);
         let s = &mut self.scratch;
-        fill_normal(&mut s.eps, &mut self.rng);
-        let next_out = self.actor.net.forward(batch.next_obs, &mut self.actor.ws);
-        gaussian_forward(next_out, &s.eps, &self.scale, &mut s.next_sample);
+        gaussian_forward(s.next_ws.output(), &s.next_eps, &self.scale, &mut s.next_sample);
         critic_input(batch.next_obs, &s.next_sample.action, &mut s.next_in);
         // The two critics are independent: each runs on its own core.
         let [(t1, w1), (t2, w2)] = &mut self.targets;
@@ -263,7 +288,6 @@ impl<T: Float> Sac<T> {
             let soft = q1t[i].min(q2t[i]) - alpha * s.next_sample.log_prob[i];
             s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * soft;
         }
-        critic_input(batch.obs, batch.actions, &mut s.cur_in);
         let [c1, c2] = &mut self.critics;
         let [g1, g2] = &mut s.grad_q;
         let (cur_in, target_q) = (&s.cur_in, &s.target_q);
@@ -274,15 +298,13 @@ impl<T: Float> Sac<T> {
     }
 
     /// The actor by mean(alpha log pi(a|s) - min Q(s, a)), a ~ pi(s)
-    /// reparameterised, through the just-updated critics.
+    /// reparameterised, through the just-updated critics; then the targets.
     fn actor_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
         let (n, a, d) = (batch.obs.nrows(), self.scale.dim(), self.obs_dim);
         let inv_n = T::of_f64(1.0 / n as f64);
         let alpha = self.log_alpha.exp();
         let s = &mut self.scratch;
-        fill_normal(&mut s.eps, &mut self.rng);
-        let out = self.actor.net.forward(batch.obs, &mut self.actor.ws);
-        gaussian_forward(out, &s.eps, &self.scale, &mut s.sample);
+        gaussian_forward(self.actor.ws.output(), &s.eps, &self.scale, &mut s.sample);
         // cur_in holds [obs | actions] from the critic step: swap the actions.
         set_critic_actions(&mut s.cur_in, &s.sample.action);
         let [c1, c2] = &mut self.critics;
@@ -309,7 +331,10 @@ impl<T: Float> Sac<T> {
         *ga1 += &*ga2;
         let grad_log_prob = DVector::from_element(n, alpha * inv_n);
         gaussian_backward(&s.sample, &s.eps, &self.scale, ga1, &grad_log_prob, &mut s.grad_out);
-        self.actor.step(batch.obs, &s.grad_out);
+        // The targets follow the critics, which are final now: alongside the actor's step.
+        let (actor, grad_out) = (&mut self.actor, &s.grad_out);
+        let (targets, critics, tau) = (&mut self.targets, &self.critics, self.config.tau);
+        rayon::join(|| actor.step(batch.obs, grad_out), || polyak_pair(targets, critics, tau));
         metrics.actor_loss = Some(actor_loss / n as f64);
         metrics.log_prob_mean = Some(s.sample.log_prob.iter().map(|v| v.as_f64()).sum::<f64>() / n as f64);
         metrics.alpha = Some(alpha.as_f64());
@@ -357,8 +382,9 @@ impl Sac<f32> {
     }
 }
 
-/// One TD step of a critic towards `target_q`: mean squared error, its
-/// gradient into `grad_q`, an Adam step. Returns (loss, mean Q).
+/// One TD step of a critic towards `target_q`, from the forward pass on `input` already in
+/// its workspace: mean squared error, its gradient into `grad_q`, an Adam step. Returns (loss,
+/// mean Q).
 pub(crate) fn td_step<T: Float>(
     critic: &mut TrainedNet<T>,
     input: &DMatrix<T>,
@@ -367,7 +393,7 @@ pub(crate) fn td_step<T: Float>(
 ) -> (f64, f64) {
     let n = input.nrows();
     let inv_n = T::of_f64(1.0 / n as f64);
-    let q = critic.net.forward(input, &mut critic.ws);
+    let q = critic.ws.output();
     let mut loss = 0.0;
     for i in 0..n {
         let err = q[i] - target_q[i];
@@ -531,6 +557,7 @@ pub(crate) mod tests {
             let batch = fixture.batch();
             sac.prepare(6);
             let mut metrics = UpdateMetrics::default();
+            sac.batch_forwards(&batch);
             sac.critic_step(&batch, &mut metrics);
 
             // The target, recomputed independently from the state before.
@@ -567,11 +594,15 @@ pub(crate) mod tests {
             let batch = fixture.batch();
             sac.prepare(6);
             let mut metrics = UpdateMetrics::default();
+            let mut rng = sac.rng.clone();
+            sac.batch_forwards(&batch);
             sac.critic_step(&batch, &mut metrics);
             let before = sac.clone();
             sac.actor_step(&batch, &mut metrics);
+            // The actor's noise is the second draw of the update, after the target's.
             let mut eps = DMatrix::zeros(6, 2);
-            fill_normal(&mut eps, &mut before.rng.clone());
+            fill_normal(&mut eps, &mut rng);
+            fill_normal(&mut eps, &mut rng);
             let objective = |actor: &Mlp<f64>| {
                 let mut sample = GaussianSample::new(6, 2);
                 gaussian_forward(&forward(actor, &fixture.obs), &eps, &before.scale, &mut sample);

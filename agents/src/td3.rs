@@ -194,11 +194,28 @@ impl<T: Float> Td3<T> {
             s.target_q = DVector::zeros(n);
         }
 
+        critic_input(batch.obs, batch.actions, &mut s.cur_in);
+        let actor_step = (self.updates + 1).is_multiple_of(u64::from(self.config.policy_delay));
+        // What needs only the batch runs on both cores at once: the target actor on next_obs,
+        // the actor on obs when it steps (its weights do not change before then), and both
+        // critics on (obs, actions).
+        let (at, atw) = &mut self.actor_target;
+        let (actor, actor_ws) = (&self.actor.net, &mut self.actor.ws);
+        let [c1, c2] = &mut self.critics;
+        let cur_in = &s.cur_in;
+        rayon::join(
+            || {
+                at.forward(batch.next_obs, atw);
+                if actor_step {
+                    actor.forward(batch.obs, actor_ws);
+                }
+            },
+            || rayon::join(|| c1.net.forward(cur_in, &mut c1.ws), || c2.net.forward(cur_in, &mut c2.ws)),
+        );
+
         // Target policy smoothing: a' = clip(pi'(s') + clip(N(0, sigma), -c, c), low, high).
         fill_normal(&mut s.noise, &mut self.rng);
-        let (at, atw) = &mut self.actor_target;
-        let out = at.forward(batch.next_obs, atw);
-        deterministic_forward(out, &self.scale, &mut s.next_action);
+        deterministic_forward(atw.output(), &self.scale, &mut s.next_action);
         for j in 0..a {
             let sc = self.scale.scale[j];
             let (std, clip) = (T::of_f64(self.config.target_noise) * sc, T::of_f64(self.config.target_noise_clip) * sc);
@@ -215,9 +232,7 @@ impl<T: Float> Td3<T> {
             s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * q1t[i].min(q2t[i]);
         }
 
-        critic_input(batch.obs, batch.actions, &mut s.cur_in);
         let mut metrics = UpdateMetrics::default();
-        let [c1, c2] = &mut self.critics;
         let [g1, g2] = &mut s.grad_q;
         let (cur_in, target_q) = (&s.cur_in, &s.target_q);
         let ((qf1_loss, qf1_mean), (qf2_loss, qf2_mean)) =
@@ -226,11 +241,9 @@ impl<T: Float> Td3<T> {
             (qf1_loss, qf1_mean, qf2_loss, qf2_mean);
 
         self.updates += 1;
-        let actor_step = self.updates.is_multiple_of(u64::from(self.config.policy_delay));
         if actor_step {
             // Actor: -mean Q1(s, pi(s)).
-            let out = self.actor.net.forward(batch.obs, &mut self.actor.ws);
-            deterministic_forward(out, &self.scale, &mut s.action);
+            deterministic_forward(self.actor.ws.output(), &self.scale, &mut s.action);
             set_critic_actions(&mut s.cur_in, &s.action);
             let c1 = &mut self.critics[0];
             let q = c1.net.forward(&s.cur_in, &mut c1.ws);
@@ -240,9 +253,10 @@ impl<T: Float> Td3<T> {
             let request = InputGrad { cols: d..d + a, out: &mut s.grad_action };
             c1.net.backward(&s.cur_in, &mut c1.ws, grad_q, None, Some(request));
             deterministic_backward(&s.action, &self.scale, &s.grad_action, &mut s.grad_out);
-            self.actor.step(batch.obs, &s.grad_out);
-            let tau = self.config.tau;
-            polyak_pair(&mut self.targets, &self.critics, tau);
+            // The critic targets follow the final critics alongside the actor's step.
+            let (actor, grad_out) = (&mut self.actor, &s.grad_out);
+            let (targets, critics, tau) = (&mut self.targets, &self.critics, self.config.tau);
+            rayon::join(|| actor.step(batch.obs, grad_out), || polyak_pair(targets, critics, tau));
             self.actor_target.0.polyak_from(&self.actor.net, tau).expect("the actor target shares its topology");
         }
         if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
