@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Float;
 use crate::error::{AdamConfigError, StructureError};
+use crate::kernels::{self, AdamStep, Isa};
 use crate::layer::Layer;
 use crate::mlp::{Mlp, MlpGrads};
 use crate::set::TopologyUpdate;
@@ -82,20 +83,38 @@ impl<T: Float> Moments<T> {
         assert_eq!(param.len(), grad.len(), "adam: gradient length");
         assert_eq!(param.len(), self.m.len(), "adam: moments length");
         let ti = i32::try_from(t).unwrap_or(i32::MAX);
-        let step_size = T::of_f64(config.lr / (1.0 - config.beta1.powi(ti)));
-        let bc2_sqrt = T::of_f64((1.0 - config.beta2.powi(ti)).sqrt());
-        let wd = T::of_f64(config.weight_decay);
-        let one_minus_b1 = T::of_f64(1.0 - config.beta1);
-        let b2 = T::of_f64(config.beta2);
-        let one_minus_b2 = T::of_f64(1.0 - config.beta2);
-        let eps = T::of_f64(config.eps);
-        for (((p, &g), m), v) in param.iter_mut().zip(grad).zip(&mut self.m).zip(&mut self.v) {
-            let g = g + wd * *p;
-            *m += one_minus_b1 * (g - *m);
-            *v = b2 * *v + one_minus_b2 * g * g;
-            *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
-        }
+        let step = AdamStep {
+            step_size: T::of_f64(config.lr / (1.0 - config.beta1.powi(ti))),
+            // sqrt(v) / sqrt(1 - b2^t) as a product: one division per parameter less (they bound
+            // this loop's speed), the same value up to rounding.
+            inv_bc2_sqrt: T::of_f64(1.0 / (1.0 - config.beta2.powi(ti)).sqrt()),
+            weight_decay: T::of_f64(config.weight_decay),
+            one_minus_b1: T::of_f64(1.0 - config.beta1),
+            b2: T::of_f64(config.beta2),
+            one_minus_b2: T::of_f64(1.0 - config.beta2),
+            eps: T::of_f64(config.eps),
+        };
+        update_split(step, param, grad, &mut self.m, &mut self.v);
     }
+}
+
+/// Parameters per half below which a tensor is updated in one piece: splitting costs a
+/// hand-over to the other core.
+const SPLIT_MIN: usize = 16 * 1024;
+
+/// Updates large tensors in two halves, on both cores when the other one is idle (the update of
+/// every parameter is independent of the others, so the result does not depend on the split).
+fn update_split<T: Float>(step: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+    if p.len() < 2 * SPLIT_MIN {
+        kernels::adam(Isa::detected(), step, p, g, m, v);
+        return;
+    }
+    let half = p.len() / 2;
+    let (p0, p1) = p.split_at_mut(half);
+    let (g0, g1) = g.split_at(half);
+    let (m0, m1) = m.split_at_mut(half);
+    let (v0, v1) = v.split_at_mut(half);
+    rayon::join(|| update_split(step, p0, g0, m0, v0), || update_split(step, p1, g1, m1, v1));
 }
 
 /// Moments of one layer: weights in storage order (existing connections only for a sparse

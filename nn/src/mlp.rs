@@ -208,15 +208,27 @@ impl<T: Float> Mlp<T> {
             let input = if k == 0 { x } else { &ws.acts[k - 1] };
             let (below, here) = ws.grads.split_at_mut(k);
             let g = if k == last { grad_y } else { &here[0] };
-            if let Some(gr) = grads.as_deref_mut() {
-                layer.weight_grads(input, g, &mut gr.layers[k]);
-            }
+            let weight_grads = |grads: Option<&mut MlpGrads<T>>| {
+                if let Some(gr) = grads {
+                    layer.weight_grads(input, g, &mut gr.layers[k]);
+                }
+            };
             if k > 0 {
                 let gin = &mut below[k - 1];
-                layer.input_grad(g, 0..layer.n_in(), gin);
-                relu_backward(gin, &ws.acts[k - 1]);
-            } else if let Some(req) = grad_x.as_mut() {
-                layer.input_grad(g, req.cols.clone(), req.out);
+                let below_act = &ws.acts[k - 1];
+                // The weight and the input gradient only read `g`: on both cores when one is idle.
+                rayon::join(
+                    || weight_grads(grads.as_deref_mut()),
+                    || {
+                        layer.input_grad(g, 0..layer.n_in(), gin);
+                        relu_backward(gin, below_act);
+                    },
+                );
+            } else {
+                weight_grads(grads.as_deref_mut());
+                if let Some(req) = grad_x.as_mut() {
+                    layer.input_grad(g, req.cols.clone(), req.out);
+                }
             }
         }
     }
