@@ -280,8 +280,8 @@ fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
     (calls as f64 / start.elapsed().as_secs_f64(), calls)
 }
 
-/// The run's figures: (env steps/s and updates/s over the learner's whole
-/// run from its log, mean updates/s of the metrics blocks after the first).
+/// The run's figures: (env steps/s from the learner's log, first to last
+/// transition taken in, mean updates/s of the metrics blocks after the first).
 /// The first block holds the start-up (thread pools, first page faults), so
 /// the block mean compares single-process and distributed training alike.
 struct RunRates {
@@ -317,15 +317,22 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
         "(plain: the plain task stepped in this process for 2 s just before, as in `anf bench env`; the two vCPUs \
          of a VM may differ by several percent)"
     );
-    println!("{:>7} {:>16} {:>16} {:>13}", "actors", "env steps/s", "plain task", "per actor");
+    println!("  (3 runs each, each after its own plain-task measurement; the run with the median share is shown)");
+    println!("{:>7} {:>16} {:>16} {:>13}   {}", "actors", "env steps/s", "plain task", "per actor", "all runs");
     for actors in [1u32, 2, 4] {
-        let plain = plain_task_rate(Duration::from_secs(2))?;
         let args = words(&format!(
             "train --task HalfCheetah-v3 --noise-fraction 0.9 --random-steps {steps} --steps 0 --actors {actors} --max-lead 4096"
         ));
-        let env_rate = system_run(&args)?.env_steps;
-        let per_actor = env_rate / f64::from(actors) / plain * 100.0;
-        println!("{actors:>7} {env_rate:>16.0} {plain:>16.0} {per_actor:>12.1}%");
+        let mut runs = Vec::new();
+        for _ in 0..3 {
+            let plain = plain_task_rate(Duration::from_secs(2))?;
+            let env_rate = system_run(&args)?.env_steps;
+            runs.push((env_rate / f64::from(actors) / plain * 100.0, env_rate, plain));
+        }
+        runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let all = runs.iter().map(|r| format!("{:.0} ({:.1}%)", r.1, r.0)).collect::<Vec<_>>().join(", ");
+        let (per_actor, env_rate, plain) = runs[1];
+        println!("{actors:>7} {env_rate:>16.0} {plain:>16.0} {per_actor:>12.1}%   {all}");
     }
     println!();
     println!(

@@ -185,6 +185,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     let mut last_refresh = Instant::now();
     let mut completed = false;
     let mut first_transition: Option<Instant> = None;
+    let mut last_transition: Option<Instant> = None;
     loop {
         let stop = matches!(control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
         if stop || node.termination_requested() {
@@ -230,6 +231,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
                 state.replay.set_current_permutation(state.permutation);
             }
             progress.transitions_received += 1;
+            last_transition = Some(Instant::now());
             if progress.transitions_received > config.random_steps {
                 lag_sum += state.agent.updates().saturating_sub(header.policy_version);
                 lag_count += 1;
@@ -313,7 +315,12 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         rejected: transitions.rejected(),
         updates: state.agent.updates(),
         completed,
-        seconds: first_transition.map_or(0.0, |t| t.elapsed().as_secs_f64()),
+        // Not to the end of the run: the final saves (and a checkpoint after the last random
+        // step) are no part of the rates printed from this.
+        seconds: match (first_transition, last_transition) {
+            (Some(first), Some(last)) => (last - first).as_secs_f64(),
+            _ => 0.0,
+        },
     })
 }
 
