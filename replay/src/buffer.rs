@@ -136,7 +136,9 @@ pub use checkpoint::RestoreError;
 #[derive(Debug, Clone)]
 pub struct ReplayBuffer {
     config: ReplayConfig,
-    noise: NoiseSource,
+    /// One per side (obs, next_obs) so that both sides of a batch regenerate at once; the
+    /// second is a clone of the first (the noise is a function of the key alone).
+    noise: [NoiseSource; 2],
     action_dim: usize,
     /// Observation rows: `d_og` original features (compact) or `d_ene` noisy
     /// ones (full).
@@ -154,8 +156,8 @@ pub struct ReplayBuffer {
     current_permutation: u32,
     /// Sampled slots of the batch being filled.
     indices: Vec<usize>,
-    /// Compact: `BLOCK` regenerated noisy observations, row-major.
-    scratch: Vec<f32>,
+    /// Compact: `BLOCK` regenerated noisy observations, row-major, one per side.
+    scratch: [Vec<f32>; 2],
 }
 
 impl ReplayBuffer {
@@ -181,7 +183,7 @@ impl ReplayBuffer {
         };
         Ok(ReplayBuffer {
             config,
-            noise,
+            noise: [noise.clone(), noise],
             action_dim,
             obs: Rows::new(observation_width),
             next_obs: Rows::new(observation_width),
@@ -193,7 +195,7 @@ impl ReplayBuffer {
             next: 0,
             current_permutation: 0,
             indices: Vec::new(),
-            scratch: Vec::new(),
+            scratch: [Vec::new(), Vec::new()],
         })
     }
 
@@ -219,12 +221,12 @@ impl ReplayBuffer {
 
     /// `d_og`: original features of every pushed observation.
     pub fn original_dim(&self) -> usize {
-        self.noise.original_dim()
+        self.noise[0].original_dim()
     }
 
     /// `d_ene`: features of every sampled observation.
     pub fn noisy_dim(&self) -> usize {
-        self.noise.noisy_dim()
+        self.noise[0].noisy_dim()
     }
 
     /// Components of every action.
@@ -279,7 +281,7 @@ impl ReplayBuffer {
     /// Full storage computes the noisy vectors here with the buffer's
     /// [`NoiseSource`], bit for bit what the environment emitted for the keys.
     pub fn push(&mut self, t: TransitionRef<'_>) -> Result<(), PushError> {
-        let d_og = self.noise.original_dim();
+        let d_og = self.noise[0].original_dim();
         check(Field::Obs, t.obs, d_og)?;
         check(Field::Action, t.action, self.action_dim)?;
         check(Field::Reward, &[t.reward], 1)?;
@@ -293,8 +295,8 @@ impl ReplayBuffer {
                 self.keys.slot(slot, capacity, t.obs_key).copy_from_slice(&[t.obs_key, t.next_obs_key]);
             }
             Storage::Full => {
-                self.noise.noisy_observation(t.obs, t.obs_key, self.obs.slot(slot, capacity, 0.0));
-                self.noise.noisy_observation(t.next_obs, t.next_obs_key, self.next_obs.slot(slot, capacity, 0.0));
+                self.noise[0].noisy_observation(t.obs, t.obs_key, self.obs.slot(slot, capacity, 0.0));
+                self.noise[0].noisy_observation(t.next_obs, t.next_obs_key, self.next_obs.slot(slot, capacity, 0.0));
             }
         }
         self.actions.slot(slot, capacity, 0.0).copy_from_slice(t.action);
@@ -336,8 +338,14 @@ impl ReplayBuffer {
             NoiseReplay::AsCollected => None,
             NoiseReplay::Fresh => Some(rng.next_u64()),
         };
-        self.fill_observations(Side::Obs, fresh_stream, &mut out.obs);
-        self.fill_observations(Side::NextObs, fresh_stream, &mut out.next_obs);
+        // The two sides are independent: each regenerates on its own core.
+        let ReplayBuffer { config, noise: [noise_obs, noise_next], obs, next_obs, keys, scratch, indices, .. } = self;
+        let [scratch_obs, scratch_next] = scratch;
+        let fill = Fill { config, keys, current_permutation: self.current_permutation, indices, fresh_stream };
+        rayon::join(
+            || fill.side(Side::Obs, noise_obs, obs, scratch_obs, &mut out.obs),
+            || fill.side(Side::NextObs, noise_next, next_obs, scratch_next, &mut out.next_obs),
+        );
 
         let actions = out.actions.as_mut_slice();
         for (row, &slot) in self.indices.iter().enumerate() {
@@ -349,17 +357,24 @@ impl ReplayBuffer {
         }
         Ok(())
     }
+}
 
+/// What filling either side of a batch reads.
+struct Fill<'a> {
+    config: &'a ReplayConfig,
+    keys: &'a Rows<NoiseKey>,
+    current_permutation: u32,
+    indices: &'a [usize],
+    fresh_stream: Option<u64>,
+}
+
+impl Fill<'_> {
     /// Writes the sampled slots' noisy (next) observations into `out`, block
     /// by block: compact storage regenerates [`BLOCK`] samples row-major into
-    /// the scratch, full storage reads its rows in place; either way the block
+    /// `scratch`, full storage reads its rows in place; either way the block
     /// is then transposed into `out`'s columns.
-    fn fill_observations(&mut self, side: Side, fresh_stream: Option<u64>, out: &mut DMatrix<f32>) {
-        let ReplayBuffer { config, noise, obs, next_obs, keys, current_permutation, indices, scratch, .. } = self;
-        let stored = match side {
-            Side::Obs => &*obs,
-            Side::NextObs => &*next_obs,
-        };
+    fn side(&self, side: Side, noise: &mut NoiseSource, stored: &Rows<f32>, scratch: &mut Vec<f32>, out: &mut DMatrix<f32>) {
+        let Fill { config, keys, current_permutation, indices, fresh_stream } = *self;
         let width = noise.noisy_dim();
         let batch_size = indices.len();
         let out = out.as_mut_slice();
@@ -387,7 +402,7 @@ impl ReplayBuffer {
                             },
                         };
                         if config.permutation_replay == PermutationReplay::Current {
-                            key.permutation = *current_permutation;
+                            key.permutation = current_permutation;
                         }
                         noise.noisy_observation(stored.row(slot), key, regenerated);
                     }
