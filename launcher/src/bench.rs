@@ -199,7 +199,13 @@ const LEARNER_CASES: [(&str, usize, usize, f64); 5] = [
 
 fn bench_learner(variants: &[agents::Variant], budget: Duration) -> anyhow::Result<()> {
     println!(
-        "learner updates per second, batch 100, hidden 256, one thread per process as configured, {budget:?} per case"
+        "learner updates per second, batch 100, hidden 256, {budget:?} per case, {} threads (rayon's pool: every core \
+         unless RAYON_NUM_THREADS says otherwise)",
+        std::env::var("RAYON_NUM_THREADS")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .filter(|&n| n > 0)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
     );
     println!(
         "'update' excludes replay sampling; 'with replay' samples a compact batch (noise regenerated) before each update"
