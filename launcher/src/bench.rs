@@ -324,7 +324,7 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
          of a VM may differ by several percent)"
     );
     println!("  (3 runs each, each after its own plain-task measurement; the run with the median share is shown)");
-    println!("{:>7} {:>16} {:>16} {:>13}   {}", "actors", "env steps/s", "plain task", "per actor", "all runs");
+    println!("{:>7} {:>16} {:>16} {:>13}   all runs", "actors", "env steps/s", "plain task", "per actor");
     for actors in [1u32, 2, 4] {
         let args = words(&format!(
             "train --task HalfCheetah-v3 --noise-fraction 0.9 --random-steps {steps} --steps 0 --actors {actors} --max-lead 4096"

@@ -5,7 +5,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::Float;
 use crate::error::{AdamConfigError, StructureError};
-use crate::kernels::{self, AdamStep, Isa};
 use crate::layer::Layer;
 use crate::mlp::{Mlp, MlpGrads};
 use crate::set::TopologyUpdate;
@@ -102,11 +101,28 @@ impl<T: Float> Moments<T> {
 /// hand-over to the other core.
 const SPLIT_MIN: usize = 16 * 1024;
 
+/// The per-step constants of an Adam update.
+#[derive(Clone, Copy)]
+struct AdamStep<T> {
+    step_size: T,
+    inv_bc2_sqrt: T,
+    weight_decay: T,
+    one_minus_b1: T,
+    b2: T,
+    one_minus_b2: T,
+    eps: T,
+}
+
 /// Updates large tensors in two halves, on both cores when the other one is idle (the update of
 /// every parameter is independent of the others, so the result does not depend on the split).
-fn update_split<T: Float>(step: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+fn update_split<T: Float>(c: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
     if p.len() < 2 * SPLIT_MIN {
-        kernels::adam(Isa::detected(), step, p, g, m, v);
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
+            let g = g + c.weight_decay * *p;
+            *m += c.one_minus_b1 * (g - *m);
+            *v = c.b2 * *v + c.one_minus_b2 * g * g;
+            *p -= c.step_size * *m / (v.sqrt() * c.inv_bc2_sqrt + c.eps);
+        }
         return;
     }
     let half = p.len() / 2;
@@ -114,7 +130,7 @@ fn update_split<T: Float>(step: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], 
     let (g0, g1) = g.split_at(half);
     let (m0, m1) = m.split_at_mut(half);
     let (v0, v1) = v.split_at_mut(half);
-    rayon::join(|| update_split(step, p0, g0, m0, v0), || update_split(step, p1, g1, m1, v1));
+    rayon::join(|| update_split(c, p0, g0, m0, v0), || update_split(c, p1, g1, m1, v1));
 }
 
 /// Moments of one layer: weights in storage order (existing connections only for a sparse
@@ -246,5 +262,39 @@ impl<T: Float> Adam<T> {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
+
+    use super::*;
+
+    #[test]
+    fn f32_update_follows_the_formula_on_split_tensors() {
+        let mut rng = StdRng::seed_from_u64(rand::random());
+        // Large enough to be split over both cores.
+        let n = 4 * SPLIT_MIN + rng.random_range(0..100);
+        let random = |rng: &mut StdRng, scale: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-scale..scale)).collect() };
+        let (p0, g) = (random(&mut rng, 1.0), random(&mut rng, 0.1));
+        let (m0, v0) = (random(&mut rng, 0.01), random(&mut rng, 0.01).iter().map(|x| x * x).collect::<Vec<_>>());
+        let config = AdamConfig::default();
+        let mut moments = Moments { m: m0.clone(), v: v0.clone() };
+        let mut p = p0.clone();
+        moments.update(&config, 3, &mut p, &g);
+        let Moments { m, v } = &moments;
+        for i in 0..n {
+            let gi = f64::from(g[i]) + 2e-4 * f64::from(p0[i]);
+            let mi = 0.9 * f64::from(m0[i]) + 0.1 * gi;
+            let vi = 0.999 * f64::from(v0[i]) + 1e-3 * gi * gi;
+            let denom = vi.sqrt() / (1.0 - 0.999f64.powi(3)).sqrt() + 1e-8;
+            let pi = f64::from(p0[i]) - 1e-3 / (1.0 - 0.9f64.powi(3)) * mi / denom;
+            // f32 rounding, relative to the size of the terms that are summed.
+            assert!((f64::from(m[i]) - mi).abs() <= 1e-6 * (f64::from(m0[i]).abs() + gi.abs()), "m[{i}]");
+            assert!((f64::from(v[i]) - vi).abs() <= 1e-6 * (f64::from(v0[i]) + gi * gi), "v[{i}]");
+            assert!((f64::from(p[i]) - pi).abs() <= 1e-6 * (f64::from(p0[i]).abs() + 1e-2), "p[{i}]: {} vs {pi}", p[i]);
+        }
     }
 }

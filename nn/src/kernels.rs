@@ -684,48 +684,6 @@ fn input_grad_pass<T: Float + LineOps<V>, V: Copy, const NV: usize>(
     }
 }
 
-/// The per-step constants of an Adam update (see [`crate::Moments::update`]).
-#[derive(Clone, Copy)]
-pub(crate) struct AdamStep<T> {
-    pub step_size: T,
-    pub inv_bc2_sqrt: T,
-    pub weight_decay: T,
-    pub one_minus_b1: T,
-    pub b2: T,
-    pub one_minus_b2: T,
-    pub eps: T,
-}
-
-/// One Adam update of `p` with gradient `g` and moments `m`, `v` (equal lengths). Compiled for
-/// the detected instruction set: the square root and the division bound this loop, and 16
-/// lanes halve its time against the default 8.
-pub(crate) fn adam<T: Float>(isa: Isa, c: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
-    assert!(g.len() == p.len() && m.len() == p.len() && v.len() == p.len(), "adam: lengths");
-    adam_lanes(isa, c, p, g, m, v);
-}
-
-multiversion! {
-    fn adam_lanes<T>(c: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T])
-        => adam_impl::<[0], [0], [0]>;
-}
-
-#[inline(always)]
-fn adam_impl<T: Float, V: Copy, const UNUSED: usize>(
-    _v: V,
-    c: AdamStep<T>,
-    p: &mut [T],
-    g: &[T],
-    m: &mut [T],
-    v: &mut [T],
-) {
-    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
-        let g = g + c.weight_decay * *p;
-        *m += c.one_minus_b1 * (g - *m);
-        *v = c.b2 * *v + c.one_minus_b2 * g * g;
-        *p -= c.step_size * *m / (v.sqrt() * c.inv_bc2_sqrt + c.eps);
-    }
-}
-
 /// `out[j] = sum of column j` of a column-major matrix with `rows` rows (bias gradients).
 pub(crate) fn column_sums<T: Float>(m: &[T], rows: usize, out: &mut [T]) {
     assert_eq!(m.len(), rows * out.len(), "column sums: lengths");
@@ -860,45 +818,6 @@ mod tests {
 
     /// In f32 the vectorised paths agree with the portable one, across several blocks of inputs
     /// and with the packed scratch reused across calls of different shapes.
-    #[test]
-    fn adam_is_the_same_on_every_isa_and_follows_the_formula() {
-        let mut rng = StdRng::seed_from_u64(rand::random());
-        let n = 1000 + rng.random_range(0..100);
-        let random = |rng: &mut StdRng, scale: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-scale..scale)).collect() };
-        let (p0, g) = (random(&mut rng, 1.0), random(&mut rng, 0.1));
-        let (m0, v0) = (random(&mut rng, 0.01), random(&mut rng, 0.01).iter().map(|x| x * x).collect::<Vec<_>>());
-        let c = AdamStep {
-            step_size: 1e-3 / (1.0 - 0.9f32.powi(3)),
-            inv_bc2_sqrt: 1.0 / (1.0 - 0.999f32.powi(3)).sqrt(),
-            weight_decay: 2e-4,
-            one_minus_b1: 0.1,
-            b2: 0.999,
-            one_minus_b2: 1e-3,
-            eps: 1e-8,
-        };
-        let mut results = Vec::new();
-        for isa in Isa::available() {
-            let (mut p, mut m, mut v) = (p0.clone(), m0.clone(), v0.clone());
-            adam(isa, c, &mut p, &g, &mut m, &mut v);
-            results.push((p, m, v));
-        }
-        for r in &results[1..] {
-            assert!(r == &results[0], "every instruction set gives the same bits");
-        }
-        let (p, m, v) = &results[0];
-        for i in 0..n {
-            let gi = f64::from(g[i]) + 2e-4 * f64::from(p0[i]);
-            let mi = 0.9 * f64::from(m0[i]) + 0.1 * gi;
-            let vi = 0.999 * f64::from(v0[i]) + 1e-3 * gi * gi;
-            let denom = vi.sqrt() / (1.0 - 0.999f64.powi(3)).sqrt() + 1e-8;
-            let pi = f64::from(p0[i]) - 1e-3 / (1.0 - 0.9f64.powi(3)) * mi / denom;
-            // f32 rounding, relative to the size of the terms that are summed.
-            assert!((f64::from(m[i]) - mi).abs() <= 1e-6 * (f64::from(m0[i]).abs() + gi.abs()), "m[{i}]");
-            assert!((f64::from(v[i]) - vi).abs() <= 1e-6 * (f64::from(v0[i]) + gi * gi), "v[{i}]");
-            assert!((f64::from(p[i]) - pi).abs() <= 1e-6 * (f64::from(p0[i]).abs() + 1e-2), "p[{i}]: {} vs {pi}", p[i]);
-        }
-    }
-
     #[test]
     fn f32_paths_agree() {
         let mut rng = StdRng::seed_from_u64(3);
