@@ -70,6 +70,42 @@ fn anf_logs_connectivity_at_every_topology_update() {
     }
 }
 
+/// The update's work is split over rayon's threads in fixed halves, so one
+/// thread and two give the same bits: the trained policy, the evaluation
+/// returns and every metric but the measured speed.
+#[test]
+fn one_thread_and_two_train_the_same_agent() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |threads: &str| {
+        let run_dir = dir.path().join(format!("threads-{threads}"));
+        let status = std::process::Command::new(tests::anf_bin())
+            .args(["train-local", "--algorithm", "ANF-SAC", "--noise-fraction", "0.9", "--seed", "5"])
+            .args(["--random-steps", "300", "--steps", "1000", "--eval-every", "500", "--eval-episodes", "1"])
+            .args(["--replay-capacity", "2000", "--run-dir"])
+            .arg(&run_dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .unwrap();
+        assert!(status.success(), "train-local with {threads} thread(s)");
+        let read = |name: &str| std::fs::read(run_dir.join(name)).unwrap();
+        let metrics = String::from_utf8(read("metrics.csv")).unwrap();
+        let header = metrics.lines().next().unwrap().split(',').collect::<Vec<_>>();
+        let speed = header.iter().position(|&c| c == "updates_per_second").unwrap();
+        let without_speed: Vec<Vec<String>> = metrics
+            .lines()
+            .map(|l| l.split(',').enumerate().filter(|&(i, _)| i != speed).map(|(_, v)| v.to_owned()).collect())
+            .collect();
+        (read("final_policy.bin"), read("eval.csv"), without_speed)
+    };
+    let (one, two) = (run("1"), run("2"));
+    assert!(one.2.len() > 1, "metrics rows were written");
+    assert!(one.0 == two.0, "the final policies differ");
+    assert_eq!(String::from_utf8_lossy(&one.1), String::from_utf8_lossy(&two.1), "evaluation returns");
+    assert_eq!(one.2, two.2, "metrics");
+}
+
 /// The paper's connectivity effect (Figure "connectivity over time"): on
 /// HalfCheetah with 90% noise features ANF-SAC's input layers connect more to
 /// the original features than to the noise. Run with
