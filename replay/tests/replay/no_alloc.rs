@@ -1,5 +1,9 @@
 //! Sampling allocates nothing in steady state. The counting allocator counts
-//! per thread, so tests running beside this one do not disturb it.
+//! per thread, so tests running beside this one do not disturb it; sampling
+//! runs in a one-thread rayon pool, so both sides of a batch (which sampling
+//! hands to two cores where it can) run on the counted thread. Handing work
+//! to another thread from outside a pool is rayon's business: its injector
+//! queue allocates a block every few dozen hand-offs.
 
 use crate::common::{gaussian, transition};
 use rand::SeedableRng;
@@ -65,13 +69,17 @@ fn steady_state_sampling_does_not_allocate() {
         replay.set_current_permutation(1);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
         let mut batch = Batch::new(100, replay.noisy_dim(), 3);
-        for _ in 0..3 {
-            replay.sample(100, &mut rng, &mut batch).unwrap();
-        }
-        let before = allocations();
-        for _ in 0..20 {
-            replay.sample(100, &mut rng, &mut batch).unwrap();
-        }
-        assert_eq!(allocations() - before, 0, "{config:?}");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let allocated = pool.install(|| {
+            for _ in 0..3 {
+                replay.sample(100, &mut rng, &mut batch).unwrap();
+            }
+            let before = allocations();
+            for _ in 0..20 {
+                replay.sample(100, &mut rng, &mut batch).unwrap();
+            }
+            allocations() - before
+        });
+        assert_eq!(allocated, 0, "{config:?}");
     }
 }
