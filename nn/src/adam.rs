@@ -277,7 +277,8 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(rand::random());
         // Large enough to be split over both cores.
         let n = 4 * SPLIT_MIN + rng.random_range(0..100);
-        let random = |rng: &mut StdRng, scale: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-scale..scale)).collect() };
+        let random =
+            |rng: &mut StdRng, scale: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-scale..scale)).collect() };
         let (p0, g) = (random(&mut rng, 1.0), random(&mut rng, 0.1));
         let (m0, v0) = (random(&mut rng, 0.01), random(&mut rng, 0.01).iter().map(|x| x * x).collect::<Vec<_>>());
         let config = AdamConfig::default();

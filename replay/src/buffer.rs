@@ -373,7 +373,14 @@ impl Fill<'_> {
     /// by block: compact storage regenerates [`BLOCK`] samples row-major into
     /// `scratch`, full storage reads its rows in place; either way the block
     /// is then transposed into `out`'s columns.
-    fn side(&self, side: Side, noise: &mut NoiseSource, stored: &Rows<f32>, scratch: &mut Vec<f32>, out: &mut DMatrix<f32>) {
+    fn side(
+        &self,
+        side: Side,
+        noise: &mut NoiseSource,
+        stored: &Rows<f32>,
+        scratch: &mut Vec<f32>,
+        out: &mut DMatrix<f32>,
+    ) {
         let Fill { config, keys, current_permutation, indices, fresh_stream } = *self;
         let width = noise.noisy_dim();
         let batch_size = indices.len();
