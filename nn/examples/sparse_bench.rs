@@ -7,7 +7,8 @@
 //! Prints the median time of each operation over many repetitions, the effective GFLOP/s (useful
 //! flops only: `2 * batch * connections` for sparse, `2 * batch * n_in * n_out` for the
 //! reference, scaled by the share of inputs for the sub-range row) and the speed-up. The
-//! sub-range row is what a critic's action inputs cost in the actor update.
+//! sub-range row is what a critic's action inputs cost in the actor update; the last row is
+//! what an input layer costs per training step (its input gradient is never needed).
 
 use std::time::Instant;
 
@@ -60,7 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let tail = n_in.saturating_sub(17)..n_in;
     let mut gx_tail = DMatrix::zeros(batch, tail.len());
     let tail_share = tail.len() as f64 / n_in as f64;
-    let rows: [(&str, f64, f64, f64); 5] = [
+    let rows: [(&str, f64, f64, f64); 6] = [
         ("forward", time(|| layer.forward(&x, &mut y)), time(|| reference.forward(&x, &mut y)), 1.0),
         (
             "weight grads",
@@ -84,6 +85,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "backward (both)",
             time(|| layer.backward(&x, &gy, &mut sg, Some(&mut gx))),
             time(|| reference.backward(&x, &gy, &mut dg, Some(&mut gx))),
+            2.0,
+        ),
+        (
+            "forward + weight grads",
+            time(|| {
+                layer.forward(&x, &mut y);
+                layer.weight_grads(&x, &gy, &mut sg);
+            }),
+            time(|| {
+                reference.forward(&x, &mut y);
+                reference.backward(&x, &gy, &mut dg, None);
+            }),
             2.0,
         ),
     ];
