@@ -106,16 +106,17 @@ fn mlp_gradients() {
         SparsityConfig::Sparser { global_sparsity: 0.6 },
     ] {
         let spec = MlpSpec::new(&[6, 8, 7, 3], sparsity).expect("valid spec");
-        let net: Mlp<f64> = Mlp::new(&spec, Init::PytorchDefault, &mut rng).expect("valid net");
         let batch = 5;
-        // Inputs whose hidden pre-activations all stay away from the ReLU kink, so the finite
-        // differences (steps of 1e-6) never cross it.
-        let x = loop {
-            let x = uniform::<f64>(&mut rng, batch, 6);
-            if min_abs_preactivation(&net, &x) > 1e-3 {
-                break x;
-            }
-        };
+        // A net and inputs whose hidden pre-activations all stay away from the ReLU kink, so the
+        // finite differences (steps of 1e-6) never cross it. The net is drawn again too: a
+        // neuron left without inputs has its bias as pre-activation whatever the inputs.
+        let (net, x) = (0..10_000)
+            .find_map(|_| {
+                let net: Mlp<f64> = Mlp::new(&spec, Init::PytorchDefault, &mut rng).expect("valid net");
+                let x = uniform::<f64>(&mut rng, batch, 6);
+                (min_abs_preactivation(&net, &x) > 1e-3).then_some((net, x))
+            })
+            .unwrap_or_else(|| panic!("seed {seed}, {sparsity:?}: no net and inputs clear of the ReLU kink"));
         let t = uniform::<f64>(&mut rng, batch, 3);
         let mut ws = net.workspace();
         let y = net.forward(&x, &mut ws).clone();
