@@ -29,9 +29,14 @@ pub enum BenchCommand {
     /// ANF-TD3 (batch 100, hidden 256) on HalfCheetah-sized inputs at n_f 0,
     /// 0.9, 0.98, 0.99 and Humanoid-sized inputs at n_f 0.9.
     Learner {
-        /// Seconds to measure each case.
+        /// Seconds to measure each case in each round.
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
+        /// Rounds over all cases; each figure is the median over rounds. On a
+        /// shared machine whose speed drifts by the minute, several short
+        /// rounds give steadier figures than one long one.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+        rounds: u32,
         /// Only these algorithms (comma-separated names).
         #[arg(long, value_delimiter = ',')]
         algorithms: Option<Vec<String>>,
@@ -49,14 +54,14 @@ pub enum BenchCommand {
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::System { steps } => bench_system(steps),
-        BenchCommand::Learner { seconds, algorithms } => {
+        BenchCommand::Learner { seconds, rounds, algorithms } => {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
             let names = algorithms.unwrap_or_else(|| ["SAC", "ANF-SAC", "TD3", "ANF-TD3"].map(str::to_owned).to_vec());
             let variants = names
                 .iter()
                 .map(|n| n.parse::<agents::Variant>().map_err(|e| anyhow::anyhow!(e)))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            bench_learner(&variants, Duration::from_secs_f64(seconds))
+            bench_learner(&variants, Duration::from_secs_f64(seconds), rounds as usize)
         }
         BenchCommand::Env { seconds, task, assets } => {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
@@ -197,10 +202,104 @@ const LEARNER_CASES: [(&str, usize, usize, f64); 5] = [
     ("Humanoid", 376, 17, 0.9),
 ];
 
-fn bench_learner(variants: &[agents::Variant], budget: Duration) -> anyhow::Result<()> {
+/// One learner case, built once and measured in every round.
+struct LearnerCase {
+    variant: agents::Variant,
+    label: &'static str,
+    n_f: f64,
+    d_ene: usize,
+    agent: agents::Agent<f32>,
+    replay: replay::ReplayBuffer,
+    batch: replay::Batch,
+    rng: Xoshiro256PlusPlus,
+    /// Updates per second of each round: update only, and with replay sampling.
+    update_only: Vec<f64>,
+    with_replay: Vec<f64>,
+}
+
+impl LearnerCase {
+    fn new(
+        variant: agents::Variant,
+        (label, d_og, actions, n_f): (&'static str, usize, usize, f64),
+    ) -> anyhow::Result<Self> {
+        let spec = NoiseSpec { noise_fraction: NoiseFraction::new(n_f)?, ..NoiseSpec::default() };
+        let source = noise::NoiseSource::new(&spec, d_og, 1)?;
+        let d_ene = source.noisy_dim();
+        let config = agents::AgentConfig::paper(variant);
+        let (low, high) = (vec![-1.0; actions], vec![1.0; actions]);
+        let agent = agents::Agent::<f32>::new(config, d_ene, &low, &high, 2)?;
+        let mut replay = replay::ReplayBuffer::new(replay::ReplayConfig::default(), source, actions)?;
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let original: Vec<f32> = (0..d_og).map(|i| (i as f32 * 0.1).sin()).collect();
+        let action: Vec<f32> = vec![0.1; actions];
+        let stream = noise::actor_stream(1, 0);
+        for i in 0..5_000u64 {
+            let key = |obs_index| noise::NoiseKey { stream, obs_index, permutation: 0 };
+            replay.push(replay::TransitionRef {
+                obs: &original,
+                obs_key: key(2 * i),
+                action: &action,
+                reward: rng.random_range(-1.0..1.0),
+                terminated: i % 50 == 0,
+                next_obs: &original,
+                next_obs_key: key(2 * i + 1),
+            })?;
+        }
+        let mut batch = replay::Batch::new(100, d_ene, actions);
+        replay.sample(100, &mut rng, &mut batch)?;
+        let mut case = LearnerCase {
+            variant,
+            label,
+            n_f,
+            d_ene,
+            agent,
+            replay,
+            batch,
+            rng,
+            update_only: Vec::new(),
+            with_replay: Vec::new(),
+        };
+        case.update();
+        Ok(case)
+    }
+
+    fn update(&mut self) {
+        let batch = &self.batch;
+        self.agent
+            .update(agents::BatchRef {
+                obs: &batch.obs,
+                actions: &batch.actions,
+                rewards: &batch.rewards,
+                terminated: &batch.terminated,
+                next_obs: &batch.next_obs,
+            })
+            .expect("well-formed batch");
+    }
+
+    /// One round: half the budget updating on a fixed batch, half sampling a batch first.
+    fn measure(&mut self, budget: Duration) {
+        let (update_only, _) = timed(budget / 2, || self.update());
+        let (with_replay, _) = timed(budget / 2, || {
+            self.replay.sample(100, &mut self.rng, &mut self.batch).expect("non-empty buffer");
+            self.update();
+        });
+        self.update_only.push(update_only);
+        self.with_replay.push(with_replay);
+    }
+}
+
+/// The median of `values` (not empty).
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+}
+
+fn bench_learner(variants: &[agents::Variant], budget: Duration, rounds: usize) -> anyhow::Result<()> {
     println!(
-        "learner updates per second, batch 100, hidden 256, {budget:?} per case, {} threads (rayon's pool: every core \
-         unless RAYON_NUM_THREADS says otherwise)",
+        "learner updates per second, batch 100, hidden 256, {budget:?} per case and round, median of {rounds} \
+         round(s), {} threads (rayon's pool: every core unless RAYON_NUM_THREADS says otherwise)",
         std::env::var("RAYON_NUM_THREADS")
             .ok()
             .and_then(|v| v.parse::<usize>().ok())
@@ -210,67 +309,38 @@ fn bench_learner(variants: &[agents::Variant], budget: Duration) -> anyhow::Resu
     println!(
         "'update' excludes replay sampling; 'with replay' samples a compact batch (noise regenerated) before each update"
     );
+    let mut cases = Vec::new();
+    for &variant in variants {
+        for case in LEARNER_CASES {
+            cases.push(LearnerCase::new(variant, case)?);
+        }
+    }
+    for round in 1..=rounds {
+        eprintln!("round {round}/{rounds}");
+        for case in &mut cases {
+            case.measure(budget);
+        }
+    }
     println!(
-        "{:<16} {:<12} {:>6} {:>7} {:>10} {:>12} {:>10} {:>12}",
+        "{:<16} {:<12} {:>6} {:>7} {:>10} {:>12} {:>10} {:>12}   update/s of each round",
         "algorithm", "inputs", "n_f", "d_ene", "GFLOP/upd", "update/s", "GFLOP/s", "with replay/s"
     );
-    for &variant in variants {
-        for (label, d_og, actions, n_f) in LEARNER_CASES {
-            let spec = NoiseSpec { noise_fraction: NoiseFraction::new(n_f)?, ..NoiseSpec::default() };
-            let source = noise::NoiseSource::new(&spec, d_og, 1)?;
-            let d_ene = source.noisy_dim();
-            let config = agents::AgentConfig::paper(variant);
-            let (low, high) = (vec![-1.0; actions], vec![1.0; actions]);
-            let mut agent = agents::Agent::<f32>::new(config, d_ene, &low, &high, 2)?;
-            let mut replay = replay::ReplayBuffer::new(replay::ReplayConfig::default(), source, actions)?;
-            let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
-            let original: Vec<f32> = (0..d_og).map(|i| (i as f32 * 0.1).sin()).collect();
-            let action: Vec<f32> = vec![0.1; actions];
-            let stream = noise::actor_stream(1, 0);
-            for i in 0..5_000u64 {
-                let key = |obs_index| noise::NoiseKey { stream, obs_index, permutation: 0 };
-                replay.push(replay::TransitionRef {
-                    obs: &original,
-                    obs_key: key(2 * i),
-                    action: &action,
-                    reward: rng.random_range(-1.0..1.0),
-                    terminated: i % 50 == 0,
-                    next_obs: &original,
-                    next_obs_key: key(2 * i + 1),
-                })?;
-            }
-            let mut batch = replay::Batch::new(100, d_ene, actions);
-            replay.sample(100, &mut rng, &mut batch)?;
-            let update = |agent: &mut agents::Agent<f32>, batch: &replay::Batch| {
-                agent
-                    .update(agents::BatchRef {
-                        obs: &batch.obs,
-                        actions: &batch.actions,
-                        rewards: &batch.rewards,
-                        terminated: &batch.terminated,
-                        next_obs: &batch.next_obs,
-                    })
-                    .expect("well-formed batch");
-            };
-            update(&mut agent, &batch);
-            let (update_only, _) = timed(budget / 2, || update(&mut agent, &batch));
-            let (with_replay, _) = timed(budget / 2, || {
-                replay.sample(100, &mut rng, &mut batch).expect("non-empty buffer");
-                update(&mut agent, &batch);
-            });
-            let flops = agents::update_flops(&agent, 100);
-            println!(
-                "{:<16} {:<12} {:>6} {:>7} {:>10.3} {:>12.1} {:>10.1} {:>12.1}",
-                variant.to_string(),
-                label,
-                n_f,
-                d_ene,
-                flops / 1e9,
-                update_only,
-                update_only * flops / 1e9,
-                with_replay
-            );
-        }
+    for case in &cases {
+        let flops = agents::update_flops(&case.agent, 100);
+        let update_only = median(&case.update_only);
+        let all: Vec<String> = case.update_only.iter().map(|u| format!("{u:.0}")).collect();
+        println!(
+            "{:<16} {:<12} {:>6} {:>7} {:>10.3} {:>12.1} {:>10.1} {:>12.1}   {}",
+            case.variant.to_string(),
+            case.label,
+            case.n_f,
+            case.d_ene,
+            flops / 1e9,
+            update_only,
+            update_only * flops / 1e9,
+            median(&case.with_replay),
+            all.join(" ")
+        );
     }
     Ok(())
 }
