@@ -1,7 +1,9 @@
 //! `anf bench ...`: throughput figures (never asserted by tests).
 
+use crate::options::TaskArgs;
 use anyhow::Context;
 use clap::Subcommand;
+use nn::compute::FloatMode;
 use noise::{NoiseFraction, NoiseSpec};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
@@ -40,6 +42,38 @@ pub enum BenchCommand {
         /// Only these algorithms (comma-separated names).
         #[arg(long, value_delimiter = ',')]
         algorithms: Option<Vec<String>>,
+        /// How the threads treat subnormal floats: flush (the product's mode) or ieee.
+        #[arg(long, default_value = "flush")]
+        float_mode: FloatMode,
+    },
+    /// Training speed through real runs, as users see it: the task stepped,
+    /// the replay buffer filled and sampled, one update per training step,
+    /// exactly as `train-local` trains. Prints updates/s over the 1000
+    /// updates ending at each `--at` point, so a slowdown that builds up
+    /// during a run shows, which a benchmark on fresh networks cannot see.
+    Train {
+        #[command(flatten)]
+        task: TaskArgs,
+        /// Algorithms (comma-separated names).
+        #[arg(long, value_delimiter = ',', default_value = "SAC,ANF-SAC")]
+        algorithms: Vec<String>,
+        /// Noise fractions (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "0.9,0.98")]
+        noise_fractions: Vec<f64>,
+        /// Updates at which a window ends (comma-separated multiples of
+        /// 1000); the run trains up to the largest.
+        #[arg(long, value_delimiter = ',', default_value = "1000,10000,50000")]
+        at: Vec<u64>,
+        /// Env steps with uniformly random actions before training.
+        #[arg(long, default_value_t = 5_000)]
+        random_steps: u64,
+        /// Run seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// How the threads treat subnormal floats: flush (the product's mode)
+        /// or ieee (exact subnormals, to see what flushing saves).
+        #[arg(long, default_value = "flush")]
+        float_mode: FloatMode,
     },
     /// The multi-process system: actor-only env steps/s with 1, 2 and 4
     /// actors, params broadcast latency, and full training updates/s of
@@ -51,10 +85,33 @@ pub enum BenchCommand {
     },
 }
 
+impl BenchCommand {
+    /// The float mode the process must run in.
+    pub fn float_mode(&self) -> FloatMode {
+        match self {
+            BenchCommand::Learner { float_mode, .. } | BenchCommand::Train { float_mode, .. } => *float_mode,
+            BenchCommand::Env { .. } | BenchCommand::System { .. } => FloatMode::Flush,
+        }
+    }
+}
+
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::System { steps } => bench_system(steps),
-        BenchCommand::Learner { seconds, rounds, algorithms } => {
+        BenchCommand::Train { task, algorithms, noise_fractions, at, random_steps, seed, float_mode } => {
+            let variants = algorithms
+                .iter()
+                .map(|n| n.parse::<agents::Variant>().map_err(|e| anyhow::anyhow!(e)))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let fractions = noise_fractions.iter().map(|&f| NoiseFraction::new(f)).collect::<Result<Vec<_>, _>>()?;
+            anyhow::ensure!(
+                !at.is_empty() && at.iter().all(|&u| u >= 1000 && u.is_multiple_of(1000)),
+                "--at takes update counts that are positive multiples of 1000, got {at:?}"
+            );
+            let setting = TrainBench { task, random_steps, seed, float_mode };
+            bench_train(&setting, &variants, &fractions, &at)
+        }
+        BenchCommand::Learner { seconds, rounds, algorithms, float_mode: _ } => {
             anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
             let names = algorithms.unwrap_or_else(|| ["SAC", "ANF-SAC", "TD3", "ANF-TD3"].map(str::to_owned).to_vec());
             let variants = names
@@ -300,11 +357,7 @@ fn bench_learner(variants: &[agents::Variant], budget: Duration, rounds: usize) 
     println!(
         "learner updates per second, batch 100, hidden 256, {budget:?} per case and round, median of {rounds} \
          round(s), {} threads (rayon's pool: every core unless RAYON_NUM_THREADS says otherwise)",
-        std::env::var("RAYON_NUM_THREADS")
-            .ok()
-            .and_then(|v| v.parse::<usize>().ok())
-            .filter(|&n| n > 0)
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        nn::compute::pool_threads()
     );
     println!(
         "'update' excludes replay sampling; 'with replay' samples a compact batch (noise regenerated) before each update"
@@ -343,6 +396,92 @@ fn bench_learner(variants: &[agents::Variant], budget: Duration, rounds: usize) 
         );
     }
     Ok(())
+}
+
+/// The setting every case of `anf bench train` shares.
+struct TrainBench {
+    task: TaskArgs,
+    random_steps: u64,
+    seed: u64,
+    float_mode: FloatMode,
+}
+
+fn bench_train(
+    setting: &TrainBench,
+    variants: &[agents::Variant],
+    fractions: &[NoiseFraction],
+    at: &[u64],
+) -> anyhow::Result<()> {
+    let train_steps = *at.iter().max().expect("at least one window");
+    println!(
+        "training speed through real runs: {}, {} random steps, then one update per env step (train-local's loop), \
+         seed {}, float mode {}, {} threads",
+        setting.task.task,
+        setting.random_steps,
+        setting.seed,
+        setting.float_mode.name(),
+        nn::compute::pool_threads()
+    );
+    println!(
+        "updates/s over the 1000 updates ending at each update count (wall clock, env steps included; \
+         evaluations only at the start and the end, outside every window)"
+    );
+    let header: Vec<String> = at.iter().map(|u| format!("{}k", u / 1000)).collect();
+    println!("{:<16} {:>5} {}   {:>10} {:>8}", "algorithm", "n_f", pad_all(&header), "mean upd/s", "minutes");
+    for &variant in variants {
+        for &noise_fraction in fractions {
+            let noise = NoiseSpec { noise_fraction, ..NoiseSpec::default() };
+            let config = learner::TrainConfig {
+                random_steps: setting.random_steps,
+                train_steps,
+                eval_every: train_steps,
+                eval_episodes: 1,
+                ..learner::TrainConfig::paper(
+                    setting.task.config(),
+                    noise,
+                    agents::AgentConfig::paper(variant),
+                    setting.seed,
+                )
+            };
+            let mut windows = std::collections::BTreeMap::new();
+            let mut last_report = Instant::now();
+            let mut on_progress = |p: &learner::Progress| {
+                if p.updates > 0 && p.updates.is_multiple_of(1000) {
+                    windows.insert(p.updates, p.updates_per_second);
+                }
+                if last_report.elapsed() > Duration::from_secs(30) {
+                    eprintln!(
+                        "  {variant} n_f {}: update {} ({:.0}/s)",
+                        noise_fraction.get(),
+                        p.updates,
+                        p.updates_per_second
+                    );
+                    last_report = Instant::now();
+                }
+            };
+            let started = Instant::now();
+            learner::train_local(&config, &setting.task.assets(), None, &mut on_progress)
+                .with_context(|| format!("benchmark run of {variant} at n_f {} failed", noise_fraction.get()))?;
+            let minutes = started.elapsed().as_secs_f64() / 60.0;
+            let cells: Vec<String> =
+                at.iter().map(|u| windows.get(u).map_or("-".to_owned(), |r| format!("{r:.0}"))).collect();
+            let mean = windows.values().sum::<f64>() / windows.len().max(1) as f64;
+            println!(
+                "{:<16} {:>5} {}   {:>10.1} {:>8.1}",
+                variant.to_string(),
+                noise_fraction.get(),
+                pad_all(&cells),
+                mean,
+                minutes
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Right-aligned cells of width 7, one space apart.
+fn pad_all(cells: &[String]) -> String {
+    cells.iter().map(|c| format!("{c:>7}")).collect::<Vec<_>>().join(" ")
 }
 
 /// Calls `f` until `budget` has passed; returns (calls per second, calls).
@@ -490,6 +629,7 @@ fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> 
             .map(|id| {
                 let (run, ready, ack, low, high) = (&run, &ready, ack.clone(), &low, &high);
                 scope.spawn(move || -> anyhow::Result<()> {
+                    nn::compute::set_thread_float_mode(FloatMode::Flush)?;
                     let node = ProcessNode::new(run, Role::Actor, id, capacity)?;
                     let mut params = ParamsSubscriber::open(&node)?;
                     let listener = ProgressListener::open(&node)?;

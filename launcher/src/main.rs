@@ -8,7 +8,9 @@ mod options;
 mod system_cmd;
 mod train_cmd;
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+use nn::compute::{FloatMode, PoolThreads};
 
 /// Reinforcement learning agents that learn to ignore noise (ANF, AAMAS 2023).
 #[derive(Debug, Parser)]
@@ -34,12 +36,26 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    let result = match Cli::parse().command {
-        Command::Env(command) => env_cmd::run(command),
-        Command::Bench(command) => bench::run(command),
-        Command::Train(args) => system_cmd::run(args),
-        Command::TrainLocal(args) => train_cmd::run(args),
+    let command = Cli::parse().command;
+    let float_mode = match &command {
+        Command::Bench(bench) => bench.float_mode(),
+        _ => FloatMode::Flush,
     };
+    let result = nn::compute::init(float_mode, PoolThreads::FromEnvironment)
+        .context("cannot set up the compute threads")
+        .and_then(|threads| {
+            // The long-running commands say how their threads compute (tests read this line);
+            // the `env` tools keep stderr for errors.
+            if !matches!(command, Command::Env(_)) {
+                eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}));
+            }
+            match command {
+                Command::Env(command) => env_cmd::run(command),
+                Command::Bench(command) => bench::run(command),
+                Command::Train(args) => system_cmd::run(args),
+                Command::TrainLocal(args) => train_cmd::run(args),
+            }
+        });
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(err) => {

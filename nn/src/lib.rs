@@ -2,8 +2,11 @@
 //! with L2 weight decay and moments only for existing connections, the SET topology update,
 //! sparsity configurations (Dense, ANF, DS, Sparser) and parameter counting.
 //!
-//! Pure math: no IPC, no MuJoCo, no files, no threads. Not here either: the SAC/TD3 heads
-//! (tanh-Gaussian, deterministic), losses and training loop, which live in the next crate up.
+//! Pure math: no IPC, no MuJoCo, no files. Work is split over rayon's pool in fixed halves, so
+//! results do not depend on the thread count; [`compute::init`] starts that pool with every
+//! thread's float mode set (flush subnormals), and every binary calls it first. Not here either:
+//! the SAC/TD3 heads (tanh-Gaussian, deterministic), losses and training loop, which live in the
+//! next crate up.
 //!
 //! # Conventions
 //!
@@ -48,6 +51,7 @@
 //! ```
 
 mod adam;
+pub mod compute;
 mod error;
 mod init;
 mod kernels;

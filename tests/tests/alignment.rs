@@ -67,6 +67,30 @@ fn every_recorded_episode_is_reproduced() {
     assert!(truncated >= 2 && terminated >= 4, "fixtures cover both episode ends");
 }
 
+/// Actors step the physics with subnormals flushed (`nn::compute`), as every
+/// anf process does; the recorded episodes must still be reproduced to the
+/// last bit (so flushing changes nothing Gym computes on them).
+#[test]
+fn every_recorded_episode_is_reproduced_with_subnormals_flushed() {
+    std::thread::spawn(|| {
+        nn::compute::set_thread_float_mode(nn::compute::FloatMode::Flush).unwrap();
+        assert!(nn::compute::thread_float().is(nn::compute::FloatMode::Flush));
+        for episode in &recorded_episodes() {
+            for contact_forces in [ContactForces::GymV3Zero, ContactForces::Computed] {
+                if contact_forces == ContactForces::Computed && episode.meta.task != "Humanoid-v3" {
+                    continue;
+                }
+                let counts = replay(episode, contact_forces);
+                if contact_forces == ContactForces::GymV3Zero {
+                    assert_eq!(counts.bit_identical, counts.compared, "{}: values off in the last bits", episode.name);
+                }
+            }
+        }
+    })
+    .join()
+    .unwrap();
+}
+
 #[test]
 fn humanoid_with_computed_contact_forces_matches_gym_v4_observations() {
     for episode in recorded_episodes().iter().filter(|e| e.meta.task == "Humanoid-v3") {

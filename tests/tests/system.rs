@@ -87,7 +87,9 @@ fn a_short_run_with_two_actors_completes_and_leaves_a_complete_run_folder() {
         .iter()
         .map(|a| {
             let log = read(&run.join(format!("logs/{a}.log")));
-            log.split_whitespace().nth(2).unwrap().parse::<u64>().unwrap()
+            // `actor N: S steps, E episodes`
+            let summary = log.lines().find(|l| l.ends_with(" episodes")).unwrap_or_else(|| panic!("{a}: {log}"));
+            summary.split_whitespace().nth(2).unwrap().parse::<u64>().unwrap()
         })
         .sum();
     assert_eq!(actor_steps, 3000, "the actors sent exactly the run's env steps");
@@ -110,6 +112,60 @@ fn lockstep_with_one_actor_equals_the_single_process_trainer_bit_for_bit() {
     );
     assert!(a == b, "final params differ");
     assert_eq!(read(&local.join("eval.csv")).lines().count(), 4);
+}
+
+/// The `compute_threads` line a process printed at start: every thread's
+/// float flags and whether it flushed subnormals when tried.
+fn compute_threads(log: &str, what: &str) -> serde_json::Value {
+    let line = log
+        .lines()
+        .find(|l| l.starts_with(r#"{"event":"compute_threads""#))
+        .unwrap_or_else(|| panic!("{what} printed no compute_threads line:\n{log}"));
+    serde_json::from_str::<serde_json::Value>(line).unwrap()["threads"].clone()
+}
+
+/// Asserts that the main thread and `pool` pool threads all flush subnormals.
+fn assert_all_threads_flush(threads: &serde_json::Value, pool: usize, what: &str) {
+    assert_eq!(threads["float_mode"], "flush", "{what}: {threads}");
+    let pool_threads = threads["pool"].as_array().unwrap_or_else(|| panic!("{what}: {threads}"));
+    assert_eq!(pool_threads.len(), pool, "{what}: pool threads in {threads}");
+    for thread in std::iter::once(&threads["main"]).chain(pool_threads) {
+        for flag in ["ftz", "daz", "flushes"] {
+            assert_eq!(thread[flag], true, "{what}: {flag} is not set in a thread: {threads}");
+        }
+    }
+}
+
+/// Denormal floats once slowed training down 5x within 10k updates: every
+/// thread that computes, in every process of a run, must flush them.
+#[test]
+fn every_compute_thread_of_every_process_flushes_subnormals() {
+    let dir = tempfile::tempdir().unwrap();
+    let (local, distributed) = (dir.path().join("local"), dir.path().join("distributed"));
+    let run = |args: Vec<String>, what: &str| {
+        let child = Command::new(anf_bin())
+            .args(&args)
+            .env("RAYON_NUM_THREADS", "2")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let output = finish(child, what);
+        assert_success(&output, what);
+        String::from_utf8_lossy(&output.stderr).into_owned()
+    };
+    let mut local_args = vec!["train-local".to_owned()];
+    local_args.extend(train_args(&local, 300, 200, 3));
+    let stderr = run(local_args, "anf train-local");
+    assert_all_threads_flush(&compute_threads(&stderr, "train-local"), 2, "train-local");
+    let mut system_args = vec!["train".to_owned()];
+    system_args.extend(train_args(&distributed, 300, 200, 3));
+    let stderr = run(system_args, "anf train");
+    assert_all_threads_flush(&compute_threads(&stderr, "the launcher"), 2, "the launcher");
+    for (log, pool) in [("learner", 2), ("actor-0", 1), ("eval-actor", 1)] {
+        let text = read(&distributed.join(format!("logs/{log}.log")));
+        assert_all_threads_flush(&compute_threads(&text, log), pool, log);
+    }
 }
 
 /// Pids of running `anf-actor` processes of `run_dir` with `--actor-id id`.

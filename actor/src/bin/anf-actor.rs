@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use nn::compute::{FloatMode, PoolThreads};
 use protocol::RunId;
 use std::path::PathBuf;
 
@@ -32,6 +33,18 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
+    // An actor's float work (physics, the policy's forward pass) runs on its main thread; the
+    // pool only catches anything that would otherwise start rayon's default pool unflagged.
+    let threads = match nn::compute::init(FloatMode::Flush, PoolThreads::Exactly(1)) {
+        Ok(threads) => threads,
+        Err(err) => {
+            eprintln!("error: cannot set up the compute threads: {err}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let process =
+        if args.eval { "evaluation actor".to_owned() } else { format!("actor {}", args.actor_id.unwrap_or(0)) };
+    eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": process, "threads": threads}));
     let result = if args.eval {
         actor::run_eval_actor(&args.run_dir, &args.run_id, args.resume)
             .map(|n| eprintln!("evaluation actor: {n} evaluations"))

@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use nn::compute::{FloatMode, PoolThreads};
 use protocol::RunId;
 use std::path::PathBuf;
 
@@ -24,7 +25,13 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    match learner::run_learner(&args.run_dir, &args.run_id, args.resume).context("learner failed") {
+    let result = nn::compute::init(FloatMode::Flush, PoolThreads::FromEnvironment)
+        .context("cannot set up the compute threads")
+        .and_then(|threads| {
+            eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "learner", "threads": threads}));
+            learner::run_learner(&args.run_dir, &args.run_id, args.resume).context("learner failed")
+        });
+    match result {
         Ok(report) => {
             eprintln!(
                 "learner: {:.1} s, {:.0} env steps/s, {:.1} updates/s",

@@ -1,4 +1,8 @@
 //! Analytic gradients against central finite differences in f64, loss `0.5 * ||y - t||^2`.
+//!
+//! These run in the test harness's threads, in the CPU's default IEEE float mode, on purpose:
+//! they check the math, whose values here (about 1e-3 to 1e2) are far from the subnormal range
+//! where the processes' flush-to-zero mode (`nn::compute`) would change any bit.
 
 use nalgebra::DMatrix;
 use nn::{DenseLayer, Init, InputGrad, Layer, Mlp, MlpSpec, SparseLayer, SparsityConfig};
