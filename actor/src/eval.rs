@@ -94,8 +94,10 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u6
         let mut policy = policy_of(&snapshot, config.agent.exploration_noise, &spec.action_low, &spec.action_high)
             .map_err(ActorError::from)?;
         let mut returns = Vec::with_capacity(config.eval_episodes as usize);
+        // The permutation the run had at this evaluation point's training step.
+        let permutation = env.permutation_for(next);
         for _ in 0..config.eval_episodes {
-            env.reset();
+            env.reset(permutation);
             let mut episode_return = 0.0;
             loop {
                 let action = policy.act(env.observation(), None::<&mut Xoshiro256PlusPlus>);
@@ -111,6 +113,7 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u6
             train_step: next,
             env_step: config.random_steps + next,
             update: snapshot.policy_version,
+            permutation,
             returns,
         })?;
         heartbeat.beat().map_err(ActorError::from)?;

@@ -182,7 +182,22 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         progress_listener.wait(POLL)?;
         Ok(())
     };
-    env.reset();
+    // A PENE's permutation is the run's: the one of the learner's training steps at each
+    // episode start (in lockstep exactly train-local's count). Every change is logged as a
+    // JSON line, for scripts and tests.
+    let mut permutation: Option<u32> = None;
+    let mut start_episode = |env: &mut NoisyTask, progress: &Progress| {
+        let index = env.permutation_for(progress.updates);
+        if config.noise.permute_every.is_some() && permutation != Some(index) {
+            let line = serde_json::json!({
+                "event": "permutation", "actor": who.actor_id, "permutation": index, "train_step": progress.updates,
+            });
+            eprintln!("{line}");
+            permutation = Some(index);
+        }
+        env.reset(index);
+    };
+    start_episode(&mut env, &progress);
     // The learner's progress and the launcher's control are read again
     // whenever the cached progress forbids a step, after every wait, and
     // every CHECK_EVERY steps (a stop is then seen within a millisecond or
@@ -249,7 +264,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         report.steps += 1;
         if step.terminated || step.truncated {
             report.episodes += 1;
-            env.reset();
+            start_episode(&mut env, &progress);
         }
         if report.steps.is_multiple_of(1000) {
             heartbeat.beat()?;

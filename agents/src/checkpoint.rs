@@ -98,12 +98,12 @@ impl<T: Float> NetState<T> {
                 return Err(CheckpointError::Shape { network, layer });
             }
         }
-        if adam.config() != fresh.adam.config() {
+        if adam.config() != fresh.adam.config() || adam.sparse_moments() != fresh.adam.sparse_moments() {
             return Err(CheckpointError::Optimizer { network });
         }
         nn::relink_restored(&mut net, &mut adam, targets)
             .map_err(|source| CheckpointError::Restore { network, source })?;
-        *fresh = TrainedNet { grads: net.new_grads(), ws: net.workspace(), net, adam };
+        *fresh = TrainedNet { grads: adam.new_grads(&net), ws: net.workspace(), net, adam };
         Ok(())
     }
 }

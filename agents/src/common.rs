@@ -7,11 +7,44 @@ use nn::{Adam, AdamConfig, Float, Init, Mlp, MlpGrads, MlpSpec, MlpTopologyUpdat
 use rand::Rng;
 use serde::Serialize;
 
+/// A forward pass of an update that reads the batch's observations. The
+/// paper's results come from the authors' code, which adds fresh noise
+/// features inside every forward pass, so a batch may carry one noisy version
+/// of its observations per pass ([`BatchRef::obs`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObsPass {
+    /// Both critics on `(obs, actions)` for their TD step.
+    Critic = 0,
+    /// The actor on `obs`, for its own step.
+    Actor = 1,
+    /// The critics on `(obs, the actor's actions)`, for the actor's loss.
+    CriticOfActor = 2,
+}
+
+/// A forward pass of an update that reads the batch's next observations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NextObsPass {
+    /// The (target) actor choosing the next action.
+    TargetActor = 0,
+    /// Both target critics on `(next_obs, next action)`.
+    TargetCritic = 1,
+}
+
+/// Passes of an update that read `obs`: [`ObsPass`] has this many.
+pub const OBS_PASSES: usize = 3;
+/// Passes of an update that read `next_obs`: [`NextObsPass`] has this many.
+pub const NEXT_OBS_PASSES: usize = 2;
+
 /// A minibatch, feature-major: each matrix is `(batch, features)`.
+///
+/// `obs` and `next_obs` hold either one matrix, which every pass reads, or
+/// one per pass, indexed by [`ObsPass`] / [`NextObsPass`]. An update that runs
+/// fewer passes (TD3 without its delayed actor step, see
+/// [`crate::Agent::passes`]) may be given only the first ones.
 #[derive(Debug, Clone, Copy)]
 pub struct BatchRef<'a, T> {
-    /// Noisy observations.
-    pub obs: &'a DMatrix<T>,
+    /// Noisy observations: one shared matrix, or one per [`ObsPass`].
+    pub obs: &'a [DMatrix<T>],
     /// Actions taken, in the action box.
     pub actions: &'a DMatrix<T>,
     /// Rewards.
@@ -19,8 +52,45 @@ pub struct BatchRef<'a, T> {
     /// 1 where the episode terminated (no bootstrap), else 0. Truncated
     /// transitions have 0: they bootstrap from next_obs.
     pub terminated: &'a DVector<T>,
-    /// Noisy next observations.
-    pub next_obs: &'a DMatrix<T>,
+    /// Noisy next observations: one shared matrix, or one per [`NextObsPass`].
+    pub next_obs: &'a [DMatrix<T>],
+}
+
+impl<'a, T> BatchRef<'a, T> {
+    /// The observations `pass` reads.
+    pub fn obs(&self, pass: ObsPass) -> &'a DMatrix<T> {
+        self.obs.get(pass as usize).unwrap_or(&self.obs[0])
+    }
+
+    /// The next observations `pass` reads.
+    pub fn next_obs(&self, pass: NextObsPass) -> &'a DMatrix<T> {
+        self.next_obs.get(pass as usize).unwrap_or(&self.next_obs[0])
+    }
+
+    /// Whether two passes read the same matrix (one shared draw).
+    pub fn same_obs(&self, a: ObsPass, b: ObsPass) -> bool {
+        std::ptr::eq(self.obs(a), self.obs(b))
+    }
+
+    /// Samples in the batch.
+    pub fn len(&self) -> usize {
+        self.actions.nrows()
+    }
+
+    /// Whether the batch has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// How many noisy versions of `obs` and `next_obs` the next update can read,
+/// one per pass it runs (see [`crate::Agent::passes`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Passes {
+    /// Passes over `obs`, the first of [`ObsPass`].
+    pub obs: usize,
+    /// Passes over `next_obs`, the first of [`NextObsPass`].
+    pub next_obs: usize,
 }
 
 /// An agent could not be built or updated.
@@ -54,6 +124,16 @@ pub enum AgentError {
         found: (usize, usize),
         /// The agent's.
         expected: (usize, usize),
+    },
+    /// A batch holds another number of observation versions than one or one per pass.
+    #[error("batch {what} holds {found} versions: give one, shared by every pass, or {passes}, one per pass")]
+    Versions {
+        /// "obs" or "next_obs".
+        what: &'static str,
+        /// Versions given.
+        found: usize,
+        /// Passes that read it.
+        passes: usize,
     },
     /// An observation of the wrong width.
     #[error("observation has {found} features, the agent was built for {expected}")]
@@ -107,8 +187,9 @@ impl<T: Float> TrainedNet<T> {
     ) -> Result<TrainedNet<T>, AgentError> {
         let net = Mlp::new(spec, init, rng).map_err(|source| AgentError::Spec { network, source })?;
         let adam_config = AdamConfig { lr: config.lr, weight_decay: config.weight_decay, ..AdamConfig::default() };
-        let adam = Adam::new(adam_config, &net).expect("validated Adam settings");
-        let (grads, ws) = (net.new_grads(), net.workspace());
+        let adam =
+            Adam::with_sparse_moments(adam_config, &net, config.sparse_moments).expect("validated Adam settings");
+        let (grads, ws) = (adam.new_grads(&net), net.workspace());
         Ok(TrainedNet { net, adam, grads, ws })
     }
 
@@ -131,7 +212,7 @@ pub fn plan(network: &'static str, input: usize, config: &AgentConfig, output: u
     let mut widths = vec![input];
     widths.extend(&config.hidden);
     widths.push(output);
-    MlpSpec::new(&widths, config.variant.topology.sparsity()).map_err(|source| AgentError::Spec { network, source })
+    MlpSpec::new(&widths, config.sparsity()).map_err(|source| AgentError::Spec { network, source })
 }
 
 pub fn check_bounds(low: &[f64], high: &[f64]) -> Result<(), AgentError> {
@@ -142,15 +223,20 @@ pub fn check_bounds(low: &[f64], high: &[f64]) -> Result<(), AgentError> {
 }
 
 pub fn check_batch<T: Float>(batch: &BatchRef<'_, T>, obs_dim: usize, action_dim: usize) -> Result<(), AgentError> {
-    let n = batch.obs.nrows();
+    for (what, versions, passes) in [("obs", batch.obs, OBS_PASSES), ("next_obs", batch.next_obs, NEXT_OBS_PASSES)] {
+        if versions.is_empty() || versions.len() > passes {
+            return Err(AgentError::Versions { what, found: versions.len(), passes });
+        }
+    }
+    let n = batch.len();
     let parts = [
-        ("obs", batch.obs.shape(), (n, obs_dim)),
-        ("next_obs", batch.next_obs.shape(), (n, obs_dim)),
         ("actions", batch.actions.shape(), (n, action_dim)),
         ("rewards", batch.rewards.shape(), (n, 1)),
         ("terminated", batch.terminated.shape(), (n, 1)),
     ];
-    for (what, found, expected) in parts {
+    let observations = batch.obs.iter().map(|m| ("obs", m)).chain(batch.next_obs.iter().map(|m| ("next_obs", m)));
+    let observations = observations.map(|(what, m)| (what, m.shape(), (n, obs_dim)));
+    for (what, found, expected) in parts.into_iter().chain(observations) {
         if found != expected || n == 0 {
             return Err(AgentError::BatchShape { what, found, expected });
         }

@@ -1,7 +1,7 @@
 //! Typed configuration of an agent: which algorithm, which network topology,
 //! and the hyperparameters (defaults: the paper's Table "tab:hyper").
 
-use nn::SparsityConfig;
+use nn::{SparseMoments, SparsityConfig, SparsityDistribution};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -32,7 +32,8 @@ pub enum Topology {
         input_sparsity: f64,
     },
     /// DS (Sokar et al. 2022): every layer but the output sparse, 50% of the
-    /// whole network, updated by SET.
+    /// whole network, updated by SET (split over the layers by
+    /// [`AgentConfig::sparsity_distribution`]).
     Ds,
     /// Sparser-ANF: input and hidden layers sparse with one sparsity giving
     /// `global_sparsity` for the whole network; output dense; updated by SET.
@@ -43,16 +44,23 @@ pub enum Topology {
 }
 
 impl Topology {
-    /// The sparsity plan of every network.
-    pub fn sparsity(self) -> SparsityConfig {
+    /// The sparsity plan of every network; `distribution` splits a global
+    /// sparsity (DS, Sparser-ANF) over the sparse layers.
+    pub fn sparsity(self, distribution: SparsityDistribution) -> SparsityConfig {
         match self {
             Topology::Dense => SparsityConfig::Dense,
             Topology::Anf { input_sparsity } | Topology::StaticAnf { input_sparsity } => {
                 SparsityConfig::Anf { input_sparsity }
             }
-            Topology::Ds => SparsityConfig::Ds,
-            Topology::SparserAnf { global_sparsity } => SparsityConfig::Sparser { global_sparsity },
+            Topology::Ds => SparsityConfig::Ds { distribution },
+            Topology::SparserAnf { global_sparsity } => SparsityConfig::Sparser { global_sparsity, distribution },
         }
+    }
+
+    /// Whether a global sparsity is split over several sparse layers (so the
+    /// distribution matters).
+    pub fn has_global_sparsity(self) -> bool {
+        matches!(self, Topology::Ds | Topology::SparserAnf { .. })
     }
 
     /// Whether SET updates the sparse layers during training.
@@ -169,6 +177,18 @@ pub struct AgentConfig {
     pub topology_period: u64,
     /// SET: fraction of connections dropped and regrown (0.05).
     pub drop_fraction: f64,
+    /// How DS / Sparser-ANF split their global sparsity over the sparse
+    /// layers. The paper says uniform for Sparser-ANF and nothing for DS;
+    /// DS uses Erdős–Rényi, as Sokar et al.'s public code does. Configs
+    /// written before this field existed meant uniform.
+    #[serde(default)]
+    pub sparsity_distribution: SparsityDistribution,
+    /// Which positions of sparse layers have Adam moments: existing
+    /// connections only (ANF's masked Adam, the paper's) or every position
+    /// (DS as Sokar et al., PyTorch's Adam over masked weights). Configs
+    /// written before this field existed meant existing only.
+    #[serde(default)]
+    pub sparse_moments: SparseMoments,
 }
 
 impl AgentConfig {
@@ -189,7 +209,20 @@ impl AgentConfig {
             target_noise_clip: 0.5,
             topology_period: 1000,
             drop_fraction: 0.05,
+            sparsity_distribution: match variant.topology {
+                Topology::Ds => SparsityDistribution::ErdosRenyi,
+                _ => SparsityDistribution::Uniform,
+            },
+            sparse_moments: match variant.topology {
+                Topology::Ds => SparseMoments::AllPositions,
+                _ => SparseMoments::Existing,
+            },
         }
+    }
+
+    /// The sparsity plan of every network.
+    pub fn sparsity(&self) -> SparsityConfig {
+        self.variant.topology.sparsity(self.sparsity_distribution)
     }
 
     /// Checks every value's range; the message names the field.

@@ -15,7 +15,9 @@ mod sac;
 mod td3;
 
 pub use checkpoint::CheckpointError;
-pub use common::{AgentError, BatchRef, Connectivity, UpdateMetrics};
+pub use common::{
+    AgentError, BatchRef, Connectivity, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, UpdateMetrics,
+};
 pub use config::{AgentConfig, Algorithm, ConfigError, Temperature, Topology, UnknownAlgorithm, Variant};
 pub use heads::{ActionScale, LOG_STD_MAX, LOG_STD_MIN};
 pub use policy::{Head, Policy, PolicyShapeError};
@@ -63,6 +65,15 @@ impl<T: Float> Agent<T> {
         match self {
             Agent::Sac(a) => a.update(batch),
             Agent::Td3(a) => a.update(batch),
+        }
+    }
+
+    /// The passes over `obs` and `next_obs` the next update runs: a batch
+    /// with a fresh noise draw per pass needs this many versions of each.
+    pub fn passes(&self) -> Passes {
+        match self {
+            Agent::Sac(a) => a.passes(),
+            Agent::Td3(a) => a.passes(),
         }
     }
 
@@ -184,6 +195,100 @@ mod tests {
         let td3 = Agent::<f32>::new(AgentConfig::paper("TD3".parse().unwrap()), 17, &[-1.0; 6], &[1.0; 6], 0).unwrap();
         let ratio = update_flops(&td3, 100) / 0.23e9;
         assert!((0.7..0.8).contains(&ratio), "TD3 does about 25% less: {ratio}");
+    }
+
+    /// A batch of `n` samples whose obs / next_obs versions are the matrices given.
+    fn per_pass_update(
+        agent: &mut Agent<f64>,
+        obs: &[nalgebra::DMatrix<f64>],
+        next: &[nalgebra::DMatrix<f64>],
+    ) -> UpdateMetrics {
+        let n = obs[0].nrows();
+        let actions = nalgebra::DMatrix::from_fn(n, 3, |i, j| ((i * 3 + j) as f64 * 0.41).sin() * 0.9);
+        let rewards = nalgebra::DVector::from_fn(n, |i, _| (i as f64 * 0.7).cos());
+        let terminated = nalgebra::DVector::from_fn(n, |i, _| f64::from(i % 5 == 0));
+        agent
+            .update(BatchRef { obs, actions: &actions, rewards: &rewards, terminated: &terminated, next_obs: next })
+            .unwrap()
+    }
+
+    fn actor_bits(agent: &Agent<f64>) -> Vec<u64> {
+        agent
+            .actor()
+            .layers()
+            .iter()
+            .flat_map(|l| l.weights_flat().iter().chain(l.bias().iter()))
+            .map(|v| v.to_bits())
+            .collect()
+    }
+
+    #[test]
+    fn every_forward_pass_reads_its_own_version_of_the_observations() {
+        for name in ["ANF-SAC", "TD3"] {
+            let mut config = AgentConfig::paper(name.parse().unwrap());
+            config.hidden = vec![16, 16];
+            config.batch_size = 8;
+            let (low, high) = ([-1.0; 3], [1.0; 3]);
+            let fresh = || Agent::<f64>::new(config.clone(), 12, &low, &high, 4).unwrap();
+            let m = |seed: f64| nalgebra::DMatrix::from_fn(8, 12, |i, j| ((i * 12 + j) as f64 * seed).sin());
+            let (obs, next) = (m(0.3), m(0.7));
+            // Copies in every slot: the same bits as one shared matrix.
+            let (mut shared, mut copies) = (fresh(), fresh());
+            for _ in 0..4 {
+                let a = per_pass_update(&mut shared, std::slice::from_ref(&obs), std::slice::from_ref(&next));
+                let b = per_pass_update(
+                    &mut copies,
+                    &[obs.clone(), obs.clone(), obs.clone()],
+                    &[next.clone(), next.clone()],
+                );
+                assert_eq!(a, b, "{name}");
+            }
+            assert_eq!(actor_bits(&shared), actor_bits(&copies), "{name}");
+            // Another version for the critics' pass on the actor's actions: the critic step
+            // (its losses) is unchanged, the actor's step is not. TD3 steps its actor on
+            // every second update, so two updates are compared.
+            let (mut base, mut other) = (fresh(), fresh());
+            for update in 1..=2 {
+                let a =
+                    per_pass_update(&mut base, &[obs.clone(), obs.clone(), obs.clone()], &[next.clone(), next.clone()]);
+                let b = per_pass_update(&mut other, &[obs.clone(), obs.clone(), m(1.9)], &[next.clone(), next.clone()]);
+                // Until the actors differ, so do not the critics' targets.
+                let actors_differed = name == "ANF-SAC" && update == 2;
+                if !actors_differed {
+                    assert_eq!((a.qf1_loss, a.qf2_loss), (b.qf1_loss, b.qf2_loss), "{name}: critic step {update}");
+                }
+            }
+            assert_ne!(actor_bits(&base), actor_bits(&other), "{name}: the actor's loss read the other version");
+            // Another version for the target critics: the TD targets, so the losses, change.
+            let (mut base, mut other) = (fresh(), fresh());
+            let a = per_pass_update(&mut base, std::slice::from_ref(&obs), &[next.clone(), next.clone()]);
+            let b = per_pass_update(&mut other, std::slice::from_ref(&obs), &[next.clone(), m(2.3)]);
+            assert_ne!(a.qf1_loss, b.qf1_loss, "{name}: target critics read their own version");
+            // Four versions of obs fit no pass structure.
+            let err = fresh().update(BatchRef {
+                obs: &[obs.clone(), obs.clone(), obs.clone(), obs.clone()],
+                actions: &nalgebra::DMatrix::zeros(8, 3),
+                rewards: &nalgebra::DVector::zeros(8),
+                terminated: &nalgebra::DVector::zeros(8),
+                next_obs: std::slice::from_ref(&next),
+            });
+            assert_eq!(err.unwrap_err(), AgentError::Versions { what: "obs", found: 4, passes: OBS_PASSES });
+        }
+    }
+
+    #[test]
+    fn td3_runs_the_actor_passes_only_on_its_delayed_updates() {
+        let mut agent =
+            Agent::<f64>::new(AgentConfig::paper("TD3".parse().unwrap()), 12, &[-1.0; 3], &[1.0; 3], 1).unwrap();
+        let sac = Agent::<f64>::new(AgentConfig::paper("SAC".parse().unwrap()), 12, &[-1.0; 3], &[1.0; 3], 1).unwrap();
+        assert_eq!(sac.passes(), Passes { obs: 3, next_obs: 2 });
+        let obs = nalgebra::DMatrix::from_fn(100, 12, |i, j| ((i + j) as f64).sin());
+        let mut seen = Vec::new();
+        for _ in 0..4 {
+            seen.push(agent.passes().obs);
+            per_pass_update(&mut agent, std::slice::from_ref(&obs), std::slice::from_ref(&obs));
+        }
+        assert_eq!(seen, [1, 3, 1, 3], "policy delay 2: the actor steps on updates 2 and 4");
     }
 
     #[test]

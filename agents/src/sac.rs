@@ -4,8 +4,8 @@
 
 use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
-    AgentError, BatchRef, Connectivity, TrainedNet, UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan,
-    set_critic_actions,
+    AgentError, BatchRef, Connectivity, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet,
+    UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan, set_critic_actions,
 };
 use crate::config::{AgentConfig, Temperature};
 use crate::heads::{ActionScale, GaussianSample, gaussian_backward, gaussian_forward};
@@ -206,12 +206,17 @@ impl<T: Float> Sac<T> {
         Head::Gaussian
     }
 
+    /// The passes every update runs: all of [`ObsPass`] and [`NextObsPass`].
+    pub fn passes(&self) -> Passes {
+        Passes { obs: OBS_PASSES, next_obs: NEXT_OBS_PASSES }
+    }
+
     /// One gradient step of both critics, the actor and (if tuned) alpha,
     /// then the target update and, every `topology_period` updates for the
     /// dynamic variants, a SET topology update of every sparse layer.
     pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
         check_batch(&batch, self.obs_dim, self.scale.dim())?;
-        self.prepare(batch.obs.nrows());
+        self.prepare(batch.len());
         let mut metrics = UpdateMetrics::default();
         self.batch_forwards(&batch);
         self.critic_step(&batch, &mut metrics);
@@ -252,20 +257,20 @@ impl<T: Float> Sac<T> {
 
     /// The forward passes that need only the batch, run together on both cores: the actor on
     /// `next_obs` (for the target) and on `obs` (for its own step, its weights do not change
-    /// before then), and both critics on `(obs, actions)`. Both noise draws happen here, in the
-    /// order the two steps use them.
+    /// before then), and both critics on `(obs, actions)`. Both Gaussian draws of the policy
+    /// happen here, in the order the two steps use them.
     fn batch_forwards(&mut self, batch: &BatchRef<'_, T>) {
         let s = &mut self.scratch;
         fill_normal(&mut s.next_eps, &mut self.rng);
         fill_normal(&mut s.eps, &mut self.rng);
-        critic_input(batch.obs, batch.actions, &mut s.cur_in);
+        critic_input(batch.obs(ObsPass::Critic), batch.actions, &mut s.cur_in);
         let (actor, actor_ws, next_ws) = (&self.actor.net, &mut self.actor.ws, &mut s.next_ws);
         let [c1, c2] = &mut self.critics;
         let cur_in = &s.cur_in;
         rayon::join(
             || {
-                actor.forward(batch.next_obs, next_ws);
-                actor.forward(batch.obs, actor_ws);
+                actor.forward(batch.next_obs(NextObsPass::TargetActor), next_ws);
+                actor.forward(batch.obs(ObsPass::Actor), actor_ws);
             },
             || rayon::join(|| c1.net.forward(cur_in, &mut c1.ws), || c2.net.forward(cur_in, &mut c2.ws)),
         );
@@ -274,12 +279,12 @@ impl<T: Float> Sac<T> {
     /// Both critics towards r + gamma (1 - terminated) (min Q'(s', a') -
     /// alpha log pi(a'|s')), a' ~ pi(s'), by mean squared TD error.
     fn critic_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
-        let n = batch.obs.nrows();
+        let n = batch.len();
         let alpha = self.log_alpha.exp();
         let gamma = T::of_f64(self.config.discount);
         let s = &mut self.scratch;
         gaussian_forward(s.next_ws.output(), &s.next_eps, &self.scale, &mut s.next_sample);
-        critic_input(batch.next_obs, &s.next_sample.action, &mut s.next_in);
+        critic_input(batch.next_obs(NextObsPass::TargetCritic), &s.next_sample.action, &mut s.next_in);
         // The two critics are independent: each runs on its own core.
         let [(t1, w1), (t2, w2)] = &mut self.targets;
         let next_in = &s.next_in;
@@ -300,13 +305,17 @@ impl<T: Float> Sac<T> {
     /// The actor by mean(alpha log pi(a|s) - min Q(s, a)), a ~ pi(s)
     /// reparameterised, through the just-updated critics; then the targets.
     fn actor_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
-        let (n, a, d) = (batch.obs.nrows(), self.scale.dim(), self.obs_dim);
+        let (n, a, d) = (batch.len(), self.scale.dim(), self.obs_dim);
         let inv_n = T::of_f64(1.0 / n as f64);
         let alpha = self.log_alpha.exp();
         let s = &mut self.scratch;
         gaussian_forward(self.actor.ws.output(), &s.eps, &self.scale, &mut s.sample);
-        // cur_in holds [obs | actions] from the critic step: swap the actions.
-        set_critic_actions(&mut s.cur_in, &s.sample.action);
+        if batch.same_obs(ObsPass::Critic, ObsPass::CriticOfActor) {
+            // cur_in holds [obs | actions] from the critic step: swap the actions.
+            set_critic_actions(&mut s.cur_in, &s.sample.action);
+        } else {
+            critic_input(batch.obs(ObsPass::CriticOfActor), &s.sample.action, &mut s.cur_in);
+        }
         let [c1, c2] = &mut self.critics;
         let [q1, q2] = &mut s.q;
         let cur_in = &s.cur_in;
@@ -334,7 +343,7 @@ impl<T: Float> Sac<T> {
         // The targets follow the critics, which are final now: alongside the actor's step.
         let (actor, grad_out) = (&mut self.actor, &s.grad_out);
         let (targets, critics, tau) = (&mut self.targets, &self.critics, self.config.tau);
-        rayon::join(|| actor.step(batch.obs, grad_out), || polyak_pair(targets, critics, tau));
+        rayon::join(|| actor.step(batch.obs(ObsPass::Actor), grad_out), || polyak_pair(targets, critics, tau));
         metrics.actor_loss = Some(actor_loss / n as f64);
         metrics.log_prob_mean = Some(s.sample.log_prob.iter().map(|v| v.as_f64()).sum::<f64>() / n as f64);
         metrics.alpha = Some(alpha.as_f64());
@@ -456,11 +465,11 @@ pub(crate) mod tests {
 
         pub fn batch(&self) -> BatchRef<'_, f64> {
             BatchRef {
-                obs: &self.obs,
+                obs: std::slice::from_ref(&self.obs),
                 actions: &self.actions,
                 rewards: &self.rewards,
                 terminated: &self.terminated,
-                next_obs: &self.next_obs,
+                next_obs: std::slice::from_ref(&self.next_obs),
             }
         }
     }

@@ -4,8 +4,8 @@
 
 use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
-    AgentError, BatchRef, Connectivity, TrainedNet, UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan,
-    set_critic_actions,
+    AgentError, BatchRef, Connectivity, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet,
+    UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan, set_critic_actions,
 };
 use crate::config::AgentConfig;
 use crate::heads::{ActionScale, deterministic_backward, deterministic_forward};
@@ -174,15 +174,27 @@ impl<T: Float> Td3<T> {
         Head::Deterministic { exploration_noise: self.config.exploration_noise }
     }
 
+    /// Whether the next update also steps the actor (every `policy_delay`-th).
+    fn actor_steps_next(&self) -> bool {
+        (self.updates + 1).is_multiple_of(u64::from(self.config.policy_delay))
+    }
+
+    /// The passes the next update runs: the critic's and both next-observation passes, and
+    /// the actor's two when it steps the actor.
+    pub fn passes(&self) -> Passes {
+        Passes { obs: if self.actor_steps_next() { OBS_PASSES } else { 1 }, next_obs: NEXT_OBS_PASSES }
+    }
+
     /// One critic step; every `policy_delay` updates also an actor step and
     /// the target updates; every `topology_period` updates (dynamic
     /// variants) a SET update of the critics, and of the actor when this
     /// update also stepped it.
     pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
         check_batch(&batch, self.obs_dim, self.scale.dim())?;
-        let (n, a, d) = (batch.obs.nrows(), self.scale.dim(), self.obs_dim);
+        let (n, a, d) = (batch.len(), self.scale.dim(), self.obs_dim);
         let inv_n = T::of_f64(1.0 / n as f64);
         let gamma = T::of_f64(self.config.discount);
+        let actor_step = self.actor_steps_next();
         let s = &mut self.scratch;
         for m in [&mut s.noise, &mut s.next_action, &mut s.action, &mut s.grad_action, &mut s.grad_out] {
             resize(m, n, a);
@@ -194,8 +206,7 @@ impl<T: Float> Td3<T> {
             s.target_q = DVector::zeros(n);
         }
 
-        critic_input(batch.obs, batch.actions, &mut s.cur_in);
-        let actor_step = (self.updates + 1).is_multiple_of(u64::from(self.config.policy_delay));
+        critic_input(batch.obs(ObsPass::Critic), batch.actions, &mut s.cur_in);
         // What needs only the batch runs on both cores at once: the target actor on next_obs,
         // the actor on obs when it steps (its weights do not change before then), and both
         // critics on (obs, actions).
@@ -205,9 +216,9 @@ impl<T: Float> Td3<T> {
         let cur_in = &s.cur_in;
         rayon::join(
             || {
-                at.forward(batch.next_obs, atw);
+                at.forward(batch.next_obs(NextObsPass::TargetActor), atw);
                 if actor_step {
-                    actor.forward(batch.obs, actor_ws);
+                    actor.forward(batch.obs(ObsPass::Actor), actor_ws);
                 }
             },
             || rayon::join(|| c1.net.forward(cur_in, &mut c1.ws), || c2.net.forward(cur_in, &mut c2.ws)),
@@ -224,7 +235,7 @@ impl<T: Float> Td3<T> {
                 s.next_action[(i, j)] = (s.next_action[(i, j)] + noise).clamp(self.low[j], self.high[j]);
             }
         }
-        critic_input(batch.next_obs, &s.next_action, &mut s.next_in);
+        critic_input(batch.next_obs(NextObsPass::TargetCritic), &s.next_action, &mut s.next_in);
         let [(t1, w1), (t2, w2)] = &mut self.targets;
         let next_in = &s.next_in;
         let (q1t, q2t) = rayon::join(|| t1.forward(next_in, w1), || t2.forward(next_in, w2));
@@ -244,7 +255,11 @@ impl<T: Float> Td3<T> {
         if actor_step {
             // Actor: -mean Q1(s, pi(s)).
             deterministic_forward(self.actor.ws.output(), &self.scale, &mut s.action);
-            set_critic_actions(&mut s.cur_in, &s.action);
+            if batch.same_obs(ObsPass::Critic, ObsPass::CriticOfActor) {
+                set_critic_actions(&mut s.cur_in, &s.action);
+            } else {
+                critic_input(batch.obs(ObsPass::CriticOfActor), &s.action, &mut s.cur_in);
+            }
             let c1 = &mut self.critics[0];
             let q = c1.net.forward(&s.cur_in, &mut c1.ws);
             metrics.actor_loss = Some(-mean(q));
@@ -256,7 +271,7 @@ impl<T: Float> Td3<T> {
             // The critic targets follow the final critics alongside the actor's step.
             let (actor, grad_out) = (&mut self.actor, &s.grad_out);
             let (targets, critics, tau) = (&mut self.targets, &self.critics, self.config.tau);
-            rayon::join(|| actor.step(batch.obs, grad_out), || polyak_pair(targets, critics, tau));
+            rayon::join(|| actor.step(batch.obs(ObsPass::Actor), grad_out), || polyak_pair(targets, critics, tau));
             self.actor_target.0.polyak_from(&self.actor.net, tau).expect("the actor target shares its topology");
         }
         if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {

@@ -37,8 +37,8 @@ fn train(name: &str, updates: u64) -> Agent<f32> {
     let terminated = DVector::from_element(100, 1.0f32);
     for _ in 0..updates {
         let (obs, actions, rewards) = random_batch(100, &mut rng);
-        let batch =
-            BatchRef { obs: &obs, actions: &actions, rewards: &rewards, terminated: &terminated, next_obs: &obs };
+        let obs = std::slice::from_ref(&obs);
+        let batch = BatchRef { obs, actions: &actions, rewards: &rewards, terminated: &terminated, next_obs: obs };
         agent.update(batch).unwrap();
     }
     agent

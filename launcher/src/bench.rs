@@ -199,13 +199,13 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
     let noisy = |n_f: f64| -> anyhow::Result<StepVariant> {
         let spec = NoiseSpec { noise_fraction: NoiseFraction::new(n_f)?, ..NoiseSpec::default() };
         let mut env = NoisyTask::new(make()?, &spec, 3, 0)?;
-        env.reset();
+        env.reset(0);
         Ok(Box::new(move |action: &[f64]| {
             // A policy reads every observation (the noise is generated lazily).
             std::hint::black_box(env.observation());
             let step = env.step(action).expect("valid action");
             if step.terminated || step.truncated {
-                env.reset();
+                env.reset(0);
             }
         }))
     };
@@ -302,8 +302,13 @@ impl LearnerCase {
                 next_obs_key: key(2 * i + 1),
             })?;
         }
-        let mut batch = replay::Batch::new(100, d_ene, actions);
-        replay.sample(100, &mut rng, &mut batch)?;
+        let mut batch = learner::new_batch(100, d_ene, actions);
+        replay.sample(
+            100,
+            &mut rng,
+            &mut batch,
+            replay::Draws { obs: agents::OBS_PASSES, next_obs: agents::NEXT_OBS_PASSES },
+        )?;
         let mut case = LearnerCase {
             variant,
             label,
@@ -320,15 +325,16 @@ impl LearnerCase {
         Ok(case)
     }
 
+    /// An update on the batch as sampled in the constructor, with a noise draw per pass.
     fn update(&mut self) {
-        let batch = &self.batch;
+        let (batch, passes) = (&self.batch, self.agent.passes());
         self.agent
             .update(agents::BatchRef {
-                obs: &batch.obs,
+                obs: &batch.obs[..passes.obs],
                 actions: &batch.actions,
                 rewards: &batch.rewards,
                 terminated: &batch.terminated,
-                next_obs: &batch.next_obs,
+                next_obs: &batch.next_obs[..passes.next_obs],
             })
             .expect("well-formed batch");
     }
@@ -337,8 +343,8 @@ impl LearnerCase {
     fn measure(&mut self, budget: Duration) {
         let (update_only, _) = timed(budget / 2, || self.update());
         let (with_replay, _) = timed(budget / 2, || {
-            self.replay.sample(100, &mut self.rng, &mut self.batch).expect("non-empty buffer");
-            self.update();
+            learner::sample_and_update(&mut self.agent, &mut self.replay, &mut self.rng, &mut self.batch)
+                .expect("non-empty buffer, well-formed batch");
         });
         self.update_only.push(update_only);
         self.with_replay.push(with_replay);
@@ -360,7 +366,8 @@ fn bench_learner(variants: &[agents::Variant], budget: Duration, rounds: usize) 
         nn::compute::pool_threads()
     );
     println!(
-        "'update' excludes replay sampling; 'with replay' samples a compact batch (noise regenerated) before each update"
+        "'update' excludes replay sampling; 'with replay' samples a compact batch first (a fresh noise draw for every \
+         forward pass, the default semantics)"
     );
     let mut cases = Vec::new();
     for &variant in variants {

@@ -3,7 +3,7 @@
 
 use crate::options::{NoiseArgs, TaskArgs};
 use anyhow::{Context, bail};
-use clap::{Subcommand, ValueEnum};
+use clap::Subcommand;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -57,8 +57,10 @@ pub enum EnvCommand {
     Histogram {
         #[command(flatten)]
         task: TaskArgs,
-        /// Policy that acts while recording.
-        #[arg(long, value_enum, default_value_t = PolicyArg::Random)]
+        /// Policy that acts while recording: random, zero, or a saved policy
+        /// file (e.g. a run's final_policy.bin, trained on this task without
+        /// noise), which acts deterministically as in evaluation (the paper).
+        #[arg(long, default_value = "random", value_parser = parse_policy)]
         policy: PolicyArg,
         /// Env steps to record (the paper: 10,000 with a trained agent).
         #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
@@ -76,12 +78,23 @@ pub enum EnvCommand {
 }
 
 /// `--policy` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum PolicyArg {
     /// Uniform random actions.
     Random,
     /// All-zero actions.
     Zero,
+    /// A saved policy (`anf train`'s policy files).
+    File(PathBuf),
+}
+
+fn parse_policy(value: &str) -> Result<PolicyArg, String> {
+    match value {
+        "random" => Ok(PolicyArg::Random),
+        "zero" => Ok(PolicyArg::Zero),
+        "" => Err("give random, zero or a policy file".to_owned()),
+        path => Ok(PolicyArg::File(PathBuf::from(path))),
+    }
 }
 
 pub fn run(command: EnvCommand) -> anyhow::Result<()> {
@@ -92,7 +105,7 @@ pub fn run(command: EnvCommand) -> anyhow::Result<()> {
         }
         EnvCommand::Demo { task, noise_fraction, seed, assets } => demo(&task, noise_fraction, seed, assets),
         EnvCommand::Histogram { task, policy, steps, bins, seed, out } => {
-            histogram(&task, policy, steps, bins as usize, seed, &out)
+            histogram(&task, &policy, steps, bins as usize, seed, &out)
         }
     }
 }
@@ -199,7 +212,7 @@ fn rollout(task_args: &TaskArgs, noise_args: &NoiseArgs, init: &Path, actions: &
     // (what Gym returns); with them, the ENE's f32 observation.
     let mut env = if noise_args.any() {
         let mut env = NoisyTask::new(task, &spec, seed, 0).context("invalid noise options")?;
-        env.set_state(&init.qpos, &init.qvel).with_context(state_error)?;
+        env.set_state(&init.qpos, &init.qvel, 0).with_context(state_error)?;
         Replayed::Noisy(Box::new(env))
     } else {
         let mut task = task;
@@ -277,7 +290,7 @@ fn demo(task: &str, noise_fraction: f64, seed: u64, assets: Option<PathBuf>) -> 
     let mut env = NoisyTask::new(make_task(&task_args)?, &noise_args.spec()?, seed, 0)?;
     let spec = env.task_spec().clone();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    env.reset();
+    env.reset(0);
     let (mut episode_return, mut steps) = (0.0, 0);
     let mut action = vec![0.0; spec.action_dim];
     loop {
@@ -306,25 +319,53 @@ fn demo(task: &str, noise_fraction: f64, seed: u64, assets: Option<PathBuf>) -> 
 
 fn histogram(
     task_args: &TaskArgs,
-    policy: PolicyArg,
+    policy: &PolicyArg,
     steps: u64,
     bins: usize,
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let policy = match policy {
-        PolicyArg::Random => RecordingPolicy::Random,
-        PolicyArg::Zero => RecordingPolicy::Zero,
-    };
-    let histograms = tasks::record_histograms(task_args.config(), &task_args.assets(), policy, steps, bins, seed)
-        .with_context(|| format!("cannot create {}", task_args.task))?;
+    let (config, assets) = (task_args.config(), task_args.assets());
+    let histograms = match policy {
+        PolicyArg::Random | PolicyArg::Zero => {
+            let policy = if *policy == PolicyArg::Random { RecordingPolicy::Random } else { RecordingPolicy::Zero };
+            tasks::record_histograms(config, &assets, policy, steps, bins, seed)
+        }
+        PolicyArg::File(path) => {
+            let snapshot = actor::policy_file::load_policy(path)?;
+            let spec = make_task(task_args)?.spec().clone();
+            anyhow::ensure!(
+                snapshot.obs_dim as usize == spec.obs_dim && snapshot.action_dim as usize == spec.action_dim,
+                "policy {} reads {} features and writes {} actions, but {} has {} and {} without noise: record with \
+                 a policy trained on {} without noise features (--noise-fraction 0)",
+                path.display(),
+                snapshot.obs_dim,
+                snapshot.action_dim,
+                spec.name.id(),
+                spec.obs_dim,
+                spec.action_dim,
+                spec.name.id()
+            );
+            let mut policy = actor::params::policy_of(&snapshot, 0.0, &spec.action_low, &spec.action_high)?;
+            let name = format!("trained {} (update {})", path.display(), snapshot.policy_version);
+            let mut obs32 = vec![0.0f32; spec.obs_dim];
+            let mut act = |_: &tasks::TaskSpec, obs: &[f64], action: &mut [f64]| {
+                for (o, &v) in obs32.iter_mut().zip(obs) {
+                    *o = v as f32;
+                }
+                action.copy_from_slice(&policy.act(&obs32, None::<&mut Xoshiro256PlusPlus>));
+            };
+            tasks::record_histograms_with(config, &assets, &name, steps, bins, seed, &mut act)
+        }
+    }
+    .with_context(|| format!("cannot create {}", task_args.task))?;
     histograms.save(out)?;
     eprintln!(
         "wrote {} feature histograms ({} steps, {} bins, {} policy) to {}",
         histograms.features.len(),
         steps,
         bins,
-        policy.name(),
+        histograms.policy,
         out.display()
     );
     Ok(())

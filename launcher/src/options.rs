@@ -68,7 +68,9 @@ pub struct NoiseArgs {
     /// (written by `anf env histogram`) instead of a Gaussian.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["noise_mean", "noise_std"])]
     pub noise_histograms: Option<PathBuf>,
-    /// PENE: shuffle all features with a new permutation every T_P env steps.
+    /// PENE: shuffle all features with a new permutation every T_P training
+    /// steps of the run (at the next episode start; training only: the env
+    /// tools always show permutation 0).
     #[arg(long, value_name = "T_P")]
     pub permute_every: Option<u64>,
 }
@@ -90,7 +92,14 @@ impl NoiseArgs {
         let noise_fraction =
             NoiseFraction::new(self.noise_fraction.unwrap_or(default_fraction)).context("invalid --noise-fraction")?;
         let distribution = match &self.noise_histograms {
-            Some(path) => NoiseDistribution::Imitated { histograms: path.clone() },
+            Some(path) => {
+                // Absolute, so every process finds it from any working directory, and hashed,
+                // so every process (and a resume) refuses a file that changed since.
+                let histograms = std::fs::canonicalize(path)
+                    .with_context(|| format!("cannot open histogram file {}", path.display()))?;
+                let sha256 = noise::file_sha256(&histograms).context("cannot read histogram file")?;
+                NoiseDistribution::Imitated { histograms, sha256: Some(sha256) }
+            }
             None => NoiseDistribution::Gaussian { mean: self.noise_mean, std: self.noise_std },
         };
         let spec = NoiseSpec { noise_fraction, distribution, permute_every: self.permute_every };

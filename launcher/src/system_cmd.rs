@@ -381,7 +381,8 @@ fn stop_all(procs: &mut [&mut Proc], log: &mut std::fs::File) {
 /// Mean return of the newest row of an `eval.csv`.
 fn last_eval(path: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
-    text.lines().skip(1).last()?.split(',').nth(3)?.parse().ok()
+    // train_step, env_step, update, permutation, mean_return, ...
+    text.lines().skip(1).last()?.split(',').nth(4)?.parse().ok()
 }
 
 /// Policy lag of the newest row of a `metrics.csv`.

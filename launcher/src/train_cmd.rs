@@ -6,6 +6,7 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use learner::{Progress, TrainConfig, train_local};
+use nn::{SparseMoments, SparsityDistribution};
 use replay::{NoiseReplay, PermutationReplay, ReplayConfig, Storage};
 use std::path::PathBuf;
 
@@ -26,7 +27,17 @@ pub struct TrainArgs {
     /// Sparser-ANF: sparsity of the whole network, in [0, 1).
     #[arg(long, value_name = "S")]
     global_sparsity: Option<f64>,
-    /// SAC: tune the temperature automatically instead of alpha = 0.2.
+    /// DS / Sparser-ANF: how the global sparsity is split over the sparse
+    /// layers [default: erdos-renyi for DS (Sokar et al.), uniform for
+    /// Sparser-ANF (the paper)].
+    #[arg(long, value_enum)]
+    sparsity_distribution: Option<DistributionArg>,
+    /// Sparse algorithms: which weights Adam keeps moments for [default: adam
+    /// for DS (Sokar et al.), mask-adam for the others (the paper's ANF)].
+    #[arg(long, value_enum)]
+    optimizer: Option<OptimizerArg>,
+    /// SAC: tune the temperature automatically (starting at alpha 1) instead of
+    /// the paper's fixed alpha = 0.2.
     #[arg(long)]
     auto_alpha: bool,
     /// Run seed.
@@ -50,16 +61,57 @@ pub struct TrainArgs {
     /// Replay storage: compact (original features + noise key) or full.
     #[arg(long, value_enum, default_value_t = StorageArg::Compact)]
     replay_storage: StorageArg,
-    /// Replay fresh noise for every batch (the authors' public code) instead
-    /// of the noise each observation was collected with.
-    #[arg(long)]
-    fresh_replay_noise: bool,
-    /// Apply the current PENE permutation to all replayed data (the public code).
-    #[arg(long)]
-    current_replay_permutation: bool,
+    /// Which noise features a replayed observation carries.
+    #[arg(long, value_enum, default_value_t = ReplayNoiseArg::FreshPerForward)]
+    replay_noise: ReplayNoiseArg,
+    /// Which PENE permutation replayed observations are shuffled by.
+    #[arg(long, value_enum, default_value_t = ReplayPermutationArg::Current)]
+    replay_permutation: ReplayPermutationArg,
     /// Run folder [default: runs/<algorithm>-<task>-nf<n_f>-seed<seed>].
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
+}
+
+/// `--sparsity-distribution` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DistributionArg {
+    /// One common density for every sparse layer.
+    Uniform,
+    /// Connections in proportion to n_in + n_out (larger layers sparser).
+    ErdosRenyi,
+}
+
+/// `--optimizer` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OptimizerArg {
+    /// Adam with moments for existing connections only ("MaskAdam"): a regrown
+    /// connection starts from zero moments.
+    MaskAdam,
+    /// Adam with moments for every position, present or absent, as PyTorch's
+    /// Adam over masked weights: a regrown connection takes an informed step.
+    Adam,
+}
+
+/// `--replay-noise` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReplayNoiseArg {
+    /// The paper's results: a fresh noise draw for every network forward pass
+    /// of an update, as the authors' code adds new noise inside each forward.
+    FreshPerForward,
+    /// One fresh noise draw per sampled batch, shared by every pass.
+    FreshPerBatch,
+    /// The noise each observation was collected with, replayed exactly (a
+    /// noisy sensor whose readings are stored: a harder problem).
+    Stored,
+}
+
+/// `--replay-permutation` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReplayPermutationArg {
+    /// The permutation in force now, for all replayed data (the authors' code).
+    Current,
+    /// The permutation each observation was collected with.
+    AsCollected,
 }
 
 /// `--replay-storage` values.
@@ -96,11 +148,30 @@ impl TrainArgs {
             variant.topology = Topology::SparserAnf { global_sparsity };
         }
         let mut agent = AgentConfig::paper(variant);
+        if let Some(distribution) = self.sparsity_distribution {
+            if !variant.topology.has_global_sparsity() {
+                bail!("--sparsity-distribution applies to DS and Sparser-ANF algorithms, not {variant}");
+            }
+            agent.sparsity_distribution = match distribution {
+                DistributionArg::Uniform => SparsityDistribution::Uniform,
+                DistributionArg::ErdosRenyi => SparsityDistribution::ErdosRenyi,
+            };
+        }
+        if let Some(optimizer) = self.optimizer {
+            if variant.topology == Topology::Dense {
+                bail!("--optimizer chooses how sparse layers keep Adam's moments; {variant} has none");
+            }
+            agent.sparse_moments = match optimizer {
+                OptimizerArg::MaskAdam => SparseMoments::Existing,
+                OptimizerArg::Adam => SparseMoments::AllPositions,
+            };
+        }
         if self.auto_alpha {
             if variant.algorithm != agents::Algorithm::Sac {
                 bail!("--auto-alpha applies to SAC algorithms, not {variant}");
             }
-            agent.temperature = Temperature::Auto { initial: 0.2 };
+            // log alpha starts at 0, as in the authors' code (and SAC's reference implementation).
+            agent.temperature = Temperature::Auto { initial: 1.0 };
         }
         let replay = ReplayConfig {
             capacity: usize::try_from(self.replay_capacity).context("--replay-capacity too large")?,
@@ -108,11 +179,14 @@ impl TrainArgs {
                 StorageArg::Compact => Storage::Compact,
                 StorageArg::Full => Storage::Full,
             },
-            noise_replay: if self.fresh_replay_noise { NoiseReplay::Fresh } else { NoiseReplay::AsCollected },
-            permutation_replay: if self.current_replay_permutation {
-                PermutationReplay::Current
-            } else {
-                PermutationReplay::AsCollected
+            noise_replay: match self.replay_noise {
+                ReplayNoiseArg::FreshPerForward => NoiseReplay::FreshPerForward,
+                ReplayNoiseArg::FreshPerBatch => NoiseReplay::FreshPerBatch,
+                ReplayNoiseArg::Stored => NoiseReplay::Stored,
+            },
+            permutation_replay: match self.replay_permutation {
+                ReplayPermutationArg::Current => PermutationReplay::Current,
+                ReplayPermutationArg::AsCollected => PermutationReplay::AsCollected,
             },
         };
         let config = TrainConfig {
@@ -176,4 +250,61 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     });
     println!("{report}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+
+    fn config(line: &str) -> anyhow::Result<TrainConfig> {
+        Cli::try_parse_from(std::iter::once("anf").chain(line.split_whitespace()))?.args.config()
+    }
+
+    #[test]
+    fn the_paper_semantics_are_the_default_and_every_mode_is_named() {
+        let default = config("").unwrap();
+        assert_eq!(default.replay.noise_replay, NoiseReplay::FreshPerForward);
+        assert_eq!(default.replay.permutation_replay, PermutationReplay::Current);
+        let stored = config("--replay-noise stored --replay-permutation as-collected").unwrap();
+        assert_eq!(stored.replay.noise_replay, NoiseReplay::Stored);
+        assert_eq!(stored.replay.permutation_replay, PermutationReplay::AsCollected);
+        assert_eq!(config("--replay-noise fresh-per-batch").unwrap().replay.noise_replay, NoiseReplay::FreshPerBatch);
+        let err = config("--replay-noise fresh").unwrap_err().to_string();
+        assert!(err.contains("fresh-per-forward") && err.contains("stored"), "{err}");
+    }
+
+    #[test]
+    fn ds_defaults_to_sokar_et_al_and_the_choices_are_checked() {
+        let ds = config("--algorithm DS-SAC").unwrap().agent;
+        assert_eq!(
+            (ds.sparsity_distribution, ds.sparse_moments),
+            (SparsityDistribution::ErdosRenyi, SparseMoments::AllPositions)
+        );
+        let anf = config("--algorithm ANF-SAC").unwrap().agent;
+        assert_eq!(anf.sparse_moments, SparseMoments::Existing);
+        let sparser = config("--algorithm Sparser-ANF-TD3").unwrap().agent;
+        assert_eq!(sparser.sparsity_distribution, SparsityDistribution::Uniform);
+        let masked = config("--algorithm DS-TD3 --optimizer mask-adam --sparsity-distribution uniform").unwrap().agent;
+        assert_eq!(
+            (masked.sparsity_distribution, masked.sparse_moments),
+            (SparsityDistribution::Uniform, SparseMoments::Existing)
+        );
+        let err = config("--algorithm ANF-SAC --sparsity-distribution uniform").unwrap_err().to_string();
+        assert!(err.contains("applies to DS and Sparser-ANF"), "{err}");
+        let err = config("--algorithm SAC --optimizer adam").unwrap_err().to_string();
+        assert!(err.contains("SAC has none"), "{err}");
+    }
+
+    #[test]
+    fn automatic_temperature_starts_at_alpha_one_as_the_authors_code() {
+        assert_eq!(config("--auto-alpha").unwrap().agent.temperature, Temperature::Auto { initial: 1.0 });
+        assert!(config("--algorithm TD3 --auto-alpha").is_err());
+    }
 }

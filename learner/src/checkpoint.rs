@@ -249,10 +249,10 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> O
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::{AgentConfig, BatchRef, Variant};
+    use agents::{AgentConfig, Variant};
     use noise::{NoiseFraction, NoiseKey, NoiseSpec};
     use rand::SeedableRng;
-    use replay::{Batch, TransitionRef};
+    use replay::TransitionRef;
     use tasks::{TaskConfig, TaskName};
 
     const D_OG: usize = 5;
@@ -293,18 +293,10 @@ mod tests {
             };
             state.replay.push(t).unwrap();
         }
-        let mut batch = Batch::new(4, d_ene, LOW.len());
+        let mut batch = crate::update::new_batch(4, d_ene, LOW.len());
         for _ in 0..2 {
-            state.replay.sample(4, &mut state.sample_rng, &mut batch).unwrap();
-            let b = &batch;
-            let batch_ref = BatchRef {
-                obs: &b.obs,
-                actions: &b.actions,
-                rewards: &b.rewards,
-                terminated: &b.terminated,
-                next_obs: &b.next_obs,
-            };
-            state.agent.update(batch_ref).unwrap();
+            let LearnerState { agent, replay, sample_rng, .. } = &mut state;
+            crate::update::sample_and_update(agent, replay, sample_rng, &mut batch).unwrap();
         }
         (state, noise)
     }

@@ -11,6 +11,7 @@ mod checkpoint;
 mod local;
 mod logs;
 mod process;
+mod update;
 
 pub use checkpoint::{
     CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint, save as save_checkpoint,
@@ -20,3 +21,4 @@ pub use process::{LearnerError, LearnerReport, policies_dir, run_learner};
 pub use runconfig::TrainConfig;
 pub use runconfig::{ActorStreams, EVAL_ACTOR_ID, Streams};
 pub use runconfig::{ConnectivityRow, EvalRow, MetricsRow, RunDir, RunDirError};
+pub use update::{new_batch, sample_and_update};

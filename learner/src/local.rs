@@ -3,11 +3,11 @@
 //! the reference the distributed system reproduces.
 
 use crate::logs::{ConnectivityRecorder, MetricsBlock};
-use agents::{Agent, AgentError, BatchRef, Connectivity};
+use agents::{Agent, AgentError, Connectivity};
 use noise::NoiseConfigError;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use replay::{Batch, ReplayBuffer};
+use replay::ReplayBuffer;
 use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, RunDirError, Streams, TrainConfig};
 use std::path::Path;
 use tasks::{Assets, NoisyTask, StepError, Task, TaskError};
@@ -92,7 +92,7 @@ pub fn train_local(
     let mut action_rng = Xoshiro256PlusPlus::seed_from_u64(actor_streams.random_actions);
     let mut exploration_rng = Xoshiro256PlusPlus::seed_from_u64(actor_streams.exploration);
     let mut sample_rng = Xoshiro256PlusPlus::seed_from_u64(streams.sampling);
-    let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
+    let mut batch = crate::update::new_batch(config.agent.batch_size, d_ene, a);
 
     let total = config.random_steps + config.train_steps;
     let mut progress = Progress { total_env_steps: total, ..Progress::default() };
@@ -100,8 +100,9 @@ pub fn train_local(
     let mut block = MetricsBlock::new();
     let mut obs_original = vec![0.0f32; d_og];
     let mut action_f32 = vec![0.0f32; a];
-    env.reset();
-    replay.set_current_permutation(env.key().permutation);
+    // A PENE's permutation follows the run's training steps (updates done), read at every
+    // episode start.
+    env.reset(env.permutation_for(agent.updates()));
     for env_step in 0..total {
         let training = env_step >= config.random_steps;
         let train_step = env_step.saturating_sub(config.random_steps);
@@ -109,12 +110,16 @@ pub fn train_local(
             let row = evaluate(&mut agent, &mut eval_env, config, train_step, env_step)?;
             connectivity.record(
                 &agent,
-                env.key().permutation,
+                replay.current_permutation(),
                 env_step,
                 run_dir.as_mut().map(|d| &mut d.connectivity),
             )?;
             finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
         }
+        // The run's current permutation is the one of the newest transition, as the learner
+        // process takes it from every transition it receives: a switch at a reset counts from
+        // the first transition of the new episode on.
+        replay.set_current_permutation(env.key().permutation);
         let action: Vec<f64> = if training {
             agent.act(env.observation(), Some(&mut exploration_rng))?
         } else {
@@ -137,25 +142,15 @@ pub fn train_local(
         };
         replay.push(transition).map_err(|e| TrainError::Replay(e.to_string()))?;
         if step.terminated || step.truncated {
-            env.reset();
-            replay.set_current_permutation(env.key().permutation);
+            env.reset(env.permutation_for(agent.updates()));
         }
         if training {
-            replay
-                .sample(config.agent.batch_size, &mut sample_rng, &mut batch)
-                .map_err(|e| TrainError::Replay(e.to_string()))?;
-            let metrics = agent.update(BatchRef {
-                obs: &batch.obs,
-                actions: &batch.actions,
-                rewards: &batch.rewards,
-                terminated: &batch.terminated,
-                next_obs: &batch.next_obs,
-            })?;
+            let metrics = crate::update::sample_and_update(&mut agent, &mut replay, &mut sample_rng, &mut batch)?;
             block.add(&metrics);
             if metrics.topology_updated {
                 connectivity.record(
                     &agent,
-                    env.key().permutation,
+                    replay.current_permutation(),
                     env_step + 1,
                     run_dir.as_mut().map(|d| &mut d.connectivity),
                 )?;
@@ -178,7 +173,7 @@ pub fn train_local(
         let row = evaluate(&mut agent, &mut eval_env, config, config.train_steps, total)?;
         finish_eval(row, &mut evals, &mut progress, run_dir.as_mut(), on_progress)?;
     }
-    connectivity.record(&agent, env.key().permutation, total, run_dir.as_mut().map(|d| &mut d.connectivity))?;
+    connectivity.record(&agent, replay.current_permutation(), total, run_dir.as_mut().map(|d| &mut d.connectivity))?;
     if let Some(dir) = &run_dir {
         let final_policy = actor::params::snapshot_of(
             agent.actor(),
@@ -189,7 +184,7 @@ pub fn train_local(
         );
         actor::policy_file::save_policy(&final_policy, &dir.path().join("final_policy.bin"))?;
     }
-    let connectivity = agent.connectivity(&connectivity.original_positions(env.key().permutation));
+    let connectivity = agent.connectivity(&connectivity.original_positions(replay.current_permutation()));
     Ok(RunSummary { evals, env_steps: total, updates: agent.updates(), connectivity })
 }
 
@@ -209,7 +204,8 @@ fn finish_eval(
     Ok(())
 }
 
-/// `episodes` deterministic episodes on the evaluation environment.
+/// `episodes` deterministic episodes on the evaluation environment, with the
+/// permutation of training step `train_step`.
 pub fn evaluate(
     agent: &mut Agent<f32>,
     env: &mut NoisyTask,
@@ -218,8 +214,9 @@ pub fn evaluate(
     env_step: u64,
 ) -> Result<EvalRow, TrainError> {
     let mut returns = Vec::with_capacity(config.eval_episodes as usize);
+    let permutation = env.permutation_for(train_step);
     for _ in 0..config.eval_episodes {
-        env.reset();
+        env.reset(permutation);
         let mut episode_return = 0.0;
         loop {
             let action = agent.act(env.observation(), None::<&mut Xoshiro256PlusPlus>)?;
@@ -231,5 +228,5 @@ pub fn evaluate(
         }
         returns.push(episode_return);
     }
-    Ok(EvalRow { train_step, env_step, update: agent.updates(), returns })
+    Ok(EvalRow { train_step, env_step, update: agent.updates(), permutation, returns })
 }

@@ -39,7 +39,10 @@ impl ConnectivityRecorder {
         if self.last_update == Some(update) || (!agent.config().variant.topology.is_dynamic() && update > 0) {
             return Ok(());
         }
-        let stats = agent.connectivity(&self.positions.original_positions(permutation));
+        let positions = self.positions.original_positions(permutation);
+        let stats = agent.connectivity(&positions);
+        let joined = |values: &mut dyn Iterator<Item = String>| values.collect::<Vec<_>>().join(" ");
+        let original_inputs = joined(&mut positions.iter().map(usize::to_string));
         let rows: Vec<ConnectivityRow<'_>> = stats
             .iter()
             .map(|c| ConnectivityRow {
@@ -47,9 +50,11 @@ impl ConnectivityRecorder {
                 update,
                 network: c.network,
                 layer: c.layer,
+                permutation,
                 mean_original: c.mean_original,
                 mean_noise: c.mean_noise,
-                per_input: c.per_input.iter().map(u32::to_string).collect::<Vec<_>>().join(" "),
+                per_input: joined(&mut c.per_input.iter().map(u32::to_string)),
+                original_inputs: if c.layer == 0 { original_inputs.clone() } else { String::new() },
             })
             .collect();
         log.write(&rows)?;

@@ -6,7 +6,7 @@ use crate::checkpoint::{self, CheckpointError, LearnerState};
 use crate::logs::{ConnectivityRecorder, MetricsBlock};
 use actor::params::snapshot_of;
 use actor::policy_file::{policy_path, save_policy};
-use agents::{Agent, BatchRef};
+use agents::Agent;
 use noise::{NoiseKey, NoiseSource};
 use protocol::{
     Command, ControlSubscriber, EnvSpecPublisher, HeartbeatPublisher, Incoming, ParamsPublisher, ProcessNode, Progress,
@@ -95,6 +95,9 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     let task = Task::new(config.task, &Assets::locate(None)).map_err(crate::TrainError::from)?;
     let spec = task.spec().clone();
     let noise = NoiseSource::new(&config.noise, spec.obs_dim, config.seed).map_err(crate::TrainError::from)?;
+    if let noise::NoiseDistribution::Imitated { histograms, .. } = &config.noise.distribution {
+        noise.check_task(spec.name.id(), histograms).map_err(crate::TrainError::from)?;
+    }
     let (d_og, d_ene, a) = (spec.obs_dim, noise.noisy_dim(), spec.action_dim);
     let streams = Streams::of(config.seed);
     let positions = noise.clone();
@@ -124,7 +127,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     };
     let resumed_at = (state.transitions_received, state.agent.updates());
     let mut connectivity = ConnectivityRecorder::new(positions, resume.then_some(resumed_at.1));
-    let mut batch = Batch::new(config.agent.batch_size, d_ene, a);
+    let mut batch = crate::update::new_batch(config.agent.batch_size, d_ene, a);
     let (mut metrics_log, mut connectivity_log) = if resume {
         (MetricsLog::append(run_dir)?, ConnectivityLog::append(run_dir)?)
     } else {
@@ -235,7 +238,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
             if progress.transitions_received > config.random_steps {
                 lag_sum += state.agent.updates().saturating_sub(header.policy_version);
                 lag_count += 1;
-                update(&mut state, &mut batch, &config, &mut block)?;
+                update(&mut state, &mut batch, &mut block)?;
                 let updates = state.agent.updates();
                 if updates % config.system.params_every == 0 {
                     params.publish(&snapshot(&state.agent))?;
@@ -324,24 +327,9 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     })
 }
 
-fn update(
-    state: &mut LearnerState,
-    batch: &mut Batch,
-    config: &TrainConfig,
-    block: &mut MetricsBlock,
-) -> Result<(), LearnerError> {
+fn update(state: &mut LearnerState, batch: &mut Batch, block: &mut MetricsBlock) -> Result<(), LearnerError> {
     let LearnerState { agent, replay, sample_rng, .. } = state;
-    replay.sample(config.agent.batch_size, sample_rng, batch).map_err(|e| crate::TrainError::Replay(e.to_string()))?;
-    let metrics = agent
-        .update(BatchRef {
-            obs: &batch.obs,
-            actions: &batch.actions,
-            rewards: &batch.rewards,
-            terminated: &batch.terminated,
-            next_obs: &batch.next_obs,
-        })
-        .map_err(crate::TrainError::from)?;
-    block.add(&metrics);
+    block.add(&crate::update::sample_and_update(agent, replay, sample_rng, batch)?);
     Ok(())
 }
 

@@ -8,7 +8,7 @@ use crate::error::{AdamConfigError, StructureError};
 use crate::layer::Layer;
 use crate::mlp::{Mlp, MlpGrads};
 use crate::set::TopologyUpdate;
-use crate::sparse::TopologyId;
+use crate::sparse::{SparseLayer, TopologyId};
 
 /// Adam hyperparameters. The defaults are the paper's shared ones (SPEC §3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -81,19 +81,37 @@ impl<T: Float> Moments<T> {
     pub fn update(&mut self, config: &AdamConfig, t: u64, param: &mut [T], grad: &[T]) {
         assert_eq!(param.len(), grad.len(), "adam: gradient length");
         assert_eq!(param.len(), self.m.len(), "adam: moments length");
-        let ti = i32::try_from(t).unwrap_or(i32::MAX);
-        let step = AdamStep {
-            step_size: T::of_f64(config.lr / (1.0 - config.beta1.powi(ti))),
-            // sqrt(v) / sqrt(1 - b2^t) as a product: one division per parameter less (they bound
-            // this loop's speed), the same value up to rounding.
-            inv_bc2_sqrt: T::of_f64(1.0 / (1.0 - config.beta2.powi(ti)).sqrt()),
-            weight_decay: T::of_f64(config.weight_decay),
-            one_minus_b1: T::of_f64(1.0 - config.beta1),
-            b2: T::of_f64(config.beta2),
-            one_minus_b2: T::of_f64(1.0 - config.beta2),
-            eps: T::of_f64(config.eps),
-        };
-        update_split(step, param, grad, &mut self.m, &mut self.v);
+        update_split(AdamStep::new(config, t), param, grad, &mut self.m, &mut self.v);
+    }
+}
+
+impl<T: Float> Moments<T> {
+    /// One Adam update of a sparse layer whose moments cover every position (output by
+    /// output, `n_in` each), with `all_grads` the weight gradient at every position in the
+    /// same order. The L2 term applies to existing weights (absent ones are 0); only existing
+    /// weights change, as PyTorch's Adam over a masked dense layer followed by the mask.
+    fn update_all_positions(&mut self, config: &AdamConfig, t: u64, layer: &mut SparseLayer<T>, all_grads: &[T]) {
+        let (n_in, n_out) = (layer.n_in(), layer.n_out());
+        assert_eq!(self.m.len(), n_in * n_out, "adam: moments of every position");
+        assert_eq!(all_grads.len(), n_in * n_out, "adam: gradient of every position");
+        let c = AdamStep::new(config, t);
+        let SparseLayer { row_ptr, cols, values, .. } = layer;
+        for j in 0..n_out {
+            let span = j * n_in..(j + 1) * n_in;
+            let (m, v, g) = (&mut self.m[span.clone()], &mut self.v[span.clone()], &all_grads[span]);
+            let mut e = row_ptr[j];
+            for i in 0..n_in {
+                let existing = e < row_ptr[j + 1] && cols[e] as usize == i;
+                let w = if existing { values[e] } else { T::zero() };
+                let g = g[i] + c.weight_decay * w;
+                m[i] += c.one_minus_b1 * (g - m[i]);
+                v[i] = c.b2 * v[i] + c.one_minus_b2 * g * g;
+                if existing {
+                    values[e] -= c.step_size * m[i] / (v[i].sqrt() * c.inv_bc2_sqrt + c.eps);
+                    e += 1;
+                }
+            }
+        }
     }
 }
 
@@ -111,6 +129,24 @@ struct AdamStep<T> {
     b2: T,
     one_minus_b2: T,
     eps: T,
+}
+
+impl<T: Float> AdamStep<T> {
+    /// The constants of step `t` (1 for the first).
+    fn new(config: &AdamConfig, t: u64) -> AdamStep<T> {
+        let ti = i32::try_from(t).unwrap_or(i32::MAX);
+        AdamStep {
+            step_size: T::of_f64(config.lr / (1.0 - config.beta1.powi(ti))),
+            // sqrt(v) / sqrt(1 - b2^t) as a product: one division per parameter less (they bound
+            // this loop's speed), the same value up to rounding.
+            inv_bc2_sqrt: T::of_f64(1.0 / (1.0 - config.beta2.powi(ti)).sqrt()),
+            weight_decay: T::of_f64(config.weight_decay),
+            one_minus_b1: T::of_f64(1.0 - config.beta1),
+            b2: T::of_f64(config.beta2),
+            one_minus_b2: T::of_f64(1.0 - config.beta2),
+            eps: T::of_f64(config.eps),
+        }
+    }
 }
 
 /// Updates large tensors in two halves, on both cores when the other one is idle (the update of
@@ -133,8 +169,24 @@ fn update_split<T: Float>(c: AdamStep<T>, p: &mut [T], g: &[T], m: &mut [T], v: 
     rayon::join(|| update_split(c, p0, g0, m0, v0), || update_split(c, p1, g1, m1, v1));
 }
 
+/// Which positions of a sparse layer have Adam moments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SparseMoments {
+    /// Existing connections only (ANF's masked Adam, "MaskAdam" in the authors' code): a
+    /// dropped connection's moments are gone, a grown one starts at `m = v = 0`.
+    #[default]
+    Existing,
+    /// Every position, present or absent, as PyTorch's Adam over a masked dense layer (Sokar
+    /// et al.'s DS): an absent weight's moments keep following its gradient, so a regrown
+    /// connection takes an informed first step. The backward pass then computes the weight
+    /// gradient at every position (a dense product).
+    AllPositions,
+}
+
 /// Moments of one layer: weights in storage order (existing connections only for a sparse
-/// layer) and biases.
+/// layer under [`SparseMoments::Existing`]; under [`SparseMoments::AllPositions`] one per
+/// position, output by output, `n_in` each) and biases.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LayerMoments<T> {
     /// Moments of the stored weights.
@@ -152,22 +204,61 @@ pub struct Adam<T> {
     config: AdamConfig,
     steps: u64,
     layers: Vec<LayerMoments<T>>,
+    /// Checkpoints written before this choice existed hold masked moments.
+    #[serde(default)]
+    sparse_moments: SparseMoments,
+}
+
+/// Moments a layer's weights have under `sparse_moments`.
+fn moment_count<T: Float>(layer: &Layer<T>, sparse_moments: SparseMoments) -> usize {
+    match (layer, sparse_moments) {
+        (Layer::Sparse(s), SparseMoments::AllPositions) => s.n_in() * s.n_out(),
+        _ => layer.weight_count(),
+    }
 }
 
 impl<T: Float> Adam<T> {
-    /// An optimizer for `net` with zero moments.
+    /// An optimizer for `net` with zero moments, for existing connections only.
     pub fn new(config: AdamConfig, net: &Mlp<T>) -> Result<Self, AdamConfigError> {
+        Adam::with_sparse_moments(config, net, SparseMoments::Existing)
+    }
+
+    /// An optimizer for `net` with zero moments at the positions `sparse_moments` names.
+    pub fn with_sparse_moments(
+        config: AdamConfig,
+        net: &Mlp<T>,
+        sparse_moments: SparseMoments,
+    ) -> Result<Self, AdamConfigError> {
         config.validate()?;
         let layers = net
             .layers()
             .iter()
             .map(|l| LayerMoments {
-                weights: Moments::zeros(l.weight_count()),
+                weights: Moments::zeros(moment_count(l, sparse_moments)),
                 bias: Moments::zeros(l.n_out()),
                 topology: l.as_sparse().map(|s| s.topology_id()),
             })
             .collect();
-        Ok(Adam { config, steps: 0, layers })
+        Ok(Adam { config, steps: 0, layers, sparse_moments })
+    }
+
+    /// Which positions of sparse layers have moments.
+    pub fn sparse_moments(&self) -> SparseMoments {
+        self.sparse_moments
+    }
+
+    /// Gradient buffers for `net` as this optimizer reads them: with the weight gradient at
+    /// every position for sparse layers under [`SparseMoments::AllPositions`].
+    pub fn new_grads(&self, net: &Mlp<T>) -> MlpGrads<T> {
+        let mut grads = net.new_grads();
+        if self.sparse_moments == SparseMoments::AllPositions {
+            for (g, l) in grads.layers.iter_mut().zip(net.layers()) {
+                if let Layer::Sparse(s) = l {
+                    g.all_positions = Some(nalgebra::DMatrix::zeros(s.n_in(), s.n_out()));
+                }
+            }
+        }
+        grads
     }
 
     /// The hyperparameters.
@@ -192,7 +283,7 @@ impl<T: Float> Adam<T> {
             return Err(StructureError::LayerCount { expected: net.layers().len(), found: self.layers.len() });
         }
         for (k, (layer, mom)) in net.layers().iter().zip(&self.layers).enumerate() {
-            let (w, n) = (layer.weight_count(), layer.n_out());
+            let (w, n) = (moment_count(layer, self.sparse_moments), layer.n_out());
             if [mom.weights.m.len(), mom.weights.v.len()] != [w, w] || [mom.bias.m.len(), mom.bias.v.len()] != [n, n] {
                 return Err(StructureError::Shape { layer: k });
             }
@@ -220,10 +311,13 @@ impl<T: Float> Adam<T> {
         }
         for (k, ((layer, g), mom)) in net.layers().iter().zip(&grads.layers).zip(&self.layers).enumerate() {
             let w = layer.weight_count();
+            let all_positions = matches!(layer, Layer::Sparse(_)) && self.sparse_moments == SparseMoments::AllPositions;
+            let all_grads_fit = g.all_positions.as_ref().map(|a| a.shape()) == Some((layer.n_in(), layer.n_out()));
             if g.weights.len() != w
-                || mom.weights.m.len() != w
+                || mom.weights.m.len() != moment_count(layer, self.sparse_moments)
                 || g.bias.len() != layer.n_out()
                 || mom.bias.m.len() != layer.n_out()
+                || (all_positions && !all_grads_fit)
             {
                 return Err(StructureError::Shape { layer: k });
             }
@@ -235,29 +329,42 @@ impl<T: Float> Adam<T> {
         }
         self.steps += 1;
         for (k, mom) in self.layers.iter_mut().enumerate() {
-            let (w, b) = net.layer_mut(k).params_mut();
             let g = &grads.layers[k];
-            mom.weights.update(&self.config, self.steps, w, &g.weights);
-            mom.bias.update(&self.config, self.steps, b, g.bias.as_slice());
+            match (net.layer_mut(k), &g.all_positions) {
+                (Layer::Sparse(layer), Some(all)) if self.sparse_moments == SparseMoments::AllPositions => {
+                    mom.weights.update_all_positions(&self.config, self.steps, layer, all.as_slice());
+                    mom.bias.update(&self.config, self.steps, layer.bias_mut().as_mut_slice(), g.bias.as_slice());
+                }
+                (layer, _) => {
+                    let (w, b) = layer.params_mut();
+                    mom.weights.update(&self.config, self.steps, w, &g.weights);
+                    mom.bias.update(&self.config, self.steps, b, g.bias.as_slice());
+                }
+            }
         }
         Ok(())
     }
 
     /// Moves the weight moments of the updated layers to their new layout: surviving connections
-    /// keep theirs, grown connections start at `m = v = 0`. Call after [`Mlp::set_update`].
+    /// keep theirs, grown connections start at `m = v = 0` ([`SparseMoments::Existing`]); under
+    /// [`SparseMoments::AllPositions`] every position keeps its moments. Call after
+    /// [`Mlp::set_update`].
     pub fn apply_topology(&mut self, updates: &[(usize, TopologyUpdate)]) -> Result<(), StructureError> {
+        let all_positions = self.sparse_moments == SparseMoments::AllPositions;
         for &(k, ref u) in updates {
             let mom =
                 self.layers.get(k).ok_or(StructureError::LayerCount { expected: k + 1, found: self.layers.len() })?;
-            if mom.topology != Some(u.before()) || mom.weights.m.len() != u.len() {
+            if mom.topology != Some(u.before()) || (!all_positions && mom.weights.m.len() != u.len()) {
                 return Err(StructureError::Topology { layer: k });
             }
         }
         for &(k, ref u) in updates {
             let mom = &mut self.layers[k];
             if u.before() != u.after() {
-                mom.weights.m = u.remap(&mom.weights.m, T::zero());
-                mom.weights.v = u.remap(&mom.weights.v, T::zero());
+                if !all_positions {
+                    mom.weights.m = u.remap(&mom.weights.m, T::zero());
+                    mom.weights.v = u.remap(&mom.weights.v, T::zero());
+                }
                 mom.topology = Some(u.after());
             }
         }

@@ -21,12 +21,18 @@ pub struct LayerGrads<T> {
     pub weights: Vec<T>,
     /// Bias gradients.
     pub bias: DVector<T>,
+    /// For a sparse layer whose optimizer keeps moments at every position
+    /// ([`crate::SparseMoments::AllPositions`]): the weight gradient at every position, present
+    /// or absent, as an `(n_in, n_out)` matrix (column `j`: output `j`'s gradient over all
+    /// inputs, in the order of the layer's rows). The backward pass fills it when it is there
+    /// (see [`crate::Adam::new_grads`]).
+    pub all_positions: Option<DMatrix<T>>,
 }
 
 impl<T: Float> LayerGrads<T> {
     /// Zero gradients for `n_weights` stored weights and `n_out` biases.
     pub fn zeros(n_weights: usize, n_out: usize) -> Self {
-        LayerGrads { weights: vec![T::zero(); n_weights], bias: DVector::zeros(n_out) }
+        LayerGrads { weights: vec![T::zero(); n_weights], bias: DVector::zeros(n_out), all_positions: None }
     }
 }
 
@@ -196,18 +202,7 @@ impl<T: Float> DenseLayer<T> {
         assert_eq!(x.ncols(), self.n_in(), "dense backward: input width");
         assert_eq!(grad_y.shape(), (batch, self.n_out()), "dense backward: grad_y shape");
         assert_eq!(grads.weights.len(), self.weights.len(), "dense backward: grads");
-        let mut gw = DMatrixViewMut::from_slice(&mut grads.weights, self.n_out(), self.n_in());
-        // GEMM with a transposed (strided) view of grad_y, no copy, when every dimension is
-        // large enough for nalgebra to hand the product to matrixmultiply, which honours
-        // strides. nalgebra's own loop for small products (any dimension <= 5 in 0.35) mis-sizes
-        // strided left operands and writes out of bounds, so small products take the
-        // dot-product route `gemm_tr`, which needs no transposed operand.
-        if self.n_out() > 8 && self.n_in() > 8 && batch > 8 {
-            let gy_t = DMatrixView::from_slice_with_strides(grad_y.as_slice(), self.n_out(), batch, batch, 1);
-            gw.gemm(T::one(), &gy_t, x, T::zero());
-        } else {
-            gw.gemm_tr(T::one(), grad_y, x, T::zero());
-        }
+        transposed_product(grad_y, x, &mut grads.weights);
         column_sums(grad_y, &mut grads.bias);
     }
 
@@ -384,6 +379,24 @@ impl<T: Float> Layer<T> {
             Layer::Dense(l) => l.input_grad(grad_y, cols, grad_x),
             Layer::Sparse(l) => l.input_grad(grad_y, cols, grad_x),
         }
+    }
+}
+
+/// `out = a^T b`, `(a.ncols(), b.ncols())` column-major (a weight gradient: `grad_y^T x`).
+pub(crate) fn transposed_product<T: Float>(a: &DMatrix<T>, b: &DMatrix<T>, out: &mut [T]) {
+    let (batch, rows, cols) = (a.nrows(), a.ncols(), b.ncols());
+    assert_eq!(b.nrows(), batch, "transposed product: batch");
+    let mut product = DMatrixViewMut::from_slice(out, rows, cols);
+    // GEMM with a transposed (strided) view of `a`, no copy, when every dimension is large
+    // enough for nalgebra to hand the product to matrixmultiply, which honours strides.
+    // nalgebra's own loop for small products (any dimension <= 5 in 0.35) mis-sizes strided
+    // left operands and writes out of bounds, so small products take the dot-product route
+    // `gemm_tr`, which needs no transposed operand.
+    if rows > 8 && cols > 8 && batch > 8 {
+        let a_t = DMatrixView::from_slice_with_strides(a.as_slice(), rows, batch, batch, 1);
+        product.gemm(T::one(), &a_t, b, T::zero());
+    } else {
+        product.gemm_tr(T::one(), a, b, T::zero());
     }
 }
 

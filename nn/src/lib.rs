@@ -65,7 +65,7 @@ mod simd;
 mod sparse;
 mod sparsity;
 
-pub use adam::{Adam, AdamConfig, LayerMoments, Moments};
+pub use adam::{Adam, AdamConfig, LayerMoments, Moments, SparseMoments};
 pub use error::{AdamConfigError, LayerError, PolyakError, SetError, SpecError, StructureError};
 pub use init::Init;
 pub use layer::{DenseLayer, Layer, LayerGrads};
@@ -74,4 +74,6 @@ pub use restore::{RestoreError, relink_restored};
 pub use scalar::Float;
 pub use set::TopologyUpdate;
 pub use sparse::{SparseLayer, TopologyId};
-pub use sparsity::{ANF_INPUT_SPARSITY, Connectivity, DS_GLOBAL_SPARSITY, LayerSpec, MlpSpec, SparsityConfig};
+pub use sparsity::{
+    ANF_INPUT_SPARSITY, Connectivity, DS_GLOBAL_SPARSITY, LayerSpec, MlpSpec, SparsityConfig, SparsityDistribution,
+};

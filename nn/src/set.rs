@@ -129,6 +129,12 @@ impl<T: Float> SparseLayer<T> {
     /// positions drawn uniformly from those absent after the drop (so a just-dropped position may
     /// come back), with weight exactly 0. The count stays constant; biases are untouched.
     ///
+    /// The authors' code drops every weight with `|w|` at or below the value at index
+    /// `int(drop_fraction * N)` of the sorted magnitudes instead: `int(drop_fraction * N) + 1`
+    /// connections plus every tie at that threshold (and grown weights are exactly 0, so ties
+    /// are common). A fixed count keeps `drop_fraction` what it says and the rule independent
+    /// of ties, so we keep it; for distinct magnitudes the two differ by one connection.
+    ///
     /// The returned [`TopologyUpdate`] must be applied to the layer's Adam moments
     /// ([`crate::Adam::apply_topology`]); target layers follow with
     /// [`SparseLayer::adopt_topology`].

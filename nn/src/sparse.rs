@@ -383,7 +383,27 @@ impl<T: Float> SparseLayer<T> {
         assert_eq!(x.ncols(), self.n_in, "sparse backward: input width");
         assert_eq!(grad_y.shape(), (batch, self.n_out), "sparse backward: grad_y shape");
         assert_eq!(grads.weights.len(), self.connections(), "sparse backward: grads");
-        kernels::weight_grad(Isa::detected(), self.csr(), x.as_slice(), grad_y.as_slice(), batch, &mut grads.weights);
+        match &mut grads.all_positions {
+            Some(all) => {
+                // Every position for the optimizer's moments; the existing ones read from it.
+                assert_eq!(all.shape(), (self.n_in, self.n_out), "sparse backward: all-position grads");
+                crate::layer::transposed_product(x, grad_y, all.as_mut_slice());
+                for j in 0..self.n_out {
+                    let row = &all.as_slice()[j * self.n_in..(j + 1) * self.n_in];
+                    for e in self.row_ptr[j]..self.row_ptr[j + 1] {
+                        grads.weights[e] = row[self.cols[e] as usize];
+                    }
+                }
+            }
+            None => kernels::weight_grad(
+                Isa::detected(),
+                self.csr(),
+                x.as_slice(),
+                grad_y.as_slice(),
+                batch,
+                &mut grads.weights,
+            ),
+        }
         column_sums(grad_y, &mut grads.bias);
     }
 

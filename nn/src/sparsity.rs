@@ -6,10 +6,12 @@
 //!   connections (SPEC §7).
 //! - A global sparsity `s` (DS, Sparser) fixes the whole network's weight count at
 //!   `floor((1 - s) * dense_total)`. The output layer stays dense; the remaining budget is split
-//!   over the sparse layers (all others) in proportion to their sizes — one common density — with
-//!   per-layer rounding by largest remainder (each layer first gets the floor of its exact
-//!   share, leftover connections go one each to the layers with the largest fractional parts,
-//!   earlier layer first on ties), so the layer counts add up to the budget exactly.
+//!   over the sparse layers (all others) by the [`SparsityDistribution`]: in proportion to their
+//!   sizes `n_in * n_out` (uniform: one common density) or to `n_in + n_out` (Erdős–Rényi); a
+//!   layer whose share exceeds its size becomes dense and the rest is split again. Each layer
+//!   is rounded by largest remainder (it first gets the floor of its exact share, leftover
+//!   connections go one each to the layers with the largest fractional parts, earlier layer
+//!   first on ties), so the layer counts add up to the budget exactly.
 //!
 //! This reproduces the paper's actor parameter counts exactly (HalfCheetah n_f 0.9, Sparser 80%:
 //! `floor(0.2 * 110,592) = 22,118`, split 8,213 + 12,369 + 1,536 dense). Products like
@@ -25,6 +27,18 @@ pub const DS_GLOBAL_SPARSITY: f64 = 0.5;
 /// Default input-layer sparsity of ANF (`s_i`).
 pub const ANF_INPUT_SPARSITY: f64 = 0.8;
 
+/// How a global sparsity is split over the sparse layers of a network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SparsityDistribution {
+    /// One common density for every sparse layer (the paper's Sparser-ANF).
+    #[default]
+    Uniform,
+    /// Erdős–Rényi (Mocanu et al. 2018, used by Sokar et al.'s DS): connections in proportion
+    /// to `n_in + n_out`, so a large layer is sparser than a small one.
+    ErdosRenyi,
+}
+
 /// Which layers of an MLP are sparse, and how sparse.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum SparsityConfig {
@@ -37,14 +51,19 @@ pub enum SparsityConfig {
         /// Sparsity of the input layer, in `[0, 1)`.
         input_sparsity: f64,
     },
-    /// Every layer except the output sparse, one common density so that the whole network is
-    /// [`DS_GLOBAL_SPARSITY`] (50%) sparse.
-    Ds,
-    /// Input and hidden layers sparse, one common density so that the whole network reaches
+    /// Every layer except the output sparse, split by `distribution` so that the whole network
+    /// is [`DS_GLOBAL_SPARSITY`] (50%) sparse.
+    Ds {
+        /// How the connections are split over the sparse layers.
+        distribution: SparsityDistribution,
+    },
+    /// Input and hidden layers sparse, split by `distribution` so that the whole network reaches
     /// `global_sparsity`; output dense (Sparser-ANF).
     Sparser {
         /// Sparsity of the whole network, in `[0, 1)`.
         global_sparsity: f64,
+        /// How the connections are split over the sparse layers.
+        distribution: SparsityDistribution,
     },
 }
 
@@ -121,8 +140,10 @@ impl MlpSpec {
                     .ok_or(SpecError::InvalidSparsity { value: input_sparsity })?;
                 first.connectivity = Connectivity::Sparse { connections };
             }
-            SparsityConfig::Ds => allocate_global(&mut layers, DS_GLOBAL_SPARSITY)?,
-            SparsityConfig::Sparser { global_sparsity } => allocate_global(&mut layers, global_sparsity)?,
+            SparsityConfig::Ds { distribution } => allocate_global(&mut layers, DS_GLOBAL_SPARSITY, distribution)?,
+            SparsityConfig::Sparser { global_sparsity, distribution } => {
+                allocate_global(&mut layers, global_sparsity, distribution)?
+            }
         }
         Self::from_layers(layers)
     }
@@ -166,35 +187,52 @@ impl MlpSpec {
     }
 }
 
-/// Sparsifies every layer but the last so that the network keeps `floor((1 - s) * total)` weights.
-fn allocate_global(layers: &mut [LayerSpec], s: f64) -> Result<(), SpecError> {
+/// Sparsifies every layer but the last so that the network keeps `floor((1 - s) * total)` weights,
+/// split over them by `distribution`.
+fn allocate_global(layers: &mut [LayerSpec], s: f64, distribution: SparsityDistribution) -> Result<(), SpecError> {
     if !valid_sparsity(s) {
         return Err(SpecError::InvalidSparsity { value: s });
     }
-    let (sparse, dense) = layers.split_at_mut(layers.len() - 1);
-    if sparse.is_empty() {
+    let last = layers.len() - 1;
+    if last == 0 {
         return Err(SpecError::NoSparseLayer);
     }
     let size = |l: &LayerSpec| (l.n_in * l.n_out) as u128;
-    let dense_weights = dense.iter().map(|l| l.n_in * l.n_out).sum::<usize>();
-    let total = dense_weights + sparse.iter().map(|l| l.n_in * l.n_out).sum::<usize>();
+    let total: usize = layers.iter().map(|l| l.n_in * l.n_out).sum();
     let budget = floor_count((1.0 - s) * total as f64);
-    let Some(sparse_budget) = budget.checked_sub(dense_weights) else {
-        return Err(SpecError::Unreachable { global_sparsity: s, budget, dense_weights });
-    };
-    let sparse_total: u128 = sparse.iter().map(size).sum();
-    let b = sparse_budget as u128;
-    let mut counts: Vec<u128> = sparse.iter().map(|l| b * size(l) / sparse_total).collect();
-    let mut by_remainder: Vec<usize> = (0..sparse.len()).collect();
-    by_remainder.sort_by_key(|&k| std::cmp::Reverse(b * size(&sparse[k]) % sparse_total));
-    let leftover = b - counts.iter().sum::<u128>();
-    for &k in by_remainder.iter().take(leftover as usize) {
-        counts[k] += 1;
+    // Layers that would get more than their size are dense; the rest is split again.
+    let mut dense = vec![false; layers.len()];
+    dense[last] = true;
+    loop {
+        let dense_weights: usize = (0..layers.len()).filter(|&k| dense[k]).map(|k| size(&layers[k]) as usize).sum();
+        let Some(sparse_budget) = budget.checked_sub(dense_weights) else {
+            return Err(SpecError::Unreachable { global_sparsity: s, budget, dense_weights });
+        };
+        let sparse: Vec<usize> = (0..layers.len()).filter(|&k| !dense[k]).collect();
+        if sparse.is_empty() {
+            return Err(SpecError::NoSparseLayer);
+        }
+        let weight = |k: usize| match distribution {
+            SparsityDistribution::Uniform => size(&layers[k]),
+            SparsityDistribution::ErdosRenyi => (layers[k].n_in + layers[k].n_out) as u128,
+        };
+        let (b, weights_total) = (sparse_budget as u128, sparse.iter().map(|&k| weight(k)).sum::<u128>());
+        let mut counts: Vec<u128> = sparse.iter().map(|&k| b * weight(k) / weights_total).collect();
+        if let Some(full) = sparse.iter().zip(&counts).position(|(&k, &c)| c >= size(&layers[k])) {
+            dense[sparse[full]] = true;
+            continue;
+        }
+        let mut by_remainder: Vec<usize> = (0..sparse.len()).collect();
+        by_remainder.sort_by_key(|&i| std::cmp::Reverse(b * weight(sparse[i]) % weights_total));
+        let leftover = b - counts.iter().sum::<u128>();
+        for &i in by_remainder.iter().take(leftover as usize) {
+            counts[i] += 1;
+        }
+        for (&k, c) in sparse.iter().zip(counts) {
+            layers[k].connectivity = Connectivity::Sparse { connections: c as usize };
+        }
+        return Ok(());
     }
-    for (l, c) in sparse.iter_mut().zip(counts) {
-        l.connectivity = Connectivity::Sparse { connections: c as usize };
-    }
-    Ok(())
 }
 
 fn valid_sparsity(s: f64) -> bool {

@@ -8,6 +8,18 @@ use std::path::{Path, PathBuf};
 const FORMAT: &str = "anf-feature-histograms";
 const VERSION: u32 = 1;
 
+/// Largest bin edge magnitude a histogram file may hold: no recorded feature of a MuJoCo task
+/// comes near it, and a noise value stays far inside `f32`'s range.
+pub const MAX_EDGE: f64 = 1e9;
+
+/// The SHA-256 of a file's bytes, as lowercase hex.
+pub fn file_sha256(path: &Path) -> Result<String, HistogramError> {
+    use sha2::{Digest, Sha256};
+    let bytes =
+        std::fs::read(path).map_err(|e| HistogramError::Io { path: path.to_owned(), message: e.to_string() })?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// A histogram file is unreadable or inconsistent.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HistogramError {
@@ -71,6 +83,9 @@ impl FeatureHistogram {
         }
         if let Some(bad) = self.edges.iter().find(|e| !e.is_finite()) {
             return Err(format!("has a non-finite bin edge {bad}"));
+        }
+        if let Some(bad) = self.edges.iter().find(|e| e.abs() > MAX_EDGE) {
+            return Err(format!("has a bin edge {bad:e} beyond ±{MAX_EDGE:e}, no feature's recorded range"));
         }
         if let Some(i) = self.edges.windows(2).position(|w| w[0] >= w[1]) {
             return Err(format!("bin edges are not strictly increasing at edge {}", i + 1));

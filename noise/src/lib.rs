@@ -22,7 +22,7 @@ pub fn fill_standard_normal(seed: u64, out: &mut [f32]) {
     gaussian::fill_gaussian(seed, 0.0, 1.0, out);
 }
 
-pub use histogram::{FeatureHistogram, FeatureHistograms, HistogramError, HistogramRecorder};
+pub use histogram::{FeatureHistogram, FeatureHistograms, HistogramError, HistogramRecorder, MAX_EDGE, file_sha256};
 pub use permutation::{PermutationCache, permutation};
 pub use stream::{NoiseKey, actor_stream};
 
@@ -63,6 +63,28 @@ pub enum NoiseConfigError {
     /// The histogram file could not be loaded.
     #[error(transparent)]
     Histogram(#[from] HistogramError),
+    /// The histogram file is not the one the run was configured with.
+    #[error(
+        "histogram file {path} changed since the run was configured (SHA-256 {found}, config.json has {expected}): restore the original file or start a new run"
+    )]
+    HistogramChanged {
+        /// The file.
+        path: PathBuf,
+        /// The hash in the config.
+        expected: String,
+        /// The file's hash now.
+        found: String,
+    },
+    /// The histogram file was recorded on another task.
+    #[error("histogram file {path} was recorded on {found}, this run's task is {expected}: record it on {expected}")]
+    HistogramTask {
+        /// The file.
+        path: PathBuf,
+        /// This run's task.
+        expected: String,
+        /// The file's task.
+        found: String,
+    },
 }
 
 impl NoiseFraction {
@@ -118,6 +140,11 @@ pub enum NoiseDistribution {
     Imitated {
         /// File written by `anf env histogram`.
         histograms: PathBuf,
+        /// SHA-256 of the file when the run was configured (lowercase hex):
+        /// every process refuses a file that changed since. `None` checks
+        /// nothing (configs written before it existed).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        sha256: Option<String>,
     },
 }
 
@@ -136,8 +163,9 @@ pub struct NoiseSpec {
     /// Distribution of the noise features.
     #[serde(default)]
     pub distribution: NoiseDistribution,
-    /// PENE: a new permutation of all features every this many env steps
-    /// (taking effect at the next episode start); `None` for a plain ENE.
+    /// PENE: a new permutation of all features every this many training
+    /// steps of the run (the random-action steps do not count), taking effect
+    /// at the next episode start; `None` for a plain ENE.
     #[serde(default)]
     pub permute_every: Option<u64>,
 }
@@ -197,7 +225,17 @@ impl NoiseSource {
         spec.validate()?;
         let sampler = match &spec.distribution {
             NoiseDistribution::Gaussian { mean, std } => Sampler::Gaussian { mean: *mean, std: *std },
-            NoiseDistribution::Imitated { histograms } => {
+            NoiseDistribution::Imitated { histograms, sha256 } => {
+                if let Some(expected) = sha256 {
+                    let found = histogram::file_sha256(histograms)?;
+                    if &found != expected {
+                        return Err(NoiseConfigError::HistogramChanged {
+                            path: histograms.clone(),
+                            expected: expected.clone(),
+                            found,
+                        });
+                    }
+                }
                 let loaded = FeatureHistograms::load(histograms)?;
                 NoiseSource::check_histograms(&loaded, original_dim)?;
                 Sampler::Imitated(Arc::new(loaded))
@@ -217,6 +255,19 @@ impl NoiseSource {
         spec.validate()?;
         NoiseSource::check_histograms(&histograms, original_dim)?;
         Ok(NoiseSource::assemble(spec, original_dim, run_seed, Sampler::Imitated(histograms)))
+    }
+
+    /// Refuses imitated noise recorded on another task than `task` (a task id such as
+    /// `Hopper-v3`; tasks with equal feature counts would otherwise pass).
+    pub fn check_task(&self, task: &str, histogram_file: &std::path::Path) -> Result<(), NoiseConfigError> {
+        match &self.sampler {
+            Sampler::Imitated(h) if h.task != task => Err(NoiseConfigError::HistogramTask {
+                path: histogram_file.to_owned(),
+                expected: task.to_owned(),
+                found: h.task.clone(),
+            }),
+            _ => Ok(()),
+        }
     }
 
     fn check_histograms(histograms: &FeatureHistograms, original_dim: usize) -> Result<(), NoiseConfigError> {
@@ -251,11 +302,12 @@ impl NoiseSource {
         self.noisy_dim
     }
 
-    /// The permutation index in force for an episode that starts after
-    /// `env_steps` steps: `env_steps / T_p` for a PENE, always 0 otherwise.
-    pub fn permutation_index(&self, env_steps: u64) -> u32 {
+    /// The permutation index in force for an episode that starts when the
+    /// run has done `train_steps` training steps (the random-action phase
+    /// counts as 0): `train_steps / T_p` for a PENE, always 0 otherwise.
+    pub fn permutation_index(&self, train_steps: u64) -> u32 {
         match self.permute_every {
-            Some(period) => u32::try_from(env_steps / period).unwrap_or(u32::MAX),
+            Some(period) => u32::try_from(train_steps / period).unwrap_or(u32::MAX),
             None => 0,
         }
     }
@@ -283,6 +335,51 @@ impl NoiseSource {
                 for (slot, &source) in out.iter_mut().zip(permutation.iter()) {
                     *slot = unpermuted[source as usize];
                 }
+            }
+        }
+    }
+
+    /// The original features of `noisy`, a noisy observation made with permutation index
+    /// `permutation` (the inverse of [`NoiseSource::noisy_observation`] on its first `d_og`
+    /// features): `out` gets `d_og` values, bit for bit those it was made from.
+    pub fn original_features(&mut self, noisy: &[f32], permutation: u32, out: &mut [f32]) {
+        assert_eq!(noisy.len(), self.noisy_dim, "noisy observation of another ENE");
+        assert_eq!(out.len(), self.original_dim, "output buffer of another task");
+        match &mut self.permutations {
+            Some(cache) if permutation != 0 => {
+                for (position, &source) in cache.get(permutation).iter().enumerate() {
+                    if let Some(slot) = out.get_mut(source as usize) {
+                        *slot = noisy[position];
+                    }
+                }
+            }
+            _ => out.copy_from_slice(&noisy[..self.original_dim]),
+        }
+    }
+
+    /// `noisy`, made with permutation index `from`, shuffled by permutation `to` instead: the
+    /// same feature values (original and noise) at the positions `to` gives them.
+    pub fn repermute(&mut self, noisy: &[f32], from: u32, to: u32, out: &mut [f32]) {
+        assert_eq!(noisy.len(), self.noisy_dim, "noisy observation of another ENE");
+        assert_eq!(out.len(), self.noisy_dim, "output buffer of another ENE");
+        let Some(cache) = self.permutations.as_mut().filter(|_| from != to) else {
+            out.copy_from_slice(noisy);
+            return;
+        };
+        let unpermuted = &mut self.unpermuted;
+        unpermuted.resize(self.noisy_dim, 0.0);
+        if from == 0 {
+            unpermuted.copy_from_slice(noisy);
+        } else {
+            for (position, &source) in cache.get(from).iter().enumerate() {
+                unpermuted[source as usize] = noisy[position];
+            }
+        }
+        if to == 0 {
+            out.copy_from_slice(unpermuted);
+        } else {
+            for (slot, &source) in out.iter_mut().zip(cache.get(to).iter()) {
+                *slot = unpermuted[source as usize];
             }
         }
     }
@@ -444,6 +541,34 @@ mod tests {
         assert_eq!(sorted_plain, sorted_permuted, "a permutation only moves features");
         for (feature, position) in source.original_positions(1).into_iter().enumerate() {
             assert_eq!(permuted[position], original[feature]);
+        }
+    }
+
+    #[test]
+    fn original_features_and_repermute_undo_and_redo_a_permutation() {
+        let spec = NoiseSpec { noise_fraction: fraction(0.8), permute_every: Some(100), ..NoiseSpec::default() };
+        let mut source = source(&spec, 11);
+        let original: Vec<f32> = (1..=11).map(|i| i as f32 * 0.5).collect();
+        let key = |permutation| NoiseKey { stream: 4, obs_index: 9, permutation };
+        let made = |source: &mut NoiseSource, permutation| {
+            let mut out = vec![0.0; 55];
+            source.noisy_observation(&original, key(permutation), &mut out);
+            out
+        };
+        let (plain, first, second) = (made(&mut source, 0), made(&mut source, 1), made(&mut source, 2));
+        for (noisy, permutation) in [(&plain, 0), (&first, 1), (&second, 2)] {
+            let mut back = vec![0.0; 11];
+            source.original_features(noisy, permutation, &mut back);
+            assert_eq!(back, original, "permutation {permutation}");
+        }
+        // The same key under another permutation moves the same values: repermuting must
+        // reproduce what noisy_observation makes with that permutation directly.
+        let mut out = vec![0.0; 55];
+        for (from, noisy) in [(0, &plain), (1, &first), (2, &second)] {
+            for (to, expected) in [(0, &plain), (1, &first), (2, &second)] {
+                source.repermute(noisy, from, to, &mut out);
+                assert_eq!(&out, expected, "from {from} to {to}");
+            }
         }
     }
 }

@@ -8,7 +8,7 @@
 use noise::{NoiseFraction, NoiseKey, NoiseSource, NoiseSpec, actor_stream};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use replay::{Batch, ReplayBuffer, ReplayConfig, Storage, TransitionRef};
+use replay::{Batch, Draws, NoiseReplay, PermutationReplay, ReplayBuffer, ReplayConfig, Storage, TransitionRef};
 use std::error::Error;
 use std::time::{Duration, Instant};
 
@@ -74,7 +74,13 @@ fn per_batch(noise: NoiseSource, action_dim: usize, storage: Storage) -> Result<
         Storage::Compact => COMPACT_TRANSITIONS,
         Storage::Full => (FULL_BYTES / (8 * d_ene)).clamp(BATCH, COMPACT_TRANSITIONS),
     };
-    let config = ReplayConfig { capacity: transitions, storage, ..ReplayConfig::default() };
+    // Stored noise: compact regenerates it, full reads it in place (the comparison this measures).
+    let config = ReplayConfig {
+        capacity: transitions,
+        storage,
+        noise_replay: NoiseReplay::Stored,
+        permutation_replay: PermutationReplay::AsCollected,
+    };
     let mut buffer = ReplayBuffer::new(config, noise, action_dim)?;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
     let stream = actor_stream(1, 0);
@@ -96,7 +102,7 @@ fn per_batch(noise: NoiseSource, action_dim: usize, storage: Storage) -> Result<
     }
     let mut batch = Batch::new(BATCH, d_ene, action_dim);
     let mut result = Ok(());
-    let time = median(|| result = buffer.sample(BATCH, &mut rng, &mut batch));
+    let time = median(|| result = buffer.sample(BATCH, &mut rng, &mut batch, Draws::ONE).map(drop));
     result?;
     Ok(time)
 }

@@ -1,6 +1,7 @@
 //! A sampled minibatch in the layout the network kernels read, and the block
 //! transposition that writes it.
 
+use crate::config::Draws;
 use nalgebra::{DMatrix, DVector};
 use std::fmt;
 
@@ -12,18 +13,23 @@ pub(crate) const BLOCK: usize = 16;
 /// One minibatch, feature-major: nalgebra matrices are column-major, so the
 /// `batch_size` values of one feature (or one action component) are
 /// contiguous. Row `i` of every field belongs to the same transition.
+///
+/// It holds one or more noisy versions ("draws") of the observations and of
+/// the next observations: under
+/// [`NoiseReplay::FreshPerForward`](crate::NoiseReplay::FreshPerForward) each
+/// forward pass of an update reads its own draw.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {
-    /// Noisy observations, `(batch_size, d_ene)`.
-    pub obs: DMatrix<f32>,
+    /// Draws of the noisy observations, each `(batch_size, d_ene)`.
+    pub obs: Vec<DMatrix<f32>>,
     /// Actions, `(batch_size, action_dim)`.
     pub actions: DMatrix<f32>,
     /// Rewards, `batch_size`.
     pub rewards: DVector<f32>,
     /// 1.0 where the transition terminated (bootstrap with 0), else 0.0.
     pub terminated: DVector<f32>,
-    /// Noisy next observations, `(batch_size, d_ene)`.
-    pub next_obs: DMatrix<f32>,
+    /// Draws of the noisy next observations, each `(batch_size, d_ene)`.
+    pub next_obs: Vec<DMatrix<f32>>,
 }
 
 /// The dimensions of a [`Batch`].
@@ -48,26 +54,39 @@ impl fmt::Display for BatchShape {
 }
 
 impl Batch {
-    /// A zeroed batch, allocated once and refilled by every
-    /// [`ReplayBuffer::sample`](crate::ReplayBuffer::sample).
+    /// A zeroed batch with one draw of each side, allocated once and refilled
+    /// by every [`ReplayBuffer::sample`](crate::ReplayBuffer::sample).
     pub fn new(batch_size: usize, noisy_dim: usize, action_dim: usize) -> Batch {
+        Batch::with_draws(batch_size, noisy_dim, action_dim, Draws::ONE)
+    }
+
+    /// A zeroed batch with room for `draws` (at least one of each side).
+    pub fn with_draws(batch_size: usize, noisy_dim: usize, action_dim: usize, draws: Draws) -> Batch {
+        let matrices = |n: usize| (0..n.max(1)).map(|_| DMatrix::zeros(batch_size, noisy_dim)).collect();
         Batch {
-            obs: DMatrix::zeros(batch_size, noisy_dim),
+            obs: matrices(draws.obs),
             actions: DMatrix::zeros(batch_size, action_dim),
             rewards: DVector::zeros(batch_size),
             terminated: DVector::zeros(batch_size),
-            next_obs: DMatrix::zeros(batch_size, noisy_dim),
+            next_obs: matrices(draws.next_obs),
         }
     }
 
-    /// Its dimensions, if all five fields agree on them.
+    /// The draws it has room for.
+    pub fn capacity(&self) -> Draws {
+        Draws { obs: self.obs.len(), next_obs: self.next_obs.len() }
+    }
+
+    /// Its dimensions, if all fields and draws agree on them.
     pub fn shape(&self) -> Option<BatchShape> {
+        let first = self.obs.first()?;
         let shape =
-            BatchShape { batch_size: self.obs.nrows(), noisy_dim: self.obs.ncols(), action_dim: self.actions.ncols() };
+            BatchShape { batch_size: first.nrows(), noisy_dim: first.ncols(), action_dim: self.actions.ncols() };
         let consistent = self.actions.nrows() == shape.batch_size
             && self.rewards.len() == shape.batch_size
             && self.terminated.len() == shape.batch_size
-            && self.next_obs.shape() == self.obs.shape();
+            && !self.next_obs.is_empty()
+            && self.obs.iter().chain(&self.next_obs).all(|m| m.shape() == first.shape());
         consistent.then_some(shape)
     }
 }
@@ -128,7 +147,12 @@ mod tests {
     fn shape_detects_inconsistent_fields() {
         let mut batch = Batch::new(4, 30, 2);
         assert_eq!(batch.shape(), Some(BatchShape { batch_size: 4, noisy_dim: 30, action_dim: 2 }));
-        batch.next_obs = DMatrix::zeros(4, 31);
+        batch.next_obs[0] = DMatrix::zeros(4, 31);
+        assert_eq!(batch.shape(), None);
+        let mut batch = Batch::with_draws(4, 30, 2, Draws { obs: 3, next_obs: 2 });
+        assert_eq!(batch.capacity(), Draws { obs: 3, next_obs: 2 });
+        assert!(batch.shape().is_some());
+        batch.obs[2] = DMatrix::zeros(5, 30);
         assert_eq!(batch.shape(), None);
     }
 }

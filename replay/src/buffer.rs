@@ -1,7 +1,7 @@
 //! The ring buffer: validated pushes, uniform sampling into a [`Batch`].
 
 use crate::batch::{BLOCK, Batch, BatchShape, transpose_block};
-use crate::config::{NoiseReplay, PermutationReplay, ReplayConfig, Storage, bytes_per_transition};
+use crate::config::{Draws, NoiseReplay, PermutationReplay, ReplayConfig, Storage, bytes_per_transition};
 use crate::rows::Rows;
 use nalgebra::DMatrix;
 use noise::{NoiseKey, NoiseSource};
@@ -65,12 +65,6 @@ pub enum NewError {
     /// The noise source is for a task without observation features.
     #[error("the noise source's task has no original features")]
     NoFeatures,
-    /// Full storage keeps only the noisy vectors, so it cannot redraw noise.
-    #[error("full storage replays the noise as collected: use compact storage for fresh noise")]
-    FullStorageFreshNoise,
-    /// Full storage keeps only the noisy vectors, so it cannot re-permute them.
-    #[error("full storage replays the permutation as collected: use compact storage for the current permutation")]
-    FullStorageCurrentPermutation,
 }
 
 /// [`ReplayBuffer::push`] refused a transition; nothing was stored.
@@ -113,6 +107,14 @@ pub enum SampleError {
         /// What the batch has; `None` if its fields disagree with each other.
         found: Option<BatchShape>,
     },
+    /// More draws were asked for than the batch has room for, or none.
+    #[error("{asked:?} draws asked for, the batch has room for {room:?} (make it with Batch::with_draws)")]
+    Draws {
+        /// Draws asked for.
+        asked: Draws,
+        /// Draws the batch holds.
+        room: Draws,
+    },
 }
 
 /// Which of a transition's two observations.
@@ -136,15 +138,16 @@ pub use checkpoint::RestoreError;
 #[derive(Debug, Clone)]
 pub struct ReplayBuffer {
     config: ReplayConfig,
-    /// One per side (obs, next_obs) so that both sides of a batch regenerate at once; the
-    /// second is a clone of the first (the noise is a function of the key alone).
-    noise: [NoiseSource; 2],
+    /// One per draw being filled, so that the draws of a batch regenerate on every core; all
+    /// clones of one source (the noise is a function of the key alone). Grows to the most
+    /// draws asked for.
+    workers: Vec<Worker>,
     action_dim: usize,
     /// Observation rows: `d_og` original features (compact) or `d_ene` noisy
     /// ones (full).
     obs: Rows<f32>,
     next_obs: Rows<f32>,
-    /// Compact: the obs and next_obs keys of every slot. Full: width 0.
+    /// The obs and next_obs keys of every slot.
     keys: Rows<NoiseKey>,
     actions: Rows<f32>,
     rewards: Rows<f32>,
@@ -156,8 +159,22 @@ pub struct ReplayBuffer {
     current_permutation: u32,
     /// Sampled slots of the batch being filled.
     indices: Vec<usize>,
-    /// Compact: `BLOCK` regenerated noisy observations, row-major, one per side.
-    scratch: [Vec<f32>; 2],
+}
+
+/// What one draw of a batch is made with.
+#[derive(Debug, Clone)]
+struct Worker {
+    noise: NoiseSource,
+    /// `BLOCK` regenerated noisy observations, row-major.
+    scratch: Vec<f32>,
+    /// Full storage: the original features taken out of a stored vector.
+    original: Vec<f32>,
+}
+
+impl Worker {
+    fn new(noise: NoiseSource) -> Worker {
+        Worker { original: vec![0.0; noise.original_dim()], noise, scratch: Vec::new() }
+    }
 }
 
 impl ReplayBuffer {
@@ -173,21 +190,17 @@ impl ReplayBuffer {
         if noise.original_dim() == 0 {
             return Err(NewError::NoFeatures);
         }
-        let (observation_width, key_width) = match config.storage {
-            Storage::Compact => (noise.original_dim(), 2),
-            Storage::Full if config.noise_replay == NoiseReplay::Fresh => return Err(NewError::FullStorageFreshNoise),
-            Storage::Full if config.permutation_replay == PermutationReplay::Current => {
-                return Err(NewError::FullStorageCurrentPermutation);
-            }
-            Storage::Full => (noise.noisy_dim(), 0),
+        let observation_width = match config.storage {
+            Storage::Compact => noise.original_dim(),
+            Storage::Full => noise.noisy_dim(),
         };
         Ok(ReplayBuffer {
             config,
-            noise: [noise.clone(), noise],
+            workers: vec![Worker::new(noise.clone()), Worker::new(noise)],
             action_dim,
             obs: Rows::new(observation_width),
             next_obs: Rows::new(observation_width),
-            keys: Rows::new(key_width),
+            keys: Rows::new(2),
             actions: Rows::new(action_dim),
             rewards: Rows::new(1),
             terminated: Rows::new(1),
@@ -195,7 +208,6 @@ impl ReplayBuffer {
             next: 0,
             current_permutation: 0,
             indices: Vec::new(),
-            scratch: [Vec::new(), Vec::new()],
         })
     }
 
@@ -221,12 +233,12 @@ impl ReplayBuffer {
 
     /// `d_og`: original features of every pushed observation.
     pub fn original_dim(&self) -> usize {
-        self.noise[0].original_dim()
+        self.workers[0].noise.original_dim()
     }
 
     /// `d_ene`: features of every sampled observation.
     pub fn noisy_dim(&self) -> usize {
-        self.noise[0].noisy_dim()
+        self.workers[0].noise.noisy_dim()
     }
 
     /// Components of every action.
@@ -281,7 +293,7 @@ impl ReplayBuffer {
     /// Full storage computes the noisy vectors here with the buffer's
     /// [`NoiseSource`], bit for bit what the environment emitted for the keys.
     pub fn push(&mut self, t: TransitionRef<'_>) -> Result<(), PushError> {
-        let d_og = self.noise[0].original_dim();
+        let d_og = self.workers[0].noise.original_dim();
         check(Field::Obs, t.obs, d_og)?;
         check(Field::Action, t.action, self.action_dim)?;
         check(Field::Reward, &[t.reward], 1)?;
@@ -292,13 +304,14 @@ impl ReplayBuffer {
             Storage::Compact => {
                 self.obs.slot(slot, capacity, 0.0).copy_from_slice(t.obs);
                 self.next_obs.slot(slot, capacity, 0.0).copy_from_slice(t.next_obs);
-                self.keys.slot(slot, capacity, t.obs_key).copy_from_slice(&[t.obs_key, t.next_obs_key]);
             }
             Storage::Full => {
-                self.noise[0].noisy_observation(t.obs, t.obs_key, self.obs.slot(slot, capacity, 0.0));
-                self.noise[0].noisy_observation(t.next_obs, t.next_obs_key, self.next_obs.slot(slot, capacity, 0.0));
+                let noise = &mut self.workers[0].noise;
+                noise.noisy_observation(t.obs, t.obs_key, self.obs.slot(slot, capacity, 0.0));
+                noise.noisy_observation(t.next_obs, t.next_obs_key, self.next_obs.slot(slot, capacity, 0.0));
             }
         }
+        self.keys.slot(slot, capacity, t.obs_key).copy_from_slice(&[t.obs_key, t.next_obs_key]);
         self.actions.slot(slot, capacity, 0.0).copy_from_slice(t.action);
         self.rewards.slot(slot, capacity, 0.0)[0] = t.reward;
         self.terminated.slot(slot, capacity, false)[0] = t.terminated;
@@ -308,17 +321,21 @@ impl ReplayBuffer {
     }
 
     /// Fills `out` with `batch_size` transitions drawn uniformly with
-    /// replacement from those stored, using `rng` only (one draw per index,
-    /// plus one for the batch's noise stream under [`NoiseReplay::Fresh`]), so
-    /// a seeded `rng` reproduces the batch. `out` must come from
-    /// [`Batch::new`]`(batch_size, noisy_dim(), action_dim())`; in steady state
-    /// nothing is allocated.
+    /// replacement from those stored, using `rng` only, so a seeded `rng`
+    /// reproduces the batch: one draw per index, then one noise stream per
+    /// fresh draw. Under [`NoiseReplay::FreshPerForward`] it makes `draws`
+    /// noisy versions of each side (`out` must have room for them); under the
+    /// other modes one of each, whatever `draws` says. Returns the draws made.
+    /// `out` must come from [`Batch::with_draws`] (or [`Batch::new`]) with
+    /// `(batch_size, noisy_dim(), action_dim())`; in steady state nothing is
+    /// allocated.
     pub fn sample<R: Rng + ?Sized>(
         &mut self,
         batch_size: usize,
         rng: &mut R,
         out: &mut Batch,
-    ) -> Result<(), SampleError> {
+        draws: Draws,
+    ) -> Result<Draws, SampleError> {
         if self.len == 0 {
             return Err(SampleError::Empty);
         }
@@ -330,22 +347,49 @@ impl ReplayBuffer {
         if found != Some(expected) {
             return Err(SampleError::BatchShape { expected, found });
         }
+        let made = match self.config.noise_replay {
+            NoiseReplay::FreshPerForward => draws,
+            NoiseReplay::FreshPerBatch | NoiseReplay::Stored => Draws::ONE,
+        };
+        let room = out.capacity();
+        if made.obs == 0 || made.next_obs == 0 || made.obs > room.obs || made.next_obs > room.next_obs {
+            return Err(SampleError::Draws { asked: draws, room });
+        }
 
         let len = self.len;
         self.indices.clear();
         self.indices.extend((0..batch_size).map(|_| rng.random_range(0..len)));
-        let fresh_stream = match self.config.noise_replay {
-            NoiseReplay::AsCollected => None,
-            NoiseReplay::Fresh => Some(rng.next_u64()),
+        let batch_stream = (self.config.noise_replay == NoiseReplay::FreshPerBatch).then(|| rng.next_u64());
+        // Every draw: its side, and how its noise keys are made (obs draws first).
+        let mut jobs: [Option<Job<'_>>; MAX_JOBS] = Default::default();
+        let (obs_draws, next_draws) = (&mut out.obs[..made.obs], &mut out.next_obs[..made.next_obs]);
+        let matrices =
+            obs_draws.iter_mut().map(|m| (Side::Obs, m)).chain(next_draws.iter_mut().map(|m| (Side::NextObs, m)));
+        let mut count = 0;
+        for (slot, (side, matrix)) in jobs.iter_mut().zip(matrices) {
+            let keys = match self.config.noise_replay {
+                NoiseReplay::Stored => Keys::Collected,
+                NoiseReplay::FreshPerBatch => {
+                    Keys::Fresh { stream: batch_stream.expect("drawn above"), stride: 2, offset: side as u64 }
+                }
+                NoiseReplay::FreshPerForward => Keys::Fresh { stream: rng.next_u64(), stride: 1, offset: 0 },
+            };
+            *slot = Some(Job { side, keys, out: matrix });
+            count += 1;
+        }
+        assert_eq!(count, made.obs + made.next_obs, "at most {MAX_JOBS} draws per batch");
+        while self.workers.len() < count {
+            let worker = Worker::new(self.workers[0].noise.clone());
+            self.workers.push(worker);
+        }
+        let fill = Fill {
+            config: &self.config,
+            stored: [&self.obs, &self.next_obs],
+            keys: &self.keys,
+            current_permutation: self.current_permutation,
+            indices: &self.indices,
         };
-        // The two sides are independent: each regenerates on its own core.
-        let ReplayBuffer { config, noise: [noise_obs, noise_next], obs, next_obs, keys, scratch, indices, .. } = self;
-        let [scratch_obs, scratch_next] = scratch;
-        let fill = Fill { config, keys, current_permutation: self.current_permutation, indices, fresh_stream };
-        rayon::join(
-            || fill.side(Side::Obs, noise_obs, obs, scratch_obs, &mut out.obs),
-            || fill.side(Side::NextObs, noise_next, next_obs, scratch_next, &mut out.next_obs),
-        );
+        fill.all(&mut jobs[..count], &mut self.workers[..count]);
 
         let actions = out.actions.as_mut_slice();
         for (row, &slot) in self.indices.iter().enumerate() {
@@ -355,71 +399,107 @@ impl ReplayBuffer {
             out.rewards[row] = self.rewards.row(slot)[0];
             out.terminated[row] = if self.terminated.row(slot)[0] { 1.0 } else { 0.0 };
         }
-        Ok(())
+        Ok(made)
     }
 }
 
-/// What filling either side of a batch reads.
+/// Draws one batch may hold in all (a fixed bound, so that sampling never allocates).
+const MAX_JOBS: usize = 8;
+
+/// How the noise keys of one draw are made.
+#[derive(Debug, Clone, Copy)]
+enum Keys {
+    /// The keys stored with the transitions.
+    Collected,
+    /// Sample `row` of the draw gets `obs_index = stride * row + offset` in `stream`.
+    Fresh { stream: u64, stride: u64, offset: u64 },
+}
+
+/// One draw of one side of a batch.
+struct Job<'a> {
+    side: Side,
+    keys: Keys,
+    out: &'a mut DMatrix<f32>,
+}
+
+/// What filling any draw reads.
 struct Fill<'a> {
     config: &'a ReplayConfig,
+    stored: [&'a Rows<f32>; 2],
     keys: &'a Rows<NoiseKey>,
     current_permutation: u32,
     indices: &'a [usize],
-    fresh_stream: Option<u64>,
 }
 
 impl Fill<'_> {
-    /// Writes the sampled slots' noisy (next) observations into `out`, block
-    /// by block: compact storage regenerates [`BLOCK`] samples row-major into
-    /// `scratch`, full storage reads its rows in place; either way the block
-    /// is then transposed into `out`'s columns.
-    fn side(
-        &self,
-        side: Side,
-        noise: &mut NoiseSource,
-        stored: &Rows<f32>,
-        scratch: &mut Vec<f32>,
-        out: &mut DMatrix<f32>,
-    ) {
-        let Fill { config, keys, current_permutation, indices, fresh_stream } = *self;
-        let width = noise.noisy_dim();
+    /// Every job, split in halves over the cores (each draw is independent of the others, so
+    /// the result does not depend on the thread count).
+    fn all(&self, jobs: &mut [Option<Job<'_>>], workers: &mut [Worker]) {
+        match jobs {
+            [] => {}
+            [job] => self.draw(job.as_mut().expect("filled job"), &mut workers[0]),
+            _ => {
+                let half = jobs.len() / 2;
+                let (first, second) = jobs.split_at_mut(half);
+                let (first_workers, second_workers) = workers.split_at_mut(half);
+                rayon::join(|| self.all(first, first_workers), || self.all(second, second_workers));
+            }
+        }
+    }
+
+    /// Writes the sampled slots' noisy (next) observations of one draw into its matrix, block
+    /// by block: [`BLOCK`] samples are made row-major in the worker's scratch (or read in place
+    /// when full storage replays them as collected), then transposed into the columns.
+    fn draw(&self, job: &mut Job<'_>, worker: &mut Worker) {
+        let Fill { config, stored, keys, current_permutation, indices } = *self;
+        let stored = stored[job.side as usize];
+        let width = worker.noise.noisy_dim();
         let batch_size = indices.len();
-        let out = out.as_mut_slice();
-        match config.storage {
-            Storage::Full => {
-                for (block, slots) in indices.chunks(BLOCK).enumerate() {
-                    let mut rows: [&[f32]; BLOCK] = [&[]; BLOCK];
-                    for (row, &slot) in rows.iter_mut().zip(slots) {
-                        *row = stored.row(slot);
+        let out = job.out.as_mut_slice();
+        let as_stored =
+            matches!(job.keys, Keys::Collected) && config.permutation_replay == PermutationReplay::AsCollected;
+        if config.storage == Storage::Full && as_stored {
+            for (block, slots) in indices.chunks(BLOCK).enumerate() {
+                let mut rows: [&[f32]; BLOCK] = [&[]; BLOCK];
+                for (row, &slot) in rows.iter_mut().zip(slots) {
+                    *row = stored.row(slot);
+                }
+                transpose_block(&rows[..slots.len()], width, out, batch_size, block * BLOCK);
+            }
+            return;
+        }
+        let Worker { noise, scratch, original } = worker;
+        scratch.resize(BLOCK * width, 0.0);
+        for (block, slots) in indices.chunks(BLOCK).enumerate() {
+            for (b, (&slot, made)) in slots.iter().zip(scratch.chunks_exact_mut(width)).enumerate() {
+                let collected = keys.row(slot)[job.side as usize];
+                let permutation = match config.permutation_replay {
+                    PermutationReplay::Current => current_permutation,
+                    PermutationReplay::AsCollected => collected.permutation,
+                };
+                let key = match job.keys {
+                    Keys::Collected => NoiseKey { permutation, ..collected },
+                    Keys::Fresh { stream, stride, offset } => {
+                        NoiseKey { stream, obs_index: stride * (block * BLOCK + b) as u64 + offset, permutation }
                     }
-                    transpose_block(&rows[..slots.len()], width, out, batch_size, block * BLOCK);
+                };
+                match (config.storage, job.keys) {
+                    (Storage::Compact, _) => noise.noisy_observation(stored.row(slot), key, made),
+                    // The stored vector holds the collected noise: only its order changes.
+                    (Storage::Full, Keys::Collected) => {
+                        noise.repermute(stored.row(slot), collected.permutation, permutation, made);
+                    }
+                    (Storage::Full, Keys::Fresh { .. }) => {
+                        noise.original_features(stored.row(slot), collected.permutation, original);
+                        noise.noisy_observation(original, key, made);
+                    }
                 }
             }
-            Storage::Compact => {
-                scratch.resize(BLOCK * width, 0.0);
-                for (block, slots) in indices.chunks(BLOCK).enumerate() {
-                    for (b, (&slot, regenerated)) in slots.iter().zip(scratch.chunks_exact_mut(width)).enumerate() {
-                        let collected = keys.row(slot)[side as usize];
-                        let mut key = match fresh_stream {
-                            None => collected,
-                            Some(stream) => NoiseKey {
-                                stream,
-                                obs_index: 2 * (block * BLOCK + b) as u64 + side as u64,
-                                permutation: collected.permutation,
-                            },
-                        };
-                        if config.permutation_replay == PermutationReplay::Current {
-                            key.permutation = current_permutation;
-                        }
-                        noise.noisy_observation(stored.row(slot), key, regenerated);
-                    }
-                    let mut rows: [&[f32]; BLOCK] = [&[]; BLOCK];
-                    for (row, regenerated) in rows.iter_mut().zip(scratch.chunks_exact(width)).take(slots.len()) {
-                        *row = regenerated;
-                    }
-                    transpose_block(&rows[..slots.len()], width, out, batch_size, block * BLOCK);
-                }
+            let mut rows: [&[f32]; BLOCK] = [&[]; BLOCK];
+            for (row, made) in rows.iter_mut().zip(scratch.chunks_exact(width)).take(slots.len()) {
+                *row = made;
             }
+            transpose_block(&rows[..slots.len()], width, out, batch_size, block * BLOCK);
         }
     }
 }

@@ -14,40 +14,84 @@ pub enum Storage {
     /// with the noise fraction.
     #[default]
     Compact,
-    /// The `d_ene` noisy features as the environment emitted them. Memory grows
-    /// with `d_ene`; meant for comparison and testing. Replays only what was
-    /// collected ([`NoiseReplay::AsCollected`], [`PermutationReplay::AsCollected`]).
+    /// The `d_ene` noisy features as the environment emitted them, and their
+    /// keys. Memory grows with `d_ene`; meant for comparison and testing.
+    /// Fresh noise and the current permutation are made from the stored
+    /// vector's original features and noise values.
     Full,
 }
 
-/// Which noise features a replayed observation carries.
+/// Which noise features a replayed observation carries. The paper's results
+/// come from the authors' code, which stores only the original features and
+/// adds new noise features inside every network forward pass; stored noise is
+/// the environment-level reading of the ENE (a noisy sensor whose readings
+/// are kept), a harder problem (see README, "Noise semantics").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NoiseReplay {
-    /// Exactly the noise the observation was collected with (the paper's ENE
-    /// is a property of the environment).
+    /// A fresh noise draw for every forward pass of an update that reads the
+    /// batch (the paper's semantics, as the authors' code): the caller asks
+    /// for the number of draws per side ([`Draws`]); every sample of every
+    /// draw gets its own noise.
     #[default]
-    AsCollected,
-    /// New noise for every sampled batch, as the authors' public code draws
-    /// new noise at every network forward. Every observation of every batch
-    /// gets its own key in a stream drawn from the sampling generator, so two
-    /// samples of the same transition carry different noise. (The public code
-    /// also redraws between the actor's and the critics' forward passes on one
-    /// batch; here one batch has one draw.)
-    Fresh,
+    FreshPerForward,
+    /// One fresh noise draw per sampled batch, shared by every forward pass.
+    #[serde(alias = "fresh")]
+    FreshPerBatch,
+    /// Exactly the noise each observation was collected with.
+    #[serde(alias = "as_collected")]
+    Stored,
+}
+
+impl NoiseReplay {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseReplay::FreshPerForward => "fresh-per-forward",
+            NoiseReplay::FreshPerBatch => "fresh-per-batch",
+            NoiseReplay::Stored => "stored",
+        }
+    }
 }
 
 /// Which PENE permutation a replayed observation is shuffled by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PermutationReplay {
-    /// The permutation in force when the observation was collected.
-    #[default]
-    AsCollected,
     /// The permutation the trainer last set with
     /// [`ReplayBuffer::set_current_permutation`](crate::ReplayBuffer::set_current_permutation),
-    /// for all replayed data, as the authors' public code does.
+    /// for all replayed data, as the authors' code applies its current
+    /// permutation inside every forward pass.
+    #[default]
     Current,
+    /// The permutation in force when the observation was collected.
+    AsCollected,
+}
+
+impl PermutationReplay {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            PermutationReplay::Current => "current",
+            PermutationReplay::AsCollected => "as-collected",
+        }
+    }
+}
+
+/// How many noisy versions of a batch's observations and next observations
+/// to make: one per forward pass that reads them under
+/// [`NoiseReplay::FreshPerForward`], one for every other mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Draws {
+    /// Versions of `obs`.
+    pub obs: usize,
+    /// Versions of `next_obs`.
+    pub next_obs: usize,
+}
+
+impl Draws {
+    /// One version of each.
+    pub const ONE: Draws = Draws { obs: 1, next_obs: 1 };
 }
 
 /// Everything that configures a [`ReplayBuffer`](crate::ReplayBuffer).
@@ -70,8 +114,8 @@ impl Default for ReplayConfig {
         ReplayConfig {
             capacity: 1_000_000,
             storage: Storage::Compact,
-            noise_replay: NoiseReplay::AsCollected,
-            permutation_replay: PermutationReplay::AsCollected,
+            noise_replay: NoiseReplay::FreshPerForward,
+            permutation_replay: PermutationReplay::Current,
         }
     }
 }
@@ -91,14 +135,14 @@ impl ReplayConfig {
 /// - compact: `2 * (4 * d_og + size_of::<NoiseKey>()) + 4 * action_dim + 4 + 1`
 ///   (obs and next_obs as original f32 features and a key, the action, the
 ///   reward, the terminated flag);
-/// - full: `2 * 4 * d_ene + 4 * action_dim + 4 + 1`.
+/// - full: `2 * (4 * d_ene + size_of::<NoiseKey>()) + 4 * action_dim + 4 + 1`.
 ///
 /// The ring buffer's bookkeeping and the sampling scratch (a few blocks of
 /// `d_ene` values) are independent of the capacity and not counted.
 pub fn bytes_per_transition(original_dim: usize, noisy_dim: usize, action_dim: usize, storage: Storage) -> usize {
     let observation = match storage {
         Storage::Compact => size_of::<f32>() * original_dim + size_of::<NoiseKey>(),
-        Storage::Full => size_of::<f32>() * noisy_dim,
+        Storage::Full => size_of::<f32>() * noisy_dim + size_of::<NoiseKey>(),
     };
     2 * observation + size_of::<f32>() * action_dim + size_of::<f32>() + size_of::<bool>()
 }
@@ -122,7 +166,7 @@ mod tests {
     fn formula_counts_every_field() {
         let key = size_of::<NoiseKey>();
         assert_eq!(bytes_per_transition(17, 170, 6, Storage::Compact), 2 * (68 + key) + 24 + 5);
-        assert_eq!(bytes_per_transition(17, 170, 6, Storage::Full), 2 * 680 + 24 + 5);
+        assert_eq!(bytes_per_transition(17, 170, 6, Storage::Full), 2 * (680 + key) + 24 + 5);
         assert_eq!(
             bytes_per_transition(17, 17, 6, Storage::Full),
             bytes_per_transition(17, 1700, 6, Storage::Full) - 8 * 1683
@@ -131,8 +175,20 @@ mod tests {
 
     #[test]
     fn config_reads_partial_files_and_rejects_unknown_fields() {
-        let config: ReplayConfig = serde_json::from_str(r#"{"capacity": 10, "noise_replay": "fresh"}"#).unwrap();
-        assert_eq!(config, ReplayConfig { capacity: 10, noise_replay: NoiseReplay::Fresh, ..ReplayConfig::default() });
+        let config: ReplayConfig = serde_json::from_str(r#"{"capacity": 10, "noise_replay": "stored"}"#).unwrap();
+        assert_eq!(config, ReplayConfig { capacity: 10, noise_replay: NoiseReplay::Stored, ..ReplayConfig::default() });
+        // Run folders written before the modes were renamed keep their meaning.
+        let old: ReplayConfig =
+            serde_json::from_str(r#"{"noise_replay": "as_collected", "permutation_replay": "as_collected"}"#).unwrap();
+        assert_eq!((old.noise_replay, old.permutation_replay), (NoiseReplay::Stored, PermutationReplay::AsCollected));
+        let old: ReplayConfig = serde_json::from_str(r#"{"noise_replay": "fresh"}"#).unwrap();
+        assert_eq!(old.noise_replay, NoiseReplay::FreshPerBatch);
+        // The paper's semantics are the default.
+        let default = ReplayConfig::default();
+        assert_eq!(
+            (default.noise_replay, default.permutation_replay),
+            (NoiseReplay::FreshPerForward, PermutationReplay::Current)
+        );
         assert!(serde_json::from_str::<ReplayConfig>(r#"{"capacty": 10}"#).is_err());
         let text = serde_json::to_string(&ReplayConfig::default()).unwrap();
         assert_eq!(serde_json::from_str::<ReplayConfig>(&text).unwrap(), ReplayConfig::default());

@@ -6,9 +6,11 @@
 //! and the [`NoiseKey`](noise::NoiseKey) it was made with; sampling
 //! regenerates the noisy vector bit for bit with a [`NoiseSource`](noise::NoiseSource),
 //! so memory does not grow with the noise fraction (Humanoid at n_f 0.99: about
-//! 3 KB per transition instead of 300 KB). Options replay fresh noise or the
-//! current PENE permutation instead, as the authors' public code does
-//! ([`NoiseReplay`], [`PermutationReplay`]).
+//! 3 KB per transition instead of 300 KB). By default a sampled batch gets
+//! fresh noise instead, one draw per forward pass of an update, under the
+//! current PENE permutation, as the authors' code (the paper's semantics);
+//! the noise each observation was collected with is an option
+//! ([`NoiseReplay`], [`PermutationReplay`], [`Draws`]).
 //!
 //! Its contents can be saved and restored ([`ReplayBuffer::checkpoint`]). This
 //! crate is not a transport: it does not receive transitions from actors or
@@ -23,4 +25,4 @@ mod rows;
 
 pub use batch::{Batch, BatchShape};
 pub use buffer::{Field, NewError, PushError, ReplayBuffer, RestoreError, SampleError, TransitionRef};
-pub use config::{NoiseReplay, PermutationReplay, ReplayConfig, Storage, bytes_per_transition};
+pub use config::{Draws, NoiseReplay, PermutationReplay, ReplayConfig, Storage, bytes_per_transition};

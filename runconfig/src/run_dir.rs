@@ -70,6 +70,9 @@ pub struct EvalRow {
     pub env_step: u64,
     /// Updates so far.
     pub update: u64,
+    /// The PENE permutation index the episodes ran with (the run's at
+    /// `train_step`; 0 without PENE).
+    pub permutation: u32,
     /// Episode returns.
     pub returns: Vec<f64>,
 }
@@ -85,12 +88,20 @@ pub struct ConnectivityRow<'a> {
     pub network: &'a str,
     /// Layer index (0 = input layer).
     pub layer: usize,
+    /// The PENE permutation index in force (0 without PENE).
+    pub permutation: u32,
     /// Mean connections per original feature (critics: and per action input).
     pub mean_original: f64,
     /// Mean connections per noise feature.
     pub mean_noise: f64,
-    /// Connections of every input neuron, space-separated.
+    /// Existing connections of every input neuron, space-separated. A
+    /// connection exists from the topology update that grew it, while its
+    /// weight is still exactly 0.
     pub per_input: String,
+    /// Input layer: the input positions of the task's original features
+    /// under `permutation`, space-separated, in feature order (empty for
+    /// hidden layers).
+    pub original_inputs: String,
 }
 
 /// `metrics.csv`: averaged update metrics.
@@ -153,7 +164,7 @@ impl EvalLog {
     pub fn create(dir: &Path, episodes: u32) -> Result<EvalLog, RunDirError> {
         let path = dir.join("eval.csv");
         let mut file = create_file(&path)?;
-        let header: Vec<String> = ["train_step", "env_step", "update", "mean_return"]
+        let header: Vec<String> = ["train_step", "env_step", "update", "permutation", "mean_return"]
             .into_iter()
             .map(str::to_owned)
             .chain((0..episodes).map(|i| format!("return_{i}")))
@@ -181,7 +192,12 @@ impl EvalLog {
     /// Appends a row.
     pub fn write(&mut self, row: &EvalRow) -> Result<(), RunDirError> {
         let mean = row.returns.iter().sum::<f64>() / row.returns.len().max(1) as f64;
-        let mut fields = vec![row.train_step.to_string(), row.env_step.to_string(), row.update.to_string()];
+        let mut fields = vec![
+            row.train_step.to_string(),
+            row.env_step.to_string(),
+            row.update.to_string(),
+            row.permutation.to_string(),
+        ];
         fields.push(mean.to_string());
         fields.extend(row.returns.iter().map(f64::to_string));
         writeln!(self.file, "{}", fields.join(","))
@@ -321,7 +337,13 @@ mod tests {
         assert_eq!(metrics.lines().count(), 3, "{metrics}");
         assert_eq!(metrics.matches("env_step").count(), 1, "{metrics}");
 
-        let eval = |train_step| EvalRow { train_step, env_step: train_step, update: train_step, returns: vec![1.0] };
+        let eval = |train_step| EvalRow {
+            train_step,
+            env_step: train_step,
+            update: train_step,
+            permutation: 0,
+            returns: vec![1.0],
+        };
         let mut log = EvalLog::create(dir.path(), 1).unwrap();
         log.write(&eval(0)).unwrap();
         log.write(&eval(5)).unwrap();

@@ -13,7 +13,7 @@ mod task;
 
 pub use assets::{ASSETS_ENV, AssetError, Assets};
 pub use noisy::NoisyTask;
-pub use record::{RecordingPolicy, record_histograms};
+pub use record::{RecordingPolicy, record_histograms, record_histograms_with};
 pub use task::{
     ContactForces, EPISODE_STEPS, Step, StepError, Task, TaskConfig, TaskError, TaskName, TaskSpec, UnknownTask,
 };

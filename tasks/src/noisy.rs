@@ -1,5 +1,6 @@
 //! The extremely noisy environment: a task whose observation is padded with
-//! noise features (ENE) and, for a PENE, permuted every `T_p` steps.
+//! noise features (ENE) and, for a PENE, permuted every `T_p` training steps
+//! of the run (the caller says which permutation each episode gets).
 
 use crate::task::{Step, StepError, Task, TaskSpec};
 use noise::{NoiseConfigError, NoiseKey, NoiseSource, NoiseSpec, actor_stream};
@@ -34,6 +35,9 @@ impl NoisyTask {
     /// stream and reset-noise stream.
     pub fn new(task: Task, spec: &NoiseSpec, run_seed: u64, actor_id: u32) -> Result<NoisyTask, NoiseConfigError> {
         let noise = NoiseSource::new(spec, task.spec().obs_dim, run_seed)?;
+        if let noise::NoiseDistribution::Imitated { histograms, .. } = &spec.distribution {
+            noise.check_task(task.spec().name.id(), histograms)?;
+        }
         Ok(NoisyTask::with_source(task, noise, run_seed, actor_id))
     }
 
@@ -79,6 +83,13 @@ impl NoisyTask {
         &self.task
     }
 
+    /// The permutation index of an episode that starts when the run has done
+    /// `train_steps` training steps: `train_steps / T_p` for a PENE (the
+    /// random-action phase counts as 0), always 0 for a plain ENE.
+    pub fn permutation_for(&self, train_steps: u64) -> u32 {
+        self.noise.permutation_index(train_steps)
+    }
+
     /// Env steps taken over all episodes.
     pub fn env_steps(&self) -> u64 {
         self.env_steps
@@ -105,19 +116,22 @@ impl NoisyTask {
         self.key
     }
 
-    /// Starts an episode with Gym's reset noise from this actor's stream.
-    /// A PENE switches to a new permutation here once a multiple of `T_p`
-    /// steps has passed.
-    pub fn reset(&mut self) -> &[f32] {
-        self.permutation = self.noise.permutation_index(self.env_steps);
+    /// Starts an episode with Gym's reset noise from this actor's stream,
+    /// shuffled by PENE permutation `permutation` (0: none; see
+    /// [`NoisyTask::permutation_for`]). The permutation is the run's, not this
+    /// environment's: every actor and the evaluation use the one of the run's
+    /// training step.
+    pub fn reset(&mut self, permutation: u32) -> &[f32] {
+        self.permutation = permutation;
         self.task.reset(&mut self.reset_rng);
         self.emit();
         self.observation()
     }
 
-    /// Starts an episode from an exact state (see [`Task::set_state`]).
-    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<&[f32], StepError> {
-        self.permutation = self.noise.permutation_index(self.env_steps);
+    /// Starts an episode from an exact state (see [`Task::set_state`]),
+    /// shuffled by PENE permutation `permutation`.
+    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64], permutation: u32) -> Result<&[f32], StepError> {
+        self.permutation = permutation;
         self.task.set_state(qpos, qvel)?;
         self.emit();
         Ok(self.observation())

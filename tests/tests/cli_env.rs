@@ -138,6 +138,61 @@ fn histogram_command_writes_a_file_that_imitated_noise_loads() {
     );
 }
 
+/// A histogram file carries its task: Walker2d's 17 features are refused for HalfCheetah's
+/// 17, and absurd bin edges are refused.
+#[test]
+fn histograms_of_another_task_or_with_absurd_edges_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("walker.json");
+    let file_arg = file.to_str().unwrap();
+    stdout(&anf(&["env", "histogram", "--task", "Walker2d-v3", "--steps", "300", "--bins", "5", "--out", file_arg]));
+    assert_fails_with(
+        &["env", "info", "--task", "HalfCheetah-v3", "--noise-fraction", "0.9", "--noise-histograms", file_arg],
+        "was recorded on Walker2d-v3, this run's task is HalfCheetah-v3",
+    );
+    let mut written: Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    written["features"][3]["edges"][0] = serde_json::json!(-1e300);
+    std::fs::write(&file, written.to_string()).unwrap();
+    assert_fails_with(
+        &["env", "info", "--task", "Walker2d-v3", "--noise-fraction", "0.9", "--noise-histograms", file_arg],
+        "feature 3 has a bin edge -1e300 beyond",
+    );
+}
+
+/// The paper's imitated noise records a trained agent: `--policy FILE` acts with a saved
+/// policy, deterministically, and refuses one trained with noise features.
+#[test]
+fn histograms_can_be_recorded_with_a_trained_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = |run: &Path, n_f: &str| {
+        let run = run.to_str().unwrap();
+        let args = ["train-local", "--task", "Hopper-v3", "--noise-fraction", n_f, "--algorithm", "TD3"];
+        let rest = ["--random-steps", "200", "--steps", "200", "--eval-every", "200", "--eval-episodes", "1"];
+        let output = anf(&[&args[..], &rest[..], &["--run-dir", run]].concat());
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    };
+    let (plain, noisy) = (dir.path().join("plain"), dir.path().join("noisy"));
+    train(&plain, "0");
+    train(&noisy, "0.9");
+    let out = dir.path().join("trained.json");
+    let record = |policy: &Path| {
+        let (policy, out) = (policy.to_str().unwrap().to_owned(), out.to_str().unwrap().to_owned());
+        let args = ["env", "histogram", "--task", "Hopper-v3", "--policy", &policy, "--steps", "300", "--out", &out];
+        anf(&args)
+    };
+    stdout(&record(&plain.join("final_policy.bin")));
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(written["policy"].as_str().unwrap().starts_with("trained "), "{}", written["policy"]);
+    assert_eq!((written["task"].as_str(), written["steps"].as_u64()), (Some("Hopper-v3"), Some(300)));
+    // Deterministic: the same policy records the same file.
+    let first = std::fs::read(&out).unwrap();
+    stdout(&record(&plain.join("final_policy.bin")));
+    assert_eq!(std::fs::read(&out).unwrap(), first);
+    let failed = record(&noisy.join("final_policy.bin"));
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success() && stderr.contains("reads 110 features"), "{stderr}");
+}
+
 #[test]
 fn bad_input_gets_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();

@@ -24,7 +24,8 @@ fn assert_regenerates(env: &mut NoisyTask, source: &mut NoiseSource, steps: usiz
     let action_dim = env.task_spec().action_dim;
     let mut regenerated = vec![0.0f32; env.obs_dim()];
     let mut checked = 0;
-    env.reset();
+    // Every step a training step: a PENE's permutation changes at the resets after each T_p.
+    env.reset(0);
     for t in 0..steps {
         source.noisy_observation(env.original(), env.key(), &mut regenerated);
         assert_eq!(bits(&regenerated), bits(env.observation()), "observation {t} differs");
@@ -34,7 +35,7 @@ fn assert_regenerates(env: &mut NoisyTask, source: &mut NoiseSource, steps: usiz
         if step.terminated || step.truncated {
             source.noisy_observation(env.original(), env.key(), &mut regenerated);
             assert_eq!(bits(&regenerated), bits(env.observation()), "final observation of an episode differs");
-            env.reset();
+            env.reset(env.permutation_for(t as u64 + 1));
         }
     }
     checked
@@ -56,7 +57,7 @@ fn regenerated_observations_are_bit_identical() {
 #[test]
 fn original_features_come_first_unpermuted() {
     let mut env = NoisyTask::new(task(TaskName::Walker2d), &spec(0.95, None), 1, 0).unwrap();
-    env.reset();
+    env.reset(0);
     env.step(&[0.1; 6]).unwrap();
     let original: Vec<f32> = env.task().observation().iter().map(|&v| v as f32).collect();
     assert_eq!(env.obs_dim(), 340);
@@ -67,13 +68,15 @@ fn original_features_come_first_unpermuted() {
 #[test]
 fn pene_switches_permutation_at_the_first_reset_after_each_period() {
     let mut env = NoisyTask::new(task(TaskName::HalfCheetah), &spec(0.9, Some(1500)), 5, 0).unwrap();
-    env.reset();
+    assert_eq!([env.permutation_for(1499), env.permutation_for(1500), env.permutation_for(3000)], [0, 1, 2]);
+    // The trainer's clock: every step here is a training step.
+    env.reset(env.permutation_for(0));
     let mut permutation_at_step = Vec::new();
-    for _ in 0..3000 {
+    for train_step in 1..=3000 {
         let step = env.step(&[0.0; 6]).unwrap();
         permutation_at_step.push(env.key().permutation);
         if step.truncated {
-            env.reset();
+            env.reset(env.permutation_for(train_step));
         }
     }
     // Episodes last 1000 steps. The first period ends at step 1500, in the
@@ -96,12 +99,12 @@ fn pene_switches_permutation_at_the_first_reset_after_each_period() {
 fn same_seed_and_actor_reproduce_other_actor_differs() {
     let run = |actor: u32| {
         let mut env = NoisyTask::new(task(TaskName::Hopper), &spec(0.8, None), 42, actor).unwrap();
-        let mut trace = bits(env.reset());
+        let mut trace = bits(env.reset(0));
         for _ in 0..30 {
             let step = env.step(&[0.2, -0.3, 0.1]).unwrap();
             trace.extend(bits(env.observation()));
             if step.terminated {
-                trace.extend(bits(env.reset()));
+                trace.extend(bits(env.reset(0)));
             }
         }
         trace
@@ -118,7 +121,7 @@ fn imitated_noise_stays_inside_each_imitated_feature_range() {
     assert_eq!((histograms.features.len(), histograms.steps), (11, 3000));
     let spec = NoiseSpec {
         noise_fraction: NoiseFraction::new(0.9).unwrap(),
-        distribution: NoiseDistribution::Imitated { histograms: "in-memory".into() },
+        distribution: NoiseDistribution::Imitated { histograms: "in-memory".into(), sha256: None },
         permute_every: None,
     };
     let source = NoiseSource::with_histograms(&spec, 11, 4, histograms.clone()).unwrap();
@@ -134,7 +137,10 @@ fn imitated_noise_stays_inside_each_imitated_feature_range() {
     let path = std::env::temp_dir().join(format!("anf-imitated-{}.json", std::process::id()));
     histograms.save(&path).unwrap();
     assert_eq!(&FeatureHistograms::load(&path).unwrap(), histograms.as_ref());
-    let wrong_task =
-        NoiseSource::new(&NoiseSpec { distribution: NoiseDistribution::Imitated { histograms: path }, ..spec }, 17, 0);
+    let wrong_task = NoiseSource::new(
+        &NoiseSpec { distribution: NoiseDistribution::Imitated { histograms: path, sha256: None }, ..spec },
+        17,
+        0,
+    );
     assert!(wrong_task.unwrap_err().to_string().contains("11 features but the task has 17"));
 }

@@ -95,23 +95,109 @@ fn a_short_run_with_two_actors_completes_and_leaves_a_complete_run_folder() {
     assert_eq!(actor_steps, 3000, "the actors sent exactly the run's env steps");
 }
 
+/// In every noise mode, with PENE switching permutations on the training clock.
 #[test]
 fn lockstep_with_one_actor_equals_the_single_process_trainer_bit_for_bit() {
+    let modes = [
+        "--replay-noise fresh-per-forward --replay-permutation current",
+        "--replay-noise stored --replay-permutation as-collected",
+    ];
+    for mode in modes {
+        let dir = tempfile::tempdir().unwrap();
+        let (local, distributed) = (dir.path().join("local"), dir.path().join("distributed"));
+        let extra = format!("{mode} --permute-every 700");
+        let with = |mut args: Vec<String>, run: &Path| {
+            args.extend(train_args(run, 500, 2000, 7));
+            args.extend(extra.split_whitespace().map(str::to_owned));
+            args
+        };
+        let local_args = with(vec!["train-local".to_owned()], &local);
+        assert_success(&finish(spawn_anf(&local_args), "anf train-local"), "anf train-local");
+        let system_args = with(vec!["train".to_owned(), "--lockstep".to_owned()], &distributed);
+        assert_success(&finish(spawn_anf(&system_args), "anf train --lockstep"), "anf train --lockstep");
+        let eval = read(&local.join("eval.csv"));
+        assert_eq!(eval, read(&distributed.join("eval.csv")), "{mode}: evaluation returns differ");
+        let (a, b) = (
+            std::fs::read(local.join("final_policy.bin")).unwrap(),
+            std::fs::read(distributed.join("final_policy.bin")).unwrap(),
+        );
+        assert!(a == b, "{mode}: final params differ");
+        // Evaluations at training steps 0, 1000, 2000: permutations 0, 1 and 2 (T_p 700).
+        let permutations: Vec<&str> = eval.lines().skip(1).map(|l| l.split(',').nth(3).unwrap()).collect();
+        assert_eq!(permutations, ["0", "1", "2"], "{mode}");
+    }
+}
+
+/// `{"event":"permutation",...}` lines of an actor's log: (permutation, train_step).
+fn permutation_events(log: &str) -> Vec<(u64, u64)> {
+    log.lines()
+        .filter(|l| l.starts_with(r#"{"actor""#) || l.contains(r#""event":"permutation""#))
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (v["permutation"].as_u64().unwrap(), v["train_step"].as_u64().unwrap())
+        })
+        .collect()
+}
+
+/// PENE on the run's clock: both actors switch after T_p training steps of the run (not each
+/// after T_p of its own steps, random ones included), a killed actor comes back on the
+/// current permutation, and every evaluation uses the permutation of its training step.
+#[test]
+fn pene_switches_on_the_runs_training_clock_for_every_actor_and_the_evaluation() {
+    const T_P: u64 = 1000;
     let dir = tempfile::tempdir().unwrap();
-    let (local, distributed) = (dir.path().join("local"), dir.path().join("distributed"));
-    let mut local_args = vec!["train-local".to_owned()];
-    local_args.extend(train_args(&local, 500, 2000, 7));
-    assert_success(&finish(spawn_anf(&local_args), "anf train-local"), "anf train-local");
-    let mut system_args = vec!["train".to_owned(), "--lockstep".to_owned()];
-    system_args.extend(train_args(&distributed, 500, 2000, 7));
-    assert_success(&finish(spawn_anf(&system_args), "anf train --lockstep"), "anf train --lockstep");
-    assert_eq!(read(&local.join("eval.csv")), read(&distributed.join("eval.csv")), "evaluation returns differ");
-    let (a, b) = (
-        std::fs::read(local.join("final_policy.bin")).unwrap(),
-        std::fs::read(distributed.join("final_policy.bin")).unwrap(),
-    );
-    assert!(a == b, "final params differ");
-    assert_eq!(read(&local.join("eval.csv")).lines().count(), 4);
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
+    args.extend(train_args(&run, 1000, 3000, 4));
+    args.extend(["--permute-every".to_owned(), T_P.to_string()]);
+    let child = spawn_anf(&args);
+    // Kill actor 1 once the run is past its first switch (the evaluation of training step
+    // 1500 is written then: header, step 0, step 1500).
+    let deadline = Instant::now() + WATCHDOG;
+    loop {
+        assert!(Instant::now() < deadline, "the run never got past training step 1500");
+        if read_or_empty(&run.join("eval.csv")).lines().count() >= 3
+            && let Some(&pid) = actor_pids(&run, 1).first()
+        {
+            assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_success(&finish(child, "anf train"), "anf train with PENE");
+    // An episode lasts at most 1000 steps, so a switch comes within that of its period's end.
+    for actor in ["actor-0", "actor-1"] {
+        let log = read(&run.join(format!("logs/{actor}.log")));
+        let events = permutation_events(&log);
+        assert_eq!(events.first(), Some(&(0, 0)), "{actor} starts on permutation 0:\n{log}");
+        for &(permutation, train_step) in &events {
+            let period_start = permutation * T_P;
+            assert!(
+                train_step >= period_start && train_step < period_start + T_P,
+                "{actor}: permutation {permutation} at training step {train_step}:\n{log}"
+            );
+        }
+        assert!(events.iter().any(|&(p, _)| p == 2), "{actor} reached permutation 2: {events:?}");
+    }
+    // The restarted actor 1 (its second generation's first line) starts on the run's current one.
+    let log = read(&run.join("logs/actor-1.log"));
+    let generations: Vec<Vec<(u64, u64)>> =
+        log.split(r#"{"event":"compute_threads""#).skip(1).map(permutation_events).collect();
+    assert!(generations.len() >= 2, "actor 1 was restarted:\n{log}");
+    let (permutation, train_step) = generations[1][0];
+    assert!(train_step >= 1500 && permutation == train_step / T_P, "restarted on {permutation} at {train_step}");
+    let eval = read(&run.join("eval.csv"));
+    for line in eval.lines().skip(1) {
+        let fields: Vec<u64> = line.split(',').take(4).map(|v| v.parse().unwrap()).collect();
+        assert_eq!(fields[3], fields[0] / T_P, "evaluation row {line}: permutation of its training step");
+    }
+    // The learner saw permutation 2 by the end: both actors switched after 2 * T_p of the
+    // run's training steps (each actor's own 1,500 steps would have reached only 1).
+    let connectivity = read(&run.join("connectivity.csv"));
+    let last = connectivity.lines().last().unwrap();
+    assert_eq!(last.split(',').nth(4), Some("2"), "permutation column of {last}");
+    let learner = learner_counts(&run);
+    assert_eq!(learner, (4000, 0, 3000), "every transition once");
 }
 
 /// The `compute_threads` line a process printed at start: every thread's
@@ -472,4 +558,32 @@ fn an_actor_refuses_a_learner_of_another_protocol_version_naming_both() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     let expected = format!("the learner speaks version {theirs}, this actor version {}", protocol::PROTOCOL_VERSION);
     assert!(stderr.contains(&expected), "{stderr}");
+}
+
+/// Imitated noise is part of the run: `config.json` holds the histogram file's SHA-256, and a
+/// resume refuses a file whose content changed since (any process loading it would).
+#[test]
+fn a_resume_refuses_a_histogram_file_that_changed_since_the_run_started() {
+    let dir = tempfile::tempdir().unwrap();
+    let (histograms, run) = (dir.path().join("hopper.json"), dir.path().join("run"));
+    let record = ["env", "histogram", "--task", "Hopper-v3", "--steps", "300", "--bins", "8", "--out"];
+    let mut args: Vec<String> = record.iter().map(|s| s.to_string()).collect();
+    args.push(histograms.to_string_lossy().into_owned());
+    assert_success(&finish(spawn_anf(&args), "anf env histogram"), "anf env histogram");
+    let mut args = vec!["train".to_owned()];
+    args.extend(train_args(&run, 300, 200, 5));
+    args.extend(["--noise-histograms".to_owned(), histograms.to_string_lossy().into_owned()]);
+    assert_success(&finish(spawn_anf(&args), "anf train"), "anf train with imitated noise");
+    let config: serde_json::Value = serde_json::from_str(&read(&run.join("config.json"))).unwrap();
+    let stored = config["noise"]["distribution"]["sha256"].as_str().unwrap().to_owned();
+    assert_eq!(stored.len(), 64, "a SHA-256 in hex: {stored}");
+    // Same features, other bins: the content changed.
+    let mut file: serde_json::Value = serde_json::from_str(&read(&histograms)).unwrap();
+    file["steps"] = serde_json::json!(301);
+    std::fs::write(&histograms, file.to_string()).unwrap();
+    let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    let output = finish(spawn_anf(&resume), "anf train --resume");
+    let all = format!("{}{}", String::from_utf8_lossy(&output.stderr), read_or_empty(&run.join("logs/learner.log")));
+    assert!(!output.status.success(), "the resume must fail:\n{all}");
+    assert!(all.contains("changed since the run was configured"), "{all}");
 }

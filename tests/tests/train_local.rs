@@ -40,7 +40,7 @@ fn a_short_hopper_run_beats_the_untrained_policy_and_leaves_a_complete_run_folde
     assert_eq!(saved, config);
     let eval_rows = std::fs::read_to_string(run.join("eval.csv")).unwrap();
     assert_eq!(eval_rows.lines().count(), 4, "header + 3 evaluations");
-    assert!(eval_rows.starts_with("train_step,env_step,update,mean_return,return_0"));
+    assert!(eval_rows.starts_with("train_step,env_step,update,permutation,mean_return,return_0"));
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert_eq!(metrics.lines().count(), 11, "header + one row per 500 updates");
     assert!(metrics.lines().next().unwrap().contains("qf1_loss"));
@@ -61,7 +61,10 @@ fn anf_logs_connectivity_at_every_topology_update() {
     let updates: Vec<&str> = rows.iter().map(|r| r.split(',').nth(1).unwrap()).collect();
     assert_eq!(updates, ["0", "0", "0", "1000", "1000", "1000", "2000", "2000", "2000"]);
     let first: Vec<&str> = rows[0].split(',').collect();
-    let per_input: Vec<u32> = first[6].split(' ').map(|v| v.parse().unwrap()).collect();
+    assert_eq!(first[4], "0", "no PENE: permutation 0");
+    let per_input: Vec<u32> = first[7].split(' ').map(|v| v.parse().unwrap()).collect();
+    let originals: Vec<String> = (0..17).map(|i| i.to_string()).collect();
+    assert_eq!(first[8], originals.join(" "), "without a permutation the 17 original features come first");
     assert_eq!(per_input.len(), 170, "the actor's input layer has d_ene inputs");
     assert_eq!(per_input.iter().sum::<u32>(), (170.0 * 256.0 * 0.2f64).round() as u32);
     for c in &summary.connectivity {

@@ -2,8 +2,8 @@
 
 use nalgebra::{DMatrix, DVector};
 use nn::{
-    Adam, AdamConfig, AdamConfigError, DenseLayer, Init, Layer, LayerGrads, Mlp, MlpGrads, MlpSpec, SparsityConfig,
-    StructureError,
+    Adam, AdamConfig, AdamConfigError, DenseLayer, Init, Layer, LayerGrads, Mlp, MlpGrads, MlpSpec, SparseLayer,
+    SparseMoments, SparsityConfig, StructureError,
 };
 use rand::RngExt;
 
@@ -16,7 +16,7 @@ fn one_weight_net(w: f64, b: f64) -> Mlp<f64> {
 }
 
 fn grads(gw: f64, gb: f64) -> MlpGrads<f64> {
-    MlpGrads { layers: vec![LayerGrads { weights: vec![gw], bias: DVector::from_element(1, gb) }] }
+    MlpGrads { layers: vec![LayerGrads { weights: vec![gw], bias: DVector::from_element(1, gb), all_positions: None }] }
 }
 
 /// Two steps worked out by hand from PyTorch's Adam (L2 weight decay added to the gradient):
@@ -163,4 +163,95 @@ fn sparse_moments_follow_topology() {
     }
     assert_ne!(mask, mask_before, "seed {seed}: the topology changed");
     assert_eq!(adam.steps(), 4);
+}
+
+/// Sokar et al.'s DS optimizer, as PyTorch's Adam over a masked dense layer, written out in a
+/// dense f64 reference: the gradient at every position (`grad_y^T x`), moments for every
+/// position, L2 only on existing weights (absent ones are 0), and only existing weights change.
+/// After a SET update the moments stay, so a regrown connection's first step uses the
+/// history its position accumulated while absent.
+#[test]
+fn moments_at_every_position_follow_a_masked_dense_adam() {
+    let (seed, mut rng) = rng("moments_at_every_position_follow_a_masked_dense_adam");
+    let (n_in, n_out, batch) = (7, 5, 9);
+    let layer = SparseLayer::<f64>::with_sparsity(n_in, n_out, 0.6, Init::XavierUniform, &mut rng).expect("valid");
+    let mut net = Mlp::from_layers(vec![Layer::Sparse(layer)]).expect("valid net");
+    let config = AdamConfig::default();
+    let mut adam = Adam::with_sparse_moments(config, &net, SparseMoments::AllPositions).expect("valid config");
+    assert_eq!(adam.moments(0).weights.m.len(), n_in * n_out, "seed {seed}: a moment per position");
+    let mut grads = adam.new_grads(&net);
+    // Reference state: dense weights (0 where absent), mask, moments, bias.
+    let dense_of = |net: &Mlp<f64>| {
+        let l = net.layers()[0].as_sparse().expect("sparse");
+        let mut w = DMatrix::zeros(n_out, n_in);
+        let mut mask = DMatrix::from_element(n_out, n_in, false);
+        for j in 0..n_out {
+            let (cols, values) = l.row(j);
+            for (&c, &v) in cols.iter().zip(values) {
+                (w[(j, c as usize)], mask[(j, c as usize)]) = (v, true);
+            }
+        }
+        (w, mask, l.bias().clone())
+    };
+    let (mut w, mut mask, mut b) = dense_of(&net);
+    let (mut m, mut v) = (DMatrix::<f64>::zeros(n_out, n_in), DMatrix::<f64>::zeros(n_out, n_in));
+    let (mut mb, mut vb) = (DVector::<f64>::zeros(n_out), DVector::<f64>::zeros(n_out));
+    let mut ws = net.workspace();
+    for t in 1..=6u64 {
+        if t == 4 {
+            let updates = net.set_update(0.3, &mut rng).expect("valid drop fraction");
+            adam.apply_topology(&updates).expect("moments follow");
+            let (w_after, mask_after, _) = dense_of(&net);
+            let grown = (0..n_out * n_in).filter(|&p| mask_after[p] && !mask[p]).count();
+            assert!(grown > 0, "seed {seed}: the update grew connections");
+            (w, mask) = (w_after, mask_after);
+        }
+        let x = crate::common::uniform::<f64>(&mut rng, batch, n_in);
+        let grad_y = crate::common::uniform::<f64>(&mut rng, batch, n_out);
+        net.forward(&x, &mut ws);
+        net.backward(&x, &mut ws, &grad_y, Some(&mut grads), None);
+        adam.step(&mut net, &grads).expect("matching structure");
+        let (bc1, bc2) = (1.0 - config.beta1.powi(t as i32), 1.0 - config.beta2.powi(t as i32));
+        for j in 0..n_out {
+            for i in 0..n_in {
+                let g_data: f64 = (0..batch).map(|s| grad_y[(s, j)] * x[(s, i)]).sum();
+                let g = g_data + config.weight_decay * w[(j, i)];
+                m[(j, i)] = config.beta1 * m[(j, i)] + (1.0 - config.beta1) * g;
+                v[(j, i)] = config.beta2 * v[(j, i)] + (1.0 - config.beta2) * g * g;
+                if mask[(j, i)] {
+                    w[(j, i)] -= config.lr / bc1 * m[(j, i)] / ((v[(j, i)] / bc2).sqrt() + config.eps);
+                }
+            }
+            let g: f64 = (0..batch).map(|s| grad_y[(s, j)]).sum::<f64>() + config.weight_decay * b[j];
+            mb[j] = config.beta1 * mb[j] + (1.0 - config.beta1) * g;
+            vb[j] = config.beta2 * vb[j] + (1.0 - config.beta2) * g * g;
+            b[j] -= config.lr / bc1 * mb[j] / ((vb[j] / bc2).sqrt() + config.eps);
+        }
+        let (got_w, got_mask, got_b) = dense_of(&net);
+        assert_eq!(got_mask, mask, "seed {seed}: step {t} keeps the connection set");
+        let moments = &adam.moments(0).weights;
+        for j in 0..n_out {
+            for i in 0..n_in {
+                let q = j * n_in + i;
+                let ctx = format!("seed {seed}: step {t}, output {j}, input {i}");
+                assert!((got_w[(j, i)] - w[(j, i)]).abs() < 1e-12, "{ctx}: w {} vs {}", got_w[(j, i)], w[(j, i)]);
+                assert!((moments.m[q] - m[(j, i)]).abs() < 1e-12, "{ctx}: m");
+                assert!((moments.v[q] - v[(j, i)]).abs() < 1e-12, "{ctx}: v");
+            }
+            assert!((got_b[j] - b[j]).abs() < 1e-12, "seed {seed}: step {t}, bias {j}");
+        }
+    }
+}
+
+/// Without the all-position gradient buffer the optimizer refuses the step.
+#[test]
+fn moments_at_every_position_need_the_gradient_at_every_position() {
+    let (_, mut rng) = rng("moments_at_every_position_need_the_gradient_at_every_position");
+    let layer = SparseLayer::<f64>::with_sparsity(6, 4, 0.5, Init::XavierUniform, &mut rng).expect("valid");
+    let mut net = Mlp::from_layers(vec![Layer::Sparse(layer)]).expect("valid net");
+    let mut adam = Adam::with_sparse_moments(AdamConfig::default(), &net, SparseMoments::AllPositions).unwrap();
+    let plain = net.new_grads();
+    assert_eq!(adam.step(&mut net, &plain), Err(StructureError::Shape { layer: 0 }));
+    let grads = adam.new_grads(&net);
+    assert!(adam.step(&mut net, &grads).is_ok());
 }

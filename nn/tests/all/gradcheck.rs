@@ -5,7 +5,7 @@
 //! where the processes' flush-to-zero mode (`nn::compute`) would change any bit.
 
 use nalgebra::DMatrix;
-use nn::{DenseLayer, Init, InputGrad, Layer, Mlp, MlpSpec, SparseLayer, SparsityConfig};
+use nn::{DenseLayer, Init, InputGrad, Layer, Mlp, MlpSpec, SparseLayer, SparsityConfig, SparsityDistribution};
 
 use crate::common::{half_sq_loss, max_rel_err, rng, uniform};
 
@@ -107,7 +107,7 @@ fn mlp_gradients() {
     for sparsity in [
         SparsityConfig::Dense,
         SparsityConfig::Anf { input_sparsity: 0.5 },
-        SparsityConfig::Sparser { global_sparsity: 0.6 },
+        SparsityConfig::Sparser { global_sparsity: 0.6, distribution: SparsityDistribution::Uniform },
     ] {
         let spec = MlpSpec::new(&[6, 8, 7, 3], sparsity).expect("valid spec");
         let batch = 5;

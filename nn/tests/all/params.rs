@@ -1,6 +1,6 @@
 //! Sparsity configurations and the paper's actor parameter counts (existing weights only).
 
-use nn::{Connectivity, Init, Mlp, MlpSpec, SparsityConfig, SpecError};
+use nn::{Connectivity, Init, Mlp, MlpSpec, SparsityConfig, SparsityDistribution, SpecError};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
@@ -18,7 +18,7 @@ fn count(widths: &[usize], sparsity: SparsityConfig) -> usize {
 }
 
 fn sparser(s: f64) -> SparsityConfig {
-    SparsityConfig::Sparser { global_sparsity: s }
+    SparsityConfig::Sparser { global_sparsity: s, distribution: SparsityDistribution::Uniform }
 }
 
 #[test]
@@ -73,12 +73,34 @@ fn sparser_layers_share_a_density() {
 #[test]
 fn ds_is_half_sparse() {
     for (input, act) in [(170, 6), (110, 3), (3760, 17), (17, 6)] {
-        let spec = MlpSpec::new(&actor(input, act), SparsityConfig::Ds).expect("valid spec");
+        let spec = MlpSpec::new(&actor(input, act), SparsityConfig::Ds { distribution: SparsityDistribution::Uniform })
+            .expect("valid spec");
         assert_eq!(spec.weight_count(), spec.dense_weight_count() / 2);
         assert_eq!(spec.layers()[2].connectivity, Connectivity::Dense);
         assert!((spec.layers()[0].sparsity() - spec.layers()[1].sparsity()).abs() < 1e-4);
         assert!(matches!(spec.layers()[0].connectivity, Connectivity::Sparse { .. }));
     }
+}
+
+/// Erdős–Rényi: connections in proportion to n_in + n_out (HalfCheetah n_f 0.9, TD3 actor:
+/// budget 55,296 - 1,536 dense = 53,760 split 426 : 512, by hand 24,415.52 and 29,344.48 ->
+/// 24,416 and 29,344), and a layer whose share exceeds its size is dense.
+#[test]
+fn erdos_renyi_splits_by_fan_and_promotes_full_layers() {
+    let er = SparsityConfig::Ds { distribution: SparsityDistribution::ErdosRenyi };
+    let spec = MlpSpec::new(&actor(170, 6), er).expect("valid spec");
+    let l = spec.layers();
+    assert_eq!(l[0].connectivity, Connectivity::Sparse { connections: 24_416 });
+    assert_eq!(l[1].connectivity, Connectivity::Sparse { connections: 29_344 });
+    assert_eq!(l[2].connectivity, Connectivity::Dense);
+    assert!(l[0].sparsity() < l[1].sparsity(), "the smaller layer is denser");
+    // 4 inputs: the input layer's share (32,512 * 260 / 772) exceeds its 1,024 positions, so
+    // it is dense and the hidden layer takes the rest: 34,048 - 1,024 - 1,536 = 31,488.
+    let spec = MlpSpec::new(&actor(4, 6), er).expect("valid spec");
+    let l = spec.layers();
+    assert_eq!(l[0].connectivity, Connectivity::Dense);
+    assert_eq!(l[1].connectivity, Connectivity::Sparse { connections: 31_488 });
+    assert_eq!(spec.weight_count(), spec.dense_weight_count() / 2);
 }
 
 /// Critic widths (concat(obs, action) -> 256 -> 256 -> 1) and the SAC actor head (2 * act_dim).
@@ -102,7 +124,10 @@ fn invalid_configurations_are_errors() {
             Err(SpecError::InvalidSparsity { .. })
         ));
     }
-    assert_eq!(MlpSpec::new(&[5, 3], SparsityConfig::Ds), Err(SpecError::NoSparseLayer));
+    assert_eq!(
+        MlpSpec::new(&[5, 3], SparsityConfig::Ds { distribution: SparsityDistribution::Uniform }),
+        Err(SpecError::NoSparseLayer)
+    );
     assert_eq!(MlpSpec::new(&[5], SparsityConfig::Dense), Err(SpecError::TooFewWidths { found: 1 }));
     assert_eq!(MlpSpec::new(&[5, 0, 2], SparsityConfig::Dense), Err(SpecError::ZeroWidth { index: 1 }));
     // ANF on a single layer sparsifies that layer.

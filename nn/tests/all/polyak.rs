@@ -1,6 +1,6 @@
 //! Polyak averaging of target networks and topology adoption.
 
-use nn::{Init, Mlp, MlpSpec, PolyakError, SparsityConfig, StructureError};
+use nn::{Init, Mlp, MlpSpec, PolyakError, SparsityConfig, SparsityDistribution, StructureError};
 
 use crate::common::rng;
 
@@ -37,7 +37,8 @@ fn polyak_dense_and_sparse() {
 #[test]
 fn target_adopts_online_topology() {
     let (seed, mut rng) = rng("target_adopts_online_topology");
-    let spec = MlpSpec::new(&[40, 12, 12, 3], SparsityConfig::Ds).expect("valid");
+    let spec = MlpSpec::new(&[40, 12, 12, 3], SparsityConfig::Ds { distribution: SparsityDistribution::Uniform })
+        .expect("valid");
     let mut online: Mlp<f32> = Mlp::new(&spec, Init::XavierUniform, &mut rng).expect("valid");
     let mut target = online.clone();
     target.polyak_from(&online, 0.5).expect("same topology");
@@ -71,8 +72,11 @@ fn target_adopts_online_topology() {
     let snapshot = target.clone();
     target.adopt_topology(&online).expect("same shapes");
     assert_eq!(target.layers()[0].weights_flat(), snapshot.layers()[0].weights_flat());
-    let other =
-        Mlp::<f32>::new(&MlpSpec::new(&[40, 12, 3], SparsityConfig::Ds).expect("valid"), Init::XavierUniform, &mut rng)
-            .expect("valid");
+    let other = Mlp::<f32>::new(
+        &MlpSpec::new(&[40, 12, 3], SparsityConfig::Ds { distribution: SparsityDistribution::Uniform }).expect("valid"),
+        Init::XavierUniform,
+        &mut rng,
+    )
+    .expect("valid");
     assert_eq!(target.adopt_topology(&other), Err(StructureError::LayerCount { expected: 2, found: 3 }));
 }

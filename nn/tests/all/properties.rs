@@ -1,6 +1,6 @@
 //! Property tests: the sparsity allocation and the SET invariants on arbitrary shapes.
 
-use nn::{Connectivity, Init, MlpSpec, SparseLayer, SparsityConfig, SpecError};
+use nn::{Connectivity, Init, MlpSpec, SparseLayer, SparsityConfig, SparsityDistribution, SpecError};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -17,7 +17,7 @@ proptest! {
     /// every sparse layer its proportional share to within one connection.
     #[test]
     fn sparser_allocation(widths in prop::collection::vec(1usize..300, 3..6), s in 0.0f64..0.99) {
-        match MlpSpec::new(&widths, SparsityConfig::Sparser { global_sparsity: s }) {
+        match MlpSpec::new(&widths, SparsityConfig::Sparser { global_sparsity: s, distribution: SparsityDistribution::Uniform }) {
             Err(SpecError::Unreachable { .. }) => {
                 let last = widths[widths.len() - 2] * widths[widths.len() - 1];
                 let total: usize = widths.windows(2).map(|w| w[0] * w[1]).sum();

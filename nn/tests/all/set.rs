@@ -72,6 +72,25 @@ fn drop_smallest_grow_zero() {
     }
 }
 
+/// Ties at the drop threshold (grown weights are exactly 0): exactly floor(d_f * N) drop, the
+/// first in storage order, not every tied weight as in the authors' code.
+#[test]
+fn tied_magnitudes_drop_exactly_the_fraction_in_storage_order() {
+    // 10 outputs x 20 inputs, 10 connections per row at inputs 0, 2, ..., 18; weights
+    // 0 everywhere except the last row, whose weights are 1.
+    let (n_in, n_out) = (20, 10);
+    let row_ptr: Vec<usize> = (0..=n_out).map(|j| 10 * j).collect();
+    let cols: Vec<u32> = (0..n_out).flat_map(|_| (0..10).map(|k| 2 * k)).collect();
+    let values: Vec<f32> = (0..100).map(|s| if s >= 90 { 1.0 } else { 0.0 }).collect();
+    let mut layer =
+        SparseLayer::from_parts(n_in, n_out, row_ptr, cols, values, nalgebra::DVector::zeros(n_out)).unwrap();
+    let update = layer.set_update(0.05, &mut StdRng::seed_from_u64(3)).unwrap();
+    // 90 weights tie at 0: floor(0.05 * 100) = 5 drop, slots 0..5 (the first of row 0).
+    assert_eq!(update.changed(), 5);
+    assert_eq!(dropped_slots(&update, 100), [0, 1, 2, 3, 4]);
+    check_layout(&layer, 100, "ties");
+}
+
 #[test]
 fn seeded_reproducibility() {
     let (seed, mut rng) = rng("seeded_reproducibility");

@@ -4,7 +4,7 @@ use crate::common::{bits, gaussian, transition};
 use noise::NoiseSource;
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
-use replay::{Batch, ReplayBuffer, ReplayConfig, RestoreError, Storage};
+use replay::{Batch, Draws, ReplayBuffer, ReplayConfig, RestoreError, Storage};
 
 const ACTION_DIM: usize = 3;
 
@@ -23,11 +23,12 @@ fn filled(noise: &NoiseSource, capacity: usize, storage: Storage, pushes: usize)
 
 fn batches(replay: &mut ReplayBuffer, seed: u64) -> Vec<Vec<u32>> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    let mut batch = Batch::new(16, replay.noisy_dim(), replay.action_dim());
+    let draws = Draws { obs: 3, next_obs: 2 };
+    let mut batch = Batch::with_draws(16, replay.noisy_dim(), replay.action_dim(), draws);
     let mut out = Vec::new();
     for _ in 0..3 {
-        replay.sample(16, &mut rng, &mut batch).unwrap();
-        for m in [&batch.obs, &batch.next_obs, &batch.actions] {
+        replay.sample(16, &mut rng, &mut batch, draws).unwrap();
+        for m in batch.obs.iter().chain(&batch.next_obs).chain([&batch.actions]) {
             out.push(bits(m.as_slice()));
         }
         out.push(bits(batch.rewards.as_slice()));

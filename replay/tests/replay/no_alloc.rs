@@ -8,7 +8,7 @@
 use crate::common::{gaussian, transition};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
-use replay::{Batch, NoiseReplay, PermutationReplay, ReplayBuffer, ReplayConfig, Storage};
+use replay::{Batch, Draws, NoiseReplay, PermutationReplay, ReplayBuffer, ReplayConfig, Storage};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -51,16 +51,20 @@ fn allocations() -> usize {
 
 #[test]
 fn steady_state_sampling_does_not_allocate() {
+    let stored = ReplayConfig {
+        capacity: 100,
+        noise_replay: NoiseReplay::Stored,
+        permutation_replay: PermutationReplay::AsCollected,
+        ..ReplayConfig::default()
+    };
     let configs = [
         ReplayConfig { capacity: 100, ..ReplayConfig::default() },
         ReplayConfig { capacity: 100, storage: Storage::Full, ..ReplayConfig::default() },
-        ReplayConfig {
-            capacity: 100,
-            noise_replay: NoiseReplay::Fresh,
-            permutation_replay: PermutationReplay::Current,
-            ..ReplayConfig::default()
-        },
+        ReplayConfig { capacity: 100, noise_replay: NoiseReplay::FreshPerBatch, ..ReplayConfig::default() },
+        stored,
+        ReplayConfig { storage: Storage::Full, ..stored },
     ];
+    let draws = Draws { obs: 3, next_obs: 2 };
     for config in configs {
         let mut replay = ReplayBuffer::new(config, gaussian(0.9, 17, Some(10)), 3).unwrap();
         for i in 0..150 {
@@ -68,15 +72,15 @@ fn steady_state_sampling_does_not_allocate() {
         }
         replay.set_current_permutation(1);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
-        let mut batch = Batch::new(100, replay.noisy_dim(), 3);
+        let mut batch = Batch::with_draws(100, replay.noisy_dim(), 3, draws);
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
         let allocated = pool.install(|| {
             for _ in 0..3 {
-                replay.sample(100, &mut rng, &mut batch).unwrap();
+                replay.sample(100, &mut rng, &mut batch, draws).unwrap();
             }
             let before = allocations();
             for _ in 0..20 {
-                replay.sample(100, &mut rng, &mut batch).unwrap();
+                replay.sample(100, &mut rng, &mut batch, draws).unwrap();
             }
             allocations() - before
         });
