@@ -4,6 +4,7 @@
 
 mod bench;
 mod env_cmd;
+mod experiment_cmd;
 mod options;
 mod system_cmd;
 mod train_cmd;
@@ -33,6 +34,10 @@ enum Command {
     Train(system_cmd::SystemArgs),
     /// Train an agent in one process (the task is stepped in the learner).
     TrainLocal(train_cmd::TrainArgs),
+    /// The paper's experiments (experiments/*.toml): run them here or on Slurm, see where
+    /// they stand.
+    #[command(subcommand)]
+    Experiment(experiment_cmd::ExperimentCommand),
 }
 
 fn main() -> std::process::ExitCode {
@@ -46,7 +51,7 @@ fn main() -> std::process::ExitCode {
         .and_then(|threads| {
             // The long-running commands say how their threads compute (tests read this line);
             // the `env` tools keep stderr for errors.
-            if !matches!(command, Command::Env(_)) {
+            if !matches!(command, Command::Env(_) | Command::Experiment(_)) {
                 eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}));
             }
             match command {
@@ -54,6 +59,7 @@ fn main() -> std::process::ExitCode {
                 Command::Bench(command) => bench::run(command),
                 Command::Train(args) => system_cmd::run(args),
                 Command::TrainLocal(args) => train_cmd::run(args),
+                Command::Experiment(command) => experiment_cmd::run(command),
             }
         });
     match result {

@@ -46,6 +46,29 @@ pub struct SystemArgs {
     resume: Option<PathBuf>,
 }
 
+impl SystemArgs {
+    /// The run's config, validated (nothing is written).
+    pub fn config(&self) -> anyhow::Result<TrainConfig> {
+        let mut config = self.train.config()?;
+        config.system = SystemConfig {
+            actors: self.actors,
+            sync: if self.lockstep { Sync::Lockstep } else { Sync::Bounded { max_lead: self.max_lead } },
+            params_every: self.params_every,
+        };
+        config.checkpoint_every = self.checkpoint_every;
+        config.validate().map_err(|e| anyhow::anyhow!("invalid run configuration: {e}"))?;
+        Ok(config)
+    }
+
+    /// Checks the options as a launch would, without writing anything.
+    pub fn check(&self) -> anyhow::Result<()> {
+        if self.resume.is_some() {
+            bail!("--resume continues one run; it is not a setting of a new one");
+        }
+        self.config().map(drop)
+    }
+}
+
 fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot locate the anf binary")?;
     Ok(exe.with_file_name(name))
@@ -120,14 +143,7 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf)> {
         }
         return Ok((config, dir.clone()));
     }
-    let mut config = args.train.config()?;
-    config.system = SystemConfig {
-        actors: args.actors,
-        sync: if args.lockstep { Sync::Lockstep } else { Sync::Bounded { max_lead: args.max_lead } },
-        params_every: args.params_every,
-    };
-    config.checkpoint_every = args.checkpoint_every;
-    config.validate().map_err(|e| anyhow::anyhow!("invalid run configuration: {e}"))?;
+    let config = args.config()?;
     let run_dir = run_dir(&args.train, &config);
     runconfig::create_run_dir(&run_dir, &config)?;
     Ok((config, run_dir))

@@ -1,0 +1,449 @@
+//! An experiment expanded into its runs: every stage's cells times its seeds, each run with the
+//! command that makes it, validated before anything starts.
+
+use crate::file::{ExperimentFile, FileError, Settings, StageFile, Value};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// What the command-line front knows about `anf train`, so that an experiment is checked
+/// against the real options before any run starts.
+pub trait TrainOptions {
+    /// The long name of every `anf train` option, with underscores (`noise_fraction`).
+    fn names(&self) -> Vec<String>;
+    /// Parses an `anf train` argument list (options only): values of the right kind.
+    fn parse(&self, args: &[String]) -> Result<(), String>;
+    /// Checks a whole `anf train` argument list as a launch would (ranges, combinations,
+    /// files); the error says what is wrong.
+    fn check(&self, args: &[String]) -> Result<(), String>;
+}
+
+/// Scaling an experiment down from the command line.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Overrides {
+    /// Seeds 0..K instead of the file's (and of every stage's).
+    pub seeds: Option<u32>,
+    /// Training steps instead of the file's.
+    pub steps: Option<u64>,
+    /// Only the cells whose grid setting `key` has value `value` (each pair must hold).
+    pub only: Vec<(String, String)>,
+}
+
+/// An expanded, validated experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// The experiment's name.
+    pub name: String,
+    /// What it reproduces.
+    pub description: String,
+    /// Seeds per cell.
+    pub seeds: u32,
+    /// Training steps per run.
+    pub steps: u64,
+    /// Random-action steps per run.
+    pub random_steps: u64,
+    /// What was overridden from the command line.
+    pub overrides: Overrides,
+    /// In the order they run.
+    pub stages: Vec<Stage>,
+}
+
+/// One stage: runs that may go in parallel; a stage starts when the one before has finished.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stage {
+    /// Its name (and folder).
+    pub name: String,
+    /// Its runs.
+    pub runs: Vec<Run>,
+}
+
+/// One run of an experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Run {
+    /// `stage/cell,seed=N`: unique, and its folder inside the experiment folder.
+    pub id: String,
+    /// The grid settings of its cell, in file order.
+    pub cell: Vec<(String, String)>,
+    /// Its seed.
+    pub seed: u32,
+    /// What makes it.
+    pub work: Work,
+}
+
+/// What a run does.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Work {
+    /// `anf train` with these options (the runner adds `--run-dir`).
+    Train {
+        /// The task it trains on.
+        task: String,
+        /// Options, paths relative to the experiment folder where marked by [`Work::Train::paths`].
+        args: Vec<String>,
+        /// Indices into `args` that are paths inside the experiment folder.
+        paths: Vec<usize>,
+    },
+    /// `anf env histogram` with the final policy of another run.
+    Record {
+        /// The task.
+        task: String,
+        /// The run whose `final_policy.bin` acts.
+        source: String,
+        /// Env steps to record.
+        steps: u64,
+    },
+}
+
+/// Options the experiment sets itself; a file may not give them in a grid or fixed section.
+const RESERVED: [(&str, &str); 5] = [
+    ("run_dir", "the experiment gives every run its folder"),
+    ("resume", "the experiment resumes unfinished runs by itself"),
+    ("seed", "set `seeds` at the top of the file (seeds 0..seeds)"),
+    ("steps", "set `steps` at the top of the file"),
+    ("random_steps", "set `random_steps` at the top of the file"),
+];
+
+fn scalar(value: &toml::Value) -> Option<Value> {
+    match value {
+        toml::Value::Boolean(b) => Some(Value::Bool(*b)),
+        toml::Value::Integer(i) => Some(Value::Int(*i)),
+        toml::Value::Float(f) => Some(Value::Float(*f)),
+        toml::Value::String(s) => Some(Value::Text(s.clone())),
+        _ => None,
+    }
+}
+
+/// `--key value` (or `--key` for `true`, nothing for `false`).
+fn option_args(key: &str, value: &Value) -> Vec<String> {
+    let flag = format!("--{}", key.replace('_', "-"));
+    match value {
+        Value::Bool(true) => vec![flag],
+        Value::Bool(false) => Vec::new(),
+        other => vec![flag, other.argument().expect("not a boolean")],
+    }
+}
+
+/// A name that is safe as a folder name and in shell scripts.
+fn safe_name(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+impl Plan {
+    /// Expands `file` (read from `path`) with `overrides`, checking every setting against
+    /// `options` first.
+    pub fn new(
+        file: &ExperimentFile,
+        path: &Path,
+        overrides: &Overrides,
+        options: &dyn TrainOptions,
+    ) -> Result<Plan, FileError> {
+        let error = |field: String, value: String, accepted: String| FileError::Field {
+            path: path.to_owned(),
+            field,
+            value,
+            accepted,
+        };
+        let seeds = overrides.seeds.unwrap_or(file.seeds);
+        let steps = overrides.steps.unwrap_or(file.steps);
+        if seeds == 0 {
+            return Err(error("seeds".into(), "0".into(), "at least 1".into()));
+        }
+        if steps == 0 {
+            return Err(error("steps".into(), "0".into(), "at least 1 training step".into()));
+        }
+        if !safe_name(&file.name) {
+            return Err(error("name".into(), file.name.clone(), "letters, digits, '-' and '_' only".into()));
+        }
+        let known = options.names();
+        let stage_files = file.stage_list(path)?;
+        let mut stages: Vec<Stage> = Vec::new();
+        let mut only_used = vec![false; overrides.only.len()];
+        for (index, stage) in stage_files.iter().enumerate() {
+            let at = |part: &str| format!("stage[{index}] ({}).{part}", stage.name);
+            if !safe_name(&stage.name) {
+                return Err(error(at("name"), stage.name.clone(), "letters, digits, '-' and '_' only".into()));
+            }
+            if stages.iter().any(|s| s.name == stage.name) {
+                return Err(error(at("name"), stage.name.clone(), "stage names must be unique".into()));
+            }
+            let runs = if let Some(source) = &stage.record_from {
+                if !stage.grid.is_empty() || !stage.fixed.is_empty() || stage.noise_histograms_from.is_some() {
+                    return Err(error(
+                        at("record_from"),
+                        source.clone(),
+                        "a recording stage takes only record_from and record_steps".into(),
+                    ));
+                }
+                let Some(source_stage) = stages.iter().find(|s| &s.name == source) else {
+                    return Err(error(at("record_from"), source.clone(), "the name of an earlier stage".into()));
+                };
+                let record_steps = stage.record_steps.unwrap_or(10_000);
+                if record_steps == 0 {
+                    return Err(error(at("record_steps"), "0".into(), "at least 1 env step".into()));
+                }
+                record_runs(&stage.name, source_stage, record_steps)
+                    .map_err(|(field, value, accepted)| error(at(&field), value, accepted))?
+            } else {
+                let histograms = match &stage.noise_histograms_from {
+                    None => None,
+                    Some(name) => match stages.iter().find(|s| &s.name == name) {
+                        Some(s) if s.runs.iter().all(|r| matches!(r.work, Work::Record { .. })) => Some(s),
+                        _ => {
+                            return Err(error(
+                                at("noise_histograms_from"),
+                                name.clone(),
+                                "the name of an earlier recording stage (one with record_from)".into(),
+                            ));
+                        }
+                    },
+                };
+                let seeds = overrides.seeds.or(stage.seeds).unwrap_or(file.seeds);
+                if seeds == 0 {
+                    return Err(error(at("seeds"), "0".into(), "at least 1".into()));
+                }
+                let ctx = TrainStage { stage, known: &known, options, seeds, steps, random_steps: file.random_steps };
+                ctx.runs(&at, histograms, overrides, &mut only_used)
+                    .map_err(|(field, value, accepted)| error(field, value, accepted))?
+            };
+            stages.push(Stage { name: stage.name.clone(), runs });
+        }
+        if let Some(i) = only_used.iter().position(|used| !used) {
+            let (key, value) = &overrides.only[i];
+            let values: Vec<String> = stage_files
+                .iter()
+                .filter_map(|s| s.grid.get(key))
+                .filter_map(|v| v.as_array())
+                .flatten()
+                .filter_map(scalar)
+                .map(|v| v.label())
+                .collect();
+            let accepted = if values.is_empty() {
+                let keys: Vec<&str> = stage_files.iter().flat_map(|s| s.grid.keys()).map(String::as_str).collect();
+                format!("--only takes a grid setting: one of {}", keys.join(", "))
+            } else {
+                format!("--only {key} takes one of the grid's values: {}", values.join(", "))
+            };
+            return Err(error(format!("--only {key}"), value.clone(), accepted));
+        }
+        if stages.iter().all(|s| s.runs.is_empty()) {
+            return Err(error("--only".into(), "(every cell filtered out)".into(), "keep at least one cell".into()));
+        }
+        Ok(Plan {
+            name: file.name.clone(),
+            description: file.description.clone(),
+            seeds,
+            steps,
+            random_steps: file.random_steps,
+            overrides: overrides.clone(),
+            stages,
+        })
+    }
+
+    /// Every run, stage after stage.
+    pub fn runs(&self) -> impl Iterator<Item = &Run> {
+        self.stages.iter().flat_map(|s| &s.runs)
+    }
+
+    /// The run with this id.
+    pub fn run(&self, id: &str) -> Option<&Run> {
+        self.runs().find(|r| r.id == id)
+    }
+}
+
+/// The runs of a recording stage: one per run of `source`.
+fn record_runs(name: &str, source: &Stage, steps: u64) -> Result<Vec<Run>, (String, String, String)> {
+    source
+        .runs
+        .iter()
+        .map(|run| {
+            let Work::Train { task, .. } = &run.work else {
+                return Err((
+                    "record_from".to_owned(),
+                    source.name.clone(),
+                    "a training stage (recording needs its runs' final policies)".to_owned(),
+                ));
+            };
+            let suffix = run.id.split_once('/').map_or(run.id.as_str(), |(_, rest)| rest);
+            Ok(Run {
+                id: format!("{name}/{suffix}"),
+                cell: run.cell.clone(),
+                seed: run.seed,
+                work: Work::Record { task: task.clone(), source: run.id.clone(), steps },
+            })
+        })
+        .collect()
+}
+
+/// What expanding one training stage needs.
+struct TrainStage<'a> {
+    stage: &'a StageFile,
+    known: &'a [String],
+    options: &'a dyn TrainOptions,
+    seeds: u32,
+    steps: u64,
+    random_steps: u64,
+}
+
+impl TrainStage<'_> {
+    /// Checks one setting's key and value on their own, so an error names the field.
+    fn check_setting(&self, field: &str, key: &str, value: &Value) -> Result<(), (String, String, String)> {
+        if let Some((_, why)) = RESERVED.iter().find(|(k, _)| *k == key) {
+            return Err((field.to_owned(), value.label(), format!("not a grid or fixed setting: {why}")));
+        }
+        if key == "noise_histograms" && self.stage.noise_histograms_from.is_some() {
+            return Err((field.to_owned(), value.label(), "noise_histograms_from gives this stage's files".into()));
+        }
+        if !self.known.iter().any(|k| k == key) {
+            let mut names: Vec<&str> = self.known.iter().map(String::as_str).collect();
+            names.retain(|n| !RESERVED.iter().any(|(r, _)| r == n));
+            return Err((
+                field.to_owned(),
+                value.label(),
+                format!("not an anf train option; one of: {}", names.join(", ")),
+            ));
+        }
+        self.options.parse(&option_args(key, value)).map_err(|message| {
+            let first = message.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid").trim();
+            let first = first.strip_prefix("error: ").unwrap_or(first);
+            (field.to_owned(), value.label(), first.to_owned())
+        })
+    }
+
+    fn runs(
+        &self,
+        at: &dyn Fn(&str) -> String,
+        histograms: Option<&Stage>,
+        overrides: &Overrides,
+        only_used: &mut [bool],
+    ) -> Result<Vec<Run>, (String, String, String)> {
+        // The grid's axes, each checked value by value.
+        let mut axes: Vec<(String, Vec<Value>)> = Vec::new();
+        for (key, values) in &self.stage.grid {
+            let field = at(&format!("grid.{key}"));
+            let Some(array) = values.as_array().filter(|a| !a.is_empty()) else {
+                return Err((field, values.to_string(), "a non-empty array of values".into()));
+            };
+            let mut axis = Vec::new();
+            for v in array {
+                let Some(value) = scalar(v) else {
+                    return Err((field, v.to_string(), "numbers, strings or booleans".into()));
+                };
+                self.check_setting(&field, key, &value)?;
+                axis.push(value);
+            }
+            axes.push((key.clone(), axis));
+        }
+        let fixed = fixed_settings(&self.stage.fixed, at, |field, key, value| self.check_setting(field, key, value))?;
+        // Cells: the cartesian product, first axis outermost; --only filters.
+        let mut cells: Vec<Vec<(String, Value)>> = vec![Vec::new()];
+        for (key, axis) in &axes {
+            cells = cells
+                .into_iter()
+                .flat_map(|cell| {
+                    axis.iter().map(move |v| {
+                        let mut c = cell.clone();
+                        c.push((key.clone(), v.clone()));
+                        c
+                    })
+                })
+                .collect();
+        }
+        for (i, (key, value)) in overrides.only.iter().enumerate() {
+            if axes.iter().any(|(k, axis)| k == key && axis.iter().any(|v| &v.label() == value)) {
+                only_used[i] = true;
+                cells.retain(|cell| cell.iter().any(|(k, v)| k == key && &v.label() == value));
+            }
+        }
+        let mut runs = Vec::new();
+        for cell in &cells {
+            for seed in 0..self.seeds {
+                let mut args: Vec<String> = Vec::new();
+                for (key, value) in cell.iter().chain(&fixed) {
+                    args.extend(option_args(key, value));
+                }
+                args.extend(["--seed".into(), seed.to_string(), "--steps".into(), self.steps.to_string()]);
+                args.extend(["--random-steps".into(), self.random_steps.to_string()]);
+                let mut paths = Vec::new();
+                let task = cell
+                    .iter()
+                    .chain(&fixed)
+                    .find(|(k, _)| k == "task")
+                    .map_or("HalfCheetah-v3".to_owned(), |(_, v)| v.label());
+                let label: Vec<String> =
+                    cell.iter().map(|(k, v)| format!("{k}={}", v.label().replace('/', "_"))).collect();
+                let cell_text = if label.is_empty() { String::new() } else { format!("{},", label.join(",")) };
+                if let Some(record) = histograms {
+                    let matching: Vec<&Run> = record
+                        .runs
+                        .iter()
+                        .filter(|r| r.seed == seed && matches!(&r.work, Work::Record { task: t, .. } if *t == task))
+                        .collect();
+                    let [source] = matching[..] else {
+                        return Err((
+                            at("noise_histograms_from"),
+                            record.name.clone(),
+                            format!(
+                                "needs exactly one recording of {task} with seed {seed}, it has {}: give the recorded \
+                                 stage one run per task and seed",
+                                matching.len()
+                            ),
+                        ));
+                    };
+                    args.push("--noise-histograms".into());
+                    paths.push(args.len());
+                    args.push(format!("{}.json", source.id));
+                }
+                // The histogram files are made by an earlier stage: check the rest.
+                let checked = if paths.is_empty() { &args[..] } else { &args[..args.len() - 2] };
+                self.options.check(checked).map_err(|message| {
+                    let first = message.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid").trim().to_owned();
+                    let first = first.strip_prefix("error: ").unwrap_or(&first).to_owned();
+                    // Name the setting the message is about, if it names one.
+                    let culprit = cell.iter().chain(&fixed).find(|(k, _)| {
+                        first.contains(&format!("--{}", k.replace('_', "-"))) || first.contains(k.as_str())
+                    });
+                    match culprit {
+                        Some((key, value)) => {
+                            let section = if cell.iter().any(|(k, _)| k == key) { "grid" } else { "fixed" };
+                            let context = format!("{first} (in the cell {})", label.join(", "));
+                            (at(&format!("{section}.{key}")), value.label(), context)
+                        }
+                        None => (at("grid"), format!("the cell {}", label.join(", ")), first),
+                    }
+                })?;
+                runs.push(Run {
+                    id: format!("{}/{cell_text}seed={seed}", self.stage.name),
+                    cell: cell.iter().map(|(k, v)| (k.clone(), v.label())).collect(),
+                    seed,
+                    work: Work::Train { task, args, paths },
+                });
+            }
+        }
+        Ok(runs)
+    }
+}
+
+type SettingCheck<'a> = dyn Fn(&str, &str, &Value) -> Result<(), (String, String, String)> + 'a;
+
+fn fixed_settings(
+    fixed: &Settings,
+    at: &dyn Fn(&str) -> String,
+    check: impl Fn(&str, &str, &Value) -> Result<(), (String, String, String)>,
+) -> Result<Vec<(String, Value)>, (String, String, String)> {
+    let check: &SettingCheck<'_> = &check;
+    fixed
+        .iter()
+        .map(|(key, v)| {
+            let field = at(&format!("fixed.{key}"));
+            let Some(value) = scalar(v) else {
+                return Err((field, v.to_string(), "a number, string or boolean (arrays go in the grid)".into()));
+            };
+            check(&field, key, &value)?;
+            Ok((key.clone(), value))
+        })
+        .collect()
+}
+
+/// The folder of `run` inside the experiment folder `dir`.
+pub fn run_dir(dir: &Path, run: &Run) -> PathBuf {
+    dir.join(&run.id)
+}
