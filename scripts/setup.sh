@@ -3,19 +3,23 @@
 #   1. Debian's MuJoCo 2.2.2 (libmujoco-dev) when it is missing,
 #   2. Gym's MJCF model files from the gymnasium==1.4.0 wheel on PyPI, checked
 #      against assets.sha256, into the assets folder,
-#   3. a release build of every binary.
-# Usage: scripts/setup.sh [--assets DIR] [--no-build]
+#   3. a release build of every binary,
+#   4. with --slurm, a single-node Slurm on localhost (scripts/slurm-local.sh), which the
+#      tests of `anf experiment run --slurm` submit to.
+# Usage: scripts/setup.sh [--assets DIR] [--no-build] [--slurm]
 # The assets folder defaults to $ANF_ASSETS, else <repo>/assets.
 set -euo pipefail
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 assets="${ANF_ASSETS:-$repo/assets}"
 build=1
+slurm=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --assets) assets="${2:?--assets needs a directory}"; shift 2 ;;
     --no-build) build=0; shift ;;
-    -h|--help) sed -n '2,9p' "$0"; exit 0 ;;
+    --slurm) slurm=1; shift ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) echo "setup.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -75,5 +79,10 @@ if [ "$build" -eq 1 ]; then
   command -v cargo >/dev/null || { echo "setup.sh: cargo not found; install Rust 1.95 (rustup) first" >&2; exit 1; }
   say "building release binaries"
   (cd "$repo" && cargo build --release --workspace --bins --quiet)
+fi
+
+# 4. Slurm
+if [ "$slurm" -eq 1 ]; then
+  bash "$repo/scripts/slurm-local.sh"
 fi
 say "done"

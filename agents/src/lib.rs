@@ -128,6 +128,17 @@ impl Agent<f32> {
     }
 }
 
+/// Existing weights of the actor network (biases not counted), as the paper's tables count
+/// parameters, for `obs_dim` observation features and `action_dim` actions; computed from the
+/// plan, without building the network.
+pub fn actor_weight_count(config: &AgentConfig, obs_dim: usize, action_dim: usize) -> Result<usize, AgentError> {
+    let outputs = match config.variant.algorithm {
+        Algorithm::Sac => 2 * action_dim,
+        Algorithm::Td3 => action_dim,
+    };
+    Ok(common::plan("actor", obs_dim, config, outputs)?.weight_count())
+}
+
 /// Floating-point operations of the matrix products one update must do
 /// (multiply-adds count 2), for a batch of `batch` samples: forward passes,
 /// weight gradients at existing connections, and input gradients only where
@@ -289,6 +300,26 @@ mod tests {
             per_pass_update(&mut agent, std::slice::from_ref(&obs), std::slice::from_ref(&obs));
         }
         assert_eq!(seen, [1, 3, 1, 3], "policy delay 2: the actor steps on updates 2 and 4");
+    }
+
+    /// The actor parameter counts of the paper's Table 2 and SPEC §4 (existing weights only).
+    #[test]
+    fn actor_weights_are_counted_as_the_paper_counts_them() {
+        let rows = [
+            ("ANF-TD3", 3760, 17, 262_400),
+            ("TD3", 3760, 17, 1_032_448),
+            ("ANF-TD3", 170, 6, 75_776),
+            ("TD3", 170, 6, 110_592),
+            ("ANF-TD3", 110, 3, 71_936),
+            ("TD3", 110, 3, 94_464),
+        ];
+        for (name, obs, actions, expected) in rows {
+            let config = AgentConfig::paper(name.parse().unwrap());
+            assert_eq!(actor_weight_count(&config, obs, actions).unwrap(), expected, "{name} {obs}");
+        }
+        let mut sparser = AgentConfig::paper("Sparser-ANF-TD3".parse().unwrap());
+        sparser.variant.topology = Topology::SparserAnf { global_sparsity: 0.95 };
+        assert_eq!(actor_weight_count(&sparser, 3760, 17).unwrap(), 51_622, "Sparser(95%)-ANF-TD3 on Humanoid");
     }
 
     #[test]

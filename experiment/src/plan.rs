@@ -447,3 +447,89 @@ fn fixed_settings(
 pub fn run_dir(dir: &Path, run: &Run) -> PathBuf {
     dir.join(&run.id)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ExperimentFile;
+
+    /// A stand-in for `anf train`'s parser: these names, and `noise_fraction` must be below 1.
+    struct Options;
+
+    impl TrainOptions for Options {
+        fn names(&self) -> Vec<String> {
+            ["algorithm", "task", "noise_fraction", "seed", "steps", "random_steps", "eval_every"]
+                .map(str::to_owned)
+                .to_vec()
+        }
+        fn parse(&self, args: &[String]) -> Result<(), String> {
+            match args {
+                [flag, value] if flag == "--noise-fraction" && value.parse::<f64>().is_ok_and(|v| v >= 1.0) => {
+                    Err(format!("error: {value} is not below 1\n"))
+                }
+                _ => Ok(()),
+            }
+        }
+        fn check(&self, _: &[String]) -> Result<(), String> {
+            Ok(())
+        }
+    }
+
+    fn plan(text: &str, overrides: &Overrides) -> Result<Plan, FileError> {
+        let path = Path::new("test.toml");
+        Plan::new(&ExperimentFile::parse(text, path)?, path, overrides, &Options)
+    }
+
+    const GRID: &str = r#"
+name = "grid"
+seeds = 3
+steps = 1000
+grid = { algorithm = ["SAC", "ANF-SAC"], noise_fraction = [0.9, 0.98] }
+fixed = { task = "Hopper-v3" }
+"#;
+
+    #[test]
+    fn a_grid_is_every_cell_times_every_seed_with_readable_ids() {
+        let plan = plan(GRID, &Overrides::default()).unwrap();
+        let ids: Vec<&str> = plan.runs().map(|r| r.id.as_str()).collect();
+        assert_eq!(ids.len(), 2 * 2 * 3);
+        assert!(ids.contains(&"main/algorithm=ANF-SAC,noise_fraction=0.98,seed=2"), "{ids:?}");
+        let Work::Train { args, task, .. } = &plan.run("main/algorithm=SAC,noise_fraction=0.9,seed=1").unwrap().work
+        else {
+            panic!("a training run")
+        };
+        assert_eq!(task, "Hopper-v3");
+        let text = args.join(" ");
+        for part in ["--algorithm SAC", "--noise-fraction 0.9", "--task Hopper-v3", "--seed 1", "--steps 1000"] {
+            assert!(text.contains(part), "{part} in {text}");
+        }
+    }
+
+    #[test]
+    fn seeds_steps_and_only_scale_an_experiment_down() {
+        let overrides = Overrides { seeds: Some(1), steps: Some(50), only: vec![("algorithm".into(), "SAC".into())] };
+        let plan = plan(GRID, &overrides).unwrap();
+        let ids: Vec<&str> = plan.runs().map(|r| r.id.as_str()).collect();
+        assert_eq!(
+            ids,
+            ["main/algorithm=SAC,noise_fraction=0.9,seed=0", "main/algorithm=SAC,noise_fraction=0.98,seed=0"]
+        );
+        assert_eq!(plan.steps, 50);
+        let unknown = Overrides { only: vec![("algorithm".into(), "PPO".into())], ..Overrides::default() };
+        assert!(super::tests::plan(GRID, &unknown).is_err(), "an --only that matches nothing is refused");
+    }
+
+    #[test]
+    fn a_bad_file_names_the_field_the_value_and_what_is_accepted() {
+        let cases = [
+            (GRID.replace("noise_fraction = [0.9, 0.98]", "noise_fraction = [0.9, 1.5]"), "grid.noise_fraction", "1.5"),
+            (GRID.replace("task = \"Hopper-v3\"", "tsk = \"Hopper-v3\""), "fixed.tsk", "not an anf train option"),
+            (GRID.replace("task = \"Hopper-v3\"", "seed = 4"), "fixed.seed", "set `seeds` at the top"),
+            (GRID.replace("seeds = 3", "seeds = 0"), "seeds", "at least 1"),
+        ];
+        for (text, field, expected) in cases {
+            let err = plan(&text, &Overrides::default()).unwrap_err().to_string();
+            assert!(err.contains(field) && err.contains(expected), "{field}: {err}");
+        }
+    }
+}

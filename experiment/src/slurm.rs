@@ -87,7 +87,8 @@ pub fn array_script(dir: &Path, plan: &Plan, stage: usize, anf: &Path, options: 
 }
 
 /// Writes every stage's script into `dir/slurm/` and submits them in order, each depending on
-/// the one before; returns the job ids. Stages without runs are skipped.
+/// the one before, then the report job (`dir/report`); returns the job ids, the report's last.
+/// Stages without runs are skipped.
 pub fn submit(dir: &Path, plan: &Plan, anf: &Path, options: &SlurmOptions) -> Result<Vec<String>, SlurmError> {
     check_time(&options.time)?;
     let folder = dir.join("slurm");
@@ -100,28 +101,59 @@ pub fn submit(dir: &Path, plan: &Plan, anf: &Path, options: &SlurmOptions) -> Re
         let script = folder.join(format!("{k:02}-{}.sh", stage.name));
         std::fs::write(&script, array_script(dir, plan, k, anf, options))
             .map_err(|e| SlurmError::Write { path: script.clone(), message: e.to_string() })?;
-        let mut sbatch = Command::new("sbatch");
-        sbatch.arg("--parsable");
-        if let Some(previous) = ids.last() {
-            sbatch.arg(format!("--dependency=afterok:{previous}"));
-        }
-        let output = sbatch.arg(&script).output().map_err(|e| SlurmError::Sbatch {
-            script: script.clone(),
-            message: format!("{e} (is Slurm installed and sbatch on PATH?)"),
-        })?;
-        let stdout = String::from_utf8_lossy(&output.stdout);
-        if !output.status.success() {
-            let stderr = String::from_utf8_lossy(&output.stderr);
-            return Err(SlurmError::Sbatch { script, message: stderr.trim().to_owned() });
-        }
-        // --parsable prints "jobid" or "jobid;cluster".
-        let id = stdout.trim().split(';').next().unwrap_or_default().to_owned();
-        if id.is_empty() || !id.chars().all(|c| c.is_ascii_digit()) {
-            return Err(SlurmError::Sbatch { script, message: format!("unexpected output {stdout:?}") });
-        }
+        let id = sbatch(&script, ids.last().map(String::as_str))?;
         ids.push(id);
     }
+    if let Some(last) = ids.last().cloned() {
+        let script = folder.join("report.sh");
+        std::fs::write(&script, report_script(dir, plan, anf))
+            .map_err(|e| SlurmError::Write { path: script.clone(), message: e.to_string() })?;
+        ids.push(sbatch(&script, Some(&last))?);
+    }
     Ok(ids)
+}
+
+/// The job that writes the experiment's report into `dir/report` once every run is done.
+pub fn report_script(dir: &Path, plan: &Plan, anf: &Path) -> String {
+    let lines = [
+        "#!/bin/bash".to_owned(),
+        format!("#SBATCH --job-name=anf-{}-report", plan.name),
+        "#SBATCH --cpus-per-task=1".to_owned(),
+        "#SBATCH --time=01:00:00".to_owned(),
+        format!("#SBATCH --output={}/report-%j.out", dir.join("slurm").display()),
+        "set -euo pipefail".to_owned(),
+        format!(
+            "exec {} report {} --out {}",
+            shell_quote(&anf.to_string_lossy()),
+            shell_quote(&dir.to_string_lossy()),
+            shell_quote(&dir.join("report").to_string_lossy())
+        ),
+    ];
+    lines.join("\n") + "\n"
+}
+
+/// Submits `script` (after job `after` succeeded, if given) and returns its job id.
+fn sbatch(script: &Path, after: Option<&str>) -> Result<String, SlurmError> {
+    let mut command = Command::new("sbatch");
+    command.arg("--parsable");
+    if let Some(previous) = after {
+        command.arg(format!("--dependency=afterok:{previous}"));
+    }
+    let output = command.arg(script).output().map_err(|e| SlurmError::Sbatch {
+        script: script.to_owned(),
+        message: format!("{e} (is Slurm installed and sbatch on PATH?)"),
+    })?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        return Err(SlurmError::Sbatch { script: script.to_owned(), message: stderr.trim().to_owned() });
+    }
+    // --parsable prints "jobid" or "jobid;cluster".
+    let id = stdout.trim().split(';').next().unwrap_or_default().to_owned();
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_digit()) {
+        return Err(SlurmError::Sbatch { script: script.to_owned(), message: format!("unexpected output {stdout:?}") });
+    }
+    Ok(id)
 }
 
 /// `s` quoted for a POSIX shell.

@@ -345,9 +345,14 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     if !failures.is_empty() {
         bail!("{} of {} runs failed; run the same command again to retry them", failures.len(), plan.runs().count());
     }
+    let report_dir = dir.join("report");
+    let command = format!("anf report {} --out {}", dir.display(), report_dir.display());
+    let summary = report::write_report(&[dir.to_owned()], &report_dir, &command)
+        .with_context(|| format!("every run finished, but the report into {} failed", report_dir.display()))?;
     println!(
         "{}",
-        serde_json::json!({ "experiment": plan.name, "dir": dir, "runs": plan.runs().count(), "state": "done" })
+        serde_json::json!({ "experiment": plan.name, "dir": dir, "runs": plan.runs().count(), "state": "done",
+            "report": summary.markdown })
     );
     Ok(())
 }

@@ -6,6 +6,7 @@ mod bench;
 mod env_cmd;
 mod experiment_cmd;
 mod options;
+mod report_cmd;
 mod system_cmd;
 mod train_cmd;
 
@@ -38,6 +39,11 @@ enum Command {
     /// they stand.
     #[command(subcommand)]
     Experiment(experiment_cmd::ExperimentCommand),
+    /// Tables and figures from experiment or run folders: Markdown, CSV, PNG and SVG.
+    Report(report_cmd::ReportArgs),
+    /// The actor's parameter count of a setting, as the paper's tables count it (existing
+    /// weights, biases not counted); takes train-local's options.
+    Params(train_cmd::TrainArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -51,7 +57,7 @@ fn main() -> std::process::ExitCode {
         .and_then(|threads| {
             // The long-running commands say how their threads compute (tests read this line);
             // the `env` tools keep stderr for errors.
-            if !matches!(command, Command::Env(_) | Command::Experiment(_)) {
+            if !matches!(command, Command::Env(_) | Command::Experiment(_) | Command::Report(_) | Command::Params(_)) {
                 eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}));
             }
             match command {
@@ -60,6 +66,8 @@ fn main() -> std::process::ExitCode {
                 Command::Train(args) => system_cmd::run(args),
                 Command::TrainLocal(args) => train_cmd::run(args),
                 Command::Experiment(command) => experiment_cmd::run(command),
+                Command::Report(args) => report_cmd::run(args),
+                Command::Params(args) => report_cmd::params(&args),
             }
         });
     match result {

@@ -1,13 +1,15 @@
 //! A run's configuration and folder: the typed config saved as `config.json`
 //! and read back by every process of the run (what is learned,
 //! [`TrainConfig`], and how it is spread over processes, [`SystemConfig`]),
-//! the run's random streams, and the writers of its logs ([`RunDir`]).
+//! the run's random streams, and the writers of its logs ([`RunDir`]), CSV and
+//! TensorBoard.
 //!
 //! Only types, validation and files; no process or learning code.
 
 mod run_dir;
 mod streams;
 mod system;
+pub mod tensorboard;
 mod train;
 
 pub use run_dir::{

@@ -1,8 +1,11 @@
 //! A run folder: `config.json`, `metrics.csv`, `eval.csv`,
-//! `connectivity.csv`. Rows are flushed as they are written, so a killed run
-//! keeps everything it logged.
+//! `connectivity.csv`, and the same scalars as TensorBoard event files under
+//! `tensorboard/`. Rows are flushed as they are written, so a killed run
+//! keeps everything it logged. The CSV files are the record: a resumed run
+//! rebuilds its event files from them.
 
 use crate::TrainConfig;
+use crate::tensorboard::{EventFile, csv_scalars};
 use serde::Serialize;
 use std::fs::File;
 use std::io::Write;
@@ -108,22 +111,80 @@ pub struct ConnectivityRow<'a> {
 pub struct MetricsLog {
     path: PathBuf,
     writer: csv::Writer<File>,
+    events: EventFile,
 }
 
 /// `eval.csv`: one row per evaluation.
 pub struct EvalLog {
     path: PathBuf,
     file: File,
+    events: EventFile,
 }
 
 /// `connectivity.csv`: connections per input neuron over time.
 pub struct ConnectivityLog {
     path: PathBuf,
     writer: csv::Writer<File>,
+    events: EventFile,
 }
 
 fn create_file(path: &Path) -> Result<File, RunDirError> {
     File::create(path).map_err(|source| RunDirError::Io { path: path.to_owned(), source })
+}
+
+/// The event file of log `name` (`dir/tensorboard/name/`), emptied.
+fn create_events(dir: &Path, name: &str) -> Result<EventFile, RunDirError> {
+    let folder = dir.join("tensorboard").join(name);
+    EventFile::create(&folder).map_err(|source| RunDirError::Io { path: folder, source })
+}
+
+/// The event file of log `name`, rebuilt from the complete rows of `csv` (a resumed run's,
+/// already cut back to its checkpoint): `scalars` turns (header, row) into (step, scalars).
+fn rebuild_events(
+    dir: &Path,
+    name: &str,
+    csv: &Path,
+    scalars: impl Fn(&[&str], &[&str]) -> Option<(u64, Vec<(String, f64)>)>,
+) -> Result<EventFile, RunDirError> {
+    let mut events = create_events(dir, name)?;
+    let text = std::fs::read_to_string(csv).map_err(|source| RunDirError::Io { path: csv.to_owned(), source })?;
+    let complete = &text[..text.rfind('\n').map_or(0, |end| end + 1)];
+    let mut lines = complete.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    for line in lines {
+        let fields: Vec<&str> = line.split(',').collect();
+        if let Some((step, values)) = scalars(&header, &fields) {
+            events.write(step, &values)?;
+        }
+    }
+    Ok(events)
+}
+
+impl EventFile {
+    fn write(&mut self, step: u64, values: &[(String, f64)]) -> Result<(), RunDirError> {
+        self.scalars(step, values).map_err(|source| RunDirError::Io { path: self.path().to_owned(), source })
+    }
+}
+
+/// The value of column `name` of a CSV row.
+fn column<'a>(header: &[&str], fields: &[&'a str], name: &str) -> Option<&'a str> {
+    header.iter().position(|h| *h == name).and_then(|i| fields.get(i).copied())
+}
+
+fn metrics_scalars(header: &[&str], fields: &[&str]) -> Option<(u64, Vec<(String, f64)>)> {
+    let step = column(header, fields, "env_step")?.parse().ok()?;
+    Some((step, csv_scalars("learner", header, fields, |c| c != "env_step")))
+}
+
+fn eval_scalars(header: &[&str], fields: &[&str]) -> Option<(u64, Vec<(String, f64)>)> {
+    let step = column(header, fields, "env_step")?.parse().ok()?;
+    Some((step, csv_scalars("eval", header, fields, |c| ["mean_return", "permutation", "train_step"].contains(&c))))
+}
+
+fn connectivity_scalars(header: &[&str], fields: &[&str]) -> Option<(u64, Vec<(String, f64)>)> {
+    let step = column(header, fields, "env_step")?.parse().ok()?;
+    let prefix = format!("{}/layer{}", column(header, fields, "network")?, column(header, fields, "layer")?);
+    Some((step, csv_scalars(&prefix, header, fields, |c| c == "mean_original" || c == "mean_noise")))
 }
 
 /// An existing log, opened to add rows after its last one.
@@ -140,13 +201,18 @@ impl MetricsLog {
     /// Creates `metrics.csv` in `dir`.
     pub fn create(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
-        Ok(MetricsLog { writer: csv::Writer::from_writer(create_file(&path)?), path })
+        Ok(MetricsLog {
+            writer: csv::Writer::from_writer(create_file(&path)?),
+            path,
+            events: create_events(dir, "learner")?,
+        })
     }
 
     /// Opens the existing `metrics.csv` in `dir` (a resumed run) to add rows.
     pub fn append(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
-        Ok(MetricsLog { writer: append_csv(&path)?, path })
+        let events = rebuild_events(dir, "learner", &path, metrics_scalars)?;
+        Ok(MetricsLog { writer: append_csv(&path)?, path, events })
     }
 
     /// Appends a row.
@@ -155,7 +221,16 @@ impl MetricsLog {
         self.writer
             .serialize(row)
             .and_then(|()| self.writer.flush().map_err(csv::Error::from))
-            .map_err(|source| RunDirError::Csv { path: path.clone(), source })
+            .map_err(|source| RunDirError::Csv { path: path.clone(), source })?;
+        let value = serde_json::to_value(row).expect("metrics rows serialise");
+        let values = value
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter(|(name, _)| *name != "env_step")
+            .filter_map(|(name, v)| v.as_f64().map(|v| (format!("learner/{name}"), v)))
+            .collect::<Vec<_>>();
+        self.events.write(row.env_step, &values)
     }
 }
 
@@ -170,7 +245,7 @@ impl EvalLog {
             .chain((0..episodes).map(|i| format!("return_{i}")))
             .collect();
         writeln!(file, "{}", header.join(",")).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
-        Ok(EvalLog { path, file })
+        Ok(EvalLog { path, file, events: create_events(dir, "eval")? })
     }
 
     /// Opens the existing `eval.csv` in `dir` (a resumed run) to add rows,
@@ -186,7 +261,8 @@ impl EvalLog {
         if keep != text.len() {
             file.set_len(keep as u64).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
         }
-        Ok((EvalLog { path, file }, done))
+        let events = rebuild_events(dir, "eval", &path, eval_scalars)?;
+        Ok((EvalLog { path, file, events }, done))
     }
 
     /// Appends a row.
@@ -202,7 +278,13 @@ impl EvalLog {
         fields.extend(row.returns.iter().map(f64::to_string));
         writeln!(self.file, "{}", fields.join(","))
             .and_then(|()| self.file.flush())
-            .map_err(|source| RunDirError::Io { path: self.path.clone(), source })
+            .map_err(|source| RunDirError::Io { path: self.path.clone(), source })?;
+        let values = [
+            ("eval/train_step".to_owned(), row.train_step as f64),
+            ("eval/permutation".to_owned(), f64::from(row.permutation)),
+            ("eval/mean_return".to_owned(), mean),
+        ];
+        self.events.write(row.env_step, &values)
     }
 }
 
@@ -210,13 +292,15 @@ impl ConnectivityLog {
     /// Creates `connectivity.csv` in `dir`.
     pub fn create(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
         let path = dir.join("connectivity.csv");
-        Ok(ConnectivityLog { writer: csv::Writer::from_writer(create_file(&path)?), path })
+        let events = create_events(dir, "connectivity")?;
+        Ok(ConnectivityLog { writer: csv::Writer::from_writer(create_file(&path)?), path, events })
     }
 
     /// Opens the existing `connectivity.csv` in `dir` (a resumed run) to add rows.
     pub fn append(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
         let path = dir.join("connectivity.csv");
-        Ok(ConnectivityLog { writer: append_csv(&path)?, path })
+        let events = rebuild_events(dir, "connectivity", &path, connectivity_scalars)?;
+        Ok(ConnectivityLog { writer: append_csv(&path)?, path, events })
     }
 
     /// Appends rows.
@@ -225,7 +309,16 @@ impl ConnectivityLog {
         rows.iter()
             .try_for_each(|row| self.writer.serialize(row))
             .and_then(|()| self.writer.flush().map_err(csv::Error::from))
-            .map_err(|source| RunDirError::Csv { path: path.clone(), source })
+            .map_err(|source| RunDirError::Csv { path: path.clone(), source })?;
+        for row in rows {
+            let prefix = format!("{}/layer{}", row.network, row.layer);
+            let mut values = vec![(format!("{prefix}/mean_original"), row.mean_original)];
+            if row.mean_noise.is_finite() {
+                values.push((format!("{prefix}/mean_noise"), row.mean_noise));
+            }
+            self.events.write(row.env_step, &values)?;
+        }
+        Ok(())
     }
 }
 

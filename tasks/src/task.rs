@@ -44,6 +44,17 @@ impl TaskName {
         }
     }
 
+    /// Features of the plain observation and action components, as Gym defines them (the
+    /// same as a built [`Task`]'s spec; known without loading the model).
+    pub fn dims(self) -> (usize, usize) {
+        match self {
+            TaskName::HalfCheetah => (17, 6),
+            TaskName::Hopper => (11, 3),
+            TaskName::Walker2d => (17, 6),
+            TaskName::Humanoid => (376, 17),
+        }
+    }
+
     /// The MJCF file in the assets folder.
     pub fn model_file(self) -> &'static str {
         match self {

@@ -144,3 +144,12 @@ fn imitated_noise_stays_inside_each_imitated_feature_range() {
     );
     assert!(wrong_task.unwrap_err().to_string().contains("11 features but the task has 17"));
 }
+
+/// `TaskName::dims` (used without MuJoCo, e.g. by reports) agrees with the loaded models.
+#[test]
+fn task_dimensions_without_the_model_match_the_loaded_task() {
+    for name in tasks::TaskName::ALL {
+        let spec = task(name).spec().clone();
+        assert_eq!(name.dims(), (spec.obs_dim, spec.action_dim), "{name:?}");
+    }
+}

@@ -1,0 +1,182 @@
+//! Grouping runs into cells (every setting equal but the seed) and naming what differs.
+
+use crate::load::RunData;
+use runconfig::TrainConfig;
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// A run's settings as flat `name -> value` text, without the seed. Config paths get the
+/// paper's short names (`n_f`, `mu`, `sigma`, `s_i`, `s`, `T_p`, ...); the histogram file of
+/// imitated noise is left out (each seed records its own; the cell is the same).
+pub fn settings(config: &TrainConfig) -> BTreeMap<String, String> {
+    let value = serde_json::to_value(config).expect("configs always serialise");
+    let mut flat = BTreeMap::new();
+    flatten("", &value, &mut flat);
+    let mut named = BTreeMap::new();
+    for (path, text) in flat {
+        let name = match path.as_str() {
+            "seed" | "noise.distribution.histograms" | "noise.distribution.sha256" => continue,
+            "agent.variant.algorithm" | "agent.variant.topology.kind" => continue,
+            "task.name" => "task",
+            "agent.variant.topology.input_sparsity" => "s_i",
+            "agent.variant.topology.global_sparsity" => "s",
+            "noise.noise_fraction" => "n_f",
+            "noise.distribution.kind" => "noise",
+            "noise.distribution.mean" => "mu",
+            "noise.distribution.std" => "sigma",
+            "noise.permute_every" => "T_p",
+            "train_steps" => "steps",
+            "replay.noise_replay" => "replay_noise",
+            "replay.permutation_replay" => "replay_permutation",
+            other => other,
+        };
+        named.insert(name.to_owned(), text);
+    }
+    named.insert("algorithm".to_owned(), config.agent.variant.to_string());
+    named
+}
+
+fn flatten(prefix: &str, value: &Value, out: &mut BTreeMap<String, String>) {
+    match value {
+        Value::Object(map) => {
+            for (key, inner) in map {
+                let path = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+                flatten(&path, inner, out);
+            }
+        }
+        Value::Array(items) => {
+            let texts: Vec<String> = items.iter().map(scalar_text).collect();
+            out.insert(prefix.to_owned(), texts.join("x"));
+        }
+        other => {
+            out.insert(prefix.to_owned(), scalar_text(other));
+        }
+    }
+}
+
+fn scalar_text(value: &Value) -> String {
+    match value {
+        Value::Null => "none".to_owned(),
+        Value::String(s) => s.clone(),
+        // f32 fields arrive widened (0.98f32 -> 0.9800000190734863): print the shortest
+        // text that reads back to the same f32 when the f64 is one.
+        Value::Number(n) => match n.as_f64() {
+            Some(f) if n.is_f64() && (f as f32) as f64 == f => format!("{}", f as f32),
+            Some(f) if n.is_f64() => format!("{f}"),
+            _ => n.to_string(),
+        },
+        other => other.to_string(),
+    }
+}
+
+/// Runs with equal settings, seeds apart.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    /// The settings every run of the cell has.
+    pub settings: BTreeMap<String, String>,
+    /// Indices of its runs in the section's run list, by seed.
+    pub runs: Vec<usize>,
+}
+
+impl Cell {
+    /// One setting's text ("" if the runs do not have it).
+    pub fn get(&self, name: &str) -> &str {
+        self.settings.get(name).map_or("", String::as_str)
+    }
+}
+
+/// Cells of `runs` in first-seen order, and the names of the settings that differ
+/// between cells (in the order of [`label_order`]); a setting that only comes with the
+/// algorithm (ANF's s_i) does not count.
+pub fn group(runs: &[RunData]) -> (Vec<Cell>, Vec<String>) {
+    let mut cells: Vec<Cell> = Vec::new();
+    for (index, run) in runs.iter().enumerate() {
+        let settings = settings(&run.config);
+        match cells.iter_mut().find(|c| c.settings == settings) {
+            Some(cell) => cell.runs.push(index),
+            None => cells.push(Cell { settings, runs: vec![index] }),
+        }
+    }
+    for cell in &mut cells {
+        cell.runs.sort_by_key(|&i| runs[i].config.seed);
+    }
+    let names: BTreeSet<&String> = cells.iter().flat_map(|c| c.settings.keys()).collect();
+    let mut varying: Vec<String> = names
+        .into_iter()
+        .filter(|name| {
+            // The algorithm, and any setting two cells of one algorithm differ in (so that
+            // ANF's s_i, which dense SAC lacks, is not a setting of a grid over algorithms).
+            *name == "algorithm" && cells.iter().map(|c| c.get(name)).collect::<BTreeSet<_>>().len() > 1
+                || cells.iter().any(|a| {
+                    cells.iter().any(|b| a.get("algorithm") == b.get("algorithm") && a.get(name) != b.get(name))
+                })
+        })
+        .cloned()
+        .collect();
+    varying.sort_by_key(|name| label_order(name));
+    (cells, varying)
+}
+
+/// Where a setting goes in a label: the paper's own axes first.
+fn label_order(name: &str) -> (usize, String) {
+    const FIRST: [&str; 12] = [
+        "algorithm",
+        "task",
+        "n_f",
+        "noise",
+        "mu",
+        "sigma",
+        "T_p",
+        "s_i",
+        "s",
+        "steps",
+        "replay_noise",
+        "replay_permutation",
+    ];
+    (FIRST.iter().position(|f| *f == name).unwrap_or(FIRST.len()), name.to_owned())
+}
+
+/// A cell's setting in the paper's form: `n_f 0.98` and then each other setting in
+/// `varying` but `algorithm`, `task` and those in `without`.
+pub fn setting_label(cell: &Cell, varying: &[String], without: &[&str]) -> String {
+    let mut parts = Vec::new();
+    if !without.contains(&"n_f") {
+        parts.push(format!("n_f {}", cell.get("n_f")));
+    }
+    for name in varying {
+        if ["algorithm", "task", "n_f"].contains(&name.as_str()) || without.contains(&name.as_str()) {
+            continue;
+        }
+        parts.push(format!("{name} {}", cell.get(name)));
+    }
+    parts.join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_use_the_papers_names_and_leave_out_the_seed() {
+        let mut config = TrainConfig::paper(
+            tasks::TaskConfig::new(tasks::TaskName::HalfCheetah),
+            noise::NoiseSpec {
+                noise_fraction: noise::NoiseFraction::new(0.98).unwrap(),
+                distribution: noise::NoiseDistribution::Gaussian { mean: -2.0, std: 1.0 },
+                permute_every: None,
+            },
+            agents::AgentConfig::paper("ANF-SAC".parse().unwrap()),
+            7,
+        );
+        let first = settings(&config);
+        assert_eq!(first["algorithm"], "ANF-SAC");
+        assert_eq!(first["task"], "HalfCheetah-v3");
+        assert_eq!(first["n_f"], "0.98");
+        assert_eq!(first["mu"], "-2");
+        assert_eq!(first["s_i"], "0.8");
+        assert_eq!(first["T_p"], "none");
+        assert!(!first.contains_key("seed"));
+        config.seed = 8;
+        assert_eq!(settings(&config), first, "the seed is not a setting");
+    }
+}

@@ -1,0 +1,538 @@
+//! Turns run folders into the paper's tables and figures: per run the headline metric,
+//! per cell (settings equal, seeds apart) its mean with a 95% interval beside the paper's
+//! number, learning curves, final return against n_f, and connectivity of original vs
+//! noise features; written as Markdown, CSV, PNG and SVG.
+//!
+//! Not for running anything: it only reads `config.json`, `eval.csv` and
+//! `connectivity.csv`, so it works on folders from any machine or cluster, finished or not.
+
+mod cells;
+pub mod load;
+mod paper;
+pub mod plots;
+mod stats;
+
+pub use cells::{Cell, settings};
+pub use load::{Connectivity, Eval, LoadError, RunData, find_runs, load_run};
+pub use stats::{MeanCi, mean_ci};
+
+use plots::{InputBars, LineChart, PlotError, Point, Series};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// A report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A run folder could not be read.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    /// An output file could not be written.
+    #[error("{path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+}
+
+/// What a report holds.
+#[derive(Debug, Clone)]
+pub struct ReportSummary {
+    /// Runs read.
+    pub runs: usize,
+    /// Of which complete.
+    pub complete: usize,
+    /// The Markdown file.
+    pub markdown: PathBuf,
+}
+
+/// The headline metric, how the interval is computed, in the report's words.
+const METHOD: &str = "Return of a run: the paper's headline metric, the mean evaluation return over the last 10% \
+of training (evaluations at training steps >= 0.9 x steps; each evaluation is the mean of its test episodes). \
+Per cell (runs whose settings are equal but the seed): the mean over its complete runs with a 95% confidence \
+interval mean +- t(0.975, n-1) s / sqrt(n), s the standard deviation over seeds (Student t; no interval for one \
+seed). Learning curves: the same mean and interval at every evaluation point, over the runs that reached it. \
+Actor parameters: existing weights of the actor, biases not counted, as the paper's tables count them.";
+
+/// One cell's numbers.
+struct CellRow {
+    algorithm: String,
+    task: String,
+    setting: String,
+    seeds: usize,
+    complete: usize,
+    headline: Option<MeanCi>,
+    paper: Option<f64>,
+    actor_params: Option<usize>,
+}
+
+/// Output files being written, and the text of the Markdown summary.
+struct Outputs {
+    out: PathBuf,
+    markdown: String,
+    runs_csv: String,
+    cells_csv: String,
+    curves_csv: String,
+    final_csv: String,
+    connectivity_csv: String,
+}
+
+/// Reads every run under `inputs` (each input is an experiment folder, a folder of
+/// runs, or one run folder, and becomes one section) and writes into `out`:
+/// `report.md`, `runs.csv`, `cells.csv`, `curves.csv`, `final.csv`, `connectivity.csv`
+/// and `plots/*.png|svg`. `command` is printed in the report as how it was made.
+pub fn write_report(inputs: &[PathBuf], out: &Path, command: &str) -> Result<ReportSummary, ReportError> {
+    let write_error = |path: &Path| {
+        let path = path.to_owned();
+        move |source| ReportError::Write { path, source }
+    };
+    std::fs::create_dir_all(out.join("plots")).map_err(write_error(&out.join("plots")))?;
+    let mut outputs = Outputs {
+        out: out.to_owned(),
+        markdown: String::new(),
+        runs_csv: "section,run,algorithm,task,setting,seed,complete,train_step,last_return,return\n".to_owned(),
+        cells_csv:
+            "section,algorithm,task,setting,seeds,complete,return,ci95_low,ci95_high,paper_return,actor_params\n"
+                .to_owned(),
+        curves_csv: "section,panel,line,train_step,env_step,seeds,mean_return,ci95_low,ci95_high\n".to_owned(),
+        final_csv: "section,panel,line,n_f,seeds,return,ci95_low,ci95_high\n".to_owned(),
+        connectivity_csv: "section,cell,network,env_step,update,permutation,seeds,mean_original,mean_noise,initial\n"
+            .to_owned(),
+    };
+    let mut total = 0;
+    let mut complete = 0;
+    let mut sections = Vec::new();
+    for input in inputs {
+        let runs =
+            find_runs(std::slice::from_ref(input))?.iter().map(|dir| load_run(dir)).collect::<Result<Vec<_>, _>>()?;
+        total += runs.len();
+        complete += runs.iter().filter(|r| r.complete()).count();
+        sections.push((section_name(input), input.clone(), runs));
+    }
+    let _ = writeln!(
+        outputs.markdown,
+        "# Report: {}\n",
+        sections.iter().map(|s| s.0.as_str()).collect::<Vec<_>>().join(", ")
+    );
+    let _ = writeln!(outputs.markdown, "Made by `{command}` from {total} runs ({complete} complete).\n");
+    let _ = writeln!(outputs.markdown, "{METHOD}\n");
+    for (name, input, runs) in &sections {
+        section(&mut outputs, name, input, runs)?;
+    }
+    let files = [
+        ("report.md", &outputs.markdown),
+        ("runs.csv", &outputs.runs_csv),
+        ("cells.csv", &outputs.cells_csv),
+        ("curves.csv", &outputs.curves_csv),
+        ("final.csv", &outputs.final_csv),
+        ("connectivity.csv", &outputs.connectivity_csv),
+    ];
+    for (file, text) in files {
+        let path = out.join(file);
+        std::fs::write(&path, text).map_err(write_error(&path))?;
+    }
+    Ok(ReportSummary { runs: total, complete, markdown: out.join("report.md") })
+}
+
+/// A section's title: the experiment's folder name (or the run folder's).
+fn section_name(input: &Path) -> String {
+    let canonical = input.canonicalize().unwrap_or_else(|_| input.to_owned());
+    canonical.file_name().map_or_else(|| canonical.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// File-name-safe text.
+fn slug(text: &str) -> String {
+    let mut slug: String = text
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '.' { c.to_ascii_lowercase() } else { '-' })
+        .collect();
+    while slug.contains("--") {
+        slug = slug.replace("--", "-");
+    }
+    slug.trim_matches('-').to_owned()
+}
+
+/// A CSV field, quoted when it holds a comma or a quote (run folders do: `algorithm=SAC,seed=0`).
+fn quoted(text: &str) -> String {
+    if text.contains([',', '"']) { format!("\"{}\"", text.replace('"', "\"\"")) } else { text.to_owned() }
+}
+
+fn fmt_number(value: f64) -> String {
+    if value.is_finite() { format!("{value:.1}") } else { String::new() }
+}
+
+fn fmt_ci(ci: &MeanCi) -> String {
+    match ci.half_width {
+        Some(h) => format!("{:.1} ± {:.1}", ci.mean, h),
+        None => format!("{:.1} (1 seed)", ci.mean),
+    }
+}
+
+/// Actor parameters as the paper counts them, from the run's config.
+fn actor_params(run: &RunData) -> Option<usize> {
+    let (obs, actions) = run.config.task.name.dims();
+    let noisy = noise::noisy_dim(obs, run.config.noise.noise_fraction);
+    agents::actor_weight_count(&run.config.agent, noisy, actions).ok()
+}
+
+fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) -> Result<(), ReportError> {
+    let (cells, varying) = cells::group(runs);
+    let md = &mut outputs.markdown;
+    let _ = writeln!(md, "## {name}\n");
+    let _ = writeln!(md, "From `{}`: {} runs in {} cells.\n", input.display(), runs.len(), cells.len());
+
+    // Per run.
+    for cell in &cells {
+        for &i in &cell.runs {
+            let run = &runs[i];
+            let last = run.evals.last();
+            let _ = writeln!(
+                outputs.runs_csv,
+                "{name},{},{},{},{},{},{},{},{},{}",
+                quoted(&run.dir.display().to_string()),
+                cell.get("algorithm"),
+                cell.get("task"),
+                cells::setting_label(cell, &varying, &[]).replace(',', ";"),
+                run.config.seed,
+                run.complete(),
+                last.map_or(String::new(), |e| e.train_step.to_string()),
+                last.map_or(String::new(), |e| e.mean_return.to_string()),
+                if run.complete() { run.headline().map_or(String::new(), |h| h.to_string()) } else { String::new() },
+            );
+        }
+    }
+
+    // Per cell: the paper's table.
+    let rows: Vec<CellRow> = cells
+        .iter()
+        .map(|cell| {
+            let finished: Vec<f64> =
+                cell.runs.iter().filter(|&&i| runs[i].complete()).filter_map(|&i| runs[i].headline()).collect();
+            CellRow {
+                algorithm: cell.get("algorithm").to_owned(),
+                task: cell.get("task").to_owned(),
+                setting: cells::setting_label(cell, &varying, &[]),
+                seeds: cell.runs.len(),
+                complete: finished.len(),
+                headline: mean_ci(&finished),
+                paper: paper::paper_return(cell),
+                actor_params: actor_params(&runs[cell.runs[0]]),
+            }
+        })
+        .collect();
+    let _ = writeln!(
+        md,
+        "| algorithm | task | setting | return ± 95% CI | seeds complete | actor params | paper (1M steps, 5 seeds) |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+    for row in &rows {
+        let (low, high) = row.headline.map_or((f64::NAN, f64::NAN), |c| c.bounds());
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} of {} | {} | {} |",
+            row.algorithm,
+            row.task,
+            row.setting,
+            row.headline.as_ref().map_or("not finished".to_owned(), fmt_ci),
+            row.complete,
+            row.seeds,
+            row.actor_params.map_or(String::new(), |p| p.to_string()),
+            row.paper.map_or(String::new(), fmt_number),
+        );
+        let _ = writeln!(
+            outputs.cells_csv,
+            "{name},{},{},{},{},{},{},{},{},{},{}",
+            row.algorithm,
+            row.task,
+            row.setting.replace(',', ";"),
+            row.seeds,
+            row.complete,
+            row.headline.map_or(String::new(), |c| c.mean.to_string()),
+            if row.headline.is_some() { low.to_string() } else { String::new() },
+            if row.headline.is_some() { high.to_string() } else { String::new() },
+            row.paper.map_or(String::new(), |p| p.to_string()),
+            row.actor_params.map_or(String::new(), |p| p.to_string()),
+        );
+    }
+    let unfinished: Vec<&RunData> = runs.iter().filter(|r| !r.complete()).collect();
+    if !unfinished.is_empty() {
+        let _ =
+            writeln!(md, "\nNot finished (left out of the returns above; their curves are drawn as far as they go):\n");
+        for run in unfinished {
+            let last = run.evals.last();
+            let _ = writeln!(
+                md,
+                "- `{}`: last evaluation at training step {} of {} (return {})",
+                run.dir.display(),
+                last.map_or("none".to_owned(), |e| e.train_step.to_string()),
+                run.config.train_steps,
+                last.map_or(String::new(), |e| fmt_number(e.mean_return)),
+            );
+        }
+    }
+    let _ = writeln!(md);
+
+    learning_curves(outputs, name, runs, &cells, &varying)?;
+    if varying.iter().any(|v| v == "n_f") {
+        final_against_noise(outputs, name, runs, &cells, &varying)?;
+    }
+    connectivity(outputs, name, runs, &cells, &varying)?;
+    Ok(())
+}
+
+/// Mean curve of a cell: at every evaluation point, over the runs that reached it.
+fn cell_curve(runs: &[RunData], cell: &Cell) -> Vec<(u64, u64, MeanCi)> {
+    let mut by_step: BTreeMap<u64, (u64, Vec<f64>)> = BTreeMap::new();
+    for &i in &cell.runs {
+        for eval in &runs[i].evals {
+            let entry = by_step.entry(eval.train_step).or_insert((eval.env_step, Vec::new()));
+            entry.1.push(eval.mean_return);
+        }
+    }
+    by_step.into_iter().filter_map(|(step, (env, values))| mean_ci(&values).map(|ci| (step, env, ci))).collect()
+}
+
+fn point(x: f64, ci: &MeanCi) -> Point {
+    let (low, high) = ci.bounds();
+    Point { x, mean: ci.mean, low, high }
+}
+
+/// Panels keyed by (task, setting) in first-seen order.
+fn panels<'a>(cells: &'a [Cell], varying: &[String], without: &[&str]) -> Vec<(String, Vec<&'a Cell>)> {
+    let mut panels: Vec<(String, Vec<&Cell>)> = Vec::new();
+    for cell in cells {
+        let setting = cells::setting_label(cell, varying, without);
+        let title =
+            if setting.is_empty() { cell.get("task").to_owned() } else { format!("{}, {setting}", cell.get("task")) };
+        match panels.iter_mut().find(|p| p.0 == title) {
+            Some(panel) => panel.1.push(cell),
+            None => panels.push((title, vec![cell])),
+        }
+    }
+    panels
+}
+
+fn learning_curves(
+    outputs: &mut Outputs,
+    name: &str,
+    runs: &[RunData],
+    cells: &[Cell],
+    varying: &[String],
+) -> Result<(), ReportError> {
+    let _ = writeln!(outputs.markdown, "### Learning curves\n");
+    for (title, members) in panels(cells, varying, &[]) {
+        let mut series = Vec::new();
+        for (colour, cell) in members.iter().enumerate() {
+            let curve = cell_curve(runs, cell);
+            for (step, env, ci) in &curve {
+                let (low, high) = ci.bounds();
+                let _ = writeln!(
+                    outputs.curves_csv,
+                    "{name},{},{},{step},{env},{},{},{low},{high}",
+                    title.replace(',', ";"),
+                    cell.get("algorithm"),
+                    ci.n,
+                    ci.mean
+                );
+            }
+            series.push(Series {
+                label: format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len()),
+                points: curve.iter().map(|(_, env, ci)| point(*env as f64, ci)).collect(),
+                colour,
+                dashed: false,
+            });
+        }
+        let file = format!("curves-{}-{}", slug(name), slug(&title));
+        let chart = LineChart {
+            title: title.clone(),
+            x_label: "env steps".to_owned(),
+            y_label: "evaluation return".to_owned(),
+            series,
+            reference: None,
+            marks: Vec::new(),
+        };
+        plots::line_chart(&outputs.out.join("plots").join(&file), &chart)?;
+        let _ = writeln!(outputs.markdown, "![{title}](plots/{file}.png)\n");
+    }
+    Ok(())
+}
+
+fn final_against_noise(
+    outputs: &mut Outputs,
+    name: &str,
+    runs: &[RunData],
+    cells: &[Cell],
+    varying: &[String],
+) -> Result<(), ReportError> {
+    let _ = writeln!(outputs.markdown, "### Final return against the noise fraction\n");
+    for (title, members) in panels(cells, varying, &["n_f"]) {
+        let mut lines: Vec<(String, Vec<Point>)> = Vec::new();
+        for cell in members {
+            let finished: Vec<f64> =
+                cell.runs.iter().filter(|&&i| runs[i].complete()).filter_map(|&i| runs[i].headline()).collect();
+            let (Some(ci), Ok(n_f)) = (mean_ci(&finished), cell.get("n_f").parse::<f64>()) else { continue };
+            let (low, high) = ci.bounds();
+            let algorithm = cell.get("algorithm").to_owned();
+            let _ = writeln!(
+                outputs.final_csv,
+                "{name},{},{algorithm},{n_f},{},{},{low},{high}",
+                title.replace(',', ";"),
+                ci.n,
+                ci.mean
+            );
+            match lines.iter_mut().find(|l| l.0 == algorithm) {
+                Some(line) => line.1.push(point(n_f, &ci)),
+                None => lines.push((algorithm, vec![point(n_f, &ci)])),
+            }
+        }
+        if lines.is_empty() {
+            continue;
+        }
+        let series = lines
+            .into_iter()
+            .enumerate()
+            .map(|(colour, (label, mut points))| {
+                points.sort_by(|a, b| a.x.total_cmp(&b.x));
+                Series { label, points, colour, dashed: false }
+            })
+            .collect();
+        let file = format!("final-{}-{}", slug(name), slug(&title));
+        let chart = LineChart {
+            title: format!("{title}: return of the last 10% of training"),
+            x_label: "noise fraction n_f".to_owned(),
+            y_label: "return".to_owned(),
+            series,
+            reference: None,
+            marks: Vec::new(),
+        };
+        plots::line_chart(&outputs.out.join("plots").join(&file), &chart)?;
+        let _ = writeln!(outputs.markdown, "![{title}](plots/{file}.png)\n");
+    }
+    Ok(())
+}
+
+/// Mean over a cell's runs of one network's rows, by env step.
+fn cell_connectivity<'a>(runs: &'a [RunData], cell: &Cell, network: &str) -> Vec<(u64, Vec<&'a Connectivity>)> {
+    let mut by_step: BTreeMap<u64, Vec<&Connectivity>> = BTreeMap::new();
+    for &i in &cell.runs {
+        for row in runs[i].connectivity.iter().filter(|r| r.network == network) {
+            by_step.entry(row.env_step).or_default().push(row);
+        }
+    }
+    by_step.into_iter().collect()
+}
+
+fn connectivity(
+    outputs: &mut Outputs,
+    name: &str,
+    runs: &[RunData],
+    cells: &[Cell],
+    varying: &[String],
+) -> Result<(), ReportError> {
+    let sparse: Vec<&Cell> = cells
+        .iter()
+        .filter(|c| {
+            let run = &runs[c.runs[0]];
+            run.config.agent.variant.topology != agents::Topology::Dense && !run.connectivity.is_empty()
+        })
+        .collect();
+    if sparse.is_empty() {
+        return Ok(());
+    }
+    let _ = writeln!(outputs.markdown, "### Connectivity of the input layer\n");
+    let _ = writeln!(
+        outputs.markdown,
+        "Mean connections per input neuron of the original features (solid) and of the noise features \
+         (dashed), mean over seeds; the dotted line is the initial level. Vertical lines: PENE permutations. \
+         The bars show each input neuron's connections in the first seed's actor, original features in red.\n"
+    );
+    for cell in sparse {
+        let algorithm = cell.get("algorithm");
+        let title = format!("{algorithm}, {}, {}", cell.get("task"), cells::setting_label(cell, varying, &[]));
+        let mut series = Vec::new();
+        let mut initial = None;
+        for (colour, network) in ["actor", "critic1"].into_iter().enumerate() {
+            let rows = cell_connectivity(runs, cell, network);
+            let Some(first) = rows.first().and_then(|r| r.1.first()) else { continue };
+            let level = first.per_input.iter().map(|&c| c as f64).sum::<f64>() / first.per_input.len().max(1) as f64;
+            initial.get_or_insert(level);
+            let mut original = Vec::new();
+            let mut noise = Vec::new();
+            for (env_step, members) in &rows {
+                let values = |f: fn(&Connectivity) -> f64| members.iter().map(|r| f(r)).collect::<Vec<f64>>();
+                let (Some(o), Some(n)) = (mean_ci(&values(|r| r.mean_original)), mean_ci(&values(|r| r.mean_noise)))
+                else {
+                    continue;
+                };
+                let _ = writeln!(
+                    outputs.connectivity_csv,
+                    "{name},{},{network},{env_step},{},{},{},{},{},{level}",
+                    title.replace(',', ";"),
+                    members[0].update,
+                    members[0].permutation,
+                    members.len(),
+                    o.mean,
+                    n.mean
+                );
+                original.push(point(*env_step as f64, &o));
+                if n.mean.is_finite() {
+                    noise.push(point(*env_step as f64, &n));
+                }
+            }
+            series.push(Series {
+                label: format!("{network}: original features"),
+                points: original,
+                colour,
+                dashed: false,
+            });
+            series.push(Series { label: format!("{network}: noise features"), points: noise, colour, dashed: true });
+        }
+        let first_run = &runs[cell.runs[0]];
+        let actor_rows: Vec<&Connectivity> = first_run.connectivity.iter().filter(|r| r.network == "actor").collect();
+        let marks: Vec<f64> = actor_rows
+            .windows(2)
+            .filter(|w| w[0].permutation != w[1].permutation)
+            .map(|w| w[1].env_step as f64)
+            .collect();
+        let file = format!("connectivity-{}-{}", slug(name), slug(&title));
+        let chart = LineChart {
+            title: title.clone(),
+            x_label: "env steps".to_owned(),
+            y_label: "connections per input neuron".to_owned(),
+            series,
+            reference: initial.map(|level| (level, format!("initial ({level:.1})"))),
+            marks,
+        };
+        plots::line_chart(&outputs.out.join("plots").join(&file), &chart)?;
+        let _ = writeln!(outputs.markdown, "![{title}](plots/{file}.png)\n");
+
+        if !actor_rows.is_empty() {
+            let picks = [0, actor_rows.len() / 2, actor_rows.len() - 1];
+            let mut panels = Vec::new();
+            for (k, &pick) in picks.iter().enumerate() {
+                if k > 0 && pick == picks[k - 1] {
+                    continue;
+                }
+                let row = actor_rows[pick];
+                panels.push((
+                    format!("env step {} (update {}, permutation {})", row.env_step, row.update, row.permutation),
+                    row.per_input.clone(),
+                    row.original_inputs.clone(),
+                ));
+            }
+            let bars_file = format!("inputs-{}-{}", slug(name), slug(&title));
+            let bars = InputBars {
+                title: format!("{title}: actor connections per input neuron, seed {}", first_run.config.seed),
+                panels,
+            };
+            plots::input_bars(&outputs.out.join("plots").join(&bars_file), &bars)?;
+            let _ = writeln!(outputs.markdown, "![{title}: per input](plots/{bars_file}.png)\n");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,239 @@
+//! Reading run folders: `config.json`, `eval.csv`, `connectivity.csv`, by column name.
+
+use runconfig::TrainConfig;
+use std::path::{Path, PathBuf};
+
+/// A run folder could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// A file could not be read.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// A file's contents are not what anf writes.
+    #[error("{path}, line {line}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// No run folder was found.
+    #[error("no run folders (folders with config.json) under {0}")]
+    NoRuns(String),
+}
+
+/// One evaluation row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Eval {
+    /// Training steps done.
+    pub train_step: u64,
+    /// Env steps done (random phase included).
+    pub env_step: u64,
+    /// PENE permutation index in force.
+    pub permutation: u32,
+    /// Mean return of the episodes.
+    pub mean_return: f64,
+}
+
+/// One connectivity row of an input layer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Connectivity {
+    /// Env steps when recorded.
+    pub env_step: u64,
+    /// Updates when recorded.
+    pub update: u64,
+    /// "actor", "critic1", "critic2".
+    pub network: String,
+    /// PENE permutation index in force.
+    pub permutation: u32,
+    /// Mean connections per original feature (critics: with the action inputs).
+    pub mean_original: f64,
+    /// Mean connections per noise feature (NaN without any).
+    pub mean_noise: f64,
+    /// Connections of every input neuron.
+    pub per_input: Vec<u32>,
+    /// Input positions of the original features.
+    pub original_inputs: Vec<usize>,
+}
+
+/// A run folder's results.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    /// The folder.
+    pub dir: PathBuf,
+    /// Its config.
+    pub config: TrainConfig,
+    /// Its evaluations, in order.
+    pub evals: Vec<Eval>,
+    /// Its input-layer connectivity rows, in order.
+    pub connectivity: Vec<Connectivity>,
+}
+
+impl RunData {
+    /// Whether the run reached its last evaluation point.
+    pub fn complete(&self) -> bool {
+        let last = self.config.train_steps - self.config.train_steps % self.config.eval_every.max(1);
+        self.evals.iter().any(|e| e.train_step == last)
+    }
+
+    /// The paper's headline metric: the mean evaluation return over the last 10% of
+    /// training (evaluations at training steps of at least 0.9 x steps; the last one if
+    /// none is). `None` for a run without evaluations.
+    pub fn headline(&self) -> Option<f64> {
+        let from = 0.9 * self.config.train_steps as f64;
+        let tail: Vec<f64> = self.evals.iter().filter(|e| e.train_step as f64 >= from).map(|e| e.mean_return).collect();
+        if tail.is_empty() {
+            return self.evals.last().map(|e| e.mean_return);
+        }
+        Some(tail.iter().sum::<f64>() / tail.len() as f64)
+    }
+}
+
+/// Every run folder at or under each of `inputs` (a folder with `config.json`, or one whose
+/// descendants have one), sorted by path; the folders moved aside by an experiment
+/// (`.incomplete-N`) are left out.
+pub fn find_runs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, LoadError> {
+    let mut found = Vec::new();
+    for input in inputs {
+        let before = found.len();
+        walk(input, &mut found).map_err(|e| LoadError::Io { path: input.clone(), message: e.to_string() })?;
+        if found.len() == before {
+            return Err(LoadError::NoRuns(input.display().to_string()));
+        }
+    }
+    found.sort();
+    found.dedup();
+    Ok(found)
+}
+
+fn walk(dir: &Path, found: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    if dir.join("config.json").is_file() {
+        found.push(dir.to_owned());
+        return Ok(());
+    }
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        let aside = path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains(".incomplete-"));
+        if path.is_dir() && !aside {
+            walk(&path, found)?;
+        }
+    }
+    Ok(())
+}
+
+/// Reads one run folder.
+pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
+    let config_path = dir.join("config.json");
+    let config = runconfig::load(&config_path)
+        .map_err(|e| LoadError::Io { path: config_path.clone(), message: e.to_string() })?;
+    let eval_table = read_table(&dir.join("eval.csv"))?;
+    let evals = eval_table
+        .rows()
+        .map(|row| {
+            Ok(Eval {
+                train_step: row.number("train_step")?,
+                env_step: row.number("env_step")?,
+                permutation: row.number_or("permutation", 0)?,
+                mean_return: row.number("mean_return")?,
+            })
+        })
+        .collect::<Result<Vec<_>, LoadError>>()?;
+    let connectivity_path = dir.join("connectivity.csv");
+    let connectivity = if connectivity_path.is_file() {
+        read_table(&connectivity_path)?
+            .rows()
+            .filter(|row| row.text("layer") == Some("0"))
+            .map(|row| {
+                Ok(Connectivity {
+                    env_step: row.number("env_step")?,
+                    update: row.number("update")?,
+                    network: row.text("network").unwrap_or_default().to_owned(),
+                    permutation: row.number_or("permutation", 0)?,
+                    mean_original: row.number("mean_original")?,
+                    mean_noise: row.text("mean_noise").and_then(|v| v.parse().ok()).unwrap_or(f64::NAN),
+                    per_input: row.list("per_input")?,
+                    original_inputs: row.list("original_inputs").unwrap_or_default(),
+                })
+            })
+            .collect::<Result<Vec<_>, LoadError>>()?
+    } else {
+        Vec::new()
+    };
+    Ok(RunData { dir: dir.to_owned(), config, evals, connectivity })
+}
+
+/// One data row of a CSV file, with its header.
+struct Row<'a> {
+    path: &'a Path,
+    line: usize,
+    header: &'a [String],
+    fields: Vec<String>,
+}
+
+impl Row<'_> {
+    fn text(&self, column: &str) -> Option<&str> {
+        let index = self.header.iter().position(|h| h == column)?;
+        self.fields.get(index).map(String::as_str)
+    }
+
+    fn error(&self, message: String) -> LoadError {
+        LoadError::Format { path: self.path.to_owned(), line: self.line, message }
+    }
+
+    fn number<T: std::str::FromStr>(&self, column: &str) -> Result<T, LoadError> {
+        let text = self.text(column).ok_or_else(|| self.error(format!("no {column} column")))?;
+        text.parse().map_err(|_| self.error(format!("{column} {text:?} is not a number")))
+    }
+
+    fn number_or<T: std::str::FromStr>(&self, column: &str, default: T) -> Result<T, LoadError> {
+        if self.text(column).is_none() { Ok(default) } else { self.number(column) }
+    }
+
+    fn list<T: std::str::FromStr>(&self, column: &str) -> Result<Vec<T>, LoadError> {
+        let text = self.text(column).ok_or_else(|| self.error(format!("no {column} column")))?;
+        text.split_whitespace()
+            .map(|v| v.parse().map_err(|_| self.error(format!("{column} holds {v:?}, not a number"))))
+            .collect()
+    }
+}
+
+/// A CSV file written by anf: a header line, no quoted commas.
+struct Table {
+    path: PathBuf,
+    header: Vec<String>,
+    /// (1-based line, fields).
+    rows: Vec<(usize, Vec<String>)>,
+}
+
+impl Table {
+    fn rows(&self) -> impl Iterator<Item = Row<'_>> {
+        self.rows.iter().map(|(line, fields)| Row {
+            path: &self.path,
+            line: *line,
+            header: &self.header,
+            fields: fields.clone(),
+        })
+    }
+}
+
+/// Reads a CSV file written by anf; a half-written last line (no newline yet) is left out.
+fn read_table(path: &Path) -> Result<Table, LoadError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| LoadError::Io { path: path.to_owned(), message: e.to_string() })?;
+    let complete = &text[..text.rfind('\n').map_or(0, |end| end + 1)];
+    let mut lines = complete.lines();
+    let header = lines.next().unwrap_or_default().split(',').map(str::to_owned).collect();
+    let rows = lines
+        .enumerate()
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(i, l)| (i + 2, l.split(',').map(str::to_owned).collect()))
+        .collect();
+    Ok(Table { path: path.to_owned(), header, rows })
+}

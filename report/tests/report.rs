@@ -1,0 +1,129 @@
+//! A report of hand-made run folders, whose numbers are worked out by hand below.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// A run folder with evaluations `base + train_step` at train steps 0, 10, .., `last` of 100
+/// training steps, and (ANF) two connectivity rows.
+fn run(dir: &Path, algorithm: &str, seed: u64, base: f64, last: u64, original: f64) {
+    let mut config = runconfig::TrainConfig::paper(
+        tasks::TaskConfig::new(tasks::TaskName::HalfCheetah),
+        noise::NoiseSpec { noise_fraction: noise::NoiseFraction::new(0.98).unwrap(), ..Default::default() },
+        agents::AgentConfig::paper(algorithm.parse().unwrap()),
+        seed,
+    );
+    config.train_steps = 100;
+    config.eval_every = 10;
+    config.random_steps = 1000;
+    let run = dir.join(format!("{algorithm}-{seed}"));
+    std::fs::create_dir_all(&run).unwrap();
+    runconfig::save(&config, &run.join("config.json")).unwrap();
+    let mut eval = "train_step,env_step,update,permutation,mean_return,return_0\n".to_owned();
+    for step in (0..=last).step_by(10) {
+        let r = base + step as f64;
+        let _ = writeln!(eval, "{step},{},{step},0,{r},{r}", 1000 + step);
+    }
+    std::fs::write(run.join("eval.csv"), eval).unwrap();
+    if algorithm.starts_with("ANF") {
+        let connectivity = format!(
+            "env_step,update,network,layer,permutation,mean_original,mean_noise,per_input,original_inputs\n\
+             1000,0,actor,0,0,51,51,50 52 51 51,0\n\
+             1100,100,actor,0,0,{original},50,{} 50 50 50,0\n",
+            original as u32
+        );
+        std::fs::write(run.join("connectivity.csv"), connectivity).unwrap();
+    }
+}
+
+fn rows(path: &Path) -> Vec<BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_owned).collect();
+    lines.map(|l| header.iter().cloned().zip(l.split(',').map(str::to_owned)).collect()).collect()
+}
+
+fn number(row: &BTreeMap<String, String>, column: &str) -> f64 {
+    row[column].parse().unwrap_or_else(|_| panic!("{column} of {row:?}"))
+}
+
+fn image_size(path: &Path) -> (u32, u32) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let reader = decoder.read_info().unwrap();
+    (reader.info().width, reader.info().height)
+}
+
+#[test]
+fn cells_curves_and_connectivity_hold_the_hand_computed_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("fixture");
+    // ANF-SAC: headlines (mean of steps 90 and 100) 96, 97, 101.
+    run(&runs, "ANF-SAC", 0, 1.0, 100, 60.0);
+    run(&runs, "ANF-SAC", 1, 2.0, 100, 62.0);
+    run(&runs, "ANF-SAC", 2, 6.0, 100, 64.0);
+    // SAC: headlines 95 and 105; seed 2 stopped at step 50 (incomplete).
+    run(&runs, "SAC", 0, 0.0, 100, 0.0);
+    run(&runs, "SAC", 1, 10.0, 100, 0.0);
+    run(&runs, "SAC", 2, 20.0, 50, 0.0);
+    let out = dir.path().join("report");
+    let summary = report::write_report(std::slice::from_ref(&runs), &out, "anf report fixture").unwrap();
+    assert_eq!((summary.runs, summary.complete), (6, 5));
+
+    let cells = rows(&out.join("cells.csv"));
+    let anf = cells.iter().find(|c| c["algorithm"] == "ANF-SAC").unwrap();
+    // mean 98; s^2 = (4 + 1 + 9) / 2 = 7; t(0.975, 2) = 4.302653 (tables); 4.302653 * sqrt(7/3).
+    assert!((number(anf, "return") - 98.0).abs() < 1e-9);
+    let half = 4.302653 * (7.0f64 / 3.0).sqrt();
+    assert!((number(anf, "ci95_high") - (98.0 + half)).abs() < 1e-4, "{anf:?}");
+    assert_eq!(anf["paper_return"], "9250.4", "SPEC §5: ANF-SAC, HalfCheetah, n_f 0.98");
+    // 850 inputs (17 / 0.02): 850 * 256 * 0.2 + 256 * 256 + 256 * 12
+    assert_eq!(anf["actor_params"], "112128");
+    let sac = cells.iter().find(|c| c["algorithm"] == "SAC").unwrap();
+    // complete seeds only: mean 100, t(0.975, 1) = 12.7062, s / sqrt(2) = 5.
+    assert!((number(sac, "return") - 100.0).abs() < 1e-9);
+    assert!((number(sac, "ci95_low") - (100.0 - 12.7062 * 5.0)).abs() < 1e-3, "{sac:?}");
+    assert_eq!((sac["seeds"].as_str(), sac["complete"].as_str()), ("3", "2"));
+    assert_eq!(sac["paper_return"], "6124.3");
+    assert_eq!(sac["actor_params"], "286208", "850 * 256 + 256 * 256 + 256 * 12");
+
+    // The curve at step 50 holds all three SAC seeds: (0 + 10 + 20) / 3 + 50.
+    let curves = rows(&out.join("curves.csv"));
+    let at_50 = curves.iter().find(|c| c["line"] == "SAC" && c["train_step"] == "50").unwrap();
+    assert_eq!(at_50["seeds"], "3");
+    assert!((number(at_50, "mean_return") - 60.0).abs() < 1e-9);
+    let at_60 = curves.iter().find(|c| c["line"] == "SAC" && c["train_step"] == "60").unwrap();
+    assert_eq!(at_60["seeds"], "2", "seed 2 stopped at 50");
+    assert_eq!(at_60["env_step"], "1060");
+
+    // Connectivity: originals 60, 62, 64 at the second row; initial level (50+52+51+51)/4.
+    let connectivity = rows(&out.join("connectivity.csv"));
+    let last = connectivity.iter().find(|c| c["network"] == "actor" && c["env_step"] == "1100").unwrap();
+    assert!((number(last, "mean_original") - 62.0).abs() < 1e-9);
+    assert!((number(last, "mean_noise") - 50.0).abs() < 1e-9);
+    assert!((number(last, "initial") - 51.0).abs() < 1e-9);
+
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        markdown.contains("| ANF-SAC | HalfCheetah-v3 | n_f 0.98 | 98.0 ± 6.6 | 3 of 3 | 112128 | 9250.4 |"),
+        "{markdown}"
+    );
+    assert!(markdown.contains("SAC-2`: last evaluation at training step 50 of 100"), "{markdown}");
+    let plots = out.join("plots");
+    for name in [
+        "curves-fixture-halfcheetah-v3-n-f-0.98",
+        "connectivity-fixture-anf-sac-halfcheetah-v3-n-f-0.98",
+        "inputs-fixture-anf-sac-halfcheetah-v3-n-f-0.98",
+    ] {
+        assert_eq!(image_size(&plots.join(format!("{name}.png"))), report::plots::SIZE, "{name}");
+        let svg = std::fs::read_to_string(plots.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{name}");
+        assert!(markdown.contains(&format!("plots/{name}.png")), "{name} is in the report");
+    }
+}
+
+#[test]
+fn a_folder_without_runs_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let err = report::write_report(&[dir.path().to_owned()], &dir.path().join("out"), "x").unwrap_err();
+    assert!(err.to_string().contains("no run folders"), "{err}");
+}

@@ -1,0 +1,191 @@
+//! Experiments end to end with real processes: a small grid run here (and then again, which
+//! must redo nothing), one submitted to a real single-node Slurm, and their reports, whose
+//! numbers are checked against the runs' own eval.csv files read here.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use tests::anf_bin;
+
+fn anf(args: &[&str]) -> Output {
+    Command::new(anf_bin()).args(args).output().expect("run anf")
+}
+
+fn check(output: &Output, what: &str) {
+    assert!(
+        output.status.success(),
+        "{what} failed:\nstdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+/// Two algorithms x two seeds of a few hundred Hopper steps.
+fn write_experiment(dir: &Path, name: &str) -> PathBuf {
+    let file = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &file,
+        format!(
+            r#"name = "{name}"
+description = "a test grid"
+seeds = 2
+steps = 400
+random_steps = 200
+grid = {{ algorithm = ["ANF-SAC", "SAC"] }}
+fixed = {{ task = "Hopper-v3", noise_fraction = 0.9, eval_every = 200, eval_episodes = 2 }}
+"#
+        ),
+    )
+    .unwrap();
+    file
+}
+
+/// (train_step, mean_return) rows of a run's eval.csv, read here.
+fn evals(run: &Path) -> Vec<(u64, f64)> {
+    let text = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let step = header.iter().position(|h| *h == "train_step").unwrap();
+    let mean = header.iter().position(|h| *h == "mean_return").unwrap();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[step].parse().unwrap(), f[mean].parse().unwrap())
+        })
+        .collect()
+}
+
+/// Rows of a report CSV as maps by column.
+fn csv_rows(path: &Path) -> Vec<BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_owned).collect();
+    lines.map(|l| header.iter().cloned().zip(l.split(',').map(str::to_owned)).collect()).collect()
+}
+
+/// The report of a finished experiment states each cell's return as the mean over seeds of
+/// the mean of the evaluations at training steps >= 90% of 400 (here: the one at 400).
+fn check_report(experiment: &Path) {
+    let report = experiment.join("report");
+    let markdown = std::fs::read_to_string(report.join("report.md")).unwrap();
+    assert!(markdown.contains("| ANF-SAC | Hopper-v3 |"), "{markdown}");
+    for algorithm in ["ANF-SAC", "SAC"] {
+        let finals: Vec<f64> = (0..2)
+            .map(|seed| {
+                let run = experiment.join("main").join(format!("algorithm={algorithm},seed={seed}"));
+                let rows = evals(&run);
+                assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), [0, 200, 400], "{}", run.display());
+                rows[2].1
+            })
+            .collect();
+        let expected = (finals[0] + finals[1]) / 2.0;
+        let cells = csv_rows(&report.join("cells.csv"));
+        let cell = cells.iter().find(|c| c["algorithm"] == algorithm).expect("a row per cell");
+        let got: f64 = cell["return"].parse().unwrap();
+        assert!((got - expected).abs() < 1e-9 * expected.abs().max(1.0), "{algorithm}: {got} vs {expected}");
+        assert_eq!(cell["complete"], "2");
+        let png = report.join("plots").join("curves-".to_owned() + &slug(experiment) + "-hopper-v3-n-f-0.9.png");
+        let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+        let info = decoder.read_info().unwrap().info().clone();
+        assert_eq!((info.width, info.height), (900, 560), "{}", png.display());
+    }
+}
+
+fn slug(experiment: &Path) -> String {
+    experiment.file_name().unwrap().to_string_lossy().to_lowercase()
+}
+
+#[test]
+fn a_small_experiment_runs_here_once_and_reports_its_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path(), "grid");
+    let out = dir.path().join("grid-runs");
+    let run = |what| {
+        let output = anf(&["experiment", "run", file.to_str().unwrap(), "--jobs", "2", "--out", out.to_str().unwrap()]);
+        check(&output, what);
+        String::from_utf8_lossy(&output.stderr).into_owned()
+    };
+    run("the first run");
+    check_report(&out);
+    let before = std::fs::read_to_string(out.join("main/algorithm=SAC,seed=1/eval.csv")).unwrap();
+    let again = run("the second run");
+    assert!(again.contains("4 runs (4 done already)"), "{again}");
+    let after = std::fs::read_to_string(out.join("main/algorithm=SAC,seed=1/eval.csv")).unwrap();
+    assert_eq!(before, after, "a finished run is not run again");
+
+    let status = anf(&["experiment", "status", out.to_str().unwrap()]);
+    check(&status, "status");
+    assert!(String::from_utf8_lossy(&status.stdout).contains("4 done"), "{}", String::from_utf8_lossy(&status.stdout));
+}
+
+/// Needs a running Slurm: `scripts/slurm-local.sh` starts a single-node one on localhost (the
+/// test command runs it through `scripts/setup.sh --slurm`).
+#[test]
+fn an_experiment_submitted_to_a_real_slurm_finishes_with_its_report() {
+    let sinfo = Command::new("sinfo").arg("--noheader").output();
+    assert!(
+        sinfo.as_ref().is_ok_and(|o| o.status.success() && !o.stdout.is_empty()),
+        "no Slurm here: run scripts/slurm-local.sh (scripts/setup.sh --slurm does) ({sinfo:?})"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path(), "slurm-grid");
+    let out = dir.path().join("slurm-grid-runs");
+    let output = anf(&[
+        "experiment",
+        "run",
+        file.to_str().unwrap(),
+        "--slurm",
+        "--cpus-per-run",
+        "1",
+        "--time",
+        "00:30:00",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    check(&output, "submission");
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    assert!(stdout.contains("submitted 4 runs"), "{stdout}");
+    // Wait for the report job (the last one submitted) to leave the queue; a generous limit
+    // only so that a broken cluster fails the test instead of hanging it.
+    let report = out.join("report").join("report.md");
+    let started = std::time::Instant::now();
+    loop {
+        let queue = Command::new("squeue").args(["--noheader", "--name", "anf-slurm-grid-report"]).output().unwrap();
+        if queue.stdout.is_empty() && report.exists() {
+            break;
+        }
+        let logs: Vec<String> = std::fs::read_dir(out.join("slurm"))
+            .map(|d| d.flatten().map(|e| e.path().display().to_string()).collect())
+            .unwrap_or_default();
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(900),
+            "the Slurm jobs did not finish in 15 minutes; queue: {}; logs: {logs:?}",
+            String::from_utf8_lossy(&queue.stdout)
+        );
+        std::thread::sleep(std::time::Duration::from_secs(2));
+    }
+    check_report(&out);
+    let logs = std::fs::read_dir(out.join("slurm"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".out"));
+    assert_eq!(logs.count(), 5, "one log per array task and one of the report job");
+}
+
+#[test]
+fn params_counts_the_actor_as_the_papers_tables() {
+    // Table 2 of the paper: HalfCheetah n_f 0.9 ANF 75,776 and dense 110,592; Humanoid ANF-TD3 262,400.
+    for (args, expected) in [
+        (["--task", "HalfCheetah-v3", "--noise-fraction", "0.9", "--algorithm", "ANF-TD3"], "75776 actor weights"),
+        (["--task", "HalfCheetah-v3", "--noise-fraction", "0.9", "--algorithm", "TD3"], "110592 actor weights"),
+        (["--task", "Humanoid-v3", "--noise-fraction", "0.9", "--algorithm", "ANF-TD3"], "262400 actor weights"),
+    ] {
+        let output = anf(&[&["params"], &args[..]].concat());
+        check(&output, "params");
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(stdout.contains(expected), "{args:?}: {stdout}");
+    }
+    let bad = anf(&["params", "--algorithm", "ANF-PPO"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown algorithm"));
+}
