@@ -259,6 +259,30 @@ fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) ->
             row.actor_params.map_or(String::new(), |p| p.to_string()),
         );
     }
+    // Which optimizer and sparsity split the sparse cells used (DS defaults differ from ANF's).
+    let mut sparse_notes: Vec<String> = Vec::new();
+    for cell in &cells {
+        if runs[cell.runs[0]].config.agent.variant.topology == agents::Topology::Dense {
+            continue;
+        }
+        let note = format!(
+            "{}: Adam moments {} (`{}`), sparsity split `{}`",
+            cell.get("algorithm"),
+            if cell.get("agent.sparse_moments") == "existing" {
+                "of existing weights only (masked)"
+            } else {
+                "at every position"
+            },
+            cell.get("agent.sparse_moments"),
+            cell.get("agent.sparsity_distribution"),
+        );
+        if !sparse_notes.contains(&note) {
+            sparse_notes.push(note);
+        }
+    }
+    if !sparse_notes.is_empty() {
+        let _ = writeln!(md, "\nSparse layers: {}.", sparse_notes.join("; "));
+    }
     let unfinished: Vec<&RunData> = runs.iter().filter(|r| !r.complete()).collect();
     if !unfinished.is_empty() {
         let _ =

@@ -108,6 +108,11 @@ fn cells_curves_and_connectivity_hold_the_hand_computed_numbers() {
         "{markdown}"
     );
     assert!(markdown.contains("SAC-2`: last evaluation at training step 50 of 100"), "{markdown}");
+    assert!(
+        markdown
+            .contains("ANF-SAC: Adam moments of existing weights only (masked) (`existing`), sparsity split `uniform`"),
+        "the report says which optimizer the sparse cells used: {markdown}"
+    );
     let plots = out.join("plots");
     for name in [
         "curves-fixture-halfcheetah-v3-n-f-0.98",
