@@ -317,6 +317,9 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let runs: Vec<&experiment::Run> = plan.runs().collect();
+    const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
+    let started = std::time::Instant::now();
+    let mut last_line = started;
     let mut on_tick = |tick: &experiment::Tick<'_>| {
         for run in &runs {
             let cached_done = states.get(run.id.as_str()) == Some(&RunState::Done);
@@ -329,13 +332,23 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         let position: u64 = runs.iter().map(|r| steps_done(plan, r, &states[r.id.as_str()])).sum();
         bar.set_position(position);
         let done = states.values().filter(|s| **s == RunState::Done).count();
-        bar.set_message(format!(
+        let message = format!(
             "stage {}: {done} done, {} running, {} queued, {} failed",
             tick.stage,
             tick.running.len(),
             runs.len() - done - tick.running.len(),
             tick.failed
-        ));
+        );
+        // The bar draws only on a terminal; a log (nohup, a Slurm job) gets a line a minute.
+        if bar.is_hidden() && last_line.elapsed() >= LOG_EVERY {
+            last_line = std::time::Instant::now();
+            eprintln!(
+                "{}",
+                serde_json::json!({ "event": "experiment_progress", "elapsed_s": started.elapsed().as_secs(),
+                    "env_steps": position, "total_env_steps": total, "eta_s": bar.eta().as_secs(), "state": message })
+            );
+        }
+        bar.set_message(message);
     };
     let failures = runner.run_all(dir, plan, jobs as usize, &mut on_tick, &|| false);
     bar.finish();
