@@ -192,6 +192,7 @@ mod tests {
     use super::*;
     use crate::Temperature;
     use crate::sac::tests::{Fixture, small_config};
+    use crate::tests::actor_bits;
 
     const D: usize = 10;
     const LOW: [f64; 3] = [-1.0; 3];
@@ -211,16 +212,6 @@ mod tests {
         agent
     }
 
-    fn bits(agent: &Agent<f64>) -> Vec<u64> {
-        agent
-            .actor()
-            .layers()
-            .iter()
-            .flat_map(|l| l.weights_flat().iter().chain(l.bias().iter()))
-            .map(|v| v.to_bits())
-            .collect()
-    }
-
     #[test]
     fn a_restored_agent_continues_bit_for_bit() {
         for name in ["SAC", "ANF-SAC", "ANF-TD3", "TD3"] {
@@ -231,13 +222,13 @@ mod tests {
             let fixture = Fixture::new(config.batch_size, D, LOW.len(), 4);
             let mut agent = trained(&config, &fixture);
             let mut restored = Agent::<f64>::restore(config.clone(), D, &LOW, &HIGH, &agent.checkpoint()).unwrap();
-            assert_eq!(bits(&restored), bits(&agent), "{name}: same weights");
+            assert_eq!(actor_bits(&restored), actor_bits(&agent), "{name}: same weights");
             for _ in 0..5 {
                 let (a, b) = (agent.update(fixture.batch()).unwrap(), restored.update(fixture.batch()).unwrap());
                 assert_eq!(a, b, "{name}: same metrics");
             }
             assert_eq!(restored.updates(), 12);
-            assert_eq!(bits(&restored), bits(&agent), "{name}: same weights after 5 more updates");
+            assert_eq!(actor_bits(&restored), actor_bits(&agent), "{name}: same weights after 5 more updates");
         }
     }
 

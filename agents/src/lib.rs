@@ -223,7 +223,8 @@ mod tests {
             .unwrap()
     }
 
-    fn actor_bits(agent: &Agent<f64>) -> Vec<u64> {
+    /// Every actor weight and bias as bits (tests compare agents bit for bit).
+    pub(crate) fn actor_bits(agent: &Agent<f64>) -> Vec<u64> {
         agent
             .actor()
             .layers()
