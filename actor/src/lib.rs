@@ -1,18 +1,120 @@
-//! The actor side of anf: the training actor process loop ([`run_actor`]),
-//! which steps a noisy task with the newest published policy and sends every
-//! transition to the learner within the allowed lead; the evaluation actor
-//! ([`run_eval_actor`]); and the conversions between networks and params
-//! snapshots ([`params`], [`policy_file`]).
+//! The actor side of anf: the training actor loop ([`actor_loop`]), which
+//! steps a noisy task with the newest params and sends every transition to
+//! the learner within the allowed lead, and the evaluation loop
+//! ([`evaluation_loop`]), each written once over `transport`'s traits; and
+//! the actor processes that run them over shared memory ([`run_actor`],
+//! [`run_eval_actor`]).
 //!
-//! Not here: learning (the `learner` crate), the wire format and transport
-//! (`protocol`), the task itself (`tasks`).
+//! Not here: learning (`learner`), params conversion (`params`), the
+//! transports (`transport`), the task itself (`tasks`).
 
 mod eval;
-pub mod params;
-pub mod policy_file;
 mod process;
 
-pub use eval::{EvalError, policies_dir, run_eval_actor};
-pub use process::{
-    ActorError, ActorIdentity, ActorReport, STARTUP_TIMEOUT, capacity, env_spec, random_share, run_actor,
-};
+pub use eval::evaluation_loop;
+pub use process::{ActorPlace, ActorReport, STARTUP_TIMEOUT, actor_loop, random_share};
+
+use protocol::RunId;
+use runconfig::{EVAL_ACTOR_ID, EvalLog};
+use std::path::{Path, PathBuf};
+use tasks::{Assets, NoisyTask, Task};
+use transport::shm::{RunDims, ShmActor, ShmEvaluation};
+
+/// Why an actor or the evaluation loop stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ActorError {
+    /// The run config is unreadable.
+    #[error(transparent)]
+    Config(#[from] runconfig::ConfigFileError),
+    /// The task could not be created.
+    #[error(transparent)]
+    Task(#[from] tasks::TaskError),
+    /// The noise settings are invalid.
+    #[error(transparent)]
+    Noise(#[from] noise::NoiseConfigError),
+    /// The env refused an action.
+    #[error(transparent)]
+    Step(#[from] tasks::StepError),
+    /// Talking to the learner failed.
+    #[error(transparent)]
+    Transport(#[from] transport::TransportError),
+    /// Published params do not fit this actor.
+    #[error(transparent)]
+    Snapshot(#[from] params::SnapshotError),
+    /// `eval.csv` could not be written.
+    #[error(transparent)]
+    Log(#[from] runconfig::RunDirError),
+    /// The policy of an evaluation point does not fit this run's environment.
+    #[error(
+        "the policy of evaluation point {train_step} has (obs_dim, action_dim) {found:?}, the run's environment has {expected:?}"
+    )]
+    PolicyShape {
+        /// The evaluation point.
+        train_step: u64,
+        /// Its dimensions.
+        found: (u32, u32),
+        /// The environment's.
+        expected: (u32, u32),
+    },
+    /// The actor id is outside the run's actors.
+    #[error("actor id {actor_id} is out of range: the run has {actors} actors (ids 0..{actors})")]
+    ActorId {
+        /// The id given.
+        actor_id: u32,
+        /// Actors of the run.
+        actors: u32,
+    },
+}
+
+/// Who an actor process is.
+#[derive(Debug, Clone)]
+pub struct ActorIdentity {
+    /// The run folder (holds `config.json`).
+    pub run_dir: PathBuf,
+    /// The run's shared-memory namespace.
+    pub run_id: RunId,
+    /// `0..actors`.
+    pub actor_id: u32,
+    /// Restarts of this actor so far (0 for the first start).
+    pub generation: u32,
+    /// The run is resumed from a checkpoint.
+    pub resume: bool,
+}
+
+fn dims_of(env: &NoisyTask) -> RunDims {
+    let spec = env.task_spec();
+    RunDims { original: spec.obs_dim, noisy: env.obs_dim(), action: spec.action_dim }
+}
+
+/// Runs a training actor process until the learner stops the run.
+pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
+    let config = runconfig::load(&who.run_dir.join("config.json"))?;
+    let actors = config.system.actors;
+    if who.actor_id >= actors {
+        return Err(ActorError::ActorId { actor_id: who.actor_id, actors });
+    }
+    let stream_id = runconfig::actor_stream_id(who.actor_id, who.generation);
+    let mut env =
+        NoisyTask::new(Task::new(config.task, &Assets::locate(None))?, &config.noise, config.seed, stream_id)?;
+    let mut link = ShmActor::open(&who.run_id, &config, who.actor_id, who.generation, dims_of(&env))?;
+    // A restarted actor starts its count at 0 (issue 14: starting it at its share of the
+    // learner's count needs its true count, or the run's end can wait for transitions no actor
+    // will send).
+    let place = ActorPlace { actor_id: who.actor_id, stream_id, joining: who.resume };
+    actor_loop(&config, &mut env, &mut link, place)
+}
+
+/// Runs the evaluation actor process until every evaluation point of the run is evaluated or
+/// the run stops. Returns the evaluations done. With `resume`, it appends to `eval.csv` and
+/// skips the points it already has a row for.
+pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u64, ActorError> {
+    let config = runconfig::load(&run_dir.join("config.json"))?;
+    let task = Task::new(config.task, &Assets::locate(None))?;
+    let mut env = NoisyTask::new(task, &config.noise, config.seed, EVAL_ACTOR_ID)?;
+    // The log first: a run whose learner finishes before this actor is up still gets its
+    // evaluations.
+    let (mut log, evaluated) =
+        if resume { EvalLog::append(run_dir)? } else { (EvalLog::create(run_dir, config.eval_episodes)?, Vec::new()) };
+    let mut source = ShmEvaluation::open(run_dir, run_id, &config)?;
+    evaluation_loop(&config, &mut env, &mut source, Some(&mut log), &evaluated, &mut |_| {})
+}

@@ -3,11 +3,11 @@
 //! everything the config determines are rebuilt, not stored; a restored agent
 //! continues bit for bit as the original would have.
 
+use crate::algorithm::{AlgorithmState, build};
 use crate::common::TrainedNet;
 use crate::config::{AgentConfig, Algorithm};
-use crate::sac::SacState;
-use crate::td3::Td3State;
-use crate::{Agent, AgentError, Sac, Td3};
+use crate::policy::Head;
+use crate::{Agent, AgentError};
 use nn::{Adam, Float, Layer, Mlp, RestoreError};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -114,24 +114,14 @@ impl<T: Float> NetState<T> {
 struct Stored<T> {
     obs_dim: usize,
     action_dim: usize,
-    state: State<T>,
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(bound(serialize = "T: Float + Serialize", deserialize = "T: Float + Deserialize<'de>"))]
-enum State<T> {
-    Sac(SacState<T>),
-    Td3(Td3State<T>),
+    state: AlgorithmState<T>,
 }
 
 impl<T: Float + Serialize + DeserializeOwned> Agent<T> {
     /// The agent's learned state (see [`Agent::restore`]).
     pub fn checkpoint(&self) -> Vec<u8> {
         let (obs_dim, action_dim) = (self.actor().n_in(), self.head_action_dim());
-        let state = match self {
-            Agent::Sac(a) => State::Sac(a.state()),
-            Agent::Td3(a) => State::Td3(a.state()),
-        };
+        let state = self.algorithm.state();
         bincode::serde::encode_to_vec(Stored { obs_dim, action_dim, state }, bincode::config::standard())
             .expect("agent state always encodes")
     }
@@ -157,32 +147,19 @@ impl<T: Float + Serialize + DeserializeOwned> Agent<T> {
                 found: (stored.obs_dim, stored.action_dim),
             });
         }
-        let expected = config.variant.algorithm;
-        let found = match stored.state {
-            State::Sac(_) => Algorithm::Sac,
-            State::Td3(_) => Algorithm::Td3,
-        };
+        let (expected, found) = (config.variant.algorithm, stored.state.algorithm());
         if found != expected {
             return Err(CheckpointError::Algorithm { expected, found });
         }
-        Ok(match stored.state {
-            State::Sac(state) => {
-                let mut agent = Sac::new(config, obs_dim, low, high, 0)?;
-                agent.install(state)?;
-                Agent::Sac(agent)
-            }
-            State::Td3(state) => {
-                let mut agent = Td3::new(config, obs_dim, low, high, 0)?;
-                agent.install(state)?;
-                Agent::Td3(agent)
-            }
-        })
+        let mut algorithm = build(config, obs_dim, low, high, 0)?;
+        algorithm.install(stored.state)?;
+        Ok(Agent { algorithm })
     }
 
     fn head_action_dim(&self) -> usize {
-        match self {
-            Agent::Sac(a) => a.actor().n_out() / 2,
-            Agent::Td3(a) => a.actor().n_out(),
+        match self.head() {
+            Head::Gaussian => self.actor().n_out() / 2,
+            Head::Deterministic { .. } => self.actor().n_out(),
         }
     }
 }

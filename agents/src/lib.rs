@@ -1,11 +1,13 @@
 //! The learning algorithms of anf: SAC and TD3, each dense or with a sparse
 //! topology (ANF, Static-ANF, DS, Sparser-ANF), as in the paper's §4 and
-//! appendix. An [`Agent`] acts on observations and updates from minibatches.
+//! appendix. An [`Agent`] acts on observations and updates from minibatches;
+//! each algorithm is one file behind one trait (`algorithm.rs`).
 //!
 //! Pure math on the `nn` crate: no replay buffer (see `replay`), no
 //! environment, no files, no processes. Generic over the float type so the
 //! whole update can be checked in `f64` against finite differences.
 
+mod algorithm;
 mod checkpoint;
 mod common;
 mod config;
@@ -13,6 +15,7 @@ mod heads;
 mod policy;
 mod sac;
 mod td3;
+mod twin;
 
 pub use checkpoint::CheckpointError;
 pub use common::{
@@ -21,20 +24,21 @@ pub use common::{
 pub use config::{AgentConfig, Algorithm, ConfigError, Temperature, Topology, UnknownAlgorithm, Variant};
 pub use heads::{ActionScale, LOG_STD_MAX, LOG_STD_MIN};
 pub use policy::{Head, Policy, PolicyShapeError};
-pub use sac::Sac;
-pub use td3::Td3;
 
+use algorithm::LearningAlgorithm;
 use nn::{Float, Mlp};
 
-/// SAC or TD3 behind one interface.
-#[derive(Debug, Clone)]
-// A process holds one agent, so the larger variant costs nothing worth a box.
-#[allow(clippy::large_enum_variant)]
-pub enum Agent<T: Float> {
-    /// Soft actor-critic.
-    Sac(Sac<T>),
-    /// TD3.
-    Td3(Td3<T>),
+/// The agent of a run: the algorithm its configuration names (SAC or TD3, dense or sparse),
+/// behind one interface.
+#[derive(Debug)]
+pub struct Agent<T: Float> {
+    algorithm: Box<dyn LearningAlgorithm<T>>,
+}
+
+impl<T: Float> Clone for Agent<T> {
+    fn clone(&self) -> Self {
+        Agent { algorithm: self.algorithm.clone_box() }
+    }
 }
 
 impl<T: Float> Agent<T> {
@@ -46,68 +50,49 @@ impl<T: Float> Agent<T> {
         high: &[f64],
         seed: u64,
     ) -> Result<Agent<T>, AgentError> {
-        Ok(match config.variant.algorithm {
-            Algorithm::Sac => Agent::Sac(Sac::new(config, obs_dim, low, high, seed)?),
-            Algorithm::Td3 => Agent::Td3(Td3::new(config, obs_dim, low, high, seed)?),
-        })
+        Ok(Agent { algorithm: algorithm::build(config, obs_dim, low, high, seed)? })
     }
 
     /// The configuration.
     pub fn config(&self) -> &AgentConfig {
-        match self {
-            Agent::Sac(a) => a.config(),
-            Agent::Td3(a) => a.config(),
-        }
+        self.algorithm.config()
     }
 
     /// One update from a minibatch.
     pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
-        match self {
-            Agent::Sac(a) => a.update(batch),
-            Agent::Td3(a) => a.update(batch),
-        }
+        self.algorithm.update(batch)
     }
 
     /// The passes over `obs` and `next_obs` the next update runs: a batch
     /// with a fresh noise draw per pass needs this many versions of each.
     pub fn passes(&self) -> Passes {
-        match self {
-            Agent::Sac(a) => a.passes(),
-            Agent::Td3(a) => a.passes(),
-        }
+        self.algorithm.passes()
     }
 
     /// Updates done.
     pub fn updates(&self) -> u64 {
-        match self {
-            Agent::Sac(a) => a.updates(),
-            Agent::Td3(a) => a.updates(),
-        }
+        self.algorithm.updates()
     }
 
     /// How the actor network's output becomes an action.
     pub fn head(&self) -> Head {
-        match self {
-            Agent::Sac(a) => a.head(),
-            Agent::Td3(a) => a.head(),
-        }
+        self.algorithm.head()
     }
 
     /// The actor network.
     pub fn actor(&self) -> &Mlp<T> {
-        match self {
-            Agent::Sac(a) => a.actor(),
-            Agent::Td3(a) => a.actor(),
-        }
+        self.algorithm.actor()
+    }
+
+    /// The two online critics.
+    pub fn critics(&self) -> [&Mlp<T>; 2] {
+        self.algorithm.critics()
     }
 
     /// Connectivity of the input layer and every sparse hidden layer of the
     /// actor and both critics.
     pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
-        match self {
-            Agent::Sac(a) => a.connectivity(original),
-            Agent::Td3(a) => a.connectivity(original),
-        }
+        self.algorithm.connectivity(original)
     }
 }
 
@@ -116,10 +101,12 @@ impl Agent<f32> {
     /// `explore`, or deterministic (evaluation) without. Same bits as a
     /// [`Policy`] holding a copy of [`Agent::actor`].
     pub fn act<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], explore: Option<&mut R>) -> Result<Vec<f64>, AgentError> {
-        match self {
-            Agent::Sac(a) => a.act(obs, explore),
-            Agent::Td3(a) => a.act(obs, explore),
+        let expected = self.actor().n_in();
+        if obs.len() != expected {
+            return Err(AgentError::ObsWidth { found: obs.len(), expected });
         }
+        let p = self.algorithm.act_parts();
+        Ok(policy::act_with(p.net, p.ws, p.head, p.scale, p.bounds, p.obs_row, p.action_row, obs, explore))
     }
 
     /// A [`Policy`] with a copy of the current actor network.
@@ -128,15 +115,20 @@ impl Agent<f32> {
     }
 }
 
-/// Existing weights of the actor network (biases not counted), as the paper's tables count
-/// parameters, for `obs_dim` observation features and `action_dim` actions; computed from the
-/// plan, without building the network.
-pub fn actor_weight_count(config: &AgentConfig, obs_dim: usize, action_dim: usize) -> Result<usize, AgentError> {
+/// The plan of the actor network for `obs_dim` observation features and `action_dim`
+/// actions: every layer's widths and connections, without building the network.
+pub fn actor_plan(config: &AgentConfig, obs_dim: usize, action_dim: usize) -> Result<nn::MlpSpec, AgentError> {
     let outputs = match config.variant.algorithm {
         Algorithm::Sac => 2 * action_dim,
         Algorithm::Td3 => action_dim,
     };
-    Ok(common::plan("actor", obs_dim, config, outputs)?.weight_count())
+    common::plan("actor", obs_dim, config, outputs)
+}
+
+/// Existing weights of the actor network (biases not counted), as the paper's tables count
+/// parameters; computed from the plan, without building the network.
+pub fn actor_weight_count(config: &AgentConfig, obs_dim: usize, action_dim: usize) -> Result<usize, AgentError> {
+    Ok(actor_plan(config, obs_dim, action_dim)?.weight_count())
 }
 
 /// Floating-point operations of the matrix products one update must do
@@ -146,39 +138,7 @@ pub fn actor_weight_count(config: &AgentConfig, obs_dim: usize, action_dim: usiz
 /// action columns of a critic's input during the actor update). Adam, Polyak
 /// averaging and the heads are not counted.
 pub fn update_flops<T: Float>(agent: &Agent<T>, batch: usize) -> f64 {
-    let per_sample = |conns: usize| 2.0 * batch as f64 * conns as f64;
-    let forward = |net: &Mlp<T>| per_sample(net.weight_count());
-    let weight_grad = forward;
-    let hidden_input_grad = |net: &Mlp<T>| net.layers()[1..].iter().map(|l| per_sample(l.weight_count())).sum::<f64>();
-    let action_input_grad = |critic: &Mlp<T>, obs_dim: usize| {
-        let into_actions: u32 = critic.connections_per_input()[obs_dim..].iter().sum();
-        per_sample(into_actions as usize)
-    };
-    match agent {
-        Agent::Sac(a) => {
-            let (actor, [c1, c2]) = (a.actor(), a.critics());
-            let obs_dim = actor.n_in();
-            let target = forward(actor) + 2.0 * forward(c1);
-            let critics = [c1, c2].iter().map(|c| forward(c) + weight_grad(c) + hidden_input_grad(c)).sum::<f64>();
-            let through_critics =
-                [c1, c2].iter().map(|c| forward(c) + hidden_input_grad(c) + action_input_grad(c, obs_dim)).sum::<f64>();
-            let actor_step = forward(actor) + through_critics + weight_grad(actor) + hidden_input_grad(actor);
-            target + critics + actor_step
-        }
-        Agent::Td3(a) => {
-            let (actor, [c1, c2]) = (a.actor(), a.critics());
-            let obs_dim = actor.n_in();
-            let target = forward(actor) + 2.0 * forward(c1);
-            let critics = [c1, c2].iter().map(|c| forward(c) + weight_grad(c) + hidden_input_grad(c)).sum::<f64>();
-            let actor_step = forward(actor)
-                + forward(c1)
-                + hidden_input_grad(c1)
-                + action_input_grad(c1, obs_dim)
-                + weight_grad(actor)
-                + hidden_input_grad(actor);
-            target + critics + actor_step / f64::from(a.config().policy_delay)
-        }
-    }
+    agent.algorithm.update_flops(batch)
 }
 
 #[cfg(test)]

@@ -2,19 +2,20 @@
 //! two critics with clipped double-Q and Polyak-averaged targets, and SET
 //! topology updates for the sparse variants.
 
+use crate::algorithm::{ActParts, AlgorithmState, Flops, LearningAlgorithm};
 use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
-    AgentError, BatchRef, Connectivity, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet,
-    UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan, set_critic_actions,
+    AgentError, BatchRef, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet, UpdateMetrics,
+    check_batch, check_bounds, critic_input, plan, set_critic_actions,
 };
-use crate::config::{AgentConfig, Temperature};
+use crate::config::{AgentConfig, Algorithm, Temperature};
 use crate::heads::{ActionScale, GaussianSample, gaussian_backward, gaussian_forward};
 use crate::policy::Head;
+use crate::twin::{fill_normal, polyak_pair, resize, td_step};
 use nalgebra::{DMatrix, DVector};
 use nn::{AdamConfig, Float, Init, InputGrad, Mlp, MlpWorkspace, Moments};
+use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
-use rand::{RngExt, SeedableRng};
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 /// A SAC agent: actor, two critics and their targets.
@@ -133,110 +134,17 @@ impl<T: Float> Sac<T> {
             config,
         })
     }
+}
 
-    pub(crate) fn state(&self) -> SacState<T> {
-        SacState {
-            actor: NetState::of(&self.actor),
-            critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
-            targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
-            log_alpha: self.log_alpha,
-            alpha_moments: self.alpha_moments.clone(),
-            updates: self.updates,
-            rng: self.rng.clone(),
-        }
-    }
-
-    /// Replaces the learned state of this freshly built agent by `state`.
-    pub(crate) fn install(&mut self, state: SacState<T>) -> Result<(), CheckpointError> {
-        let SacState { actor, critics, targets, log_alpha, alpha_moments, updates, rng } = state;
-        let alpha_ok = match (&alpha_moments, &self.alpha_moments) {
-            (Some(m), Some(_)) => [&m.m, &m.v].iter().all(|v| v.len() == 1 && v[0].is_finite()),
-            (None, None) => true,
-            _ => false,
-        };
-        if !(alpha_ok && log_alpha.is_finite()) {
-            return Err(CheckpointError::Temperature);
-        }
-        actor.install("actor", &mut self.actor, &mut [])?;
-        for ((critic, fresh), (mut target, slot)) in
-            critics.into_iter().zip(&mut self.critics).zip(targets.into_iter().zip(&mut self.targets))
-        {
-            critic.install("critic", fresh, &mut [&mut target])?;
-            let ws = target.workspace();
-            *slot = (target, ws);
-        }
-        self.scratch.act_ws = self.actor.net.workspace();
-        self.scratch.next_ws = self.actor.net.workspace();
-        (self.log_alpha, self.alpha_moments, self.updates, self.rng) = (log_alpha, alpha_moments, updates, rng);
-        Ok(())
-    }
-
-    /// The configuration.
-    pub fn config(&self) -> &AgentConfig {
-        &self.config
-    }
-
-    /// Updates done.
-    pub fn updates(&self) -> u64 {
-        self.updates
-    }
-
-    /// The actor network (outputs `[mean | log_std]`).
-    pub fn actor(&self) -> &Mlp<T> {
-        &self.actor.net
-    }
-
-    /// The two online critics.
-    pub fn critics(&self) -> [&Mlp<T>; 2] {
-        [&self.critics[0].net, &self.critics[1].net]
-    }
-
-    /// The two target critics.
-    pub fn target_critics(&self) -> [&Mlp<T>; 2] {
-        [&self.targets[0].0, &self.targets[1].0]
-    }
-
+impl<T: Float> Sac<T> {
     /// The current temperature.
+    #[cfg(test)]
     pub fn alpha(&self) -> f64 {
         self.log_alpha.as_f64().exp()
     }
+}
 
-    /// The actor network with its head, for acting elsewhere.
-    pub fn head(&self) -> Head {
-        Head::Gaussian
-    }
-
-    /// The passes every update runs: all of [`ObsPass`] and [`NextObsPass`].
-    pub fn passes(&self) -> Passes {
-        Passes { obs: OBS_PASSES, next_obs: NEXT_OBS_PASSES }
-    }
-
-    /// One gradient step of both critics, the actor and (if tuned) alpha,
-    /// then the target update and, every `topology_period` updates for the
-    /// dynamic variants, a SET topology update of every sparse layer.
-    pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
-        check_batch(&batch, self.obs_dim, self.scale.dim())?;
-        self.prepare(batch.len());
-        let mut metrics = UpdateMetrics::default();
-        self.batch_forwards(&batch);
-        self.critic_step(&batch, &mut metrics);
-        self.actor_step(&batch, &mut metrics);
-        if let Some(moments) = &mut self.alpha_moments {
-            // Temperature loss: -log_alpha (mean log pi + target entropy).
-            let signal = metrics.log_prob_mean.expect("the actor step measured log pi") + self.target_entropy;
-            metrics.alpha_loss = Some(-self.log_alpha.as_f64() * signal);
-            let mut param = [self.log_alpha];
-            moments.update(&self.alpha_config, self.updates + 1, &mut param, &[T::of_f64(-signal)]);
-            self.log_alpha = param[0];
-        }
-        self.updates += 1;
-        if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
-            self.topology_update();
-            metrics.topology_updated = true;
-        }
-        Ok(metrics)
-    }
-
+impl<T: Float> Sac<T> {
     fn prepare(&mut self, n: usize) {
         let a = self.scale.dim();
         let s = &mut self.scratch;
@@ -357,85 +265,135 @@ impl<T: Float> Sac<T> {
             target.adopt_topology(&critic.net).expect("a target has its critic's structure");
         }
     }
-
-    /// Connectivity of the input layer and every sparse hidden layer of the
-    /// actor and both critics; `original` lists where the task's original
-    /// features sit in the observation.
-    pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
-        let mut stats = Connectivity::of("actor", &self.actor.net, self.obs_dim, original);
-        stats.extend(Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original));
-        stats.extend(Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original));
-        stats
-    }
 }
 
-impl Sac<f32> {
-    /// An action for one observation: sampled from the policy with noise
-    /// from `explore`, or its mode `tanh(mean)` (evaluation) without.
-    pub fn act<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], explore: Option<&mut R>) -> Result<Vec<f64>, AgentError> {
-        if obs.len() != self.obs_dim {
-            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
+impl<T: Float> LearningAlgorithm<T> for Sac<T> {
+    fn state(&self) -> AlgorithmState<T> {
+        AlgorithmState::Sac(SacState {
+            actor: NetState::of(&self.actor),
+            critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
+            targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
+            log_alpha: self.log_alpha,
+            alpha_moments: self.alpha_moments.clone(),
+            updates: self.updates,
+            rng: self.rng.clone(),
+        })
+    }
+
+    fn install(&mut self, state: AlgorithmState<T>) -> Result<(), CheckpointError> {
+        let AlgorithmState::Sac(SacState { actor, critics, targets, log_alpha, alpha_moments, updates, rng }) = state
+        else {
+            return Err(CheckpointError::Algorithm { expected: Algorithm::Sac, found: state.algorithm() });
+        };
+        let alpha_ok = match (&alpha_moments, &self.alpha_moments) {
+            (Some(m), Some(_)) => [&m.m, &m.v].iter().all(|v| v.len() == 1 && v[0].is_finite()),
+            (None, None) => true,
+            _ => false,
+        };
+        if !(alpha_ok && log_alpha.is_finite()) {
+            return Err(CheckpointError::Temperature);
         }
+        actor.install("actor", &mut self.actor, &mut [])?;
+        for ((critic, fresh), (mut target, slot)) in
+            critics.into_iter().zip(&mut self.critics).zip(targets.into_iter().zip(&mut self.targets))
+        {
+            critic.install("critic", fresh, &mut [&mut target])?;
+            let ws = target.workspace();
+            *slot = (target, ws);
+        }
+        self.scratch.act_ws = self.actor.net.workspace();
+        self.scratch.next_ws = self.actor.net.workspace();
+        (self.log_alpha, self.alpha_moments, self.updates, self.rng) = (log_alpha, alpha_moments, updates, rng);
+        Ok(())
+    }
+
+    /// The configuration.
+    fn config(&self) -> &AgentConfig {
+        &self.config
+    }
+
+    /// Updates done.
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The actor network (outputs `[mean | log_std]`).
+    fn actor(&self) -> &Mlp<T> {
+        &self.actor.net
+    }
+
+    /// The two online critics.
+    fn critics(&self) -> [&Mlp<T>; 2] {
+        [&self.critics[0].net, &self.critics[1].net]
+    }
+
+    /// The actor network with its head, for acting elsewhere.
+    fn head(&self) -> Head {
+        Head::Gaussian
+    }
+
+    /// The passes every update runs: all of [`ObsPass`] and [`NextObsPass`].
+    fn passes(&self) -> Passes {
+        Passes { obs: OBS_PASSES, next_obs: NEXT_OBS_PASSES }
+    }
+
+    /// One gradient step of both critics, the actor and (if tuned) alpha,
+    /// then the target update and, every `topology_period` updates for the
+    /// dynamic variants, a SET topology update of every sparse layer.
+    fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
+        check_batch(&batch, self.obs_dim, self.scale.dim())?;
+        self.prepare(batch.len());
+        let mut metrics = UpdateMetrics::default();
+        self.batch_forwards(&batch);
+        self.critic_step(&batch, &mut metrics);
+        self.actor_step(&batch, &mut metrics);
+        if let Some(moments) = &mut self.alpha_moments {
+            // Temperature loss: -log_alpha (mean log pi + target entropy).
+            let signal = metrics.log_prob_mean.expect("the actor step measured log pi") + self.target_entropy;
+            metrics.alpha_loss = Some(-self.log_alpha.as_f64() * signal);
+            let mut param = [self.log_alpha];
+            moments.update(&self.alpha_config, self.updates + 1, &mut param, &[T::of_f64(-signal)]);
+            self.log_alpha = param[0];
+        }
+        self.updates += 1;
+        if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
+            self.topology_update();
+            metrics.topology_updated = true;
+        }
+        Ok(metrics)
+    }
+
+    fn act_parts(&mut self) -> ActParts<'_, T> {
         let s = &mut self.scratch;
-        Ok(crate::policy::act_with(
-            &self.actor.net,
-            &mut s.act_ws,
-            Head::Gaussian,
-            &self.scale,
-            (&self.low, &self.high),
-            &mut s.act_obs,
-            &mut s.act_out,
-            obs,
-            explore,
-        ))
+        ActParts {
+            net: &self.actor.net,
+            ws: &mut s.act_ws,
+            head: Head::Gaussian,
+            scale: &self.scale,
+            bounds: (&self.low, &self.high),
+            obs_row: &mut s.act_obs,
+            action_row: &mut s.act_out,
+        }
     }
-}
 
-/// One TD step of a critic towards `target_q`, from the forward pass on `input` already in
-/// its workspace: mean squared error, its gradient into `grad_q`, an Adam step. Returns (loss,
-/// mean Q).
-pub(crate) fn td_step<T: Float>(
-    critic: &mut TrainedNet<T>,
-    input: &DMatrix<T>,
-    target_q: &DVector<T>,
-    grad_q: &mut DMatrix<T>,
-) -> (f64, f64) {
-    let n = input.nrows();
-    let inv_n = T::of_f64(1.0 / n as f64);
-    let q = critic.ws.output();
-    let mut loss = 0.0;
-    for i in 0..n {
-        let err = q[i] - target_q[i];
-        loss += (err * err).as_f64();
-        grad_q[i] = T::of_f64(2.0) * err * inv_n;
+    fn clone_box(&self) -> Box<dyn LearningAlgorithm<T>> {
+        Box::new(self.clone())
     }
-    let q_mean = mean(q);
-    critic.step(input, grad_q);
-    (loss / n as f64, q_mean)
-}
 
-/// Polyak averaging of both critic targets, one per core.
-pub(crate) fn polyak_pair<T: Float>(
-    targets: &mut [(Mlp<T>, MlpWorkspace<T>); 2],
-    critics: &[TrainedNet<T>; 2],
-    tau: f64,
-) {
-    let [(t1, _), (t2, _)] = targets;
-    let [c1, c2] = critics;
-    let polyak =
-        |t: &mut Mlp<T>, c: &TrainedNet<T>| t.polyak_from(&c.net, tau).expect("targets share their critic's topology");
-    rayon::join(|| polyak(t1, c1), || polyak(t2, c2));
-}
-
-pub(crate) fn resize<T: Float>(m: &mut DMatrix<T>, rows: usize, cols: usize) {
-    if m.shape() != (rows, cols) {
-        *m = DMatrix::zeros(rows, cols);
-    }
-}
-
-pub(crate) fn fill_normal<T: Float>(m: &mut DMatrix<T>, rng: &mut Xoshiro256PlusPlus) {
-    for v in m.iter_mut() {
-        *v = T::of_f64(rng.sample(StandardNormal));
+    /// Target: the actor on next_obs and both target critics; critic steps; the actor step
+    /// through both critics.
+    fn update_flops(&self, batch: usize) -> f64 {
+        let f = Flops::new(batch);
+        let (actor, [c1, c2]) = (&self.actor.net, self.critics());
+        let obs_dim = actor.n_in();
+        let target = f.forward(actor) + 2.0 * f.forward(c1);
+        let critics = [c1, c2].iter().map(|c| f.forward(c) + f.weight_grad(c) + f.hidden_input_grad(c)).sum::<f64>();
+        let through_critics = [c1, c2]
+            .iter()
+            .map(|c| f.forward(c) + f.hidden_input_grad(c) + f.action_input_grad(c, obs_dim))
+            .sum::<f64>();
+        let actor_step = f.forward(actor) + through_critics + f.weight_grad(actor) + f.hidden_input_grad(actor);
+        target + critics + actor_step
     }
 }
 
@@ -444,6 +402,7 @@ pub(crate) mod tests {
     use super::*;
     use crate::config::Variant;
     use nn::MlpGrads;
+    use rand::RngExt;
 
     pub(crate) struct Fixture {
         pub obs: DMatrix<f64>,

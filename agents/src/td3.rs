@@ -2,15 +2,16 @@
 //! target policy smoothing, delayed actor and target updates, and SET
 //! topology updates for the sparse variants.
 
+use crate::algorithm::{ActParts, AlgorithmState, Flops, LearningAlgorithm};
 use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
-    AgentError, BatchRef, Connectivity, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet,
-    UpdateMetrics, check_batch, check_bounds, critic_input, mean, plan, set_critic_actions,
+    AgentError, BatchRef, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet, UpdateMetrics,
+    check_batch, check_bounds, critic_input, mean, plan, set_critic_actions,
 };
-use crate::config::AgentConfig;
+use crate::config::{AgentConfig, Algorithm};
 use crate::heads::{ActionScale, deterministic_backward, deterministic_forward};
 use crate::policy::Head;
-use crate::sac::{fill_normal, polyak_pair, resize, td_step};
+use crate::twin::{fill_normal, polyak_pair, resize, td_step};
 use nalgebra::{DMatrix, DVector};
 use nn::{Float, Init, InputGrad, Mlp, MlpWorkspace};
 use rand::SeedableRng;
@@ -119,21 +120,31 @@ impl<T: Float> Td3<T> {
             config,
         })
     }
+}
 
-    pub(crate) fn state(&self) -> Td3State<T> {
-        Td3State {
+impl<T: Float> Td3<T> {
+    /// Whether the next update also steps the actor (every `policy_delay`-th).
+    fn actor_steps_next(&self) -> bool {
+        (self.updates + 1).is_multiple_of(u64::from(self.config.policy_delay))
+    }
+}
+
+impl<T: Float> LearningAlgorithm<T> for Td3<T> {
+    fn state(&self) -> AlgorithmState<T> {
+        AlgorithmState::Td3(Td3State {
             actor: NetState::of(&self.actor),
             actor_target: self.actor_target.0.clone(),
             critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
             targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
             updates: self.updates,
             rng: self.rng.clone(),
-        }
+        })
     }
 
-    /// Replaces the learned state of this freshly built agent by `state`.
-    pub(crate) fn install(&mut self, state: Td3State<T>) -> Result<(), CheckpointError> {
-        let Td3State { actor, mut actor_target, critics, targets, updates, rng } = state;
+    fn install(&mut self, state: AlgorithmState<T>) -> Result<(), CheckpointError> {
+        let AlgorithmState::Td3(Td3State { actor, mut actor_target, critics, targets, updates, rng }) = state else {
+            return Err(CheckpointError::Algorithm { expected: Algorithm::Td3, found: state.algorithm() });
+        };
         actor.install("actor", &mut self.actor, &mut [&mut actor_target])?;
         let ws = actor_target.workspace();
         self.actor_target = (actor_target, ws);
@@ -150,38 +161,33 @@ impl<T: Float> Td3<T> {
     }
 
     /// The configuration.
-    pub fn config(&self) -> &AgentConfig {
+    fn config(&self) -> &AgentConfig {
         &self.config
     }
 
     /// Critic updates done.
-    pub fn updates(&self) -> u64 {
+    fn updates(&self) -> u64 {
         self.updates
     }
 
     /// The actor network (outputs pre-tanh actions).
-    pub fn actor(&self) -> &Mlp<T> {
+    fn actor(&self) -> &Mlp<T> {
         &self.actor.net
     }
 
     /// The two online critics.
-    pub fn critics(&self) -> [&Mlp<T>; 2] {
+    fn critics(&self) -> [&Mlp<T>; 2] {
         [&self.critics[0].net, &self.critics[1].net]
     }
 
     /// The head of the actor network.
-    pub fn head(&self) -> Head {
+    fn head(&self) -> Head {
         Head::Deterministic { exploration_noise: self.config.exploration_noise }
-    }
-
-    /// Whether the next update also steps the actor (every `policy_delay`-th).
-    fn actor_steps_next(&self) -> bool {
-        (self.updates + 1).is_multiple_of(u64::from(self.config.policy_delay))
     }
 
     /// The passes the next update runs: the critic's and both next-observation passes, and
     /// the actor's two when it steps the actor.
-    pub fn passes(&self) -> Passes {
+    fn passes(&self) -> Passes {
         Passes { obs: if self.actor_steps_next() { OBS_PASSES } else { 1 }, next_obs: NEXT_OBS_PASSES }
     }
 
@@ -189,7 +195,7 @@ impl<T: Float> Td3<T> {
     /// the target updates; every `topology_period` updates (dynamic
     /// variants) a SET update of the critics, and of the actor when this
     /// update also stepped it.
-    pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
+    fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
         check_batch(&batch, self.obs_dim, self.scale.dim())?;
         let (n, a, d) = (batch.len(), self.scale.dim(), self.obs_dim);
         let inv_n = T::of_f64(1.0 / n as f64);
@@ -289,37 +295,39 @@ impl<T: Float> Td3<T> {
         Ok(metrics)
     }
 
-    /// Connectivity of the input layer and every sparse hidden layer of the
-    /// actor and both critics.
-    pub fn connectivity(&self, original: &[usize]) -> Vec<Connectivity> {
-        let mut stats = Connectivity::of("actor", &self.actor.net, self.obs_dim, original);
-        stats.extend(Connectivity::of("critic1", &self.critics[0].net, self.obs_dim, original));
-        stats.extend(Connectivity::of("critic2", &self.critics[1].net, self.obs_dim, original));
-        stats
-    }
-}
-
-impl Td3<f32> {
-    /// An action for one observation: the policy's plus Gaussian exploration
-    /// noise from `explore`, clipped to the box, or the policy's own.
-    pub fn act<R: rand::Rng + ?Sized>(&mut self, obs: &[f32], explore: Option<&mut R>) -> Result<Vec<f64>, AgentError> {
-        if obs.len() != self.obs_dim {
-            return Err(AgentError::ObsWidth { found: obs.len(), expected: self.obs_dim });
-        }
+    fn act_parts(&mut self) -> ActParts<'_, T> {
         let head = self.head();
         let s = &mut self.scratch;
-        let bounds = (&self.low_f64[..], &self.high_f64[..]);
-        Ok(crate::policy::act_with(
-            &self.actor.net,
-            &mut s.act_ws,
+        ActParts {
+            net: &self.actor.net,
+            ws: &mut s.act_ws,
             head,
-            &self.scale,
-            bounds,
-            &mut s.act_obs,
-            &mut s.act_out,
-            obs,
-            explore,
-        ))
+            scale: &self.scale,
+            bounds: (&self.low_f64, &self.high_f64),
+            obs_row: &mut s.act_obs,
+            action_row: &mut s.act_out,
+        }
+    }
+
+    fn clone_box(&self) -> Box<dyn LearningAlgorithm<T>> {
+        Box::new(self.clone())
+    }
+
+    /// Target: the target actor and both target critics; critic steps; every
+    /// `policy_delay` updates the actor step through the first critic.
+    fn update_flops(&self, batch: usize) -> f64 {
+        let f = Flops::new(batch);
+        let (actor, [c1, c2]) = (&self.actor.net, self.critics());
+        let obs_dim = actor.n_in();
+        let target = f.forward(actor) + 2.0 * f.forward(c1);
+        let critics = [c1, c2].iter().map(|c| f.forward(c) + f.weight_grad(c) + f.hidden_input_grad(c)).sum::<f64>();
+        let actor_step = f.forward(actor)
+            + f.forward(c1)
+            + f.hidden_input_grad(c1)
+            + f.action_input_grad(c1, obs_dim)
+            + f.weight_grad(actor)
+            + f.hidden_input_grad(actor);
+        target + critics + actor_step / f64::from(self.config.policy_delay)
     }
 }
 

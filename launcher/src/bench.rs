@@ -8,7 +8,6 @@ use noise::{NoiseFraction, NoiseSpec};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tasks::{Assets, NoisyTask, Task, TaskConfig, TaskName, TaskSpec};
 
@@ -171,18 +170,13 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
     }
     let episode_lengths = if episode_lengths.is_empty() { vec![tasks::EPISODE_STEPS] } else { episode_lengths };
 
-    let model = Arc::new(mujoco::Model::from_xml(&assets.verified(name.model_file())?)?);
-    let mut data = mujoco::Data::new(model)?;
+    let mut physics = tasks::Physics::new(name, assets)?;
     let (mut episode, mut in_episode) = (0, 0);
     let raw = move |action: &[f64]| {
-        data.ctrl_mut().copy_from_slice(action);
-        for _ in 0..spec.frame_skip {
-            data.step();
-        }
+        physics.step(action);
         in_episode += 1;
         if in_episode == episode_lengths[episode % episode_lengths.len()] {
-            data.reset();
-            data.forward();
+            physics.reset();
             (episode, in_episode) = (episode + 1, 0);
         }
     };
@@ -438,12 +432,12 @@ fn bench_train(
     for &variant in variants {
         for &noise_fraction in fractions {
             let noise = NoiseSpec { noise_fraction, ..NoiseSpec::default() };
-            let config = learner::TrainConfig {
+            let config = runconfig::TrainConfig {
                 random_steps: setting.random_steps,
                 train_steps,
                 eval_every: train_steps,
                 eval_episodes: 1,
-                ..learner::TrainConfig::paper(
+                ..runconfig::TrainConfig::paper(
                     setting.task.config(),
                     noise,
                     agents::AgentConfig::paper(variant),
@@ -452,7 +446,7 @@ fn bench_train(
             };
             let mut windows = std::collections::BTreeMap::new();
             let mut last_report = Instant::now();
-            let mut on_progress = |p: &learner::Progress| {
+            let mut on_progress = |p: &local::Progress| {
                 if p.updates > 0 && p.updates.is_multiple_of(1000) {
                     windows.insert(p.updates, p.updates_per_second);
                 }
@@ -467,7 +461,7 @@ fn bench_train(
                 }
             };
             let started = Instant::now();
-            learner::train_local(&config, &setting.task.assets(), None, &mut on_progress)
+            local::train_local(&config, &setting.task.assets(), None, &mut on_progress)
                 .with_context(|| format!("benchmark run of {variant} at n_f {} failed", noise_fraction.get()))?;
             let minutes = started.elapsed().as_secs_f64() / 60.0;
             let cells: Vec<String> =
@@ -623,7 +617,7 @@ fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> 
         &high,
         0,
     )?;
-    let mut snapshot = actor::params::snapshot_of(agent.actor(), agent.head(), 0, &low, &high);
+    let mut snapshot = params::snapshot_of(agent.actor(), agent.head(), 0, &low, &high);
     let learner = ProcessNode::new(&run, Role::Learner, 0, capacity)?;
     let publisher = ParamsPublisher::open(&learner, snapshot.encoded_len())?;
     let notifier = ProgressNotifier::open(&learner)?;
@@ -647,7 +641,7 @@ fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> 
                         if let Some(s) = params.receive_latest()?
                             && s.policy_version > newest
                         {
-                            let policy = actor::params::policy_of(&s, 0.1, low, high)?;
+                            let policy = params::policy_of(&s, 0.1, low, high)?;
                             std::hint::black_box(&policy);
                             newest = s.policy_version;
                             ack.send(newest)?;

@@ -217,7 +217,7 @@ fn rollout(task_args: &TaskArgs, noise_args: &NoiseArgs, init: &Path, actions: &
     } else {
         let mut task = task;
         task.set_state(&init.qpos, &init.qvel).with_context(state_error)?;
-        Replayed::Plain(task)
+        Replayed::Plain(Box::new(task))
     };
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for (i, action) in actions.iter().enumerate() {
@@ -232,7 +232,7 @@ fn rollout(task_args: &TaskArgs, noise_args: &NoiseArgs, init: &Path, actions: &
 }
 
 enum Replayed {
-    Plain(Task),
+    Plain(Box<Task>),
     Noisy(Box<NoisyTask>),
 }
 
@@ -332,7 +332,7 @@ fn histogram(
             tasks::record_histograms(config, &assets, policy, steps, bins, seed)
         }
         PolicyArg::File(path) => {
-            let snapshot = actor::policy_file::load_policy(path)?;
+            let snapshot = params::load_policy(path)?;
             let spec = make_task(task_args)?.spec().clone();
             anyhow::ensure!(
                 snapshot.obs_dim as usize == spec.obs_dim && snapshot.action_dim as usize == spec.action_dim,
@@ -346,7 +346,7 @@ fn histogram(
                 spec.action_dim,
                 spec.name.id()
             );
-            let mut policy = actor::params::policy_of(&snapshot, 0.0, &spec.action_low, &spec.action_high)?;
+            let mut policy = params::policy_of(&snapshot, 0.0, &spec.action_low, &spec.action_high)?;
             let name = format!("trained {} (update {})", path.display(), snapshot.policy_version);
             let mut obs32 = vec![0.0f32; spec.obs_dim];
             let mut act = |_: &tasks::TaskSpec, obs: &[f64], action: &mut [f64]| {

@@ -312,7 +312,7 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     );
     let bar = ProgressBar::new(total.max(1));
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent}% of env steps, eta {eta} {msg}")
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent}% of env steps, {msg}")
             .expect("valid template")
             .progress_chars("=> "),
     );
@@ -320,6 +320,10 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
     let started = std::time::Instant::now();
     let mut last_line = started;
+    // The time left from this invocation's own rate (env steps done since it started over the
+    // time since): the runs report progress in steps of a log block, and runs done before this
+    // invocation are no part of its rate. `None` until the first step is done here.
+    let mut first_position: Option<u64> = None;
     let mut on_tick = |tick: &experiment::Tick<'_>| {
         for run in &runs {
             let cached_done = states.get(run.id.as_str()) == Some(&RunState::Done);
@@ -331,9 +335,14 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         }
         let position: u64 = runs.iter().map(|r| steps_done(plan, r, &states[r.id.as_str()])).sum();
         bar.set_position(position);
+        let from = *first_position.get_or_insert(position);
+        let eta_s = eta_seconds(position - from, total.saturating_sub(position), started.elapsed());
         let done = states.values().filter(|s| **s == RunState::Done).count();
+        let eta = eta_s.map_or("time left unknown yet".to_owned(), |s| {
+            format!("about {} left", humantime::format_duration(std::time::Duration::from_secs(s)))
+        });
         let message = format!(
-            "stage {}: {done} done, {} running, {} queued, {} failed",
+            "{eta}, stage {}: {done} done, {} running, {} queued, {} failed",
             tick.stage,
             tick.running.len(),
             runs.len() - done - tick.running.len(),
@@ -345,7 +354,7 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
             eprintln!(
                 "{}",
                 serde_json::json!({ "event": "experiment_progress", "elapsed_s": started.elapsed().as_secs(),
-                    "env_steps": position, "total_env_steps": total, "eta_s": bar.eta().as_secs(), "state": message })
+                    "env_steps": position, "total_env_steps": total, "eta_s": eta_s, "state": message })
             );
         }
         bar.set_message(message);
@@ -400,4 +409,23 @@ fn status(dir: &Path) -> anyhow::Result<()> {
     }
     println!("{done} done, {partial} started, {queued} not started, of {}", plan.runs().count());
     Ok(())
+}
+
+/// Seconds left at the rate of `done` env steps in `elapsed`, for `left` more; `None` before
+/// any step was done.
+fn eta_seconds(done: u64, left: u64, elapsed: std::time::Duration) -> Option<u64> {
+    (done > 0).then(|| (left as f64 * elapsed.as_secs_f64() / done as f64).round() as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    #[test]
+    fn the_time_left_follows_this_invocations_rate() {
+        // 100 steps in 10 s: 10 steps/s, so 900 more take 90 s.
+        assert_eq!(super::eta_seconds(100, 900, Duration::from_secs(10)), Some(90));
+        assert_eq!(super::eta_seconds(0, 900, Duration::from_secs(10)), None, "no rate yet");
+        assert_eq!(super::eta_seconds(5, 0, Duration::from_secs(3)), Some(0));
+    }
 }

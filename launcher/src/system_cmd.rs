@@ -5,8 +5,8 @@
 use crate::train_cmd::{TrainArgs, progress_bar, run_dir};
 use anyhow::{Context, bail};
 use clap::Args;
-use protocol::{Capacity, Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
-use runconfig::{Sync, SystemConfig, TrainConfig};
+use protocol::{Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
+use runconfig::{RunPhase, RunState, Sync, SystemConfig, TrainConfig};
 use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
@@ -124,9 +124,64 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
+/// A line of `launcher.log`, stamped with the UTC time so events (stops, restarts, stalls) can
+/// be traced across the processes' logs.
 fn note(log: &mut std::fs::File, line: &str) {
     use std::io::Write;
-    let _ = writeln!(log, "{line}");
+    let now = humantime::format_rfc3339_seconds(std::time::SystemTime::now());
+    let _ = writeln!(log, "{now} {line}");
+}
+
+fn unix_now() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())
+}
+
+/// The run state of this launch: a new run's, or the resumed run's with a new launch whose
+/// actors start one generation past the newest any launch used. Run folders written before
+/// `run_state.json` existed are read from their `launcher.log`.
+fn launch_state(
+    run_dir: &Path,
+    launcher_text: &str,
+    run_id: &RunId,
+    config: &TrainConfig,
+    resume: bool,
+) -> anyhow::Result<RunState> {
+    let actors = config.system.actors;
+    if !resume {
+        return Ok(RunState::new(run_id.as_str(), unix_now(), actors));
+    }
+    let mut state = match RunState::load(run_dir)? {
+        Some(state) => state,
+        None => legacy_state(launcher_text, actors),
+    };
+    state.resume(run_id.as_str(), unix_now(), actors);
+    Ok(state)
+}
+
+/// The run state a `launcher.log` of an older version implies: its launches' run ids and the
+/// newest generation of every actor.
+fn legacy_state(launcher_log: &str, actors: u32) -> RunState {
+    let mut state = RunState::new("", 0, actors);
+    state.launches.clear();
+    for line in launcher_log.lines() {
+        if let Some(id) = line.strip_prefix("run id ").and_then(|l| l.split(',').next()) {
+            state.launches.push(runconfig::Launch { run_id: id.to_owned(), started_unix: 0, resumed: false });
+        }
+        let started = line.strip_prefix("actor ").and_then(|l| l.split_once(" starts as generation "));
+        if let Some((id, generation)) = started
+            && let (Ok(id), Ok(generation)) = (id.parse::<usize>(), generation.parse::<u32>())
+            && let Some(slot) = state.actor_generations.get_mut(id)
+        {
+            *slot = (*slot).max(generation);
+        }
+    }
+    state
+}
+
+fn save_state(state: &RunState, run_dir: &Path, log: &mut std::fs::File) {
+    if let Err(e) = state.save(run_dir) {
+        note(log, &format!("could not write the run state: {e}"));
+    }
 }
 
 /// The run's config and folder: a new one from the options, or the one to
@@ -158,13 +213,16 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let launcher_text = std::fs::read_to_string(logs.join("launcher.log")).unwrap_or_default();
     let mut launcher_log = OpenOptions::new().create(true).append(true).open(logs.join("launcher.log"))?;
+    let run_id = new_run_id();
+    let mut state = launch_state(&run_dir, &launcher_text, &run_id, &config, resume)?;
     if resume {
-        remove_stale_resources(&logs.join("launcher.log"), &mut launcher_log);
+        remove_stale_resources(&state.launches[..state.launches.len() - 1], &mut launcher_log);
     }
     sweep_stale_runs(&mut launcher_log);
-    let run_id = new_run_id();
-    let capacity = Capacity { max_actors: config.system.actors, max_eval_actors: 1 };
-    protocol::check_shm_space(64 << 20).context("shared memory (/dev/shm) is too small for a run")?;
+    save_state(&state, &run_dir, &mut launcher_log);
+    let capacity = transport::shm::capacity(&config);
+    let needed = shm_needed(&config)?;
+    protocol::check_shm_space(needed).context("shared memory (/dev/shm) is too small for this run")?;
     note(
         &mut launcher_log,
         &format!(
@@ -208,6 +266,8 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+    state.phase = RunPhase::Running;
+    save_state(&state, &run_dir, &mut launcher_log);
     let eval_args: Vec<String> = base.iter().cloned().chain(["--eval".to_owned()]).collect();
     let mut eval = Some(spawn(&actor_bin, &eval_args, "evaluation actor", &logs.join("eval-actor.log"), assets)?);
     let actor_args = |id: u32, generation: u32| -> Vec<String> {
@@ -217,10 +277,9 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     };
     // A resumed actor gets a generation (and so a noise and seed stream) that
     // no earlier launch of the run used.
-    let first_generations = if resume { next_generations(&launcher_text, config.system.actors) } else { Vec::new() };
     let mut actors: Vec<(Proc, u32)> = Vec::new();
     for id in 0..config.system.actors {
-        let generation = first_generations.get(id as usize).copied().unwrap_or(0);
+        let generation = state.actor_generations[id as usize];
         note(&mut launcher_log, &format!("actor {id} starts as generation {generation}"));
         let name = format!("actor {id}");
         actors.push((
@@ -229,6 +288,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         ));
     }
 
+    let mut heartbeats = HeartbeatWatch::new(&node)?;
     let total = config.random_steps + config.train_steps;
     let bar = progress_bar(total);
     let (mut last_updates, mut last_time) = (0u64, Instant::now());
@@ -252,6 +312,10 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
                 p.updates
             ));
         }
+        for line in heartbeats.check(eval.is_some(), config.system.actors)? {
+            bar.println(&line);
+            note(&mut launcher_log, &line);
+        }
         if let Some(status) = learner.child.try_wait()? {
             if status.success() {
                 break Ok(());
@@ -270,6 +334,9 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
                 bar.println(&message);
                 note(&mut launcher_log, &message);
                 note(&mut launcher_log, &format!("actor {id} starts as generation {generation}"));
+                state.actor_generations[id as usize] = *generation;
+                state.actor_restarts += 1;
+                save_state(&state, &run_dir, &mut launcher_log);
                 *proc_ = spawn(&actor_bin, &actor_args(id, *generation), &proc_.name, &proc_.log, assets)?;
             }
         }
@@ -303,6 +370,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         everyone.push(e);
     }
     stop_all(&mut everyone, &mut launcher_log);
+    let node_interrupted = node.termination_requested();
     drop(progress);
     drop(control);
     drop(node);
@@ -310,40 +378,27 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         Ok(report) => note(&mut launcher_log, &format!("removed shared memory: {report:?}")),
         Err(e) => note(&mut launcher_log, &format!("could not remove shared memory: {e}")),
     }
+    (state.phase, state.message) = match &outcome {
+        Ok(()) => (RunPhase::Finished, None),
+        Err(e) if node_interrupted => (RunPhase::Interrupted, Some(format!("{e:#}"))),
+        Err(e) => (RunPhase::Failed, Some(format!("{e:#}"))),
+    };
+    save_state(&state, &run_dir, &mut launcher_log);
     outcome?;
     let summary = serde_json::json!({
+        "event": "run_summary",
         "run_dir": run_dir,
         "final_eval_return": last_eval(&run_dir.join("eval.csv")),
-        "actor_restarts": actors.iter().map(|(_, g)| g).sum::<u32>(),
+        "actor_restarts": state.actor_restarts,
     });
     println!("{summary}");
     Ok(())
 }
 
-/// The first generation of each actor in a resumed run: one past the
-/// newest that `launcher.log` (the earlier launches' log) records for it.
-fn next_generations(launcher_log: &str, actors: u32) -> Vec<u32> {
-    let mut next = vec![0u32; actors as usize];
-    let records = launcher_log.lines().filter_map(|line| {
-        let (id, generation) = line.strip_prefix("actor ")?.split_once(" starts as generation ")?;
-        Some((id.parse::<usize>().ok()?, generation.parse::<u32>().ok()?))
-    });
-    for (id, generation) in records {
-        if let Some(slot) = next.get_mut(id) {
-            *slot = (*slot).max(generation + 1);
-        }
-    }
-    next
-}
-
-/// Removes what earlier, killed launches of a resumed run (their ids are in
-/// `launcher.log`) left in shared memory; refused for a launch with a live
-/// process.
-fn remove_stale_resources(launcher_log: &Path, log: &mut std::fs::File) {
-    let text = std::fs::read_to_string(launcher_log).unwrap_or_default();
-    let ids =
-        text.lines().filter_map(|l| l.strip_prefix("run id ")?.split(',').next().and_then(|id| RunId::new(id).ok()));
-    for id in ids {
+/// Removes what earlier, killed launches of a resumed run left in shared memory; refused for a
+/// launch with a live process.
+fn remove_stale_resources(launches: &[runconfig::Launch], log: &mut std::fs::File) {
+    for id in launches.iter().filter_map(|l| RunId::new(&l.run_id).ok()) {
         match protocol::remove_run_resources(&id) {
             Ok(report) if report.files_removed > 0 => {
                 note(log, &format!("removed the shared memory left by launch {}: {report:?}", id.as_str()));
@@ -370,6 +425,66 @@ fn sweep_stale_runs(log: &mut std::fs::File) {
         ),
         Ok(_) => {}
         Err(e) => note(log, &format!("could not sweep the shared memory of earlier runs: {e}")),
+    }
+}
+
+/// A process of the run that sent no heartbeat for this long is reported (it beats about once a
+/// second; stopped with SIGSTOP, paused in a debugger, or stalled). The longest silence of a
+/// healthy process is an evaluation of 10 long episodes.
+const SILENCE: Duration = Duration::from_secs(60);
+
+/// The launcher's view of the heartbeats of the learner, the actors and the evaluation actor.
+struct HeartbeatWatch {
+    subscriber: protocol::HeartbeatSubscriber,
+    last: std::collections::HashMap<(Role, u32), Instant>,
+    silent: std::collections::HashSet<(Role, u32)>,
+    started: Instant,
+}
+
+impl HeartbeatWatch {
+    fn new(node: &ProcessNode) -> anyhow::Result<HeartbeatWatch> {
+        Ok(HeartbeatWatch {
+            subscriber: protocol::HeartbeatSubscriber::open(node)?,
+            last: Default::default(),
+            silent: Default::default(),
+            started: Instant::now(),
+        })
+    }
+
+    /// Takes every queued beat; returns a line for each process that fell silent for
+    /// [`SILENCE`] or beats again after falling silent.
+    fn check(&mut self, eval_running: bool, actors: u32) -> anyhow::Result<Vec<String>> {
+        let name = |(role, id): (Role, u32)| match role {
+            Role::Actor => format!("actor {id}"),
+            Role::EvalActor => "the evaluation actor".to_owned(),
+            Role::Learner => "the learner".to_owned(),
+            Role::Launcher => "the launcher".to_owned(),
+        };
+        let mut lines = Vec::new();
+        while let Some(beat) = self.subscriber.receive()? {
+            let Some(role) = beat.sender_role() else { continue };
+            let who = (role, beat.id);
+            if self.silent.remove(&who) {
+                lines.push(format!("{} sends heartbeats again", name(who)));
+            }
+            self.last.insert(who, Instant::now());
+        }
+        let mut expected: Vec<(Role, u32)> = (0..actors).map(|id| (Role::Actor, id)).collect();
+        expected.push((Role::Learner, 0));
+        if eval_running {
+            expected.push((Role::EvalActor, 0));
+        }
+        for who in expected {
+            let since = self.last.get(&who).copied().unwrap_or(self.started);
+            if since.elapsed() > SILENCE && self.silent.insert(who) {
+                lines.push(format!(
+                    "{} has sent no heartbeat for {} s: stopped (SIGSTOP, a debugger) or stalled",
+                    name(who),
+                    since.elapsed().as_secs()
+                ));
+            }
+        }
+        Ok(lines)
     }
 }
 
@@ -407,13 +522,25 @@ fn last_lag(path: &Path) -> Option<f64> {
     text.lines().skip(1).last()?.split(',').next_back()?.parse().ok()
 }
 
+/// The bytes of /dev/shm this run's channels take: every actor's transition segment and the
+/// params segment, for this task, noise and network.
+fn shm_needed(config: &TrainConfig) -> anyhow::Result<u64> {
+    let (original, actions) = config.task.name.dims();
+    let noisy = noise::noisy_dim(original, config.noise.noise_fraction);
+    let plan = agents::actor_plan(&config.agent, noisy, actions).context("the run's actor network")?;
+    let dims = protocol::TransitionDims { original_dim: original as u32, action_dim: actions as u32 };
+    Ok(protocol::shm_bytes_needed(&transport::shm::capacity(config), dims, params::encoded_words(&plan)))
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
-    fn resumed_actors_start_past_every_recorded_generation() {
+    fn an_older_launcher_log_gives_its_launches_and_every_actors_newest_generation() {
         let log = "run id r1, 2 actors, Bounded\nactor 0 starts as generation 0\nactor 1 starts as generation 0\n\
                    actor 1 stopped with signal 9; restarting it as generation 1\nactor 1 starts as generation 1\n";
-        assert_eq!(super::next_generations(log, 2), [1, 2]);
-        assert_eq!(super::next_generations("", 2), [0, 0]);
+        let mut state = super::legacy_state(log, 2);
+        assert_eq!(state.launches.iter().map(|l| l.run_id.as_str()).collect::<Vec<_>>(), ["r1"]);
+        state.resume("r2", 0, 2);
+        assert_eq!(state.actor_generations, [1, 2], "one past the newest generation of each actor");
     }
 }

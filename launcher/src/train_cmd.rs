@@ -5,9 +5,10 @@ use agents::{AgentConfig, Temperature, Topology, Variant};
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use learner::{Progress, TrainConfig, train_local};
+use local::{Progress, train_local};
 use nn::{SparseMoments, SparsityDistribution};
 use replay::{NoiseReplay, PermutationReplay, ReplayConfig, Storage};
+use runconfig::TrainConfig;
 use std::path::PathBuf;
 
 /// Options of a training run.

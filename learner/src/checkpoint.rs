@@ -253,7 +253,7 @@ mod tests {
     use noise::{NoiseFraction, NoiseKey, NoiseSpec};
     use rand::SeedableRng;
     use replay::TransitionRef;
-    use tasks::{TaskConfig, TaskName};
+    use taskspec::{TaskConfig, TaskName};
 
     const D_OG: usize = 5;
     const LOW: [f64; 2] = [-1.0; 2];

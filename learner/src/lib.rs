@@ -1,14 +1,15 @@
-//! The learner side of anf: the training loop that turns transitions into
-//! updates, evaluations and logs, and the run folder those logs live in.
+//! The learner side of anf: the learner core ([`LearnerCore`], the one
+//! training loop: transitions in, one update per training transition,
+//! params, evaluation points, logs and checkpoints out), the learner process
+//! that runs it over shared memory ([`run_learner`]), and checkpoints.
 //!
-//! It holds the single-process trainer ([`train_local`]), which steps the
-//! noisy task itself, and the learner process ([`run_learner`]), which takes
-//! transitions from actor processes instead and must reproduce it. The algorithms are in `agents`, the replay buffer in `replay`,
-//! the tasks in `tasks`; this crate only wires them together and writes
-//! files.
+//! The algorithms are in `agents`, the replay buffer in `replay`, how the
+//! core reaches its actors in `transport`; `train-local` runs this same core
+//! over the in-process transport (`local`). This crate only wires them
+//! together and writes files.
 
 mod checkpoint;
-mod local;
+mod core;
 mod logs;
 mod process;
 mod update;
@@ -16,9 +17,35 @@ mod update;
 pub use checkpoint::{
     CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint, save as save_checkpoint,
 };
-pub use local::{Progress, RunSummary, TrainError, evaluate, train_local};
-pub use process::{LearnerError, LearnerReport, policies_dir, run_learner};
-pub use runconfig::TrainConfig;
-pub use runconfig::{ActorStreams, EVAL_ACTOR_ID, Streams};
-pub use runconfig::{ConnectivityRow, EvalRow, MetricsRow, RunDir, RunDirError};
+pub use core::{CoreFiles, LearnerCore, LearnerLogs, LearnerReport, Status, fresh_state};
+pub use process::run_learner;
 pub use update::{new_batch, sample_and_update};
+
+/// Why the learner could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// The run config is unreadable.
+    #[error(transparent)]
+    Config(#[from] runconfig::ConfigFileError),
+    /// The noise settings are invalid.
+    #[error(transparent)]
+    Noise(#[from] noise::NoiseConfigError),
+    /// The agent could not be built or updated.
+    #[error(transparent)]
+    Agent(#[from] agents::AgentError),
+    /// The replay buffer refused a setting or a transition.
+    #[error("replay buffer: {0}")]
+    Replay(String),
+    /// Talking to the actors failed.
+    #[error(transparent)]
+    Transport(#[from] transport::TransportError),
+    /// A log could not be written.
+    #[error(transparent)]
+    Log(#[from] runconfig::RunDirError),
+    /// A policy file could not be written.
+    #[error(transparent)]
+    Policy(#[from] params::PolicyFileError),
+    /// The checkpoint could not be written, or the one to resume from is refused.
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+}

@@ -239,6 +239,19 @@ impl std::fmt::Debug for Model {
     }
 }
 
+/// The state arrays [`Data`] exposes.
+#[derive(Debug, Clone, Copy)]
+enum Field {
+    Qpos,
+    Qvel,
+    Ctrl,
+    Xipos,
+    Cinert,
+    Cvel,
+    QfrcActuator,
+    CfrcExt,
+}
+
 /// Simulation state of one model (`mjData`).
 pub struct Data {
     ptr: NonNull<ffi::MjData>,
@@ -295,71 +308,91 @@ impl Data {
         unsafe { (self.model.api.mj_rne_post_constraint)(self.model.ptr.as_ptr(), self.ptr.as_ptr()) }
     }
 
-    fn slice(&self, ptr: *mut f64, len: usize) -> &[f64] {
+    /// The pointer and length of one state array, both from this data's own view and model, so
+    /// no caller can hand in another pointer.
+    fn array(&self, field: Field) -> (*mut f64, usize) {
+        let (view, model) = (&self.view, &self.model);
+        match field {
+            Field::Qpos => (view.qpos, model.nq()),
+            Field::Qvel => (view.qvel, model.nv()),
+            Field::Ctrl => (view.ctrl, model.nu()),
+            Field::Xipos => (view.xipos, model.nbody() * 3),
+            Field::Cinert => (view.cinert, model.nbody() * 10),
+            Field::Cvel => (view.cvel, model.nbody() * 6),
+            Field::QfrcActuator => (view.qfrc_actuator, model.nv()),
+            Field::CfrcExt => (view.cfrc_ext, model.nbody() * 6),
+        }
+    }
+
+    fn slice(&self, field: Field) -> &[f64] {
+        let (ptr, len) = self.array(field);
         // SAFETY: every view pointer addresses `len` doubles of this data's
-        // arena (sizes from the model), valid while &self lives.
+        // arena (sizes from the model, as mjData allocates them), valid while
+        // &self lives.
         unsafe { std::slice::from_raw_parts(ptr, len) }
     }
 
-    fn slice_mut(&mut self, ptr: *mut f64, len: usize) -> &mut [f64] {
-        // SAFETY: as in `slice`; &mut self guarantees exclusive access.
+    fn slice_mut(&mut self, field: Field) -> &mut [f64] {
+        let (ptr, len) = self.array(field);
+        // SAFETY: as in `slice`; &mut self guarantees exclusive access, and
+        // the fields never overlap.
         unsafe { std::slice::from_raw_parts_mut(ptr, len) }
     }
 
     /// Generalised positions (nq).
     pub fn qpos(&self) -> &[f64] {
-        self.slice(self.view.qpos, self.model.nq())
+        self.slice(Field::Qpos)
     }
 
     /// Generalised positions (nq), writable.
     pub fn qpos_mut(&mut self) -> &mut [f64] {
-        self.slice_mut(self.view.qpos, self.model.nq())
+        self.slice_mut(Field::Qpos)
     }
 
     /// Generalised velocities (nv).
     pub fn qvel(&self) -> &[f64] {
-        self.slice(self.view.qvel, self.model.nv())
+        self.slice(Field::Qvel)
     }
 
     /// Generalised velocities (nv), writable.
     pub fn qvel_mut(&mut self) -> &mut [f64] {
-        self.slice_mut(self.view.qvel, self.model.nv())
+        self.slice_mut(Field::Qvel)
     }
 
     /// Actuator controls (nu).
     pub fn ctrl(&self) -> &[f64] {
-        self.slice(self.view.ctrl, self.model.nu())
+        self.slice(Field::Ctrl)
     }
 
     /// Actuator controls (nu), writable.
     pub fn ctrl_mut(&mut self) -> &mut [f64] {
-        self.slice_mut(self.view.ctrl, self.model.nu())
+        self.slice_mut(Field::Ctrl)
     }
 
     /// Body centres of mass in world frame (nbody x 3).
     pub fn xipos(&self) -> &[f64] {
-        self.slice(self.view.xipos, self.model.nbody() * 3)
+        self.slice(Field::Xipos)
     }
 
     /// Body inertias in the centre-of-mass frame (nbody x 10).
     pub fn cinert(&self) -> &[f64] {
-        self.slice(self.view.cinert, self.model.nbody() * 10)
+        self.slice(Field::Cinert)
     }
 
     /// Body velocities in the centre-of-mass frame (nbody x 6).
     pub fn cvel(&self) -> &[f64] {
-        self.slice(self.view.cvel, self.model.nbody() * 6)
+        self.slice(Field::Cvel)
     }
 
     /// Actuator forces in joint space (nv).
     pub fn qfrc_actuator(&self) -> &[f64] {
-        self.slice(self.view.qfrc_actuator, self.model.nv())
+        self.slice(Field::QfrcActuator)
     }
 
     /// External (contact) forces per body (nbody x 6); only filled by
     /// [`Data::rne_post_constraint`].
     pub fn cfrc_ext(&self) -> &[f64] {
-        self.slice(self.view.cfrc_ext, self.model.nbody() * 6)
+        self.slice(Field::CfrcExt)
     }
 }
 

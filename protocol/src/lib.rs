@@ -71,7 +71,7 @@ pub use channel::transitions::{Incoming, Rejection, TransitionPublisher, Transit
 pub use channel::{ATTACH_BOUND, BACKPRESSURE_BOUND, TRANSITION_BUFFER, shm_bytes_needed};
 pub use env_spec::{EnvSpec, SpecDifference, SpecError};
 pub use error::{OpenError, ReceiveError, SendError, WaitError};
-pub use params::{DecodeError, ForwardError, ForwardScratch, ParamsSnapshot, SnapshotLayer, policy_forward};
+pub use params::{DecodeError, ParamsSnapshot, SnapshotLayer};
 pub use run::{
     Capacity, CleanupError, CleanupReport, MAX_ACTORS, MAX_RUN_ID_LEN, ProcessNode, RemovalReport, RunId, RunIdError,
     ShmError, StaleRunsReport, check_shm_space, cleanup_dead_nodes, remove_run_resources, remove_stale_runs,

@@ -252,7 +252,7 @@ fn check_csr(layer: usize, n_in: u32, n_out: u32, row_ptr: &[u32], cols: &[u32])
 }
 
 impl ParamsSnapshot {
-    /// Checks everything [`Self::encode_into`] and [`policy_forward`] rely on.
+    /// Checks everything [`Self::encode_into`] and a forward pass over the layers rely on.
     pub fn validate(&self) -> Result<(), DecodeError> {
         if !(1..=MAX_ACTIONS as u32).contains(&self.action_dim) {
             return Err(DecodeError::ActionDim(self.action_dim));
@@ -465,95 +465,6 @@ impl<'a> Words<'a> {
     }
 }
 
-/// Reusable buffers for [`policy_forward`]; they grow to the widest layer
-/// once and are reused after that.
-#[derive(Debug, Default, Clone)]
-pub struct ForwardScratch {
-    a: Vec<f32>,
-    b: Vec<f32>,
-}
-
-/// Why [`policy_forward`] refused to run.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum ForwardError {
-    /// The snapshot is inconsistent.
-    #[error("cannot evaluate an invalid params snapshot: {0}")]
-    Snapshot(#[from] DecodeError),
-    /// `obs` or `out` has the wrong length.
-    #[error("{what} has {found} values but the policy needs {expected}")]
-    Length {
-        /// `obs` or `out`.
-        what: &'static str,
-        /// Values given.
-        found: usize,
-        /// Values required.
-        expected: usize,
-    },
-}
-
-fn layer_forward(layer: &SnapshotLayer, x: &[f32], y: &mut [f32]) {
-    match layer {
-        SnapshotLayer::Dense { n_out, weights, bias, .. } => {
-            y.copy_from_slice(bias);
-            for (column, &xi) in weights.chunks_exact(*n_out as usize).zip(x) {
-                for (yj, &w) in y.iter_mut().zip(column) {
-                    *yj += w * xi;
-                }
-            }
-        }
-        SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
-            for (j, yj) in y.iter_mut().enumerate() {
-                let entries = row_ptr[j] as usize..row_ptr[j + 1] as usize;
-                let dot: f32 =
-                    cols[entries.clone()].iter().zip(&values[entries]).map(|(&c, &w)| w * x[c as usize]).sum();
-                *yj = bias[j] + dot;
-            }
-        }
-    }
-}
-
-/// Computes the raw MLP output of `snapshot` for `obs` into `out` (ReLU
-/// between layers, last layer linear; the head is applied by the caller).
-/// `obs` has `obs_dim` values, `out` has `head.output_dim(action_dim)`.
-/// Validates the snapshot on every call (correctness over speed); does not
-/// allocate once `scratch` has grown.
-pub fn policy_forward(
-    snapshot: &ParamsSnapshot,
-    obs: &[f32],
-    out: &mut [f32],
-    scratch: &mut ForwardScratch,
-) -> Result<(), ForwardError> {
-    snapshot.validate()?;
-    if obs.len() != snapshot.obs_dim as usize {
-        return Err(ForwardError::Length { what: "obs", found: obs.len(), expected: snapshot.obs_dim as usize });
-    }
-    let out_dim = snapshot.head.output_dim(snapshot.action_dim) as usize;
-    if out.len() != out_dim {
-        return Err(ForwardError::Length { what: "out", found: out.len(), expected: out_dim });
-    }
-    let widest = snapshot.layers.iter().map(|l| l.n_out() as usize).max().unwrap_or(0).max(obs.len());
-    for buffer in [&mut scratch.a, &mut scratch.b] {
-        if buffer.len() < widest {
-            buffer.resize(widest, 0.0);
-        }
-    }
-    let ForwardScratch { a, b } = scratch;
-    a[..obs.len()].copy_from_slice(obs);
-    let (mut x, mut y) = (a, b);
-    let last = snapshot.layers.len() - 1;
-    for (k, layer) in snapshot.layers.iter().enumerate() {
-        let input = &x[..layer.n_in() as usize];
-        let output = &mut y[..layer.n_out() as usize];
-        layer_forward(layer, input, output);
-        if k < last {
-            output.iter_mut().for_each(|v| *v = v.max(0.0));
-        }
-        core::mem::swap(&mut x, &mut y);
-    }
-    out.copy_from_slice(&x[..out_dim]);
-    Ok(())
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -611,40 +522,6 @@ pub(crate) mod tests {
         }
     }
 
-    /// Reference forward pass straight from the definitions, in f64.
-    fn naive_forward(s: &ParamsSnapshot, obs: &[f32]) -> Vec<f64> {
-        let mut x: Vec<f64> = obs.iter().map(|&v| f64::from(v)).collect();
-        for (k, layer) in s.layers.iter().enumerate() {
-            let (n_in, n_out) = (layer.n_in() as usize, layer.n_out() as usize);
-            let mut w = vec![vec![0.0f64; n_in]; n_out];
-            let b = match layer {
-                SnapshotLayer::Dense { weights, bias, .. } => {
-                    for (j, row) in w.iter_mut().enumerate() {
-                        for (i, wji) in row.iter_mut().enumerate() {
-                            *wji = f64::from(weights[i * n_out + j]);
-                        }
-                    }
-                    bias
-                }
-                SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
-                    for (j, row) in w.iter_mut().enumerate() {
-                        for e in row_ptr[j] as usize..row_ptr[j + 1] as usize {
-                            row[cols[e] as usize] = f64::from(values[e]);
-                        }
-                    }
-                    bias
-                }
-            };
-            x = (0..n_out)
-                .map(|j| {
-                    let v = f64::from(b[j]) + (0..n_in).map(|i| w[j][i] * x[i]).sum::<f64>();
-                    if k + 1 < s.layers.len() { v.max(0.0) } else { v }
-                })
-                .collect();
-        }
-        x
-    }
-
     #[test]
     fn encode_decode_round_trip_dense_and_sparse() {
         for head in [Head::TanhGaussian, Head::DeterministicTanh] {
@@ -661,31 +538,6 @@ pub(crate) mod tests {
         let snapshot = anf_policy(10, 8, 2, Head::DeterministicTanh, 1);
         let nnz = snapshot.layers[0].connections() as usize;
         assert_eq!(snapshot.encoded_len(), (8 + 1) + 2 * nnz + 8 + (8 * 8 + 8) + (8 * 2 + 2));
-    }
-
-    #[test]
-    fn forward_matches_naive_reference() {
-        let mut scratch = ForwardScratch::default();
-        for (seed, head) in [(5, Head::TanhGaussian), (6, Head::DeterministicTanh)] {
-            let snapshot = anf_policy(40, 24, 3, head, seed);
-            let mut rng = Lcg(seed + 100);
-            let obs: Vec<f32> = (0..40).map(|_| rng.next_f32() * 3.0).collect();
-            let mut out = vec![0.0; head.output_dim(3) as usize];
-            policy_forward(&snapshot, &obs, &mut out, &mut scratch).unwrap();
-            for (got, want) in out.iter().zip(naive_forward(&snapshot, &obs)) {
-                assert!((f64::from(*got) - want).abs() <= 1e-4 * (1.0 + want.abs()), "{got} vs {want}");
-            }
-        }
-    }
-
-    #[test]
-    fn forward_refuses_wrong_lengths() {
-        let snapshot = anf_policy(4, 3, 2, Head::DeterministicTanh, 1);
-        let mut scratch = ForwardScratch::default();
-        let err = policy_forward(&snapshot, &[0.0; 5], &mut [0.0; 2], &mut scratch).unwrap_err();
-        assert_eq!(err, ForwardError::Length { what: "obs", found: 5, expected: 4 });
-        let err = policy_forward(&snapshot, &[0.0; 4], &mut [0.0; 4], &mut scratch).unwrap_err();
-        assert_eq!(err, ForwardError::Length { what: "out", found: 4, expected: 2 });
     }
 
     fn encoded(snapshot: &ParamsSnapshot) -> (ParamsHeader, Vec<u32>) {

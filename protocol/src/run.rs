@@ -384,24 +384,11 @@ pub enum ShmError {
     },
 }
 
-/// Free bytes in /dev/shm, via POSIX `df -P -k`.
+/// Free bytes in /dev/shm (`statvfs`: blocks available to unprivileged users).
 pub fn shm_available() -> Result<u64, ShmError> {
-    let unknown = |detail: String| ShmError::Unknown { detail };
-    let output = std::process::Command::new("df")
-        .args(["-P", "-k", SHM_DIR])
-        .output()
-        .map_err(|e| unknown(format!("running df failed: {e}")))?;
-    if !output.status.success() {
-        return Err(unknown(format!("df failed: {}", String::from_utf8_lossy(&output.stderr).trim())));
-    }
-    let text = String::from_utf8_lossy(&output.stdout);
-    let kib = text
-        .lines()
-        .nth(1)
-        .and_then(|line| line.split_whitespace().nth(3))
-        .and_then(|field| field.parse::<u64>().ok())
-        .ok_or_else(|| unknown(format!("unexpected df output {text:?}")))?;
-    Ok(kib * 1024)
+    let stats =
+        rustix::fs::statvfs(SHM_DIR).map_err(|e| ShmError::Unknown { detail: format!("statvfs {SHM_DIR}: {e}") })?;
+    Ok(stats.f_bavail.saturating_mul(stats.f_frsize))
 }
 
 /// Fails clearly if /dev/shm has less than `needed` bytes free (a full
@@ -509,6 +496,19 @@ impl ProcessNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `df` is the independent reference; the two readings are moments apart, so other
+    /// processes' shared memory may move the figure a little.
+    #[test]
+    fn free_shared_memory_is_what_df_reports() {
+        let output = std::process::Command::new("df").args(["-P", "-k", SHM_DIR]).output().unwrap();
+        let text = String::from_utf8_lossy(&output.stdout);
+        let df: u64 = text.lines().nth(1).unwrap().split_whitespace().nth(3).unwrap().parse::<u64>().unwrap() * 1024;
+        let ours = shm_available().unwrap();
+        assert!(ours.abs_diff(df) < 64 << 20, "statvfs {ours} bytes, df {df} bytes");
+        let err = check_shm_space(u64::MAX).unwrap_err().to_string();
+        assert!(err.contains("enlarge it"), "{err}");
+    }
 
     #[test]
     fn run_ids_are_validated() {

@@ -45,6 +45,25 @@ pub struct Transition<'a> {
     pub action: &'a [f32],
 }
 
+impl Transition<'_> {
+    /// The header a transport sends for this transition, checked as the learner will check it
+    /// (part lengths against `dims`, the actor id against `max_actors`, finite values).
+    pub fn header(
+        &self,
+        actor_id: u32,
+        actor_generation: u32,
+        dims: TransitionDims,
+        max_actors: u32,
+    ) -> Result<TransitionHeader, TransitionError> {
+        header_for(self, actor_id, actor_generation, dims, max_actors)
+    }
+
+    /// The payload as it travels: obs, then next_obs, then action.
+    pub fn payload(&self) -> impl Iterator<Item = f32> + '_ {
+        self.obs.iter().chain(self.next_obs).chain(self.action).copied()
+    }
+}
+
 /// Why a transition was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TransitionError {

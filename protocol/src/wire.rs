@@ -113,9 +113,7 @@ wire_code! {
     Command {
         /// Run (or resume).
         Start = 0 => "start",
-        /// Stop stepping but stay connected.
-        Pause = 1 => "pause",
-        /// Finish and exit.
+        /// Finish and exit. (Code 1 is unused.)
         Stop = 2 => "stop",
     }
 }
@@ -123,9 +121,7 @@ wire_code! {
 wire_code! {
     /// The learner's state ([`Progress::state`]).
     RunState {
-        /// Setting up; actors wait.
-        Starting = 0 => "starting",
-        /// Training.
+        /// Training (the learner's first progress record means set up). Code 0 is unused.
         Running = 1 => "running",
         /// Shutting down; actors finish.
         Stopping = 2 => "stopping",
@@ -426,10 +422,11 @@ mod tests {
         for role in [Role::Learner, Role::Actor, Role::EvalActor, Role::Launcher] {
             assert_eq!(Role::from_code(role.code()), Some(role));
         }
-        for command in [Command::Start, Command::Pause, Command::Stop] {
+        for command in [Command::Start, Command::Stop] {
             assert_eq!(Command::from_code(command.code()), Some(command));
         }
         assert_eq!(RunState::from_code(7), None);
+        assert_eq!((Command::from_code(1), RunState::from_code(0)), (None, None), "retired codes");
         assert_eq!(Head::TanhGaussian.output_dim(17), 34);
         assert_eq!(Head::DeterministicTanh.output_dim(17), 17);
         assert_eq!(LayerKind::from_code(1), Some(LayerKind::Sparse));

@@ -159,7 +159,7 @@ mod tests {
     #[test]
     fn settings_use_the_papers_names_and_leave_out_the_seed() {
         let mut config = TrainConfig::paper(
-            tasks::TaskConfig::new(tasks::TaskName::HalfCheetah),
+            taskspec::TaskConfig::new(taskspec::TaskName::HalfCheetah),
             noise::NoiseSpec {
                 noise_fraction: noise::NoiseFraction::new(0.98).unwrap(),
                 distribution: noise::NoiseDistribution::Gaussian { mean: -2.0, std: 1.0 },

@@ -8,7 +8,7 @@ use std::path::Path;
 /// training steps, and (ANF) two connectivity rows.
 fn run(dir: &Path, algorithm: &str, seed: u64, base: f64, last: u64, original: f64) {
     let mut config = runconfig::TrainConfig::paper(
-        tasks::TaskConfig::new(tasks::TaskName::HalfCheetah),
+        taskspec::TaskConfig::new(taskspec::TaskName::HalfCheetah),
         noise::NoiseSpec { noise_fraction: noise::NoiseFraction::new(0.98).unwrap(), ..Default::default() },
         agents::AgentConfig::paper(algorithm.parse().unwrap()),
         seed,

@@ -7,6 +7,7 @@
 //! Only types, validation and files; no process or learning code.
 
 mod run_dir;
+mod run_state;
 mod streams;
 mod system;
 pub mod tensorboard;
@@ -16,6 +17,7 @@ pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
     truncate_logs_after,
 };
+pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};
 pub use streams::{ActorStreams, EVAL_ACTOR_ID, Streams, actor_stream_id};
 pub use system::{Sync, SystemConfig};
 pub use train::TrainConfig;

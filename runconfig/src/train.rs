@@ -4,7 +4,7 @@ use agents::AgentConfig;
 use noise::NoiseSpec;
 use replay::ReplayConfig;
 use serde::{Deserialize, Serialize};
-use tasks::TaskConfig;
+use taskspec::TaskConfig;
 
 use crate::system::SystemConfig;
 
@@ -96,7 +96,7 @@ mod tests {
     #[test]
     fn a_config_from_before_checkpoints_gets_the_default_period() {
         let config = TrainConfig::paper(
-            TaskConfig::new(tasks::TaskName::Hopper),
+            TaskConfig::new(taskspec::TaskName::Hopper),
             NoiseSpec::default(),
             AgentConfig::paper("SAC".parse().unwrap()),
             0,

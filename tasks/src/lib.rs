@@ -4,9 +4,12 @@
 //! wrapper [`NoisyTask`] (ENE / PENE, noise from the `noise` crate).
 //!
 //! This crate is what an actor steps. It does not choose actions, learn, or
-//! talk to other processes; the MuJoCo FFI itself is in the `mujoco` crate.
+//! talk to other processes; the MuJoCo FFI itself is in the `mujoco` crate,
+//! and what the tasks are without physics (names, dimensions, action boxes)
+//! in `taskspec`. Each task is one file in `gym/` behind one definition.
 
 mod assets;
+mod gym;
 mod noisy;
 mod record;
 mod task;
@@ -14,6 +17,5 @@ mod task;
 pub use assets::{ASSETS_ENV, AssetError, Assets};
 pub use noisy::NoisyTask;
 pub use record::{RecordingPolicy, record_histograms, record_histograms_with};
-pub use task::{
-    ContactForces, EPISODE_STEPS, Step, StepError, Task, TaskConfig, TaskError, TaskName, TaskSpec, UnknownTask,
-};
+pub use task::{Physics, Step, StepError, Task, TaskError, TaskSpec};
+pub use taskspec::{ContactForces, EPISODE_STEPS, TaskConfig, TaskName, UnknownTask};

@@ -55,14 +55,26 @@ fn read(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// `learner: N transitions (R rejected), U updates, run complete`.
+/// The JSON line `{"event": event, ...}` of a process log.
+fn summary(log_path: &Path, event: &str) -> serde_json::Value {
+    let log = read(log_path);
+    log.lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["event"] == event)
+        .unwrap_or_else(|| panic!("no {event} line in {}:\n{log}", log_path.display()))
+}
+
+/// (transitions, rejected, updates) of a learner that completed its run.
 fn learner_counts(run_dir: &Path) -> (u64, u64, u64) {
-    let log = read(&run_dir.join("logs/learner.log"));
-    let line = log.lines().find(|l| l.contains(" transitions (")).unwrap_or_else(|| panic!("no summary in {log}"));
-    let numbers: Vec<u64> =
-        line.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
-    assert!(line.ends_with("run complete"), "{line}");
-    (numbers[0], numbers[1], numbers[2])
+    let s = summary(&run_dir.join("logs/learner.log"), "learner_summary");
+    assert_eq!(s["completed"], true, "{s}");
+    let count = |field: &str| s[field].as_u64().unwrap_or_else(|| panic!("{field} in {s}"));
+    (count("transitions"), count("rejected"), count("updates"))
+}
+
+/// The launcher's record of the run.
+fn run_state(run_dir: &Path) -> runconfig::RunState {
+    runconfig::RunState::load(run_dir).unwrap().unwrap_or_else(|| panic!("no run_state.json in {}", run_dir.display()))
 }
 
 #[test]
@@ -85,14 +97,13 @@ fn a_short_run_with_two_actors_completes_and_leaves_a_complete_run_folder() {
     assert_eq!(learner_counts(&run), (3000, 0, 2000), "every env step taken in once, one update per training step");
     let actor_steps: u64 = ["actor-0", "actor-1"]
         .iter()
-        .map(|a| {
-            let log = read(&run.join(format!("logs/{a}.log")));
-            // `actor N: S steps, E episodes`
-            let summary = log.lines().find(|l| l.ends_with(" episodes")).unwrap_or_else(|| panic!("{a}: {log}"));
-            summary.split_whitespace().nth(2).unwrap().parse::<u64>().unwrap()
-        })
+        .map(|a| summary(&run.join(format!("logs/{a}.log")), "actor_summary")["steps"].as_u64().unwrap())
         .sum();
     assert_eq!(actor_steps, 3000, "the actors sent exactly the run's env steps");
+    let state = run_state(&run);
+    assert_eq!(state.phase, runconfig::RunPhase::Finished);
+    assert_eq!((state.launches.len(), state.actor_generations.clone(), state.actor_restarts), (1, vec![0, 0], 0));
+    assert_eq!(summary(&run.join("logs/eval-actor.log"), "evaluation_summary")["evaluations"], 3);
 }
 
 /// In every noise mode, with PENE switching permutations on the training clock.
@@ -131,11 +142,9 @@ fn lockstep_with_one_actor_equals_the_single_process_trainer_bit_for_bit() {
 /// `{"event":"permutation",...}` lines of an actor's log: (permutation, train_step).
 fn permutation_events(log: &str) -> Vec<(u64, u64)> {
     log.lines()
-        .filter(|l| l.starts_with(r#"{"actor""#) || l.contains(r#""event":"permutation""#))
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            (v["permutation"].as_u64().unwrap(), v["train_step"].as_u64().unwrap())
-        })
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["event"] == "permutation")
+        .map(|v| (v["permutation"].as_u64().unwrap(), v["train_step"].as_u64().unwrap()))
         .collect()
 }
 
@@ -296,6 +305,12 @@ fn a_killed_actor_is_restarted_and_no_transition_is_counted_twice() {
     assert_success(&output, "anf train after killing an actor");
     let launcher = read(&run.join("logs/launcher.log"));
     assert!(launcher.contains("actor 1 stopped with signal 9; restarting it as generation 1"), "{launcher}");
+    let state = run_state(&run);
+    // The run state counts every restart. A restarted actor restarts its step count at 0 and
+    // runs ahead of the lead, so actors may die again on a full transition queue (issue 14;
+    // measured on the main of 2026-12-16 as well): at least the one restart.
+    assert!(state.actor_generations[1] >= 1, "{state:?}");
+    assert_eq!(state.actor_restarts, state.actor_generations.iter().sum::<u32>(), "{state:?}");
     assert!(!actor_pids(&run, 1).contains(&killed));
     assert_eq!(learner_counts(&run), (5000, 0, 4000), "each transition counted once, one update per training step");
 }
@@ -361,8 +376,7 @@ fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert!(!read_or_empty(&run.join("logs/learner.log")).contains("run complete"), "killed before its end");
-    let launcher = read(&run.join("logs/launcher.log"));
-    let killed_id = launcher.strip_prefix("run id ").and_then(|l| l.split(',').next()).unwrap().to_owned();
+    let killed_id = run_state(&run).launches[0].run_id.clone();
     let leftovers = || {
         std::fs::read_dir("/dev/shm")
             .unwrap()
@@ -375,6 +389,9 @@ fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
     assert_success(&finish(spawn_anf(&resume), "anf train --resume"), "anf train --resume");
     assert!(read(&run.join("logs/launcher.log")).contains("resumed from checkpoint.bin"));
     let launcher = read(&run.join("logs/launcher.log"));
+    let state = run_state(&run);
+    assert_eq!(state.launches.len(), 2, "{state:?}");
+    assert!(state.launches[1].resumed && state.phase == runconfig::RunPhase::Finished, "{state:?}");
     assert_eq!(leftovers(), 0, "the resumed launch removes the killed launch's shared memory:\n{launcher}");
     let learner_log = read(&run.join("logs/learner.log"));
     assert_eq!(learner_counts(&run), (4000, 0, 3000), "the full count, one update per training step:\n{learner_log}");
@@ -480,15 +497,14 @@ fn stop_and_clean(mut child: Child, run_id: &str) {
     protocol::remove_run_resources(&protocol::RunId::new(run_id).unwrap()).unwrap();
 }
 
-/// The run id `anf train` chose, from its launcher log.
+/// The run id `anf train` chose, from its run state.
 fn wait_for_run_id(run_dir: &Path) -> String {
     let deadline = Instant::now() + WATCHDOG;
     loop {
-        let log = read_or_empty(&run_dir.join("logs/launcher.log"));
-        if let Some(id) = log.lines().find_map(|l| l.strip_prefix("run id ")?.split(',').next()) {
-            return id.to_owned();
+        if let Ok(Some(state)) = runconfig::RunState::load(run_dir) {
+            return state.launches.last().expect("a launch").run_id.clone();
         }
-        assert!(Instant::now() < deadline, "no run id in the launcher log after {WATCHDOG:?}");
+        assert!(Instant::now() < deadline, "no run_state.json after {WATCHDOG:?}");
         std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -2,8 +2,9 @@
 //! real updates.
 
 use agents::{AgentConfig, Variant};
-use learner::{TrainConfig, train_local};
+use local::train_local;
 use noise::{NoiseFraction, NoiseSpec};
+use runconfig::TrainConfig;
 use tasks::{Assets, TaskConfig, TaskName};
 
 fn short_run(algorithm: &str, task: TaskName, n_f: f64, random_steps: u64, train_steps: u64) -> TrainConfig {
@@ -44,7 +45,7 @@ fn a_short_hopper_run_beats_the_untrained_policy_and_leaves_a_complete_run_folde
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert_eq!(metrics.lines().count(), 11, "header + one row per 500 updates");
     assert!(metrics.lines().next().unwrap().contains("qf1_loss"));
-    let rerun = learner::RunDir::create(&run, &config).err().expect("a used run folder is refused");
+    let rerun = runconfig::RunDir::create(&run, &config).err().expect("a used run folder is refused");
     assert!(rerun.to_string().contains("already holds a run"));
 }
 

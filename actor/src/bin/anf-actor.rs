@@ -47,7 +47,10 @@ fn main() -> std::process::ExitCode {
     eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": process, "threads": threads}));
     let result = if args.eval {
         actor::run_eval_actor(&args.run_dir, &args.run_id, args.resume)
-            .map(|n| eprintln!("evaluation actor: {n} evaluations"))
+            .map(|n| {
+                eprintln!("evaluation actor: {n} evaluations");
+                eprintln!("{}", serde_json::json!({"event": "evaluation_summary", "evaluations": n}));
+            })
             .context("evaluation actor failed")
     } else {
         let who = actor::ActorIdentity {
@@ -58,7 +61,14 @@ fn main() -> std::process::ExitCode {
             resume: args.resume,
         };
         actor::run_actor(&who)
-            .map(|r| eprintln!("actor {}: {} steps, {} episodes", who.actor_id, r.steps, r.episodes))
+            .map(|r| {
+                eprintln!("actor {}: {} steps, {} episodes", who.actor_id, r.steps, r.episodes);
+                let summary = serde_json::json!({
+                    "event": "actor_summary", "actor": who.actor_id, "generation": who.generation,
+                    "steps": r.steps, "episodes": r.episodes,
+                });
+                eprintln!("{summary}");
+            })
             .with_context(|| format!("actor {} (generation {}) failed", who.actor_id, who.generation))
     };
     match result {

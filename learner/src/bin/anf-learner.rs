@@ -46,6 +46,17 @@ fn main() -> std::process::ExitCode {
                 report.updates,
                 if report.completed { "run complete" } else { "stopped early" }
             );
+            // For scripts and tests: the same numbers as one JSON line.
+            let summary = serde_json::json!({
+                "event": "learner_summary",
+                "transitions": report.transitions,
+                "rejected": report.rejected,
+                "updates": report.updates,
+                "completed": report.completed,
+                "this_process": {"transitions": report.this_process.0, "updates": report.this_process.1},
+                "seconds": report.seconds,
+            });
+            eprintln!("{summary}");
             std::process::ExitCode::SUCCESS
         }
         Err(err) => {

@@ -45,7 +45,7 @@ fn progress_and_control_round_trip_between_threads() {
             s.spawn(|| {
                 let launcher = run.node(Role::Launcher, 0);
                 let publisher = ControlPublisher::open(&launcher).unwrap();
-                publisher.publish(&Control::new(Command::Pause)).unwrap();
+                publisher.publish(&Control::new(Command::Start)).unwrap();
                 publisher.publish(&Control::new(Command::Stop)).unwrap();
                 while !done.load(Ordering::Acquire) {
                     publisher.refresh().unwrap();

@@ -4,10 +4,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::{PATIENCE, TestRun, watchdog};
 use crate::params::tests::anf_policy;
-use crate::{
-    ForwardScratch, Head, ParamsPublisher, ParamsSnapshot, ParamsSubscriber, Role, SendError, SnapshotLayer,
-    policy_forward,
-};
+use crate::{Head, ParamsPublisher, ParamsSnapshot, ParamsSubscriber, Role, SendError, SnapshotLayer};
 
 fn versioned(version: u64) -> ParamsSnapshot {
     ParamsSnapshot { policy_version: version, ..anf_policy(170, 64, 6, Head::TanhGaussian, version) }
@@ -34,12 +31,6 @@ fn params_round_trip_between_threads_and_late_joiners_are_served() {
             let got = subscriber.wait_for_params(PATIENCE).unwrap();
             received.store(true, Ordering::Release);
             assert_eq!(got, snapshot);
-            let obs: Vec<f32> = (0..170).map(|i| (i as f32 * 0.37).sin()).collect();
-            let (mut a, mut b) = (vec![0.0; 12], vec![0.0; 12]);
-            let mut scratch = ForwardScratch::default();
-            policy_forward(&got, &obs, &mut a, &mut scratch).unwrap();
-            policy_forward(&snapshot, &obs, &mut b, &mut scratch).unwrap();
-            assert_eq!(a, b);
         });
     });
 }

@@ -49,6 +49,11 @@ pub enum PolicyFileError {
     },
 }
 
+/// The folder of a run's saved policies.
+pub fn policies_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("policies")
+}
+
 /// The file name of the policy with `version` (sorts by version).
 pub fn policy_path(dir: &Path, version: u64) -> PathBuf {
     dir.join(format!("policy-{version:012}.bin"))
@@ -126,7 +131,7 @@ pub fn load_policy(path: &Path) -> Result<ParamsSnapshot, PolicyFileError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::snapshot_of;
+    use crate::snapshot_of;
     use agents::{Agent, AgentConfig};
 
     #[test]

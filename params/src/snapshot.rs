@@ -68,6 +68,19 @@ pub fn snapshot_of(net: &Mlp<f32>, head: Head, policy_version: u64, low: &[f64],
     }
 }
 
+/// The 32-bit words the params of a network planned as `plan` take on the wire
+/// ([`ParamsSnapshot::encoded_len`]), known before the network exists (to size shared memory).
+pub fn encoded_words(plan: &nn::MlpSpec) -> usize {
+    plan.layers()
+        .iter()
+        .map(|layer| match layer.connectivity {
+            nn::Connectivity::Dense => layer.n_in * layer.n_out + layer.n_out,
+            // Row offsets, then column and value of every connection, then the bias.
+            nn::Connectivity::Sparse { connections } => (layer.n_out + 1) + 2 * connections + layer.n_out,
+        })
+        .sum()
+}
+
 /// The actor network of a snapshot.
 pub fn network_of(snapshot: &ParamsSnapshot) -> Result<Mlp<f32>, SnapshotError> {
     let layers = snapshot
@@ -117,10 +130,24 @@ pub fn policy_of(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reference::naive_forward;
     use agents::{Agent, AgentConfig};
-    use protocol::{ForwardScratch, policy_forward};
     use rand::SeedableRng;
     use rand::rngs::Xoshiro256PlusPlus;
+
+    #[test]
+    fn the_planned_size_is_the_encoded_size() {
+        for name in ["SAC", "ANF-SAC", "TD3", "DS-TD3", "Sparser-ANF-SAC"] {
+            let config = AgentConfig::paper(name.parse().unwrap());
+            for (obs, actions) in [(170, 6), (3760, 17)] {
+                let (low, high) = (vec![-1.0; actions], vec![1.0; actions]);
+                let agent = Agent::<f32>::new(config.clone(), obs, &low, &high, 1).unwrap();
+                let encoded = snapshot_of(agent.actor(), agent.head(), 0, &low, &high).encoded_len();
+                let planned = encoded_words(&agents::actor_plan(&config, obs, actions).unwrap());
+                assert_eq!(planned, encoded, "{name} with {obs} features");
+            }
+        }
+    }
 
     #[test]
     fn a_snapshot_rebuilds_the_network_and_acts_alike() {
@@ -144,13 +171,14 @@ mod tests {
                 let theirs = policy.act(&obs, Some(&mut r2));
                 assert_eq!(ours, theirs, "{name}: the actor acts exactly as the learner");
             }
-            // The protocol's reference forward pass agrees up to summation order.
-            let mut out = vec![0.0f32; agent.actor().n_out()];
-            policy_forward(&decoded, &obs, &mut out, &mut ForwardScratch::default()).unwrap();
+            // An independent forward pass over the snapshot's arrays agrees up to summation order.
+            let out = naive_forward(&decoded, &obs);
+            assert_eq!(out.len(), agent.actor().n_out());
             let x = DMatrix::from_row_slice(1, 50, &obs);
             let mine = agent.actor().forward(&x, &mut agent.actor().workspace()).clone();
             for (a, b) in out.iter().zip(mine.iter()) {
-                assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{name}: {a} vs {b}");
+                let b = f64::from(*b);
+                assert!((a - b).abs() <= 1e-4 * (1.0 + b.abs()), "{name}: {a} vs {b}");
             }
         }
     }

@@ -1,0 +1,400 @@
+//! The learner core: the one training loop of anf. It takes in transitions
+//! from a [`LearnerEnd`] and does everything the learner does with them:
+//! replay, one update per training transition, topology updates, params
+//! publication, evaluation points, connectivity and metrics logs, checkpoints
+//! and flow control. The learner process runs it over shared memory,
+//! `train-local` over the in-process transport.
+
+use crate::LearnerError;
+use crate::checkpoint::{self, LearnerState};
+use crate::logs::{ConnectivityRecorder, MetricsBlock};
+use agents::{Agent, Connectivity};
+use noise::{NoiseKey, NoiseSource};
+use params::{ParamsSnapshot, snapshot_of};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+use replay::{Batch, ReplayBuffer, TransitionRef};
+use runconfig::{ConnectivityLog, MetricsLog, Streams, TrainConfig};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use transport::{EvaluationSink, FlowControl, LearnerEnd, Progress, Received, RunState, TransitionView};
+
+/// How long a learner with nothing to do sleeps before looking again (a transition wakes it
+/// sooner).
+const IDLE_WAIT: Duration = Duration::from_millis(50);
+/// Transitions between two calls of the status callback.
+const STATUS_EVERY: u64 = 1000;
+
+/// The learner's logs in the run folder.
+pub struct LearnerLogs {
+    /// `metrics.csv`.
+    pub metrics: MetricsLog,
+    /// `connectivity.csv`.
+    pub connectivity: ConnectivityLog,
+}
+
+impl LearnerLogs {
+    /// New logs in `run_dir`, or (`append`) the resumed run's, already cut back to its
+    /// checkpoint.
+    pub fn open(run_dir: &Path, append: bool) -> Result<LearnerLogs, runconfig::RunDirError> {
+        Ok(if append {
+            LearnerLogs { metrics: MetricsLog::append(run_dir)?, connectivity: ConnectivityLog::append(run_dir)? }
+        } else {
+            LearnerLogs { metrics: MetricsLog::create(run_dir)?, connectivity: ConnectivityLog::create(run_dir)? }
+        })
+    }
+}
+
+/// Where a run is, for a progress display (every 1,000 transitions).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Status {
+    /// Transitions taken in (env steps of the run done).
+    pub env_step: u64,
+    /// Env steps the run will take.
+    pub total_env_steps: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Updates per second over the last metrics block.
+    pub updates_per_second: f64,
+}
+
+/// What a learner run did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearnerReport {
+    /// Transitions taken in over the whole run (a resumed run: including those of its
+    /// checkpoint).
+    pub transitions: u64,
+    /// Transitions and updates of this process alone (a resumed run: after its checkpoint).
+    pub this_process: (u64, u64),
+    /// Transitions refused as malformed.
+    pub rejected: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Whether the run reached its last step (false: stopped early).
+    pub completed: bool,
+    /// Seconds from the first transition taken in to the last.
+    pub seconds: f64,
+}
+
+/// A fresh learner state for `config`: a new agent and an empty replay buffer.
+pub fn fresh_state(
+    config: &TrainConfig,
+    noise: NoiseSource,
+    action_box: (&[f64], &[f64]),
+) -> Result<LearnerState, LearnerError> {
+    let streams = Streams::of(config.seed);
+    let (low, high) = action_box;
+    Ok(LearnerState {
+        agent: Agent::new(config.agent.clone(), noise.noisy_dim(), low, high, streams.agent)?,
+        replay: ReplayBuffer::new(config.replay, noise, low.len()).map_err(|e| LearnerError::Replay(e.to_string()))?,
+        sample_rng: Xoshiro256PlusPlus::seed_from_u64(streams.sampling),
+        transitions_received: 0,
+        permutation: 0,
+    })
+}
+
+/// The learner of one run, from its state to the end of the run.
+pub struct LearnerCore {
+    config: TrainConfig,
+    low: Vec<f64>,
+    high: Vec<f64>,
+    state: LearnerState,
+    logs: Option<LearnerLogs>,
+    /// Final policy and checkpoints go here; `None` writes neither.
+    run_dir: Option<PathBuf>,
+    checkpoints: bool,
+    resumed_at: Option<(u64, u64)>,
+    flow: FlowControl,
+    batch: Batch,
+    block: MetricsBlock,
+    connectivity: ConnectivityRecorder,
+    progress: Progress,
+    unannounced: u64,
+    lag: (u64, u64),
+    updates_per_second: f64,
+    window: Option<(Instant, Instant)>,
+}
+
+/// How a [`LearnerCore`] writes to its run folder.
+pub struct CoreFiles {
+    /// The run folder: `final_policy.bin` and (with `checkpoints`) `checkpoint.bin`.
+    pub run_dir: PathBuf,
+    /// Metrics and connectivity logs.
+    pub logs: LearnerLogs,
+    /// Write checkpoints every `checkpoint_every` updates, at the end of the random phase and
+    /// at the end.
+    pub checkpoints: bool,
+}
+
+impl LearnerCore {
+    /// The learner of `config` from `state`: fresh, or (`resumed`) restored from a checkpoint.
+    /// `positions` is the run's noise source (it locates the original features for the
+    /// connectivity log). Without `files` it writes nothing.
+    pub fn new(
+        config: &TrainConfig,
+        state: LearnerState,
+        positions: NoiseSource,
+        action_box: (&[f64], &[f64]),
+        files: Option<CoreFiles>,
+        resumed: bool,
+    ) -> LearnerCore {
+        let total = config.random_steps + config.train_steps;
+        let resumed_at = resumed.then_some((state.transitions_received, state.agent.updates()));
+        let mut progress = Progress::new(RunState::Running);
+        progress.random_steps = config.random_steps;
+        progress.transitions_received = state.transitions_received;
+        progress.updates = state.agent.updates();
+        progress.policy_version = state.agent.updates();
+        let (run_dir, logs, checkpoints) = match files {
+            Some(f) => (Some(f.run_dir), Some(f.logs), f.checkpoints),
+            None => (None, None, false),
+        };
+        LearnerCore {
+            batch: crate::update::new_batch(config.agent.batch_size, positions.noisy_dim(), action_box.0.len()),
+            connectivity: ConnectivityRecorder::new(positions, resumed_at.map(|(_, updates)| updates)),
+            flow: FlowControl::new(&config.system, total),
+            config: config.clone(),
+            low: action_box.0.to_vec(),
+            high: action_box.1.to_vec(),
+            state,
+            logs,
+            run_dir,
+            checkpoints,
+            resumed_at,
+            block: MetricsBlock::new(),
+            progress,
+            unannounced: 0,
+            lag: (0, 0),
+            updates_per_second: 0.0,
+            window: None,
+        }
+    }
+
+    /// The agent being trained.
+    pub fn agent(&self) -> &Agent<f32> {
+        &self.state.agent
+    }
+
+    /// Input-layer connectivity now, with the original features located through the current
+    /// permutation.
+    pub fn connectivity(&mut self) -> Vec<Connectivity> {
+        let positions = self.connectivity.original_positions(self.state.permutation);
+        self.state.agent.connectivity(&positions)
+    }
+
+    fn snapshot(&self) -> ParamsSnapshot {
+        let agent = &self.state.agent;
+        snapshot_of(agent.actor(), agent.head(), agent.updates(), &self.low, &self.high)
+    }
+
+    fn total(&self) -> u64 {
+        self.config.random_steps + self.config.train_steps
+    }
+
+    /// Runs until every env step of the run has been trained on, or `link` asks to stop.
+    /// Evaluation points go to `evaluations`; `on_status` hears where the run is.
+    pub fn run<L: LearnerEnd + ?Sized>(
+        &mut self,
+        link: &mut L,
+        evaluations: &mut dyn EvaluationSink,
+        on_status: &mut dyn FnMut(&Status),
+    ) -> Result<LearnerReport, LearnerError> {
+        let first = self.snapshot();
+        link.publish_params(&first)?;
+        if self.resumed_at.is_none() {
+            if self.config.train_steps > 0 {
+                evaluations.evaluation_point(0, &first)?;
+            }
+            self.record_connectivity(0)?;
+        }
+        self.progress.env_steps_allowed = self.flow.allowed(self.progress.transitions_received);
+        link.publish_progress(&self.progress)?;
+        let total = self.total();
+        let mut completed = false;
+        loop {
+            if link.stop_requested()? {
+                break;
+            }
+            let mut took_any = false;
+            while self.progress.transitions_received < total {
+                let policy_version = match link.receive()? {
+                    None => break,
+                    Some(Received::Rejected(rejection)) => {
+                        eprintln!(
+                            "learner: rejected a transition (claimed actor {}): {}",
+                            rejection.actor_id, rejection.error
+                        );
+                        continue;
+                    }
+                    Some(Received::Transition(view)) => self.push(&view)?,
+                };
+                took_any = true;
+                self.train_on_newest(policy_version, link, evaluations, on_status)?;
+            }
+            if self.progress.transitions_received >= total {
+                completed = true;
+                break;
+            }
+            link.keep_alive()?;
+            if !took_any {
+                self.announce(link)?;
+                link.wait(IDLE_WAIT)?;
+            }
+        }
+        self.finish(link, completed)
+    }
+
+    /// Puts one transition into the replay buffer; returns the params version that acted.
+    fn push(&mut self, view: &TransitionView<'_>) -> Result<u64, LearnerError> {
+        let header = view.header();
+        let key = |k: &protocol::WireNoiseKey| NoiseKey {
+            stream: k.stream,
+            obs_index: k.obs_index,
+            permutation: k.permutation,
+        };
+        let (obs_key, next_obs_key) = (key(&header.obs_key), key(&header.next_obs_key));
+        self.state
+            .replay
+            .push(TransitionRef {
+                obs: view.obs(),
+                obs_key,
+                action: view.action(),
+                reward: header.reward,
+                terminated: header.terminated != 0,
+                next_obs: view.next_obs(),
+                next_obs_key,
+            })
+            .map_err(|e| LearnerError::Replay(e.to_string()))?;
+        // The run's current permutation is the one of the newest transition.
+        if next_obs_key.permutation > self.state.permutation {
+            self.state.permutation = next_obs_key.permutation;
+            self.state.replay.set_current_permutation(self.state.permutation);
+        }
+        let now = Instant::now();
+        self.window = Some((self.window.map_or(now, |(first, _)| first), now));
+        Ok(header.policy_version)
+    }
+
+    /// Everything that follows the newest transition: an update (after the random phase) and
+    /// what falls due with it, then flow control.
+    fn train_on_newest<L: LearnerEnd + ?Sized>(
+        &mut self,
+        policy_version: u64,
+        link: &mut L,
+        evaluations: &mut dyn EvaluationSink,
+        on_status: &mut dyn FnMut(&Status),
+    ) -> Result<(), LearnerError> {
+        self.progress.transitions_received += 1;
+        let received = self.progress.transitions_received;
+        let config = &self.config;
+        if received > config.random_steps {
+            self.lag.0 += self.state.agent.updates().saturating_sub(policy_version);
+            self.lag.1 += 1;
+            let LearnerState { agent, replay, sample_rng, .. } = &mut self.state;
+            self.block.add(&crate::update::sample_and_update(agent, replay, sample_rng, &mut self.batch)?);
+            let updates = self.state.agent.updates();
+            let publish = updates.is_multiple_of(self.config.system.params_every);
+            let eval_point = updates.is_multiple_of(self.config.eval_every);
+            if publish || eval_point {
+                let snapshot = self.snapshot();
+                if publish {
+                    link.publish_params(&snapshot)?;
+                    self.progress.policy_version = updates;
+                }
+                if eval_point {
+                    evaluations.evaluation_point(updates, &snapshot)?;
+                }
+            }
+            if eval_point || self.block.topology_updated {
+                self.record_connectivity(received)?;
+                self.block.topology_updated = false;
+            }
+            if updates.is_multiple_of(self.config.log_every) {
+                let mut row = self.block.finish(received, updates);
+                row.policy_lag = self.lag.0 as f64 / self.lag.1.max(1) as f64;
+                self.lag = (0, 0);
+                self.updates_per_second = row.updates_per_second;
+                if let Some(logs) = self.logs.as_mut() {
+                    logs.metrics.write(&row)?;
+                }
+            }
+            if self.config.checkpoint_every > 0 && updates.is_multiple_of(self.config.checkpoint_every) {
+                self.checkpoint()?;
+            }
+        } else if received == config.random_steps && config.checkpoint_every > 0 {
+            // A run killed during training resumes without redoing the random phase.
+            self.checkpoint()?;
+        }
+        self.progress.updates = self.state.agent.updates();
+        self.progress.env_steps_allowed = self.flow.allowed(received);
+        self.unannounced += 1;
+        if self.unannounced >= self.flow.announce_every() {
+            self.announce(link)?;
+        }
+        if received.is_multiple_of(STATUS_EVERY) {
+            on_status(&Status {
+                env_step: received,
+                total_env_steps: self.total(),
+                updates: self.progress.updates,
+                updates_per_second: self.updates_per_second,
+            });
+            link.keep_alive()?;
+        }
+        Ok(())
+    }
+
+    fn announce<L: LearnerEnd + ?Sized>(&mut self, link: &mut L) -> Result<(), LearnerError> {
+        if self.unannounced > 0 {
+            link.publish_progress(&self.progress)?;
+            self.unannounced = 0;
+        }
+        Ok(())
+    }
+
+    fn record_connectivity(&mut self, env_step: u64) -> Result<(), LearnerError> {
+        let log = self.logs.as_mut().map(|l| &mut l.connectivity);
+        self.connectivity.record(&self.state.agent, self.state.permutation, env_step, log)?;
+        Ok(())
+    }
+
+    /// Writes the checkpoint after the transitions taken in so far and logs its size and
+    /// duration.
+    fn checkpoint(&mut self) -> Result<(), LearnerError> {
+        let Some(run_dir) = self.run_dir.as_deref().filter(|_| self.checkpoints) else { return Ok(()) };
+        let started = Instant::now();
+        self.state.transitions_received = self.progress.transitions_received;
+        let bytes = checkpoint::save(run_dir, &self.config, &self.state)?;
+        eprintln!(
+            "learner: checkpoint at update {}: {:.1} MB in {:.2} s",
+            self.state.agent.updates(),
+            bytes as f64 / 1e6,
+            started.elapsed().as_secs_f64()
+        );
+        Ok(())
+    }
+
+    fn finish<L: LearnerEnd + ?Sized>(&mut self, link: &mut L, completed: bool) -> Result<LearnerReport, LearnerError> {
+        let received = self.progress.transitions_received;
+        self.record_connectivity(received)?;
+        if let Some(dir) = &self.run_dir {
+            params::save_policy(&self.snapshot(), &dir.join("final_policy.bin"))?;
+        }
+        // Unless the last update's checkpoint already holds every transition.
+        if self.config.checkpoint_every > 0 && self.state.transitions_received != received {
+            self.checkpoint()?;
+        }
+        self.progress.state = RunState::Stopping.code();
+        link.publish_progress(&self.progress)?;
+        let resumed_at = self.resumed_at.unwrap_or((0, 0));
+        Ok(LearnerReport {
+            transitions: received,
+            this_process: (received - resumed_at.0, self.state.agent.updates() - resumed_at.1),
+            rejected: link.rejected(),
+            updates: self.state.agent.updates(),
+            completed,
+            // Not to the end of the run: the final saves (and a checkpoint after the last random
+            // step) are no part of the rates printed from this.
+            seconds: self.window.map_or(0.0, |(first, last)| (last - first).as_secs_f64()),
+        })
+    }
+}

@@ -1,0 +1,158 @@
+//! `run_state.json`: the launcher's record of a run (launches, their run ids,
+//! every actor's newest generation, where the run stands), written
+//! atomically so a reader never sees half of it and a kill never leaves a
+//! torn file. Resumes and scripts read this, not the human-readable log.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The file's name in the run folder.
+pub const RUN_STATE_FILE: &str = "run_state.json";
+
+/// Where a launch of the run stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunPhase {
+    /// The launcher started the learner and waits for its first progress.
+    Starting,
+    /// The learner trains; actors and the evaluation actor run.
+    Running,
+    /// The learner trained on every env step of the run.
+    Finished,
+    /// A process failed; the message says which.
+    Failed,
+    /// Stopped by a signal before the end; `anf train --resume` continues.
+    Interrupted,
+}
+
+/// One `anf train` of the run.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Launch {
+    /// Its shared-memory namespace.
+    pub run_id: String,
+    /// Seconds since the Unix epoch when it started.
+    pub started_unix: u64,
+    /// It resumed from `checkpoint.bin`.
+    pub resumed: bool,
+}
+
+/// The launcher's record of a run.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunState {
+    /// Where the newest launch stands.
+    pub phase: RunPhase,
+    /// What went wrong (phase `failed` or `interrupted`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+    /// Every launch, oldest first.
+    pub launches: Vec<Launch>,
+    /// The newest generation each training actor ran as (index: actor id).
+    pub actor_generations: Vec<u32>,
+    /// Training actors restarted after a crash, over every launch.
+    pub actor_restarts: u32,
+}
+
+/// `run_state.json` could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RunStateError {
+    /// A file operation failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The file is not a run state.
+    #[error(
+        "{path} is not an anf run state ({message}); it is rewritten by the next `anf train --resume` only if removed"
+    )]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+}
+
+impl RunState {
+    /// The state of a run whose first launch is `run_id`, with `actors` actors at generation 0.
+    pub fn new(run_id: &str, started_unix: u64, actors: u32) -> RunState {
+        RunState {
+            phase: RunPhase::Starting,
+            message: None,
+            launches: vec![Launch { run_id: run_id.to_owned(), started_unix, resumed: false }],
+            actor_generations: vec![0; actors as usize],
+            actor_restarts: 0,
+        }
+    }
+
+    /// A resumed launch: every actor starts one generation past the newest any launch used
+    /// (so a noise and seed stream no launch used).
+    pub fn resume(&mut self, run_id: &str, started_unix: u64, actors: u32) {
+        self.phase = RunPhase::Starting;
+        self.message = None;
+        self.launches.push(Launch { run_id: run_id.to_owned(), started_unix, resumed: true });
+        self.actor_generations.resize(actors as usize, 0);
+        for generation in &mut self.actor_generations {
+            *generation += 1;
+        }
+    }
+
+    /// Reads the run state of `run_dir`; `None` if the run has none (written by an older
+    /// version, or never launched as processes).
+    pub fn load(run_dir: &Path) -> Result<Option<RunState>, RunStateError> {
+        let path = run_dir.join(RUN_STATE_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(source) => return Err(RunStateError::Io { path, source }),
+        };
+        serde_json::from_str(&text).map(Some).map_err(|e| RunStateError::Parse { path, message: e.to_string() })
+    }
+
+    /// Writes it to `run_dir` atomically: a temporary file, synced, renamed over the old one.
+    pub fn save(&self, run_dir: &Path) -> Result<(), RunStateError> {
+        let path = run_dir.join(RUN_STATE_FILE);
+        let partial = run_dir.join(format!("{RUN_STATE_FILE}.partial"));
+        let io = |path: &Path| {
+            let path = path.to_owned();
+            move |source| RunStateError::Io { path, source }
+        };
+        let text = serde_json::to_string_pretty(self).expect("run states serialise") + "\n";
+        {
+            use std::io::Write;
+            let mut file = std::fs::File::create(&partial).map_err(io(&partial))?;
+            file.write_all(text.as_bytes()).map_err(io(&partial))?;
+            file.sync_all().map_err(io(&partial))?;
+        }
+        std::fs::rename(&partial, &path).map_err(io(&path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_state_round_trips_and_a_resume_moves_every_actor_to_an_unused_generation() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(RunState::load(dir.path()).unwrap(), None);
+        let mut state = RunState::new("r1", 100, 2);
+        state.actor_generations[1] = 3;
+        state.actor_restarts = 3;
+        state.phase = RunPhase::Interrupted;
+        state.save(dir.path()).unwrap();
+        assert_eq!(RunState::load(dir.path()).unwrap().as_ref(), Some(&state));
+        assert!(!dir.path().join("run_state.json.partial").exists());
+        state.resume("r2", 200, 2);
+        assert_eq!(state.actor_generations, [1, 4]);
+        assert_eq!(state.phase, RunPhase::Starting);
+        assert_eq!(state.launches.iter().map(|l| l.run_id.as_str()).collect::<Vec<_>>(), ["r1", "r2"]);
+        assert!(state.launches[1].resumed);
+        std::fs::write(dir.path().join(RUN_STATE_FILE), "{\"phase\": \"sleeping\"}").unwrap();
+        let err = RunState::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("run_state.json is not an anf run state") && err.contains("sleeping"), "{err}");
+    }
+}

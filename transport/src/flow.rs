@@ -1,0 +1,86 @@
+//! Flow control: how far actors may run ahead of the learner, and how often
+//! the learner tells them.
+
+use protocol::Progress;
+use runconfig::{Sync, SystemConfig};
+
+/// The flow control of one run. The learner publishes `env_steps_allowed` (transitions trained
+/// on plus the lead); actors step only below it and wait on a progress event otherwise. The
+/// update-to-data ratio stays one update per training transition however many actors run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FlowControl {
+    sync: Sync,
+    actors: u32,
+    total_env_steps: u64,
+}
+
+impl FlowControl {
+    /// The flow control of a run of `total_env_steps` spread as `system` says.
+    pub fn new(system: &SystemConfig, total_env_steps: u64) -> FlowControl {
+        FlowControl { sync: system.sync, actors: system.actors, total_env_steps }
+    }
+
+    /// The global env-step count actors may reach once the learner took in `received`.
+    pub fn allowed(&self, received: u64) -> u64 {
+        let allowed = match self.sync {
+            Sync::Lockstep => received + 1,
+            Sync::Bounded { max_lead } => received.saturating_add(max_lead),
+        };
+        allowed.min(self.total_env_steps)
+    }
+
+    /// Transitions between two progress announcements of the learner: a quarter of the lead (a
+    /// wake-up is a syscall, and every publish moves shared cache lines between cores), which
+    /// frees a blocked actor long before it would starve; every step in lockstep. The learner
+    /// also announces before it sleeps.
+    pub fn announce_every(&self) -> u64 {
+        match self.sync {
+            Sync::Lockstep => 1,
+            Sync::Bounded { max_lead } => (max_lead / 4).max(1),
+        }
+    }
+
+    /// Whether an actor that has sent `steps` transitions may send another under `progress`.
+    /// In lockstep it waits until the learner has taken in (and trained on) all of its previous
+    /// ones; bounded, the actors' equal shares stay below the allowed count.
+    pub fn may_step(&self, progress: &Progress, steps: u64) -> bool {
+        match self.sync {
+            Sync::Lockstep => steps <= progress.transitions_received && progress.env_steps_allowed > steps,
+            Sync::Bounded { .. } => steps * u64::from(self.actors) < progress.env_steps_allowed,
+        }
+    }
+
+    /// Whether this is lockstep (one actor acting with exactly the learner's newest params).
+    pub fn is_lockstep(&self) -> bool {
+        self.sync == Sync::Lockstep
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::RunState;
+
+    #[test]
+    fn bounded_actors_share_the_lead_and_lockstep_waits_for_every_step() {
+        let system = |sync, actors| SystemConfig { actors, sync, params_every: 1 };
+        let bounded = FlowControl::new(&system(Sync::Bounded { max_lead: 64 }, 2), 1000);
+        let mut p = Progress::new(RunState::Running);
+        p.env_steps_allowed = bounded.allowed(0);
+        assert_eq!(p.env_steps_allowed, 64);
+        // Two actors: 31 steps each is 62 < 64, 32 each would reach 64.
+        assert!(bounded.may_step(&p, 31));
+        assert!(!bounded.may_step(&p, 32));
+        assert_eq!(bounded.allowed(990), 1000, "never past the run's last step");
+        assert_eq!(bounded.announce_every(), 16);
+        let lockstep = FlowControl::new(&system(Sync::Lockstep, 1), 1000);
+        p.transitions_received = 5;
+        p.env_steps_allowed = lockstep.allowed(5);
+        assert_eq!(p.env_steps_allowed, 6);
+        assert!(lockstep.may_step(&p, 5));
+        assert!(!lockstep.may_step(&p, 6));
+        assert_eq!(lockstep.announce_every(), 1);
+        let huge = FlowControl::new(&system(Sync::Bounded { max_lead: u64::MAX }, 1), u64::MAX);
+        assert_eq!(huge.allowed(7), u64::MAX, "no overflow");
+    }
+}

@@ -1,0 +1,350 @@
+//! The shared-memory transport: every process of a run opens its endpoints
+//! over iceoryx2 (through `protocol`), namespaced by the run id; the
+//! learner's evaluation points are policy files the evaluation actor reads.
+
+use crate::{
+    EvaluationSink, EvaluationSource, ParamsSink, ParamsSource, ProgressSink, ProgressSource, Received, TransitionSink,
+    TransitionSource, TransportError,
+};
+use protocol::{
+    Capacity, Command, ControlSubscriber, EnvSpec, EnvSpecPublisher, EnvSpecSubscriber, HeartbeatPublisher, Incoming,
+    ParamsPublisher, ParamsSnapshot, ParamsSubscriber, ProcessNode, Progress, ProgressListener, ProgressNotifier,
+    ProgressPublisher, ProgressSubscriber, Role, RunId, Transition, TransitionDims, TransitionListener,
+    TransitionNotifier, TransitionPublisher, TransitionSample, TransitionSubscriber,
+};
+use runconfig::TrainConfig;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// How long an actor waits for the learner at start before giving up.
+pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
+/// Transitions an actor sends per wake-up of the learner. A wake-up is a syscall that costs
+/// about a fifth of a HalfCheetah step; the learner polls while it trains, and an actor flushes
+/// before every wait, so nobody sleeps on unannounced transitions.
+const NOTIFY_EVERY: u64 = 32;
+/// Heartbeats and refreshes of the newest-wins values for late joiners.
+const KEEP_ALIVE_EVERY: Duration = Duration::from_secs(1);
+/// Heartbeats of the learner while it takes in transitions, in transitions.
+const BEAT_EVERY: u64 = 1000;
+
+/// The sizes of a run's transitions and observations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunDims {
+    /// Original features `d_og`.
+    pub original: usize,
+    /// Features with noise, `d_ene`.
+    pub noisy: usize,
+    /// Action dimension.
+    pub action: usize,
+}
+
+impl RunDims {
+    fn transitions(self) -> TransitionDims {
+        TransitionDims { original_dim: self.original as u32, action_dim: self.action as u32 }
+    }
+}
+
+/// The env-spec record of a run, as every process of it must agree on.
+pub fn env_spec(config: &TrainConfig, dims: RunDims) -> EnvSpec {
+    let (noise_kind, noise_mean, noise_std) = match &config.noise.distribution {
+        noise::NoiseDistribution::Gaussian { mean, std } => (0, *mean, *std),
+        noise::NoiseDistribution::Imitated { .. } => (1, 0.0, 0.0),
+    };
+    EnvSpec {
+        task: config.task.name.id().to_owned(),
+        original_dim: dims.original as u32,
+        noisy_dim: dims.noisy as u32,
+        action_dim: dims.action as u32,
+        noise_fraction: config.noise.noise_fraction.get(),
+        noise_mean,
+        noise_std,
+        noise_kind,
+        permute_every: config.noise.permute_every.unwrap_or(0),
+        run_seed: config.seed,
+    }
+}
+
+/// The processes a run's channels are sized for.
+pub fn capacity(config: &TrainConfig) -> Capacity {
+    Capacity { max_actors: config.system.actors, max_eval_actors: 1 }
+}
+
+/// The learner's endpoints.
+pub struct ShmLearner {
+    node: ProcessNode,
+    spec: EnvSpecPublisher,
+    transitions: TransitionSubscriber,
+    listener: TransitionListener,
+    params: ParamsPublisher,
+    progress: ProgressPublisher,
+    notifier: ProgressNotifier,
+    control: ControlSubscriber,
+    heartbeat: HeartbeatPublisher,
+    current: Option<TransitionSample>,
+    received: u64,
+    last_keep_alive: Instant,
+}
+
+impl ShmLearner {
+    /// Opens the learner's endpoints of run `run_id` and publishes its env spec; params up to
+    /// `params_words` words fit.
+    pub fn open(
+        run_id: &RunId,
+        config: &TrainConfig,
+        dims: RunDims,
+        params_words: usize,
+    ) -> Result<ShmLearner, TransportError> {
+        let node = ProcessNode::new(run_id, Role::Learner, 0, capacity(config))?;
+        Ok(ShmLearner {
+            spec: EnvSpecPublisher::open(&node, &env_spec(config, dims))?,
+            transitions: TransitionSubscriber::open(&node, dims.transitions())?,
+            listener: TransitionListener::open(&node)?,
+            params: ParamsPublisher::open(&node, params_words)?,
+            progress: ProgressPublisher::open(&node)?,
+            notifier: ProgressNotifier::open(&node)?,
+            control: ControlSubscriber::open(&node)?,
+            heartbeat: HeartbeatPublisher::open(&node, 0)?,
+            node,
+            current: None,
+            received: 0,
+            last_keep_alive: Instant::now(),
+        })
+    }
+}
+
+impl TransitionSource for ShmLearner {
+    fn receive(&mut self) -> Result<Option<Received<'_>>, TransportError> {
+        // The previous sample goes back to its actor's pool here.
+        self.current = None;
+        match self.transitions.receive()? {
+            None => Ok(None),
+            Some(Incoming::Rejected(rejection)) => Ok(Some(Received::Rejected(rejection))),
+            Some(Incoming::Transition(sample)) => {
+                self.received += 1;
+                if self.received.is_multiple_of(BEAT_EVERY) {
+                    self.heartbeat.beat()?;
+                }
+                Ok(Some(Received::Transition(self.current.insert(sample).view())))
+            }
+        }
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        self.listener.wait(timeout)?;
+        Ok(())
+    }
+
+    fn rejected(&self) -> u64 {
+        self.transitions.rejected()
+    }
+}
+
+impl ParamsSink for ShmLearner {
+    fn publish_params(&mut self, params: &ParamsSnapshot) -> Result<(), TransportError> {
+        Ok(self.params.publish(params)?)
+    }
+}
+
+impl ProgressSink for ShmLearner {
+    fn publish_progress(&mut self, progress: &Progress) -> Result<(), TransportError> {
+        self.progress.publish(progress)?;
+        Ok(self.notifier.notify()?)
+    }
+
+    fn stop_requested(&mut self) -> Result<bool, TransportError> {
+        let stop = matches!(self.control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
+        Ok(stop || self.node.termination_requested())
+    }
+
+    fn keep_alive(&mut self) -> Result<(), TransportError> {
+        if self.last_keep_alive.elapsed() > KEEP_ALIVE_EVERY {
+            self.spec.refresh()?;
+            self.params.refresh()?;
+            self.progress.refresh()?;
+            self.heartbeat.beat()?;
+            self.last_keep_alive = Instant::now();
+        }
+        Ok(())
+    }
+}
+
+/// A training actor's endpoints.
+pub struct ShmActor {
+    node: ProcessNode,
+    transitions: TransitionPublisher,
+    notifier: TransitionNotifier,
+    params: ParamsSubscriber,
+    progress: ProgressSubscriber,
+    listener: ProgressListener,
+    control: ControlSubscriber,
+    heartbeat: HeartbeatPublisher,
+    unannounced: u64,
+    last_beat: Instant,
+}
+
+impl ShmActor {
+    /// Opens actor `actor_id`'s endpoints (its `generation`-th start), checks its env spec
+    /// against the learner's and waits until the learner takes transitions.
+    pub fn open(
+        run_id: &RunId,
+        config: &TrainConfig,
+        actor_id: u32,
+        generation: u32,
+        dims: RunDims,
+    ) -> Result<ShmActor, TransportError> {
+        let node = ProcessNode::new(run_id, Role::Actor, actor_id, capacity(config))?;
+        EnvSpecSubscriber::open(&node)?.handshake(&env_spec(config, dims), STARTUP_TIMEOUT)?;
+        let transitions = TransitionPublisher::open(&node, dims.transitions(), generation)?;
+        transitions.wait_for_subscriber(STARTUP_TIMEOUT)?;
+        Ok(ShmActor {
+            notifier: TransitionNotifier::open(&node)?,
+            params: ParamsSubscriber::open(&node)?,
+            progress: ProgressSubscriber::open(&node)?,
+            listener: ProgressListener::open(&node)?,
+            control: ControlSubscriber::open(&node)?,
+            heartbeat: HeartbeatPublisher::open(&node, generation)?,
+            node,
+            transitions,
+            unannounced: 0,
+            last_beat: Instant::now(),
+        })
+    }
+}
+
+impl ShmActor {
+    /// A heartbeat a second, stepping or waiting, so the launcher can tell a stalled actor.
+    fn beat_if_due(&mut self) -> Result<(), TransportError> {
+        if self.last_beat.elapsed() > KEEP_ALIVE_EVERY {
+            self.heartbeat.beat()?;
+            self.last_beat = Instant::now();
+        }
+        Ok(())
+    }
+}
+
+impl TransitionSink for ShmActor {
+    fn send(&mut self, transition: &Transition<'_>) -> Result<(), TransportError> {
+        self.transitions.send(transition)?;
+        self.unannounced += 1;
+        if self.unannounced == NOTIFY_EVERY {
+            self.flush()?;
+            self.beat_if_due()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), TransportError> {
+        if self.unannounced > 0 {
+            self.notifier.notify()?;
+            self.unannounced = 0;
+        }
+        Ok(())
+    }
+}
+
+impl ParamsSource for ShmActor {
+    fn latest_params(&mut self) -> Result<Option<ParamsSnapshot>, TransportError> {
+        Ok(self.params.receive_latest()?)
+    }
+
+    fn wait_for_params(&mut self, timeout: Duration) -> Result<ParamsSnapshot, TransportError> {
+        Ok(self.params.wait_for_params(timeout)?)
+    }
+}
+
+impl ProgressSource for ShmActor {
+    fn latest_progress(&mut self) -> Result<Option<Progress>, TransportError> {
+        Ok(self.progress.latest()?)
+    }
+
+    fn wait_for_progress(&mut self, timeout: Duration) -> Result<Progress, TransportError> {
+        Ok(self.progress.wait_for_value(timeout)?)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        self.beat_if_due()?;
+        self.listener.wait(timeout)?;
+        Ok(())
+    }
+
+    fn stop_requested(&mut self) -> Result<bool, TransportError> {
+        let stop = matches!(self.control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
+        Ok(stop || self.node.termination_requested())
+    }
+}
+
+/// The learner's evaluation points as policy files (`policies/policy-<train_step>.bin`), which
+/// the evaluation actor reads and which stay as the run's record.
+pub struct PolicyFiles {
+    dir: PathBuf,
+}
+
+impl PolicyFiles {
+    /// The policy files of the run in `run_dir` (the folder is created).
+    pub fn create(run_dir: &Path) -> Result<PolicyFiles, TransportError> {
+        let dir = params::policies_dir(run_dir);
+        std::fs::create_dir_all(&dir).map_err(|source| params::PolicyFileError::Io { path: dir.clone(), source })?;
+        Ok(PolicyFiles { dir })
+    }
+}
+
+impl EvaluationSink for PolicyFiles {
+    fn evaluation_point(&mut self, train_step: u64, params: &ParamsSnapshot) -> Result<(), TransportError> {
+        Ok(params::save_policy(params, &params::policy_path(&self.dir, train_step))?)
+    }
+}
+
+/// The evaluation actor's side: policy files, and the learner's progress to know when the run
+/// ends. No handshake with the learner: policies come from files, and the learner may already
+/// have exited when the last ones are evaluated.
+pub struct ShmEvaluation {
+    dir: PathBuf,
+    node: ProcessNode,
+    progress: ProgressSubscriber,
+    listener: ProgressListener,
+    control: ControlSubscriber,
+    heartbeat: HeartbeatPublisher,
+}
+
+impl ShmEvaluation {
+    /// Opens the evaluation actor's endpoints of the run in `run_dir`.
+    pub fn open(run_dir: &Path, run_id: &RunId, config: &TrainConfig) -> Result<ShmEvaluation, TransportError> {
+        let node = ProcessNode::new(run_id, Role::EvalActor, 0, capacity(config))?;
+        Ok(ShmEvaluation {
+            dir: params::policies_dir(run_dir),
+            progress: ProgressSubscriber::open(&node)?,
+            listener: ProgressListener::open(&node)?,
+            control: ControlSubscriber::open(&node)?,
+            heartbeat: HeartbeatPublisher::open(&node, 0)?,
+            node,
+        })
+    }
+}
+
+impl EvaluationSource for ShmEvaluation {
+    fn policy_at(&mut self, train_step: u64) -> Result<Option<ParamsSnapshot>, TransportError> {
+        let path = params::policy_path(&self.dir, train_step);
+        // Policy files are renamed into place whole, so one that exists is complete.
+        if !path.exists() {
+            return Ok(None);
+        }
+        Ok(Some(params::load_policy(&path)?))
+    }
+
+    fn run_ending(&mut self) -> Result<bool, TransportError> {
+        let stopping = self.progress.latest()?.is_some_and(|p| p.run_state() == Some(protocol::RunState::Stopping));
+        let stop = matches!(self.control.latest()?.and_then(|c| c.command()), Some(Command::Stop));
+        Ok(stopping || stop || self.node.termination_requested())
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        self.heartbeat.beat()?;
+        self.listener.wait(timeout)?;
+        Ok(())
+    }
+
+    fn evaluated(&mut self) -> Result<(), TransportError> {
+        self.heartbeat.beat()?;
+        Ok(())
+    }
+}
