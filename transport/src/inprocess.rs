@@ -22,10 +22,21 @@ struct State {
     stop: bool,
 }
 
+/// Who a change concerns: each end sleeps on its own condition, so a transition or a progress
+/// record (two per env step in lockstep) wakes only the thread that waits for it.
+#[derive(Clone, Copy)]
+enum Waiter {
+    Learner,
+    Actor,
+    Evaluation,
+}
+
 #[derive(Default)]
 struct Hub {
     state: Mutex<State>,
-    changed: Condvar,
+    learner: Condvar,
+    actor: Condvar,
+    evaluation: Condvar,
 }
 
 impl Hub {
@@ -35,13 +46,24 @@ impl Hub {
         self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
-    fn update(&self, f: impl FnOnce(&mut State)) {
-        f(&mut self.lock());
-        self.changed.notify_all();
+    fn condvar(&self, waiter: Waiter) -> &Condvar {
+        match waiter {
+            Waiter::Learner => &self.learner,
+            Waiter::Actor => &self.actor,
+            Waiter::Evaluation => &self.evaluation,
+        }
     }
 
-    /// Waits until `ready` holds or `timeout` passes.
-    fn wait_until(&self, timeout: Duration, mut ready: impl FnMut(&State) -> bool) {
+    /// Applies `f` and wakes the ends in `wake`.
+    fn update(&self, wake: &[Waiter], f: impl FnOnce(&mut State)) {
+        f(&mut self.lock());
+        for &waiter in wake {
+            self.condvar(waiter).notify_all();
+        }
+    }
+
+    /// Waits (as `waiter`) until `ready` holds, the run is stopped or `timeout` passes.
+    fn wait_until(&self, waiter: Waiter, timeout: Duration, mut ready: impl FnMut(&State) -> bool) {
         let deadline = Instant::now() + timeout;
         let mut state = self.lock();
         while !ready(&state) && !state.stop {
@@ -49,7 +71,7 @@ impl Hub {
             if left.is_zero() {
                 return;
             }
-            state = self.changed.wait_timeout(state, left).unwrap_or_else(|p| p.into_inner()).0;
+            state = self.condvar(waiter).wait_timeout(state, left).unwrap_or_else(|p| p.into_inner()).0;
         }
     }
 }
@@ -89,7 +111,7 @@ impl InProcess {
 
     /// Asks every end to stop (a thread failed, so the others must not wait for it).
     pub fn stop(&self) {
-        self.hub.update(|s| s.stop = true);
+        self.hub.update(&[Waiter::Learner, Waiter::Actor, Waiter::Evaluation], |s| s.stop = true);
     }
 }
 
@@ -111,7 +133,7 @@ impl TransitionSource for InProcessLearner {
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
-        self.hub.wait_until(timeout, |s| !s.transitions.is_empty());
+        self.hub.wait_until(Waiter::Learner, timeout, |s| !s.transitions.is_empty());
         Ok(())
     }
 
@@ -125,14 +147,21 @@ impl ParamsSink for InProcessLearner {
     fn publish_params(&mut self, params: &ParamsSnapshot) -> Result<(), TransportError> {
         self.params_version += 1;
         let published = (self.params_version, Arc::new(params.clone()));
-        self.hub.update(|s| s.params = Some(published));
+        // No wake-up: the progress record that follows wakes the actor (its waits re-check params).
+        self.hub.update(&[], |s| s.params = Some(published));
         Ok(())
     }
 }
 
 impl ProgressSink for InProcessLearner {
     fn publish_progress(&mut self, progress: &Progress) -> Result<(), TransportError> {
-        self.hub.update(|s| {
+        // The evaluation end waits only for the end of the run.
+        let wake: &[Waiter] = if progress.run_state() == Some(RunState::Stopping) {
+            &[Waiter::Actor, Waiter::Evaluation]
+        } else {
+            &[Waiter::Actor]
+        };
+        self.hub.update(wake, |s| {
             let generation = s.progress.map_or(0, |(g, _)| g) + 1;
             s.progress = Some((generation, *progress));
         });
@@ -156,7 +185,7 @@ pub struct InProcessEvaluationPoints {
 impl EvaluationSink for InProcessEvaluationPoints {
     fn evaluation_point(&mut self, train_step: u64, params: &ParamsSnapshot) -> Result<(), TransportError> {
         let params = Arc::new(params.clone());
-        self.hub.update(|s| {
+        self.hub.update(&[Waiter::Evaluation], |s| {
             s.evaluation_points.insert(train_step, params);
         });
         Ok(())
@@ -175,7 +204,7 @@ impl TransitionSink for InProcessActor {
     fn send(&mut self, transition: &Transition<'_>) -> Result<(), TransportError> {
         let header = transition.header(0, 0, self.dims, 1)?;
         let data: Vec<f32> = transition.payload().collect();
-        self.hub.update(|s| s.transitions.push_back((header, data)));
+        self.hub.update(&[Waiter::Learner], |s| s.transitions.push_back((header, data)));
         Ok(())
     }
 
@@ -197,7 +226,7 @@ impl ParamsSource for InProcessActor {
     }
 
     fn wait_for_params(&mut self, timeout: Duration) -> Result<ParamsSnapshot, TransportError> {
-        self.hub.wait_until(timeout, |s| s.params.is_some());
+        self.hub.wait_until(Waiter::Actor, timeout, |s| s.params.is_some());
         let state = self.hub.lock();
         let Some((version, params)) = &state.params else {
             return Err(TransportError::Timeout { peer: "learner's params", waited: timeout });
@@ -217,13 +246,13 @@ impl ProgressSource for InProcessActor {
     }
 
     fn wait_for_progress(&mut self, timeout: Duration) -> Result<Progress, TransportError> {
-        self.hub.wait_until(timeout, |s| s.progress.is_some());
+        self.hub.wait_until(Waiter::Actor, timeout, |s| s.progress.is_some());
         self.latest_progress()?.ok_or(TransportError::Timeout { peer: "learner's progress", waited: timeout })
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
         let seen = self.progress_seen;
-        self.hub.wait_until(timeout, |s| s.progress.is_some_and(|(g, _)| g != seen));
+        self.hub.wait_until(Waiter::Actor, timeout, |s| s.progress.is_some_and(|(g, _)| g != seen));
         Ok(())
     }
 
@@ -249,7 +278,7 @@ impl EvaluationSource for InProcessEvaluation {
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
-        self.hub.wait_until(timeout, |s| {
+        self.hub.wait_until(Waiter::Evaluation, timeout, |s| {
             !s.evaluation_points.is_empty()
                 || s.progress.is_some_and(|(_, p)| p.run_state() == Some(RunState::Stopping))
         });
