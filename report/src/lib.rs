@@ -380,8 +380,7 @@ fn learning_curves(
             reference: None,
             marks: Vec::new(),
         };
-        plots::line_chart(&outputs.out.join("plots").join(&file), &chart)?;
-        let _ = writeln!(outputs.markdown, "![{title}](plots/{file}.png)\n");
+        outputs.chart(&file, &title, &chart)?;
     }
     Ok(())
 }
@@ -434,10 +433,18 @@ fn final_against_noise(
             reference: None,
             marks: Vec::new(),
         };
-        plots::line_chart(&outputs.out.join("plots").join(&file), &chart)?;
-        let _ = writeln!(outputs.markdown, "![{title}](plots/{file}.png)\n");
+        outputs.chart(&file, &title, &chart)?;
     }
     Ok(())
+}
+
+impl Outputs {
+    /// Writes `chart` as `plots/<file>.png|svg` and links it in the summary under `title`.
+    fn chart(&mut self, file: &str, title: &str, chart: &LineChart) -> Result<(), ReportError> {
+        plots::line_chart(&self.out.join("plots").join(file), chart)?;
+        let _ = writeln!(self.markdown, "![{title}](plots/{file}.png)\n");
+        Ok(())
+    }
 }
 
 /// Mean over a cell's runs of one network's rows, by env step.
@@ -532,8 +539,7 @@ fn connectivity(
             reference: initial.map(|level| (level, format!("initial ({level:.1})"))),
             marks,
         };
-        plots::line_chart(&outputs.out.join("plots").join(&file), &chart)?;
-        let _ = writeln!(outputs.markdown, "![{title}](plots/{file}.png)\n");
+        outputs.chart(&file, &title, &chart)?;
 
         if !actor_rows.is_empty() {
             let picks = [0, actor_rows.len() / 2, actor_rows.len() - 1];
