@@ -8,7 +8,7 @@ use params::policy_of;
 use rand::rngs::Xoshiro256PlusPlus;
 use runconfig::{EvalLog, EvalRow, TrainConfig};
 use std::time::Duration;
-use tasks::NoisyTask;
+use tasks::{Environment, NoisyTask};
 use transport::EvaluationSource;
 
 /// How long the loop sleeps before looking for the next point again (a new point or the end
@@ -20,7 +20,7 @@ const POLL: Duration = Duration::from_millis(200);
 /// `on_row`; returns the number of evaluations done.
 pub fn evaluation_loop(
     config: &TrainConfig,
-    env: &mut NoisyTask,
+    env: &mut NoisyTask<impl Environment>,
     source: &mut dyn EvaluationSource,
     mut log: Option<&mut EvalLog>,
     evaluated: &[u64],
@@ -51,7 +51,7 @@ pub fn evaluation_loop(
                 expected: (env.obs_dim() as u32, spec.action_dim as u32),
             });
         }
-        let mut policy = policy_of(&snapshot, config.agent.exploration_noise, &spec.action_low, &spec.action_high)?;
+        let mut policy = policy_of(&snapshot, config.agent.exploration_noise(), &spec.action_low, &spec.action_high)?;
         let mut returns = Vec::with_capacity(config.eval_episodes as usize);
         // The permutation the run had at this evaluation point's training step.
         let permutation = env.permutation_for(next);

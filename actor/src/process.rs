@@ -10,7 +10,7 @@ use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use runconfig::{Streams, TrainConfig};
 use std::time::Duration;
-use tasks::{NoisyTask, TaskSpec};
+use tasks::{Environment, NoisyTask, TaskSpec};
 use transport::{ActorEnd, FlowControl, Progress, RunState, Transition};
 
 /// How long an actor waits for the learner at start before giving up.
@@ -53,9 +53,9 @@ pub fn random_share(random_steps: u64, actors: u32, actor_id: u32) -> u64 {
 
 /// Steps `env` with the newest params from `link` and sends every transition to it, within
 /// the flow control, until the learner or the launcher ends the run.
-pub fn actor_loop<L: ActorEnd + ?Sized>(
+pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
     config: &TrainConfig,
-    env: &mut NoisyTask,
+    env: &mut NoisyTask<E>,
     link: &mut L,
     place: ActorPlace,
 ) -> Result<ActorReport, ActorError> {
@@ -82,7 +82,7 @@ pub fn actor_loop<L: ActorEnd + ?Sized>(
     // episode start (in lockstep exactly train-local's count). Every change is logged as a
     // JSON line, for scripts and tests.
     let mut permutation: Option<u32> = None;
-    let mut start_episode = |env: &mut NoisyTask, progress: &Progress| {
+    let mut start_episode = |env: &mut NoisyTask<E>, progress: &Progress| {
         let index = env.permutation_for(progress.updates);
         if config.noise.permute_every.is_some() && permutation != Some(index) {
             let line = serde_json::json!({
@@ -166,7 +166,7 @@ fn refresh_policy<L: ActorEnd + ?Sized>(
     progress: &Progress,
 ) -> Result<(), ActorError> {
     let build = |snapshot: &ParamsSnapshot| {
-        policy_of(snapshot, config.agent.exploration_noise, &spec.action_low, &spec.action_high)
+        policy_of(snapshot, config.agent.exploration_noise(), &spec.action_low, &spec.action_high)
             .map(|p| (snapshot.policy_version, p))
     };
     if policy.is_none() && !flow.is_lockstep() {

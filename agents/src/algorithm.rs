@@ -1,15 +1,17 @@
 //! What every learning algorithm provides, and the one place algorithms are
 //! registered. [`crate::Agent`] drives an algorithm only through
 //! [`LearningAlgorithm`]; a new algorithm is one file implementing it, one
-//! arm in [`build`] and one variant of [`AlgorithmState`].
+//! arm in [`build`], one variant of [`AlgorithmState`] and its settings in
+//! [`crate::AlgorithmConfig`].
 
 use crate::checkpoint::CheckpointError;
 use crate::common::{AgentError, BatchRef, Connectivity, Passes, UpdateMetrics};
-use crate::config::{AgentConfig, Algorithm};
+use crate::config::{AgentConfig, Algorithm, AlgorithmConfig};
 use crate::heads::ActionScale;
 use crate::policy::Head;
 use crate::sac::{Sac, SacState};
 use crate::td3::{Td3, Td3State};
+use crate::twin::ActorCritic;
 use nalgebra::DMatrix;
 use nn::{Float, Mlp, MlpWorkspace};
 use serde::{Deserialize, Serialize};
@@ -44,33 +46,55 @@ impl<T> AlgorithmState<T> {
     }
 }
 
-/// An actor-critic algorithm with twin critics, dense or sparse.
+/// An actor-critic algorithm with twin critics, dense or sparse. What every such algorithm
+/// holds is its [`ActorCritic`]; the rest is its own.
 pub(crate) trait LearningAlgorithm<T: Float>: std::fmt::Debug + Send {
-    /// The configuration.
-    fn config(&self) -> &AgentConfig;
+    /// The networks, counters and config every twin-critic algorithm has.
+    fn base(&self) -> &ActorCritic<T>;
+    /// The same, mutable.
+    fn base_mut(&mut self) -> &mut ActorCritic<T>;
     /// One update from a minibatch.
     fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError>;
     /// The passes over `obs` and `next_obs` the next update runs.
     fn passes(&self) -> Passes;
-    /// Updates done.
-    fn updates(&self) -> u64;
     /// How the actor network's output becomes an action.
     fn head(&self) -> Head;
-    /// The actor network.
-    fn actor(&self) -> &Mlp<T>;
-    /// The two online critics.
-    fn critics(&self) -> [&Mlp<T>; 2];
     /// The learned state (networks, moments, counters, streams).
     fn state(&self) -> AlgorithmState<T>;
     /// Replaces the learned state of this freshly built algorithm by `state`.
     fn install(&mut self, state: AlgorithmState<T>) -> Result<(), CheckpointError>;
-    /// The actor with the buffers of a one-row forward pass.
-    fn act_parts(&mut self) -> ActParts<'_, T>;
     /// A boxed copy.
     fn clone_box(&self) -> Box<dyn LearningAlgorithm<T>>;
     /// Floating-point operations of the matrix products of one update (see
     /// [`crate::update_flops`]).
     fn update_flops(&self, batch: usize) -> f64;
+
+    /// The configuration.
+    fn config(&self) -> &AgentConfig {
+        &self.base().config
+    }
+
+    /// Updates done.
+    fn updates(&self) -> u64 {
+        self.base().updates
+    }
+
+    /// The actor network.
+    fn actor(&self) -> &Mlp<T> {
+        &self.base().actor.net
+    }
+
+    /// The two online critics.
+    fn critics(&self) -> [&Mlp<T>; 2] {
+        let [c1, c2] = &self.base().critics;
+        [&c1.net, &c2.net]
+    }
+
+    /// The actor with the buffers of a one-row forward pass.
+    fn act_parts(&mut self) -> ActParts<'_, T> {
+        let head = self.head();
+        self.base_mut().act_parts(head)
+    }
 
     /// Connectivity of the input layer and every sparse hidden layer of the actor and both
     /// critics; `original` lists where the task's original features sit in the observation.
@@ -92,9 +116,9 @@ pub(crate) fn build<T: Float>(
     high: &[f64],
     seed: u64,
 ) -> Result<Box<dyn LearningAlgorithm<T>>, AgentError> {
-    Ok(match config.variant.algorithm {
-        Algorithm::Sac => Box::new(Sac::new(config, obs_dim, low, high, seed)?),
-        Algorithm::Td3 => Box::new(Td3::new(config, obs_dim, low, high, seed)?),
+    Ok(match config.algorithm {
+        AlgorithmConfig::Sac(sac) => Box::new(Sac::new(config, sac, obs_dim, low, high, seed)?),
+        AlgorithmConfig::Td3(td3) => Box::new(Td3::new(config, td3, obs_dim, low, high, seed)?),
     })
 }
 

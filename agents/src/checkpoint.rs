@@ -147,7 +147,7 @@ impl<T: Float + Serialize + DeserializeOwned> Agent<T> {
                 found: (stored.obs_dim, stored.action_dim),
             });
         }
-        let (expected, found) = (config.variant.algorithm, stored.state.algorithm());
+        let (expected, found) = (config.algorithm.algorithm(), stored.state.algorithm());
         if found != expected {
             return Err(CheckpointError::Algorithm { expected, found });
         }
@@ -167,7 +167,7 @@ impl<T: Float + Serialize + DeserializeOwned> Agent<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Temperature;
+    use crate::config::{AlgorithmConfig, SacConfig, Temperature};
     use crate::sac::tests::{Fixture, small_config};
     use crate::tests::actor_bits;
 
@@ -194,7 +194,7 @@ mod tests {
         for name in ["SAC", "ANF-SAC", "ANF-TD3", "TD3"] {
             let mut config = config(name);
             if name == "SAC" {
-                config.temperature = Temperature::Auto { initial: 0.2 };
+                config.algorithm = AlgorithmConfig::Sac(SacConfig { temperature: Temperature::Auto { initial: 0.2 } });
             }
             let fixture = Fixture::new(config.batch_size, D, LOW.len(), 4);
             let mut agent = trained(&config, &fixture);

@@ -145,12 +145,70 @@ pub enum Temperature {
     },
 }
 
-/// Every hyperparameter of the update rule.
+/// SAC's own settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SacConfig {
+    /// The entropy temperature (fixed 0.2).
+    pub temperature: Temperature,
+}
+
+/// TD3's own settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Td3Config {
+    /// Actor and target update every this many critic updates (2).
+    pub policy_delay: u32,
+    /// Exploration noise std as a fraction of the action bound (0.1).
+    pub exploration_noise: f64,
+    /// Target policy smoothing noise std, fraction of the bound (0.2).
+    pub target_noise: f64,
+    /// Clip of the smoothing noise, fraction of the bound (0.5).
+    pub target_noise_clip: f64,
+}
+
+/// The base algorithm with the settings only it has.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum AlgorithmConfig {
+    /// Soft actor-critic.
+    Sac(SacConfig),
+    /// TD3.
+    Td3(Td3Config),
+}
+
+/// The paper's SAC settings.
+pub const PAPER_SAC: SacConfig = SacConfig { temperature: Temperature::Fixed { alpha: 0.2 } };
+
+/// The paper's TD3 settings.
+pub const PAPER_TD3: Td3Config =
+    Td3Config { policy_delay: 2, exploration_noise: 0.1, target_noise: 0.2, target_noise_clip: 0.5 };
+
+impl AlgorithmConfig {
+    /// The paper's settings of `algorithm`.
+    pub fn paper(algorithm: Algorithm) -> AlgorithmConfig {
+        match algorithm {
+            Algorithm::Sac => AlgorithmConfig::Sac(PAPER_SAC),
+            Algorithm::Td3 => AlgorithmConfig::Td3(PAPER_TD3),
+        }
+    }
+
+    /// Which algorithm.
+    pub fn algorithm(&self) -> Algorithm {
+        match self {
+            AlgorithmConfig::Sac(_) => Algorithm::Sac,
+            AlgorithmConfig::Td3(_) => Algorithm::Td3,
+        }
+    }
+}
+
+/// Every hyperparameter of the update rule: what every algorithm shares, and
+/// [`AgentConfig::algorithm`] with what only one has. Files keep the flat
+/// layout configs have always had (see [`ConfigFile`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "ConfigFile", into = "ConfigFile")]
 pub struct AgentConfig {
-    /// Algorithm and topology.
-    pub variant: Variant,
+    /// The base algorithm and its own settings.
+    pub algorithm: AlgorithmConfig,
+    /// Which layers are sparse and whether their topology evolves.
+    pub topology: Topology,
     /// Hidden layer widths (paper: 256, 256).
     pub hidden: Vec<usize>,
     /// Adam learning rate (1e-3).
@@ -163,31 +221,17 @@ pub struct AgentConfig {
     pub tau: f64,
     /// Minibatch size (100).
     pub batch_size: usize,
-    /// SAC temperature (fixed 0.2).
-    pub temperature: Temperature,
-    /// TD3: actor and target update every this many critic updates (2).
-    pub policy_delay: u32,
-    /// TD3: exploration noise std as a fraction of the action bound (0.1).
-    pub exploration_noise: f64,
-    /// TD3: target policy smoothing noise std, fraction of the bound (0.2).
-    pub target_noise: f64,
-    /// TD3: clip of the smoothing noise, fraction of the bound (0.5).
-    pub target_noise_clip: f64,
     /// SET: updates between topology updates (Delta T = 1000).
     pub topology_period: u64,
     /// SET: fraction of connections dropped and regrown (0.05).
     pub drop_fraction: f64,
     /// How DS / Sparser-ANF split their global sparsity over the sparse
     /// layers. The paper says uniform for Sparser-ANF and nothing for DS;
-    /// DS uses Erdős–Rényi, as Sokar et al.'s public code does. Configs
-    /// written before this field existed meant uniform.
-    #[serde(default)]
+    /// DS uses Erdős–Rényi, as Sokar et al.'s public code does.
     pub sparsity_distribution: SparsityDistribution,
     /// Which positions of sparse layers have Adam moments: existing
     /// connections only (ANF's masked Adam, the paper's) or every position
-    /// (DS as Sokar et al., PyTorch's Adam over masked weights). Configs
-    /// written before this field existed meant existing only.
-    #[serde(default)]
+    /// (DS as Sokar et al., PyTorch's Adam over masked weights).
     pub sparse_moments: SparseMoments,
 }
 
@@ -195,18 +239,14 @@ impl AgentConfig {
     /// The paper's settings for `variant`.
     pub fn paper(variant: Variant) -> AgentConfig {
         AgentConfig {
-            variant,
+            algorithm: AlgorithmConfig::paper(variant.algorithm),
+            topology: variant.topology,
             hidden: vec![256, 256],
             lr: 1e-3,
             weight_decay: 2e-4,
             discount: 0.99,
             tau: 0.005,
             batch_size: 100,
-            temperature: Temperature::Fixed { alpha: 0.2 },
-            policy_delay: 2,
-            exploration_noise: 0.1,
-            target_noise: 0.2,
-            target_noise_clip: 0.5,
             topology_period: 1000,
             drop_fraction: 0.05,
             sparsity_distribution: match variant.topology {
@@ -220,9 +260,23 @@ impl AgentConfig {
         }
     }
 
+    /// The algorithm by its name in the paper.
+    pub fn variant(&self) -> Variant {
+        Variant { algorithm: self.algorithm.algorithm(), topology: self.topology }
+    }
+
+    /// The std of the exploration noise added to a deterministic policy's actions, as a
+    /// fraction of the action bound: TD3's setting; SAC explores by sampling (0).
+    pub fn exploration_noise(&self) -> f64 {
+        match self.algorithm {
+            AlgorithmConfig::Td3(td3) => td3.exploration_noise,
+            AlgorithmConfig::Sac(_) => 0.0,
+        }
+    }
+
     /// The sparsity plan of every network.
     pub fn sparsity(&self) -> SparsityConfig {
-        self.variant.topology.sparsity(self.sparsity_distribution)
+        self.topology.sparsity(self.sparsity_distribution)
     }
 
     /// Checks every value's range; the message names the field.
@@ -232,7 +286,7 @@ impl AgentConfig {
         };
         let unit = |v: f64| v.is_finite() && (0.0..1.0).contains(&v);
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        match self.variant.topology {
+        match self.topology {
             Topology::Anf { input_sparsity } | Topology::StaticAnf { input_sparsity } => {
                 check(unit(input_sparsity), "input_sparsity", input_sparsity, "in [0, 1)")?
             }
@@ -252,17 +306,23 @@ impl AgentConfig {
         )?;
         check(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0, "tau", self.tau, "in (0, 1]")?;
         check(self.batch_size > 0, "batch_size", self.batch_size as f64, ">= 1")?;
-        match self.temperature {
-            Temperature::Fixed { alpha } => check(alpha.is_finite() && alpha >= 0.0, "alpha", alpha, ">= 0")?,
-            Temperature::Auto { initial } => check(positive(initial), "initial alpha", initial, "> 0")?,
-        }
-        check(self.policy_delay > 0, "policy_delay", f64::from(self.policy_delay), ">= 1")?;
-        for (field, value) in [
-            ("exploration_noise", self.exploration_noise),
-            ("target_noise", self.target_noise),
-            ("target_noise_clip", self.target_noise_clip),
-        ] {
-            check(value.is_finite() && value >= 0.0, field, value, ">= 0")?;
+        match self.algorithm {
+            AlgorithmConfig::Sac(SacConfig { temperature: Temperature::Fixed { alpha } }) => {
+                check(alpha.is_finite() && alpha >= 0.0, "alpha", alpha, ">= 0")?
+            }
+            AlgorithmConfig::Sac(SacConfig { temperature: Temperature::Auto { initial } }) => {
+                check(positive(initial), "initial alpha", initial, "> 0")?
+            }
+            AlgorithmConfig::Td3(td3) => {
+                check(td3.policy_delay > 0, "policy_delay", f64::from(td3.policy_delay), ">= 1")?;
+                for (field, value) in [
+                    ("exploration_noise", td3.exploration_noise),
+                    ("target_noise", td3.target_noise),
+                    ("target_noise_clip", td3.target_noise_clip),
+                ] {
+                    check(value.is_finite() && value >= 0.0, field, value, ">= 0")?;
+                }
+            }
         }
         check(self.topology_period > 0, "topology_period", self.topology_period as f64, ">= 1")?;
         check(
@@ -271,6 +331,123 @@ impl AgentConfig {
             self.drop_fraction,
             "in [0, 1]",
         )
+    }
+}
+
+/// An [`AgentConfig`] as files hold it: flat, the algorithm's own settings beside the shared
+/// ones. Files written before the split carry both algorithms' settings; the other
+/// algorithm's are accepted at the paper's values (which those files hold) and refused
+/// otherwise, since they would be silently ignored.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigFile {
+    variant: Variant,
+    hidden: Vec<usize>,
+    lr: f64,
+    weight_decay: f64,
+    discount: f64,
+    tau: f64,
+    batch_size: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    temperature: Option<Temperature>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    policy_delay: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    exploration_noise: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    target_noise: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    target_noise_clip: Option<f64>,
+    topology_period: u64,
+    drop_fraction: f64,
+    /// Configs written before this field existed meant uniform.
+    #[serde(default)]
+    sparsity_distribution: SparsityDistribution,
+    /// Configs written before this field existed meant existing only.
+    #[serde(default)]
+    sparse_moments: SparseMoments,
+}
+
+impl From<AgentConfig> for ConfigFile {
+    fn from(c: AgentConfig) -> ConfigFile {
+        let (sac, td3) = match c.algorithm {
+            AlgorithmConfig::Sac(sac) => (Some(sac), None),
+            AlgorithmConfig::Td3(td3) => (None, Some(td3)),
+        };
+        ConfigFile {
+            variant: c.variant(),
+            hidden: c.hidden,
+            lr: c.lr,
+            weight_decay: c.weight_decay,
+            discount: c.discount,
+            tau: c.tau,
+            batch_size: c.batch_size,
+            temperature: sac.map(|s| s.temperature),
+            policy_delay: td3.map(|t| t.policy_delay),
+            exploration_noise: td3.map(|t| t.exploration_noise),
+            target_noise: td3.map(|t| t.target_noise),
+            target_noise_clip: td3.map(|t| t.target_noise_clip),
+            topology_period: c.topology_period,
+            drop_fraction: c.drop_fraction,
+            sparsity_distribution: c.sparsity_distribution,
+            sparse_moments: c.sparse_moments,
+        }
+    }
+}
+
+/// Refuses a setting of another algorithm than `variant`'s unless it holds the paper's value.
+fn foreign<V: PartialEq + std::fmt::Debug>(
+    variant: Variant,
+    field: &str,
+    found: Option<V>,
+    paper: V,
+    owner: &str,
+) -> Result<(), String> {
+    match found {
+        Some(v) if v != paper => {
+            Err(format!("agent setting {field} = {v:?} is a {owner} setting and {variant} has none: remove it"))
+        }
+        _ => Ok(()),
+    }
+}
+
+impl TryFrom<ConfigFile> for AgentConfig {
+    type Error = String;
+    fn try_from(f: ConfigFile) -> Result<AgentConfig, String> {
+        let Variant { algorithm, topology } = f.variant;
+        let v = f.variant;
+        let algorithm = match algorithm {
+            Algorithm::Sac => {
+                foreign(v, "policy_delay", f.policy_delay, PAPER_TD3.policy_delay, "TD3")?;
+                foreign(v, "exploration_noise", f.exploration_noise, PAPER_TD3.exploration_noise, "TD3")?;
+                foreign(v, "target_noise", f.target_noise, PAPER_TD3.target_noise, "TD3")?;
+                foreign(v, "target_noise_clip", f.target_noise_clip, PAPER_TD3.target_noise_clip, "TD3")?;
+                AlgorithmConfig::Sac(SacConfig { temperature: f.temperature.unwrap_or(PAPER_SAC.temperature) })
+            }
+            Algorithm::Td3 => {
+                foreign(v, "temperature", f.temperature, PAPER_SAC.temperature, "SAC")?;
+                AlgorithmConfig::Td3(Td3Config {
+                    policy_delay: f.policy_delay.unwrap_or(PAPER_TD3.policy_delay),
+                    exploration_noise: f.exploration_noise.unwrap_or(PAPER_TD3.exploration_noise),
+                    target_noise: f.target_noise.unwrap_or(PAPER_TD3.target_noise),
+                    target_noise_clip: f.target_noise_clip.unwrap_or(PAPER_TD3.target_noise_clip),
+                })
+            }
+        };
+        Ok(AgentConfig {
+            algorithm,
+            topology,
+            hidden: f.hidden,
+            lr: f.lr,
+            weight_decay: f.weight_decay,
+            discount: f.discount,
+            tau: f.tau,
+            batch_size: f.batch_size,
+            topology_period: f.topology_period,
+            drop_fraction: f.drop_fraction,
+            sparsity_distribution: f.sparsity_distribution,
+            sparse_moments: f.sparse_moments,
+        })
     }
 }
 
@@ -329,7 +506,7 @@ mod tests {
     fn invalid_settings_name_the_field() {
         let mut config = AgentConfig::paper("ANF-SAC".parse().unwrap());
         assert_eq!(config.validate(), Ok(()));
-        config.variant.topology = Topology::Anf { input_sparsity: 1.0 };
+        config.topology = Topology::Anf { input_sparsity: 1.0 };
         assert_eq!(config.validate().unwrap_err().field, "input_sparsity");
         config = AgentConfig::paper("TD3".parse().unwrap());
         config.tau = 0.0;
@@ -337,5 +514,50 @@ mod tests {
         config.tau = 0.005;
         config.drop_fraction = f64::NAN;
         assert_eq!(config.validate().unwrap_err().field, "drop_fraction");
+    }
+
+    /// A config file of a SAC run as every version before the split wrote it: flat, with
+    /// TD3's settings at the paper's values.
+    const LEGACY_SAC: &str = r#"{"variant":{"algorithm":"Sac","topology":{"kind":"anf","input_sparsity":0.8}},
+        "hidden":[256,256],"lr":0.001,"weight_decay":0.0002,"discount":0.99,"tau":0.005,"batch_size":100,
+        "temperature":{"kind":"fixed","alpha":0.2},"policy_delay":2,"exploration_noise":0.1,"target_noise":0.2,
+        "target_noise_clip":0.5,"topology_period":1000,"drop_fraction":0.05,"sparsity_distribution":"uniform",
+        "sparse_moments":"existing"}"#;
+
+    #[test]
+    fn files_before_the_split_read_as_the_same_config() {
+        let config: AgentConfig = serde_json::from_str(LEGACY_SAC).unwrap();
+        assert_eq!(config, AgentConfig::paper("ANF-SAC".parse().unwrap()));
+        let legacy_td3 = LEGACY_SAC.replace(r#""algorithm":"Sac""#, r#""algorithm":"Td3""#);
+        let td3: AgentConfig = serde_json::from_str(&legacy_td3).unwrap();
+        assert_eq!(td3, AgentConfig::paper("ANF-TD3".parse().unwrap()));
+    }
+
+    #[test]
+    fn a_file_holds_only_its_algorithms_settings_and_reads_back() {
+        let mut td3 = AgentConfig::paper("DS-TD3".parse().unwrap());
+        td3.algorithm = AlgorithmConfig::Td3(Td3Config { policy_delay: 3, ..PAPER_TD3 });
+        let text = serde_json::to_string(&td3).unwrap();
+        assert!(text.contains(r#""policy_delay":3"#) && !text.contains("temperature"), "{text}");
+        assert_eq!(serde_json::from_str::<AgentConfig>(&text).unwrap(), td3);
+        let mut sac = AgentConfig::paper("SAC".parse().unwrap());
+        sac.algorithm = AlgorithmConfig::Sac(SacConfig { temperature: Temperature::Auto { initial: 1.0 } });
+        let text = serde_json::to_string(&sac).unwrap();
+        assert!(text.contains(r#""kind":"auto""#) && !text.contains("policy_delay"), "{text}");
+        assert_eq!(serde_json::from_str::<AgentConfig>(&text).unwrap(), sac);
+    }
+
+    #[test]
+    fn another_algorithms_setting_off_the_paper_value_is_refused() {
+        let bad = LEGACY_SAC.replace(r#""policy_delay":2"#, r#""policy_delay":4"#);
+        let err = serde_json::from_str::<AgentConfig>(&bad).unwrap_err().to_string();
+        assert!(err.contains("policy_delay = 4 is a TD3 setting and ANF-SAC has none"), "{err}");
+        let td3 = LEGACY_SAC
+            .replace(r#""algorithm":"Sac""#, r#""algorithm":"Td3""#)
+            .replace(r#""alpha":0.2"#, r#""alpha":0.1"#);
+        let err = serde_json::from_str::<AgentConfig>(&td3).unwrap_err().to_string();
+        assert!(err.contains("temperature = Fixed { alpha: 0.1 } is a SAC setting"), "{err}");
+        let typo = LEGACY_SAC.replace("drop_fraction", "drop_fractoin");
+        assert!(serde_json::from_str::<AgentConfig>(&typo).unwrap_err().to_string().contains("drop_fractoin"));
     }
 }

@@ -251,7 +251,9 @@ mod tests {
 
     #[test]
     fn deterministic_head_matches_finite_differences() {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(rand::random());
+        let seed = rand::random();
+        println!("seed {seed}");
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let scale = ActionScale::<f64>::new(&[-0.4, -1.0], &[0.4, 3.0]);
         let out = random_matrix(5, 2, 2.0, &mut rng);
         let w = random_matrix(5, 2, 1.0, &mut rng);

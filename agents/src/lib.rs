@@ -21,7 +21,10 @@ pub use checkpoint::CheckpointError;
 pub use common::{
     AgentError, BatchRef, Connectivity, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, UpdateMetrics,
 };
-pub use config::{AgentConfig, Algorithm, ConfigError, Temperature, Topology, UnknownAlgorithm, Variant};
+pub use config::{
+    AgentConfig, Algorithm, AlgorithmConfig, ConfigError, PAPER_SAC, PAPER_TD3, SacConfig, Td3Config, Temperature,
+    Topology, UnknownAlgorithm, Variant,
+};
 pub use heads::{ActionScale, LOG_STD_MAX, LOG_STD_MIN};
 pub use policy::{Head, Policy, PolicyShapeError};
 
@@ -118,7 +121,7 @@ impl Agent<f32> {
 /// The plan of the actor network for `obs_dim` observation features and `action_dim`
 /// actions: every layer's widths and connections, without building the network.
 pub fn actor_plan(config: &AgentConfig, obs_dim: usize, action_dim: usize) -> Result<nn::MlpSpec, AgentError> {
-    let outputs = match config.variant.algorithm {
+    let outputs = match config.algorithm.algorithm() {
         Algorithm::Sac => 2 * action_dim,
         Algorithm::Td3 => action_dim,
     };
@@ -279,7 +282,7 @@ mod tests {
             assert_eq!(actor_weight_count(&config, obs, actions).unwrap(), expected, "{name} {obs}");
         }
         let mut sparser = AgentConfig::paper("Sparser-ANF-TD3".parse().unwrap());
-        sparser.variant.topology = Topology::SparserAnf { global_sparsity: 0.95 };
+        sparser.topology = Topology::SparserAnf { global_sparsity: 0.95 };
         assert_eq!(actor_weight_count(&sparser, 3760, 17).unwrap(), 51_622, "Sparser(95%)-ANF-TD3 on Humanoid");
     }
 

@@ -2,39 +2,29 @@
 //! two critics with clipped double-Q and Polyak-averaged targets, and SET
 //! topology updates for the sparse variants.
 
-use crate::algorithm::{ActParts, AlgorithmState, Flops, LearningAlgorithm};
+use crate::algorithm::{AlgorithmState, Flops, LearningAlgorithm};
 use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
-    AgentError, BatchRef, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet, UpdateMetrics,
-    check_batch, check_bounds, critic_input, plan, set_critic_actions,
+    AgentError, BatchRef, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, UpdateMetrics, check_batch,
+    critic_input, set_critic_actions,
 };
-use crate::config::{AgentConfig, Algorithm, Temperature};
-use crate::heads::{ActionScale, GaussianSample, gaussian_backward, gaussian_forward};
+use crate::config::{AgentConfig, Algorithm, SacConfig, Temperature};
+use crate::heads::{GaussianSample, gaussian_backward, gaussian_forward};
 use crate::policy::Head;
-use crate::twin::{fill_normal, polyak_pair, resize, td_step};
+use crate::twin::{ActorCritic, fill_normal, polyak_pair, resize, td_step};
 use nalgebra::{DMatrix, DVector};
 use nn::{AdamConfig, Float, Init, InputGrad, Mlp, MlpWorkspace, Moments};
-use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-/// A SAC agent: actor, two critics and their targets.
+/// A SAC agent: actor, two critics and their targets, and the temperature.
 #[derive(Debug, Clone)]
 pub struct Sac<T: Float> {
-    config: AgentConfig,
-    obs_dim: usize,
-    scale: ActionScale<T>,
-    low: Vec<f64>,
-    high: Vec<f64>,
-    actor: TrainedNet<T>,
-    critics: [TrainedNet<T>; 2],
-    targets: [(Mlp<T>, MlpWorkspace<T>); 2],
+    ac: ActorCritic<T>,
     log_alpha: T,
     alpha_moments: Option<Moments<T>>,
     alpha_config: AdamConfig,
     target_entropy: f64,
-    updates: u64,
-    rng: Xoshiro256PlusPlus,
     scratch: Scratch<T>,
 }
 
@@ -66,9 +56,6 @@ struct Scratch<T: Float> {
     grad_q: [DMatrix<T>; 2],
     grad_action: [DMatrix<T>; 2],
     grad_out: DMatrix<T>,
-    act_ws: MlpWorkspace<T>,
-    act_obs: DMatrix<T>,
-    act_out: DMatrix<T>,
 }
 
 impl<T: Float> Sac<T> {
@@ -76,32 +63,23 @@ impl<T: Float> Sac<T> {
     /// every random choice from `seed`.
     pub fn new(
         config: AgentConfig,
+        sac: SacConfig,
         obs_dim: usize,
         low: &[f64],
         high: &[f64],
         seed: u64,
     ) -> Result<Sac<T>, AgentError> {
-        config.validate()?;
-        check_bounds(low, high)?;
         let a = low.len();
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let actor_spec = plan("actor", obs_dim, &config, 2 * a)?;
-        let critic_spec = plan("critic", obs_dim + a, &config, 1)?;
-        let actor = TrainedNet::new("actor", &actor_spec, Init::XavierUniform, &config, &mut rng)?;
-        let critics = [
-            TrainedNet::new("critic", &critic_spec, Init::XavierUniform, &config, &mut rng)?,
-            TrainedNet::new("critic", &critic_spec, Init::XavierUniform, &config, &mut rng)?,
-        ];
-        let targets = [0, 1].map(|i| (critics[i].net.clone(), critics[i].net.workspace()));
-        let (log_alpha, alpha_moments) = match config.temperature {
+        let ac = ActorCritic::new(config, obs_dim, low, high, seed, 2 * a, Init::XavierUniform)?;
+        let (log_alpha, alpha_moments) = match sac.temperature {
             Temperature::Fixed { alpha } => (T::of_f64(alpha.ln()), None),
             Temperature::Auto { initial } => (T::of_f64(initial.ln()), Some(Moments::zeros(1))),
         };
-        let b = config.batch_size;
+        let b = ac.config.batch_size;
         let scratch = Scratch {
             next_eps: DMatrix::zeros(b, a),
             eps: DMatrix::zeros(b, a),
-            next_ws: actor.net.workspace(),
+            next_ws: ac.actor.net.workspace(),
             next_sample: GaussianSample::new(b, a),
             sample: GaussianSample::new(b, a),
             next_in: DMatrix::zeros(b, obs_dim + a),
@@ -111,28 +89,9 @@ impl<T: Float> Sac<T> {
             grad_q: [DMatrix::zeros(b, 1), DMatrix::zeros(b, 1)],
             grad_action: [DMatrix::zeros(b, a), DMatrix::zeros(b, a)],
             grad_out: DMatrix::zeros(b, 2 * a),
-            act_ws: actor.net.workspace(),
-            act_obs: DMatrix::zeros(1, obs_dim),
-            act_out: DMatrix::zeros(1, a),
         };
-        let alpha_config = AdamConfig { lr: config.lr, weight_decay: 0.0, ..AdamConfig::default() };
-        Ok(Sac {
-            obs_dim,
-            scale: ActionScale::new(low, high),
-            low: low.to_vec(),
-            high: high.to_vec(),
-            actor,
-            critics,
-            targets,
-            log_alpha,
-            alpha_moments,
-            alpha_config,
-            target_entropy: -(a as f64),
-            updates: 0,
-            rng,
-            scratch,
-            config,
-        })
+        let alpha_config = AdamConfig { lr: ac.config.lr, weight_decay: 0.0, ..AdamConfig::default() };
+        Ok(Sac { ac, log_alpha, alpha_moments, alpha_config, target_entropy: -(a as f64), scratch })
     }
 }
 
@@ -146,7 +105,7 @@ impl<T: Float> Sac<T> {
 
 impl<T: Float> Sac<T> {
     fn prepare(&mut self, n: usize) {
-        let a = self.scale.dim();
+        let a = self.ac.scale.dim();
         let s = &mut self.scratch;
         resize(&mut s.next_eps, n, a);
         resize(&mut s.eps, n, a);
@@ -169,11 +128,11 @@ impl<T: Float> Sac<T> {
     /// happen here, in the order the two steps use them.
     fn batch_forwards(&mut self, batch: &BatchRef<'_, T>) {
         let s = &mut self.scratch;
-        fill_normal(&mut s.next_eps, &mut self.rng);
-        fill_normal(&mut s.eps, &mut self.rng);
+        fill_normal(&mut s.next_eps, &mut self.ac.rng);
+        fill_normal(&mut s.eps, &mut self.ac.rng);
         critic_input(batch.obs(ObsPass::Critic), batch.actions, &mut s.cur_in);
-        let (actor, actor_ws, next_ws) = (&self.actor.net, &mut self.actor.ws, &mut s.next_ws);
-        let [c1, c2] = &mut self.critics;
+        let (actor, actor_ws, next_ws) = (&self.ac.actor.net, &mut self.ac.actor.ws, &mut s.next_ws);
+        let [c1, c2] = &mut self.ac.critics;
         let cur_in = &s.cur_in;
         rayon::join(
             || {
@@ -189,19 +148,19 @@ impl<T: Float> Sac<T> {
     fn critic_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
         let n = batch.len();
         let alpha = self.log_alpha.exp();
-        let gamma = T::of_f64(self.config.discount);
+        let gamma = T::of_f64(self.ac.config.discount);
         let s = &mut self.scratch;
-        gaussian_forward(s.next_ws.output(), &s.next_eps, &self.scale, &mut s.next_sample);
+        gaussian_forward(s.next_ws.output(), &s.next_eps, &self.ac.scale, &mut s.next_sample);
         critic_input(batch.next_obs(NextObsPass::TargetCritic), &s.next_sample.action, &mut s.next_in);
         // The two critics are independent: each runs on its own core.
-        let [(t1, w1), (t2, w2)] = &mut self.targets;
+        let [(t1, w1), (t2, w2)] = &mut self.ac.targets;
         let next_in = &s.next_in;
         let (q1t, q2t) = rayon::join(|| t1.forward(next_in, w1), || t2.forward(next_in, w2));
         for i in 0..n {
             let soft = q1t[i].min(q2t[i]) - alpha * s.next_sample.log_prob[i];
             s.target_q[i] = batch.rewards[i] + gamma * (T::one() - batch.terminated[i]) * soft;
         }
-        let [c1, c2] = &mut self.critics;
+        let [c1, c2] = &mut self.ac.critics;
         let [g1, g2] = &mut s.grad_q;
         let (cur_in, target_q) = (&s.cur_in, &s.target_q);
         let ((qf1_loss, qf1_mean), (qf2_loss, qf2_mean)) =
@@ -213,18 +172,18 @@ impl<T: Float> Sac<T> {
     /// The actor by mean(alpha log pi(a|s) - min Q(s, a)), a ~ pi(s)
     /// reparameterised, through the just-updated critics; then the targets.
     fn actor_step(&mut self, batch: &BatchRef<'_, T>, metrics: &mut UpdateMetrics) {
-        let (n, a, d) = (batch.len(), self.scale.dim(), self.obs_dim);
+        let (n, a, d) = (batch.len(), self.ac.scale.dim(), self.ac.obs_dim);
         let inv_n = T::of_f64(1.0 / n as f64);
         let alpha = self.log_alpha.exp();
         let s = &mut self.scratch;
-        gaussian_forward(self.actor.ws.output(), &s.eps, &self.scale, &mut s.sample);
+        gaussian_forward(self.ac.actor.ws.output(), &s.eps, &self.ac.scale, &mut s.sample);
         if batch.same_obs(ObsPass::Critic, ObsPass::CriticOfActor) {
             // cur_in holds [obs | actions] from the critic step: swap the actions.
             set_critic_actions(&mut s.cur_in, &s.sample.action);
         } else {
             critic_input(batch.obs(ObsPass::CriticOfActor), &s.sample.action, &mut s.cur_in);
         }
-        let [c1, c2] = &mut self.critics;
+        let [c1, c2] = &mut self.ac.critics;
         let [q1, q2] = &mut s.q;
         let cur_in = &s.cur_in;
         rayon::join(
@@ -247,10 +206,10 @@ impl<T: Float> Sac<T> {
         );
         *ga1 += &*ga2;
         let grad_log_prob = DVector::from_element(n, alpha * inv_n);
-        gaussian_backward(&s.sample, &s.eps, &self.scale, ga1, &grad_log_prob, &mut s.grad_out);
+        gaussian_backward(&s.sample, &s.eps, &self.ac.scale, ga1, &grad_log_prob, &mut s.grad_out);
         // The targets follow the critics, which are final now: alongside the actor's step.
-        let (actor, grad_out) = (&mut self.actor, &s.grad_out);
-        let (targets, critics, tau) = (&mut self.targets, &self.critics, self.config.tau);
+        let (actor, grad_out) = (&mut self.ac.actor, &s.grad_out);
+        let (targets, critics, tau) = (&mut self.ac.targets, &self.ac.critics, self.ac.config.tau);
         rayon::join(|| actor.step(batch.obs(ObsPass::Actor), grad_out), || polyak_pair(targets, critics, tau));
         metrics.actor_loss = Some(actor_loss / n as f64);
         metrics.log_prob_mean = Some(s.sample.log_prob.iter().map(|v| v.as_f64()).sum::<f64>() / n as f64);
@@ -258,25 +217,30 @@ impl<T: Float> Sac<T> {
     }
 
     fn topology_update(&mut self) {
-        let drop = self.config.drop_fraction;
-        self.actor.set_update(drop, &mut self.rng);
-        for (critic, (target, _)) in self.critics.iter_mut().zip(&mut self.targets) {
-            critic.set_update(drop, &mut self.rng);
-            target.adopt_topology(&critic.net).expect("a target has its critic's structure");
-        }
+        self.ac.actor.set_update(self.ac.config.drop_fraction, &mut self.ac.rng);
+        self.ac.critics_topology_update();
     }
 }
 
 impl<T: Float> LearningAlgorithm<T> for Sac<T> {
+    fn base(&self) -> &ActorCritic<T> {
+        &self.ac
+    }
+
+    fn base_mut(&mut self) -> &mut ActorCritic<T> {
+        &mut self.ac
+    }
+
     fn state(&self) -> AlgorithmState<T> {
+        let (critics, targets) = self.ac.critic_states();
         AlgorithmState::Sac(SacState {
-            actor: NetState::of(&self.actor),
-            critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
-            targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
+            actor: NetState::of(&self.ac.actor),
+            critics,
+            targets,
             log_alpha: self.log_alpha,
             alpha_moments: self.alpha_moments.clone(),
-            updates: self.updates,
-            rng: self.rng.clone(),
+            updates: self.ac.updates,
+            rng: self.ac.rng.clone(),
         })
     }
 
@@ -293,38 +257,11 @@ impl<T: Float> LearningAlgorithm<T> for Sac<T> {
         if !(alpha_ok && log_alpha.is_finite()) {
             return Err(CheckpointError::Temperature);
         }
-        actor.install("actor", &mut self.actor, &mut [])?;
-        for ((critic, fresh), (mut target, slot)) in
-            critics.into_iter().zip(&mut self.critics).zip(targets.into_iter().zip(&mut self.targets))
-        {
-            critic.install("critic", fresh, &mut [&mut target])?;
-            let ws = target.workspace();
-            *slot = (target, ws);
-        }
-        self.scratch.act_ws = self.actor.net.workspace();
-        self.scratch.next_ws = self.actor.net.workspace();
-        (self.log_alpha, self.alpha_moments, self.updates, self.rng) = (log_alpha, alpha_moments, updates, rng);
+        self.ac.install_actor(actor, &mut [])?;
+        self.ac.install_critics(critics, targets)?;
+        self.scratch.next_ws = self.ac.actor.net.workspace();
+        (self.log_alpha, self.alpha_moments, self.ac.updates, self.ac.rng) = (log_alpha, alpha_moments, updates, rng);
         Ok(())
-    }
-
-    /// The configuration.
-    fn config(&self) -> &AgentConfig {
-        &self.config
-    }
-
-    /// Updates done.
-    fn updates(&self) -> u64 {
-        self.updates
-    }
-
-    /// The actor network (outputs `[mean | log_std]`).
-    fn actor(&self) -> &Mlp<T> {
-        &self.actor.net
-    }
-
-    /// The two online critics.
-    fn critics(&self) -> [&Mlp<T>; 2] {
-        [&self.critics[0].net, &self.critics[1].net]
     }
 
     /// The actor network with its head, for acting elsewhere.
@@ -341,7 +278,7 @@ impl<T: Float> LearningAlgorithm<T> for Sac<T> {
     /// then the target update and, every `topology_period` updates for the
     /// dynamic variants, a SET topology update of every sparse layer.
     fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
-        check_batch(&batch, self.obs_dim, self.scale.dim())?;
+        check_batch(&batch, self.ac.obs_dim, self.ac.scale.dim())?;
         self.prepare(batch.len());
         let mut metrics = UpdateMetrics::default();
         self.batch_forwards(&batch);
@@ -352,28 +289,15 @@ impl<T: Float> LearningAlgorithm<T> for Sac<T> {
             let signal = metrics.log_prob_mean.expect("the actor step measured log pi") + self.target_entropy;
             metrics.alpha_loss = Some(-self.log_alpha.as_f64() * signal);
             let mut param = [self.log_alpha];
-            moments.update(&self.alpha_config, self.updates + 1, &mut param, &[T::of_f64(-signal)]);
+            moments.update(&self.alpha_config, self.ac.updates + 1, &mut param, &[T::of_f64(-signal)]);
             self.log_alpha = param[0];
         }
-        self.updates += 1;
-        if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
+        self.ac.updates += 1;
+        if self.ac.topology_due() {
             self.topology_update();
             metrics.topology_updated = true;
         }
         Ok(metrics)
-    }
-
-    fn act_parts(&mut self) -> ActParts<'_, T> {
-        let s = &mut self.scratch;
-        ActParts {
-            net: &self.actor.net,
-            ws: &mut s.act_ws,
-            head: Head::Gaussian,
-            scale: &self.scale,
-            bounds: (&self.low, &self.high),
-            obs_row: &mut s.act_obs,
-            action_row: &mut s.act_out,
-        }
     }
 
     fn clone_box(&self) -> Box<dyn LearningAlgorithm<T>> {
@@ -384,7 +308,7 @@ impl<T: Float> LearningAlgorithm<T> for Sac<T> {
     /// through both critics.
     fn update_flops(&self, batch: usize) -> f64 {
         let f = Flops::new(batch);
-        let (actor, [c1, c2]) = (&self.actor.net, self.critics());
+        let (actor, [c1, c2]) = (&self.ac.actor.net, self.critics());
         let obs_dim = actor.n_in();
         let target = f.forward(actor) + 2.0 * f.forward(c1);
         let critics = [c1, c2].iter().map(|c| f.forward(c) + f.weight_grad(c) + f.hidden_input_grad(c)).sum::<f64>();
@@ -400,9 +324,9 @@ impl<T: Float> LearningAlgorithm<T> for Sac<T> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::config::Variant;
+    use crate::config::{AlgorithmConfig, Variant};
     use nn::MlpGrads;
-    use rand::RngExt;
+    use rand::{RngExt, SeedableRng};
 
     pub(crate) struct Fixture {
         pub obs: DMatrix<f64>,
@@ -414,6 +338,7 @@ pub(crate) mod tests {
 
     impl Fixture {
         pub fn new(n: usize, d: usize, a: usize, seed: u64) -> Fixture {
+            println!("fixture seed {seed}");
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
             let mut m = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
             let (obs, actions, next_obs) = (m(n, d), m(n, a), m(n, d));
@@ -433,11 +358,18 @@ pub(crate) mod tests {
         }
     }
 
+    /// A SAC agent of `config`, its seed printed.
+    pub(crate) fn new_sac(config: AgentConfig, obs_dim: usize, low: &[f64], high: &[f64], seed: u64) -> Sac<f64> {
+        println!("SAC seed {seed}");
+        let AlgorithmConfig::Sac(sac) = config.algorithm else { panic!("{} is not SAC", config.variant()) };
+        Sac::new(config, sac, obs_dim, low, high, seed).unwrap()
+    }
+
     pub(crate) fn small_config(name: &str) -> AgentConfig {
         let mut config = AgentConfig::paper(name.parse::<Variant>().unwrap());
         config.hidden = vec![8, 8];
         config.batch_size = 6;
-        config.variant.topology = match config.variant.topology {
+        config.topology = match config.topology {
             crate::Topology::Anf { .. } => crate::Topology::Anf { input_sparsity: 0.5 },
             other => other,
         };
@@ -501,10 +433,10 @@ pub(crate) mod tests {
     }
 
     fn jitter(sac: &mut Sac<f64>) {
-        jitter_biases(&mut sac.actor.net, 1);
-        for (k, critic) in sac.critics.iter_mut().enumerate() {
+        jitter_biases(&mut sac.ac.actor.net, 1);
+        for (k, critic) in sac.ac.critics.iter_mut().enumerate() {
             jitter_biases(&mut critic.net, 2 + k as u64);
-            sac.targets[k].0 = critic.net.clone();
+            sac.ac.targets[k].0 = critic.net.clone();
         }
     }
 
@@ -519,7 +451,7 @@ pub(crate) mod tests {
         for name in ["SAC", "ANF-SAC"] {
             let config = small_config(name);
             let fixture = Fixture::new(6, 5, 2, rand::random());
-            let mut sac = Sac::<f64>::new(config, 5, &[-1.0, -0.4], &[1.0, 0.4], rand::random()).unwrap();
+            let mut sac = new_sac(config, 5, &[-1.0, -0.4], &[1.0, 0.4], rand::random());
             jitter(&mut sac);
             let before = sac.clone();
             let batch = fixture.batch();
@@ -530,11 +462,11 @@ pub(crate) mod tests {
 
             // The target, recomputed independently from the state before.
             let mut eps = DMatrix::zeros(6, 2);
-            fill_normal(&mut eps, &mut before.rng.clone());
+            fill_normal(&mut eps, &mut before.ac.rng.clone());
             let mut sample = GaussianSample::new(6, 2);
-            gaussian_forward(&forward(&before.actor.net, &fixture.next_obs), &eps, &before.scale, &mut sample);
+            gaussian_forward(&forward(&before.ac.actor.net, &fixture.next_obs), &eps, &before.ac.scale, &mut sample);
             let next_in = concat(&fixture.next_obs, &sample.action);
-            let (q1t, q2t) = (forward(&before.targets[0].0, &next_in), forward(&before.targets[1].0, &next_in));
+            let (q1t, q2t) = (forward(&before.ac.targets[0].0, &next_in), forward(&before.ac.targets[1].0, &next_in));
             for i in 0..6 {
                 let soft = q1t[i].min(q2t[i]) - 0.2 * sample.log_prob[i];
                 let y = fixture.rewards[i] + 0.99 * (1.0 - fixture.terminated[i]) * soft;
@@ -547,8 +479,8 @@ pub(crate) mod tests {
                     let q = forward(net, &cur_in);
                     (0..6).map(|i| (q[i] - y[i]).powi(2)).sum::<f64>() / 6.0
                 };
-                assert!((objective(&before.critics[k].net) - [metrics.qf1_loss, metrics.qf2_loss][k]).abs() < 1e-12);
-                assert_gradients(name, &before.critics[k].net, &sac.critics[k].grads, objective);
+                assert!((objective(&before.ac.critics[k].net) - [metrics.qf1_loss, metrics.qf2_loss][k]).abs() < 1e-12);
+                assert_gradients(name, &before.ac.critics[k].net, &sac.ac.critics[k].grads, objective);
             }
         }
     }
@@ -557,12 +489,12 @@ pub(crate) mod tests {
     fn actor_gradient_matches_finite_differences_of_the_sac_objective() {
         for name in ["SAC", "ANF-SAC"] {
             let fixture = Fixture::new(6, 5, 2, rand::random());
-            let mut sac = Sac::<f64>::new(small_config(name), 5, &[-1.0, -0.4], &[1.0, 0.4], rand::random()).unwrap();
+            let mut sac = new_sac(small_config(name), 5, &[-1.0, -0.4], &[1.0, 0.4], rand::random());
             jitter(&mut sac);
             let batch = fixture.batch();
             sac.prepare(6);
             let mut metrics = UpdateMetrics::default();
-            let mut rng = sac.rng.clone();
+            let mut rng = sac.ac.rng.clone();
             sac.batch_forwards(&batch);
             sac.critic_step(&batch, &mut metrics);
             let before = sac.clone();
@@ -573,22 +505,22 @@ pub(crate) mod tests {
             fill_normal(&mut eps, &mut rng);
             let objective = |actor: &Mlp<f64>| {
                 let mut sample = GaussianSample::new(6, 2);
-                gaussian_forward(&forward(actor, &fixture.obs), &eps, &before.scale, &mut sample);
+                gaussian_forward(&forward(actor, &fixture.obs), &eps, &before.ac.scale, &mut sample);
                 let input = concat(&fixture.obs, &sample.action);
-                let (q1, q2) = (forward(&before.critics[0].net, &input), forward(&before.critics[1].net, &input));
+                let (q1, q2) = (forward(&before.ac.critics[0].net, &input), forward(&before.ac.critics[1].net, &input));
                 (0..6).map(|i| 0.2 * sample.log_prob[i] - q1[i].min(q2[i])).sum::<f64>() / 6.0
             };
-            assert!((objective(&before.actor.net) - metrics.actor_loss.unwrap()).abs() < 1e-12);
-            assert_gradients(name, &before.actor.net, &sac.actor.grads, objective);
+            assert!((objective(&before.ac.actor.net) - metrics.actor_loss.unwrap()).abs() < 1e-12);
+            assert_gradients(name, &before.ac.actor.net, &sac.ac.actor.grads, objective);
         }
     }
 
     #[test]
     fn tuned_temperature_moves_towards_the_target_entropy() {
         let mut config = small_config("SAC");
-        config.temperature = Temperature::Auto { initial: 1.0 };
+        config.algorithm = AlgorithmConfig::Sac(SacConfig { temperature: Temperature::Auto { initial: 1.0 } });
         let fixture = Fixture::new(6, 5, 2, 3);
-        let mut sac = Sac::<f64>::new(config, 5, &[-1.0, -1.0], &[1.0, 1.0], 4).unwrap();
+        let mut sac = new_sac(config, 5, &[-1.0, -1.0], &[1.0, 1.0], 4);
         let metrics = sac.update(fixture.batch()).unwrap();
         // Entropy above target (log pi + H < 0) lowers alpha, and vice versa.
         let signal = metrics.log_prob_mean.unwrap() - 2.0;

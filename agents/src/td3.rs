@@ -2,38 +2,30 @@
 //! target policy smoothing, delayed actor and target updates, and SET
 //! topology updates for the sparse variants.
 
-use crate::algorithm::{ActParts, AlgorithmState, Flops, LearningAlgorithm};
+use crate::algorithm::{AlgorithmState, Flops, LearningAlgorithm};
 use crate::checkpoint::{CheckpointError, NetState};
 use crate::common::{
-    AgentError, BatchRef, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, TrainedNet, UpdateMetrics,
-    check_batch, check_bounds, critic_input, mean, plan, set_critic_actions,
+    AgentError, BatchRef, NEXT_OBS_PASSES, NextObsPass, OBS_PASSES, ObsPass, Passes, UpdateMetrics, check_batch,
+    critic_input, mean, set_critic_actions,
 };
-use crate::config::{AgentConfig, Algorithm};
-use crate::heads::{ActionScale, deterministic_backward, deterministic_forward};
+use crate::config::{AgentConfig, Algorithm, Td3Config};
+use crate::heads::{deterministic_backward, deterministic_forward};
 use crate::policy::Head;
-use crate::twin::{fill_normal, polyak_pair, resize, td_step};
+use crate::twin::{ActorCritic, fill_normal, polyak_pair, resize, td_step};
 use nalgebra::{DMatrix, DVector};
 use nn::{Float, Init, InputGrad, Mlp, MlpWorkspace};
-use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 /// A TD3 agent: actor, two critics and the three targets.
 #[derive(Debug, Clone)]
 pub struct Td3<T: Float> {
-    config: AgentConfig,
-    obs_dim: usize,
+    ac: ActorCritic<T>,
+    td3: Td3Config,
+    /// The action box in `T`, for clipping smoothed target actions.
     low: Vec<T>,
     high: Vec<T>,
-    low_f64: Vec<f64>,
-    high_f64: Vec<f64>,
-    scale: ActionScale<T>,
-    actor: TrainedNet<T>,
     actor_target: (Mlp<T>, MlpWorkspace<T>),
-    critics: [TrainedNet<T>; 2],
-    targets: [(Mlp<T>, MlpWorkspace<T>); 2],
-    updates: u64,
-    rng: Xoshiro256PlusPlus,
     scratch: Scratch<T>,
 }
 
@@ -60,9 +52,6 @@ struct Scratch<T: Float> {
     grad_q: [DMatrix<T>; 2],
     grad_action: DMatrix<T>,
     grad_out: DMatrix<T>,
-    act_ws: MlpWorkspace<T>,
-    act_obs: DMatrix<T>,
-    act_out: DMatrix<T>,
 }
 
 impl<T: Float> Td3<T> {
@@ -70,25 +59,16 @@ impl<T: Float> Td3<T> {
     /// drawing every random choice from `seed`.
     pub fn new(
         config: AgentConfig,
+        td3: Td3Config,
         obs_dim: usize,
         low: &[f64],
         high: &[f64],
         seed: u64,
     ) -> Result<Td3<T>, AgentError> {
-        config.validate()?;
-        check_bounds(low, high)?;
         let a = low.len();
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let actor_spec = plan("actor", obs_dim, &config, a)?;
-        let critic_spec = plan("critic", obs_dim + a, &config, 1)?;
-        let actor = TrainedNet::new("actor", &actor_spec, Init::PytorchDefault, &config, &mut rng)?;
-        let critics = [
-            TrainedNet::new("critic", &critic_spec, Init::PytorchDefault, &config, &mut rng)?,
-            TrainedNet::new("critic", &critic_spec, Init::PytorchDefault, &config, &mut rng)?,
-        ];
-        let targets = [0, 1].map(|i| (critics[i].net.clone(), critics[i].net.workspace()));
-        let actor_target = (actor.net.clone(), actor.net.workspace());
-        let b = config.batch_size;
+        let ac = ActorCritic::new(config, obs_dim, low, high, seed, a, Init::PytorchDefault)?;
+        let actor_target = (ac.actor.net.clone(), ac.actor.net.workspace());
+        let b = ac.config.batch_size;
         let scratch = Scratch {
             noise: DMatrix::zeros(b, a),
             next_action: DMatrix::zeros(b, a),
@@ -99,25 +79,14 @@ impl<T: Float> Td3<T> {
             grad_q: [DMatrix::zeros(b, 1), DMatrix::zeros(b, 1)],
             grad_action: DMatrix::zeros(b, a),
             grad_out: DMatrix::zeros(b, a),
-            act_ws: actor.net.workspace(),
-            act_obs: DMatrix::zeros(1, obs_dim),
-            act_out: DMatrix::zeros(1, a),
         };
         Ok(Td3 {
-            obs_dim,
+            ac,
+            td3,
             low: low.iter().map(|&v| T::of_f64(v)).collect(),
             high: high.iter().map(|&v| T::of_f64(v)).collect(),
-            low_f64: low.to_vec(),
-            high_f64: high.to_vec(),
-            scale: ActionScale::new(low, high),
-            actor,
             actor_target,
-            critics,
-            targets,
-            updates: 0,
-            rng,
             scratch,
-            config,
         })
     }
 }
@@ -125,19 +94,28 @@ impl<T: Float> Td3<T> {
 impl<T: Float> Td3<T> {
     /// Whether the next update also steps the actor (every `policy_delay`-th).
     fn actor_steps_next(&self) -> bool {
-        (self.updates + 1).is_multiple_of(u64::from(self.config.policy_delay))
+        (self.ac.updates + 1).is_multiple_of(u64::from(self.td3.policy_delay))
     }
 }
 
 impl<T: Float> LearningAlgorithm<T> for Td3<T> {
+    fn base(&self) -> &ActorCritic<T> {
+        &self.ac
+    }
+
+    fn base_mut(&mut self) -> &mut ActorCritic<T> {
+        &mut self.ac
+    }
+
     fn state(&self) -> AlgorithmState<T> {
+        let (critics, targets) = self.ac.critic_states();
         AlgorithmState::Td3(Td3State {
-            actor: NetState::of(&self.actor),
+            actor: NetState::of(&self.ac.actor),
             actor_target: self.actor_target.0.clone(),
-            critics: [NetState::of(&self.critics[0]), NetState::of(&self.critics[1])],
-            targets: [self.targets[0].0.clone(), self.targets[1].0.clone()],
-            updates: self.updates,
-            rng: self.rng.clone(),
+            critics,
+            targets,
+            updates: self.ac.updates,
+            rng: self.ac.rng.clone(),
         })
     }
 
@@ -145,44 +123,17 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
         let AlgorithmState::Td3(Td3State { actor, mut actor_target, critics, targets, updates, rng }) = state else {
             return Err(CheckpointError::Algorithm { expected: Algorithm::Td3, found: state.algorithm() });
         };
-        actor.install("actor", &mut self.actor, &mut [&mut actor_target])?;
+        self.ac.install_actor(actor, &mut [&mut actor_target])?;
         let ws = actor_target.workspace();
         self.actor_target = (actor_target, ws);
-        for ((critic, fresh), (mut target, slot)) in
-            critics.into_iter().zip(&mut self.critics).zip(targets.into_iter().zip(&mut self.targets))
-        {
-            critic.install("critic", fresh, &mut [&mut target])?;
-            let ws = target.workspace();
-            *slot = (target, ws);
-        }
-        self.scratch.act_ws = self.actor.net.workspace();
-        (self.updates, self.rng) = (updates, rng);
+        self.ac.install_critics(critics, targets)?;
+        (self.ac.updates, self.ac.rng) = (updates, rng);
         Ok(())
-    }
-
-    /// The configuration.
-    fn config(&self) -> &AgentConfig {
-        &self.config
-    }
-
-    /// Critic updates done.
-    fn updates(&self) -> u64 {
-        self.updates
-    }
-
-    /// The actor network (outputs pre-tanh actions).
-    fn actor(&self) -> &Mlp<T> {
-        &self.actor.net
-    }
-
-    /// The two online critics.
-    fn critics(&self) -> [&Mlp<T>; 2] {
-        [&self.critics[0].net, &self.critics[1].net]
     }
 
     /// The head of the actor network.
     fn head(&self) -> Head {
-        Head::Deterministic { exploration_noise: self.config.exploration_noise }
+        Head::Deterministic { exploration_noise: self.td3.exploration_noise }
     }
 
     /// The passes the next update runs: the critic's and both next-observation passes, and
@@ -196,10 +147,10 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
     /// variants) a SET update of the critics, and of the actor when this
     /// update also stepped it.
     fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
-        check_batch(&batch, self.obs_dim, self.scale.dim())?;
-        let (n, a, d) = (batch.len(), self.scale.dim(), self.obs_dim);
+        check_batch(&batch, self.ac.obs_dim, self.ac.scale.dim())?;
+        let (n, a, d) = (batch.len(), self.ac.scale.dim(), self.ac.obs_dim);
         let inv_n = T::of_f64(1.0 / n as f64);
-        let gamma = T::of_f64(self.config.discount);
+        let gamma = T::of_f64(self.ac.config.discount);
         let actor_step = self.actor_steps_next();
         let s = &mut self.scratch;
         for m in [&mut s.noise, &mut s.next_action, &mut s.action, &mut s.grad_action, &mut s.grad_out] {
@@ -217,8 +168,8 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
         // the actor on obs when it steps (its weights do not change before then), and both
         // critics on (obs, actions).
         let (at, atw) = &mut self.actor_target;
-        let (actor, actor_ws) = (&self.actor.net, &mut self.actor.ws);
-        let [c1, c2] = &mut self.critics;
+        let (actor, actor_ws) = (&self.ac.actor.net, &mut self.ac.actor.ws);
+        let [c1, c2] = &mut self.ac.critics;
         let cur_in = &s.cur_in;
         rayon::join(
             || {
@@ -231,18 +182,18 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
         );
 
         // Target policy smoothing: a' = clip(pi'(s') + clip(N(0, sigma), -c, c), low, high).
-        fill_normal(&mut s.noise, &mut self.rng);
-        deterministic_forward(atw.output(), &self.scale, &mut s.next_action);
+        fill_normal(&mut s.noise, &mut self.ac.rng);
+        deterministic_forward(atw.output(), &self.ac.scale, &mut s.next_action);
         for j in 0..a {
-            let sc = self.scale.scale[j];
-            let (std, clip) = (T::of_f64(self.config.target_noise) * sc, T::of_f64(self.config.target_noise_clip) * sc);
+            let sc = self.ac.scale.scale[j];
+            let (std, clip) = (T::of_f64(self.td3.target_noise) * sc, T::of_f64(self.td3.target_noise_clip) * sc);
             for i in 0..n {
                 let noise = (s.noise[(i, j)] * std).clamp(-clip, clip);
                 s.next_action[(i, j)] = (s.next_action[(i, j)] + noise).clamp(self.low[j], self.high[j]);
             }
         }
         critic_input(batch.next_obs(NextObsPass::TargetCritic), &s.next_action, &mut s.next_in);
-        let [(t1, w1), (t2, w2)] = &mut self.targets;
+        let [(t1, w1), (t2, w2)] = &mut self.ac.targets;
         let next_in = &s.next_in;
         let (q1t, q2t) = rayon::join(|| t1.forward(next_in, w1), || t2.forward(next_in, w2));
         for i in 0..n {
@@ -257,56 +208,38 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
         (metrics.qf1_loss, metrics.qf1_mean, metrics.qf2_loss, metrics.qf2_mean) =
             (qf1_loss, qf1_mean, qf2_loss, qf2_mean);
 
-        self.updates += 1;
+        self.ac.updates += 1;
         if actor_step {
             // Actor: -mean Q1(s, pi(s)).
-            deterministic_forward(self.actor.ws.output(), &self.scale, &mut s.action);
+            deterministic_forward(self.ac.actor.ws.output(), &self.ac.scale, &mut s.action);
             if batch.same_obs(ObsPass::Critic, ObsPass::CriticOfActor) {
                 set_critic_actions(&mut s.cur_in, &s.action);
             } else {
                 critic_input(batch.obs(ObsPass::CriticOfActor), &s.action, &mut s.cur_in);
             }
-            let c1 = &mut self.critics[0];
+            let c1 = &mut self.ac.critics[0];
             let q = c1.net.forward(&s.cur_in, &mut c1.ws);
             metrics.actor_loss = Some(-mean(q));
             let grad_q = &mut s.grad_q[0];
             grad_q.fill(-inv_n);
             let request = InputGrad { cols: d..d + a, out: &mut s.grad_action };
             c1.net.backward(&s.cur_in, &mut c1.ws, grad_q, None, Some(request));
-            deterministic_backward(&s.action, &self.scale, &s.grad_action, &mut s.grad_out);
+            deterministic_backward(&s.action, &self.ac.scale, &s.grad_action, &mut s.grad_out);
             // The critic targets follow the final critics alongside the actor's step.
-            let (actor, grad_out) = (&mut self.actor, &s.grad_out);
-            let (targets, critics, tau) = (&mut self.targets, &self.critics, self.config.tau);
+            let (actor, grad_out) = (&mut self.ac.actor, &s.grad_out);
+            let (targets, critics, tau) = (&mut self.ac.targets, &self.ac.critics, self.ac.config.tau);
             rayon::join(|| actor.step(batch.obs(ObsPass::Actor), grad_out), || polyak_pair(targets, critics, tau));
-            self.actor_target.0.polyak_from(&self.actor.net, tau).expect("the actor target shares its topology");
+            self.actor_target.0.polyak_from(&self.ac.actor.net, tau).expect("the actor target shares its topology");
         }
-        if self.config.variant.topology.is_dynamic() && self.updates.is_multiple_of(self.config.topology_period) {
-            let drop = self.config.drop_fraction;
-            for (critic, (target, _)) in self.critics.iter_mut().zip(&mut self.targets) {
-                critic.set_update(drop, &mut self.rng);
-                target.adopt_topology(&critic.net).expect("a target has its critic's structure");
-            }
+        if self.ac.topology_due() {
+            self.ac.critics_topology_update();
             if actor_step {
-                self.actor.set_update(drop, &mut self.rng);
-                self.actor_target.0.adopt_topology(&self.actor.net).expect("the actor target has its structure");
+                self.ac.actor.set_update(self.ac.config.drop_fraction, &mut self.ac.rng);
+                self.actor_target.0.adopt_topology(&self.ac.actor.net).expect("the actor target has its structure");
             }
             metrics.topology_updated = true;
         }
         Ok(metrics)
-    }
-
-    fn act_parts(&mut self) -> ActParts<'_, T> {
-        let head = self.head();
-        let s = &mut self.scratch;
-        ActParts {
-            net: &self.actor.net,
-            ws: &mut s.act_ws,
-            head,
-            scale: &self.scale,
-            bounds: (&self.low_f64, &self.high_f64),
-            obs_row: &mut s.act_obs,
-            action_row: &mut s.act_out,
-        }
     }
 
     fn clone_box(&self) -> Box<dyn LearningAlgorithm<T>> {
@@ -317,7 +250,7 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
     /// `policy_delay` updates the actor step through the first critic.
     fn update_flops(&self, batch: usize) -> f64 {
         let f = Flops::new(batch);
-        let (actor, [c1, c2]) = (&self.actor.net, self.critics());
+        let (actor, [c1, c2]) = (&self.ac.actor.net, self.critics());
         let obs_dim = actor.n_in();
         let target = f.forward(actor) + 2.0 * f.forward(c1);
         let critics = [c1, c2].iter().map(|c| f.forward(c) + f.weight_grad(c) + f.hidden_input_grad(c)).sum::<f64>();
@@ -327,14 +260,22 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
             + f.action_input_grad(c1, obs_dim)
             + f.weight_grad(actor)
             + f.hidden_input_grad(actor);
-        target + critics + actor_step / f64::from(self.config.policy_delay)
+        target + critics + actor_step / f64::from(self.td3.policy_delay)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::AlgorithmConfig;
     use crate::sac::tests::{Fixture, assert_gradients, jitter_biases, small_config};
+
+    /// A TD3 agent of `config`, its seed printed.
+    fn new_td3(config: AgentConfig, obs_dim: usize, low: &[f64], high: &[f64], seed: u64) -> Td3<f64> {
+        println!("TD3 seed {seed}");
+        let AlgorithmConfig::Td3(td3) = config.algorithm else { panic!("{} is not TD3", config.variant()) };
+        Td3::new(config, td3, obs_dim, low, high, seed).unwrap()
+    }
 
     fn forward(net: &Mlp<f64>, x: &DMatrix<f64>) -> DMatrix<f64> {
         net.forward(x, &mut net.workspace()).clone()
@@ -352,11 +293,11 @@ mod tests {
     #[test]
     fn critic_target_smooths_and_clips_the_target_action() {
         let fixture = Fixture::new(6, 5, 2, rand::random());
-        let mut td3 = Td3::<f64>::new(small_config("TD3"), 5, &LOW, &HIGH, rand::random()).unwrap();
+        let mut td3 = new_td3(small_config("TD3"), 5, &LOW, &HIGH, rand::random());
         let before = td3.clone();
         td3.update(fixture.batch()).unwrap();
         let mut noise = DMatrix::<f64>::zeros(6, 2);
-        fill_normal(&mut noise, &mut before.rng.clone());
+        fill_normal(&mut noise, &mut before.ac.rng.clone());
         let out = forward(&before.actor_target.0, &fixture.next_obs);
         let next_action = DMatrix::from_fn(6, 2, |i, j| {
             let bound = HIGH[j];
@@ -364,7 +305,7 @@ mod tests {
             (out[(i, j)].tanh() * bound + smoothing).clamp(LOW[j], HIGH[j])
         });
         let next_in = concat(&fixture.next_obs, &next_action);
-        let (q1, q2) = (forward(&before.targets[0].0, &next_in), forward(&before.targets[1].0, &next_in));
+        let (q1, q2) = (forward(&before.ac.targets[0].0, &next_in), forward(&before.ac.targets[1].0, &next_in));
         for i in 0..6 {
             let y = fixture.rewards[i] + 0.99 * (1.0 - fixture.terminated[i]) * q1[i].min(q2[i]);
             assert!((td3.scratch.target_q[i] - y).abs() < 1e-12, "target {i}");
@@ -375,19 +316,19 @@ mod tests {
     fn actor_updates_every_second_step_by_the_q1_gradient() {
         for name in ["TD3", "ANF-TD3"] {
             let fixture = Fixture::new(6, 5, 2, rand::random());
-            let mut td3 = Td3::<f64>::new(small_config(name), 5, &LOW, &HIGH, rand::random()).unwrap();
-            jitter_biases(&mut td3.actor.net, 1);
-            jitter_biases(&mut td3.critics[0].net, 2);
-            td3.actor_target.0 = td3.actor.net.clone();
+            let mut td3 = new_td3(small_config(name), 5, &LOW, &HIGH, rand::random());
+            jitter_biases(&mut td3.ac.actor.net, 1);
+            jitter_biases(&mut td3.ac.critics[0].net, 2);
+            td3.actor_target.0 = td3.ac.actor.net.clone();
             let first = td3.update(fixture.batch()).unwrap();
             assert_eq!(first.actor_loss, None, "{name}: no actor step on update 1");
-            let actor_before = td3.actor.net.clone();
+            let actor_before = td3.ac.actor.net.clone();
             let target_before = td3.actor_target.0.clone();
             // Replay update 2's critic step on a clone to get the critics the actor step sees.
             let mut probe = td3.clone();
-            probe.config.policy_delay = u32::MAX;
+            probe.td3.policy_delay = u32::MAX;
             probe.update(fixture.batch()).unwrap();
-            let critic1 = probe.critics[0].net.clone();
+            let critic1 = probe.ac.critics[0].net.clone();
             let second = td3.update(fixture.batch()).unwrap();
             let objective = |actor: &Mlp<f64>| {
                 let out = forward(actor, &fixture.obs);
@@ -395,7 +336,7 @@ mod tests {
                 -forward(&critic1, &concat(&fixture.obs, &action)).mean()
             };
             assert!((objective(&actor_before) - second.actor_loss.unwrap()).abs() < 1e-12, "{name}");
-            assert_gradients(name, &actor_before, &td3.actor.grads, objective);
+            assert_gradients(name, &actor_before, &td3.ac.actor.grads, objective);
             assert_ne!(td3.actor_target.0.layers()[2].bias(), target_before.layers()[2].bias(), "target moved");
         }
     }
@@ -406,21 +347,21 @@ mod tests {
         config.topology_period = 3;
         config.drop_fraction = 0.3;
         let fixture = Fixture::new(6, 5, 2, 9);
-        let mut td3 = Td3::<f64>::new(config, 5, &LOW, &HIGH, 10).unwrap();
+        let mut td3 = new_td3(config, 5, &LOW, &HIGH, 10);
         let count = |net: &Mlp<f64>| net.weight_count();
-        let (actor_count, critic_count) = (count(&td3.actor.net), count(&td3.critics[0].net));
+        let (actor_count, critic_count) = (count(&td3.ac.actor.net), count(&td3.ac.critics[0].net));
         let topology = |net: &Mlp<f64>| net.layers()[0].as_sparse().unwrap().topology_id();
-        let (actor0, critic0) = (topology(&td3.actor.net), topology(&td3.critics[0].net));
+        let (actor0, critic0) = (topology(&td3.ac.actor.net), topology(&td3.ac.critics[0].net));
         let flags: Vec<bool> = (0..3).map(|_| td3.update(fixture.batch()).unwrap().topology_updated).collect();
         assert_eq!(flags, [false, false, true]);
-        assert_ne!(topology(&td3.critics[0].net), critic0, "critics change at update 3");
-        assert_eq!(topology(&td3.actor.net), actor0, "update 3 is not an actor step");
+        assert_ne!(topology(&td3.ac.critics[0].net), critic0, "critics change at update 3");
+        assert_eq!(topology(&td3.ac.actor.net), actor0, "update 3 is not an actor step");
         for _ in 0..3 {
             td3.update(fixture.batch()).unwrap();
         }
-        assert_ne!(topology(&td3.actor.net), actor0, "update 6 is an actor step");
-        assert_eq!((count(&td3.actor.net), count(&td3.critics[0].net)), (actor_count, critic_count));
-        assert_eq!(topology(&td3.targets[0].0), topology(&td3.critics[0].net));
-        assert_eq!(topology(&td3.actor_target.0), topology(&td3.actor.net));
+        assert_ne!(topology(&td3.ac.actor.net), actor0, "update 6 is an actor step");
+        assert_eq!((count(&td3.ac.actor.net), count(&td3.ac.critics[0].net)), (actor_count, critic_count));
+        assert_eq!(topology(&td3.ac.targets[0].0), topology(&td3.ac.critics[0].net));
+        assert_eq!(topology(&td3.actor_target.0), topology(&td3.ac.actor.net));
     }
 }

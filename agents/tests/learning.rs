@@ -75,7 +75,7 @@ fn anf_moves_connections_onto_the_relevant_inputs() {
         );
         assert!(c.mean_noise < initial, "{}: noise inputs have {:.1} connections", c.network, c.mean_noise);
     }
-    let Topology::Anf { .. } = agent.config().variant.topology else { panic!("ANF expected") };
+    let Topology::Anf { .. } = agent.config().topology else { panic!("ANF expected") };
     let error = policy_error(&mut agent);
     // Acting at random scores about 0.9; zero actions about 0.35.
     assert!(error < 0.1, "the policy did not learn the bandit: squared error {error}");

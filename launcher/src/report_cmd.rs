@@ -35,11 +35,11 @@ pub fn params(args: &TrainArgs) -> anyhow::Result<()> {
     let (obs, actions) = config.task.name.dims();
     let inputs = noise::noisy_dim(obs, config.noise.noise_fraction);
     let weights = agents::actor_weight_count(&config.agent, inputs, actions)
-        .with_context(|| format!("cannot plan the actor of {}", config.agent.variant))?;
+        .with_context(|| format!("cannot plan the actor of {}", config.agent.variant()))?;
     println!(
         "{} on {} at n_f {}: {inputs} inputs ({obs} original), {actions} actions: {weights} actor weights \
          (existing weights, biases not counted, as the paper's tables)",
-        config.agent.variant,
+        config.agent.variant(),
         config.task.name,
         config.noise.noise_fraction.get()
     );

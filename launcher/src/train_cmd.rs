@@ -1,7 +1,7 @@
 //! `anf train-local`: one process steps the task and trains the agent.
 
 use crate::options::{NoiseArgs, TaskArgs};
-use agents::{AgentConfig, Temperature, Topology, Variant};
+use agents::{AgentConfig, AlgorithmConfig, Temperature, Topology, Variant};
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -168,11 +168,11 @@ impl TrainArgs {
             };
         }
         if self.auto_alpha {
-            if variant.algorithm != agents::Algorithm::Sac {
+            let AlgorithmConfig::Sac(sac) = &mut agent.algorithm else {
                 bail!("--auto-alpha applies to SAC algorithms, not {variant}");
-            }
+            };
             // log alpha starts at 0, as in the authors' code (and SAC's reference implementation).
-            agent.temperature = Temperature::Auto { initial: 1.0 };
+            sac.temperature = Temperature::Auto { initial: 1.0 };
         }
         let replay = ReplayConfig {
             capacity: usize::try_from(self.replay_capacity).context("--replay-capacity too large")?,
@@ -208,7 +208,7 @@ pub fn run_dir(args: &TrainArgs, config: &TrainConfig) -> PathBuf {
     args.run_dir.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "{}-{}-nf{}-seed{}",
-            config.agent.variant,
+            config.agent.variant(),
             config.task.name,
             config.noise.noise_fraction.get(),
             config.seed
@@ -305,7 +305,10 @@ mod tests {
 
     #[test]
     fn automatic_temperature_starts_at_alpha_one_as_the_authors_code() {
-        assert_eq!(config("--auto-alpha").unwrap().agent.temperature, Temperature::Auto { initial: 1.0 });
+        assert_eq!(
+            config("--auto-alpha").unwrap().agent.algorithm,
+            AlgorithmConfig::Sac(agents::SacConfig { temperature: Temperature::Auto { initial: 1.0 } })
+        );
         assert!(config("--algorithm TD3 --auto-alpha").is_err());
     }
 }

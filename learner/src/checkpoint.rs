@@ -122,10 +122,14 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
 /// Writes `state` as `run_dir/checkpoint.bin`, atomically; returns its size
 /// in bytes.
 pub fn save(run_dir: &Path, config: &TrainConfig, state: &LearnerState) -> Result<u64, CheckpointError> {
-    let config = serde_json::to_string(config).expect("configs always serialise");
+    save_with(run_dir, &serde_json::to_string(config).expect("configs always serialise"), state)
+}
+
+/// [`save`] with the run config as JSON text.
+fn save_with(run_dir: &Path, config: &str, state: &LearnerState) -> Result<u64, CheckpointError> {
     let (agent, replay) = (state.agent.checkpoint(), state.replay.checkpoint());
     let body = BodyRef {
-        config: &config,
+        config,
         transitions_received: state.transitions_received,
         permutation: state.permutation,
         sample_rng: &state.sample_rng,
@@ -168,6 +172,12 @@ pub fn load(
     }
     let stored: serde_json::Value = serde_json::from_str(&body.config)
         .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
+    // Through the config type first, so that a checkpoint written by an older layout of the
+    // same settings (see agents' ConfigFile) compares equal.
+    let stored = match serde_json::from_value::<TrainConfig>(stored.clone()) {
+        Ok(parsed) => serde_json::to_value(parsed).expect("configs always serialise"),
+        Err(_) => stored,
+    };
     let ours = serde_json::to_value(config).expect("configs always serialise");
     if let Some(field) = first_difference(&stored, &ours, "") {
         return Err(CheckpointError::OtherConfig(field));
@@ -352,5 +362,27 @@ mod tests {
         assert_eq!(refused(&good, &other), "checkpoint.bin is from another run config: field seed differs");
         std::fs::write(&path, &good).unwrap();
         assert!(load_from(dir.path(), &config, &noise).is_ok());
+    }
+
+    #[test]
+    fn a_checkpoint_whose_config_has_the_layout_before_the_algorithm_split_loads() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        // Every version before the split wrote TD3's settings into a SAC run's config too.
+        let mut legacy = serde_json::to_value(&config).unwrap();
+        let agent = legacy["agent"].as_object_mut().unwrap();
+        agent.insert("policy_delay".to_owned(), serde_json::json!(2));
+        for (field, value) in [("exploration_noise", 0.1), ("target_noise", 0.2), ("target_noise_clip", 0.5)] {
+            agent.insert(field.to_owned(), serde_json::json!(value));
+        }
+        save_with(dir.path(), &legacy.to_string(), &state).unwrap();
+        let loaded = load_from(dir.path(), &config, &noise).unwrap();
+        assert_eq!(loaded.agent.updates(), 2);
+        // A setting that the split would drop silently still counts as a difference.
+        legacy["agent"]["policy_delay"] = serde_json::json!(3);
+        save_with(dir.path(), &legacy.to_string(), &state).unwrap();
+        let message = load_from(dir.path(), &config, &noise).err().expect("refused").to_string();
+        assert!(message.starts_with("checkpoint.bin is from another run config: field agent."), "{message}");
     }
 }

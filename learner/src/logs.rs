@@ -36,7 +36,7 @@ impl ConnectivityRecorder {
     ) -> Result<(), RunDirError> {
         let Some(log) = log else { return Ok(()) };
         let update = agent.updates();
-        if self.last_update == Some(update) || (!agent.config().variant.topology.is_dynamic() && update > 0) {
+        if self.last_update == Some(update) || (!agent.config().topology.is_dynamic() && update > 0) {
             return Ok(());
         }
         let positions = self.positions.original_positions(permutation);

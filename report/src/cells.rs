@@ -32,7 +32,7 @@ pub fn settings(config: &TrainConfig) -> BTreeMap<String, String> {
         };
         named.insert(name.to_owned(), text);
     }
-    named.insert("algorithm".to_owned(), config.agent.variant.to_string());
+    named.insert("algorithm".to_owned(), config.agent.variant().to_string());
     named
 }
 

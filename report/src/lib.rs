@@ -262,7 +262,7 @@ fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) ->
     // Which optimizer and sparsity split the sparse cells used (DS defaults differ from ANF's).
     let mut sparse_notes: Vec<String> = Vec::new();
     for cell in &cells {
-        if runs[cell.runs[0]].config.agent.variant.topology == agents::Topology::Dense {
+        if runs[cell.runs[0]].config.agent.topology == agents::Topology::Dense {
             continue;
         }
         let note = format!(
@@ -469,7 +469,7 @@ fn connectivity(
         .iter()
         .filter(|c| {
             let run = &runs[c.runs[0]];
-            run.config.agent.variant.topology != agents::Topology::Dense && !run.connectivity.is_empty()
+            run.config.agent.topology != agents::Topology::Dense && !run.connectivity.is_empty()
         })
         .collect();
     if sparse.is_empty() {

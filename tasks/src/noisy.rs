@@ -2,12 +2,13 @@
 //! noise features (ENE) and, for a PENE, permuted every `T_p` training steps
 //! of the run (the caller says which permutation each episode gets).
 
+use crate::environment::Environment;
 use crate::task::{Step, StepError, Task, TaskSpec};
 use noise::{NoiseConfigError, NoiseKey, NoiseSource, NoiseSpec, actor_stream};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
-/// A task wrapped as an ENE / PENE. Observations are `f32` (what networks
+/// A task (by default Gym's on MuJoCo) wrapped as an ENE / PENE. Observations are `f32` (what networks
 /// consume); each one is identified by a [`NoiseKey`] so that the original
 /// features plus the key regenerate it exactly
 /// ([`NoiseSource::noisy_observation`]).
@@ -15,8 +16,8 @@ use rand::rngs::Xoshiro256PlusPlus;
 /// The noise features are generated only when the noisy observation is
 /// read: an actor in its random-action phase sends only the compact form
 /// and never pays for them.
-pub struct NoisyTask {
-    task: Task,
+pub struct NoisyTask<E: Environment = Task> {
+    task: E,
     noise: NoiseSource,
     stream: u64,
     next_obs_index: u64,
@@ -30,10 +31,10 @@ pub struct NoisyTask {
     key: NoiseKey,
 }
 
-impl NoisyTask {
+impl<E: Environment> NoisyTask<E> {
     /// Wraps `task`. The run seed and actor id select the actor's own noise
     /// stream and reset-noise stream.
-    pub fn new(task: Task, spec: &NoiseSpec, run_seed: u64, actor_id: u32) -> Result<NoisyTask, NoiseConfigError> {
+    pub fn new(task: E, spec: &NoiseSpec, run_seed: u64, actor_id: u32) -> Result<NoisyTask<E>, NoiseConfigError> {
         let noise = NoiseSource::new(spec, task.spec().obs_dim, run_seed)?;
         if let noise::NoiseDistribution::Imitated { histograms, .. } = &spec.distribution {
             noise.check_task(task.spec().name.id(), histograms)?;
@@ -43,7 +44,7 @@ impl NoisyTask {
 
     /// Wraps `task` with a noise source built by the caller (e.g. with
     /// histograms already loaded).
-    pub fn with_source(task: Task, noise: NoiseSource, run_seed: u64, actor_id: u32) -> NoisyTask {
+    pub fn with_source(task: E, noise: NoiseSource, run_seed: u64, actor_id: u32) -> NoisyTask<E> {
         assert_eq!(noise.original_dim(), task.spec().obs_dim, "noise source built for another task");
         let stream = actor_stream(run_seed, actor_id);
         let reset_rng = Xoshiro256PlusPlus::seed_from_u64(stream ^ 0x7265_7365_7473_6565);
@@ -79,7 +80,7 @@ impl NoisyTask {
     }
 
     /// The wrapped task.
-    pub fn task(&self) -> &Task {
+    pub fn task(&self) -> &E {
         &self.task
     }
 
@@ -153,5 +154,77 @@ impl NoisyTask {
         self.key = NoiseKey { stream: self.stream, obs_index: self.next_obs_index, permutation: self.permutation };
         self.next_obs_index += 1;
         self.obs_current = false;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::StepError;
+    use noise::NoiseFraction;
+    use rand::{Rng, RngExt};
+    use taskspec::TaskName;
+
+    /// A point on a line, pushed by its action: an environment that is not MuJoCo.
+    struct Line {
+        spec: TaskSpec,
+        obs: Vec<f64>,
+    }
+
+    impl Line {
+        fn new() -> Line {
+            let spec = TaskSpec {
+                name: TaskName::Hopper,
+                obs_dim: 2,
+                action_dim: 1,
+                action_low: vec![-1.0],
+                action_high: vec![1.0],
+                frame_skip: 1,
+                dt: 0.1,
+                nq: 1,
+                nv: 1,
+            };
+            Line { spec, obs: vec![0.0, 0.0] }
+        }
+    }
+
+    impl Environment for Line {
+        fn spec(&self) -> &TaskSpec {
+            &self.spec
+        }
+        fn observation(&self) -> &[f64] {
+            &self.obs
+        }
+        fn reset(&mut self, rng: &mut dyn Rng) -> &[f64] {
+            self.obs = vec![rng.random_range(-0.5..0.5), 0.0];
+            &self.obs
+        }
+        fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<&[f64], StepError> {
+            self.obs = vec![qpos[0], qvel[0]];
+            Ok(&self.obs)
+        }
+        fn step(&mut self, action: &[f64]) -> Result<Step, StepError> {
+            self.obs = vec![self.obs[0] + 0.1 * self.obs[1], self.obs[1] + action[0]];
+            Ok(Step { reward: self.obs[0], terminated: false, truncated: false })
+        }
+    }
+
+    #[test]
+    fn any_environment_runs_under_the_noise_wrapper() {
+        let spec = NoiseSpec { noise_fraction: NoiseFraction::new(0.75).unwrap(), ..NoiseSpec::default() };
+        let mut env = NoisyTask::new(Line::new(), &spec, 5, 0).unwrap();
+        assert_eq!(env.obs_dim(), 8, "2 original features are 25% of 8");
+        env.set_state(&[1.0], &[2.0], 0).unwrap();
+        let step = env.step(&[0.5]).unwrap();
+        // x' = 1 + 0.1 * 2, v' = 2 + 0.5, by hand.
+        assert!((step.reward - 1.2).abs() < 1e-12);
+        assert_eq!(env.original(), [1.2f32, 2.5]);
+        let (key, obs) = (env.key(), env.observation().to_vec());
+        assert_eq!((key.obs_index, env.env_steps()), (1, 1));
+        // The noisy observation is the original features plus noise the key regenerates.
+        let mut again = vec![0.0; 8];
+        NoiseSource::new(&spec, 2, 5).unwrap().noisy_observation(&[1.2, 2.5], key, &mut again);
+        assert_eq!(obs, again);
+        assert_eq!(obs.iter().filter(|&&v| v == 1.2f32 || v == 2.5).count(), 2, "{obs:?}");
     }
 }
