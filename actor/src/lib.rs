@@ -12,7 +12,7 @@ mod eval;
 mod process;
 
 pub use eval::evaluation_loop;
-pub use process::{ActorPlace, ActorReport, STARTUP_TIMEOUT, actor_loop, random_share};
+pub use process::{ActorPlace, ActorReport, STARTUP_TIMEOUT, Start, actor_loop, random_share, replaced_count};
 
 use protocol::RunId;
 use runconfig::{EVAL_ACTOR_ID, EvalLog};
@@ -77,8 +77,8 @@ pub struct ActorIdentity {
     pub actor_id: u32,
     /// Restarts of this actor so far (0 for the first start).
     pub generation: u32,
-    /// The run is resumed from a checkpoint.
-    pub resume: bool,
+    /// Where its count of the run's steps starts.
+    pub start: Start,
 }
 
 fn dims_of(env: &NoisyTask) -> RunDims {
@@ -97,10 +97,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
     let mut env =
         NoisyTask::new(Task::new(config.task, &Assets::locate(None))?, &config.noise, config.seed, stream_id)?;
     let mut link = ShmActor::open(&who.run_id, &config, who.actor_id, who.generation, dims_of(&env))?;
-    // A restarted actor starts its count at 0 (issue 14: starting it at its share of the
-    // learner's count needs its true count, or the run's end can wait for transitions no actor
-    // will send).
-    let place = ActorPlace { actor_id: who.actor_id, stream_id, joining: who.resume };
+    let place = ActorPlace { actor_id: who.actor_id, stream_id, start: who.start };
     actor_loop(&config, &mut env, &mut link, place)
 }
 

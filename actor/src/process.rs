@@ -11,12 +11,15 @@ use rand::{RngExt, SeedableRng};
 use runconfig::{Streams, TrainConfig};
 use std::time::Duration;
 use tasks::{Environment, NoisyTask, TaskSpec};
-use transport::{ActorEnd, FlowControl, Progress, RunState, Transition};
+use transport::{ActorEnd, FlowControl, Progress, RunState, Transition, TransportError};
 
 /// How long an actor waits for the learner at start before giving up.
 pub use transport::shm::STARTUP_TIMEOUT;
 /// How often a waiting actor looks again (progress events usually wake it sooner).
 const POLL: Duration = Duration::from_millis(100);
+/// How long the learner may go without a new transition in the run's final window before an
+/// actor that has sent its share tops the run up ([`TopUp`]).
+const STARVED_AFTER: Duration = Duration::from_secs(5);
 /// Steps between reads of the learner's progress and the stop requests while the cached
 /// progress allows stepping (a stop is then seen within a millisecond or so; reading them at
 /// every step cost a few percent of the env rate).
@@ -29,10 +32,34 @@ pub struct ActorPlace {
     pub actor_id: u32,
     /// Its noise and seed stream ([`runconfig::actor_stream_id`]).
     pub stream_id: u32,
-    /// The actor joins a run resumed from a checkpoint: its step count starts at its share of
-    /// the transitions the learner already has, so the random phase continues where the killed
+    /// Where its count of the run's steps starts.
+    pub start: Start,
+}
+
+/// Where an actor's count of the run's steps starts, which decides its phase (random actions
+/// or the policy) and how far it may go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// At 0: the run starts.
+    Fresh,
+    /// The run is resumed from a checkpoint and every actor starts now: at its share of the
+    /// transitions the learner already has, so the random phase continues where the killed
     /// run left it.
-    pub joining: bool,
+    Joining,
+    /// It replaces an actor of the same id that stopped while the others went on: at a count
+    /// the dead actor surely reached ([`replaced_count`]).
+    Replacing,
+}
+
+/// A count of env steps that the actor replaced under `progress` surely reached: the learner's
+/// transitions less the most the other actors can have sent under the flow control (each at
+/// most its share of the allowed count). Never above the true count, so the actors' counts
+/// never promise the learner transitions nobody sends; below it by about the lead, which this
+/// actor then sends on top of its share (the learner ends the run at its total either way).
+pub fn replaced_count(progress: &Progress, actors: u32) -> u64 {
+    let others = u64::from(actors) - 1;
+    let most_each = progress.env_steps_allowed.div_ceil(u64::from(actors));
+    progress.transitions_received.saturating_sub(others * most_each)
 }
 
 /// What a finished actor did.
@@ -68,9 +95,13 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
     let random = random_share(config.random_steps, actors, place.actor_id);
     let mut policy: Option<(u64, Policy)> = None;
     let mut progress = link.wait_for_progress(STARTUP_TIMEOUT)?;
-    // A joining actor counts the run's steps so far as if it had made its share of them (the
-    // first progress holds the learner's count).
-    let resumed_steps = if place.joining { progress.transitions_received / u64::from(actors) } else { 0 };
+    let resumed_steps = match place.start {
+        Start::Fresh => 0,
+        // As if it had made its share of the run's steps so far (the first progress holds the
+        // learner's count).
+        Start::Joining => progress.transitions_received / u64::from(actors),
+        Start::Replacing => replaced_count(&progress, actors),
+    };
     let (mut obs, mut action_f32) = (vec![0.0f32; spec.obs_dim], vec![0.0f32; spec.action_dim]);
     let mut report = ActorReport { steps: 0, episodes: 0 };
     let wait_for_learner = |link: &mut L| -> Result<(), ActorError> {
@@ -95,9 +126,13 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
     };
     start_episode(env, &progress);
     let mut recheck = true;
+    let mut top_up = TopUp::default();
     loop {
         let steps = resumed_steps + report.steps;
-        if recheck || report.steps.is_multiple_of(CHECK_EVERY) || !flow.may_step(&progress, steps) {
+        let may_step = |progress: &Progress, top_up: &mut TopUp| {
+            flow.may_step(progress, steps) || top_up.allows(&flow, progress, report.steps)
+        };
+        if recheck || report.steps.is_multiple_of(CHECK_EVERY) || !may_step(&progress, &mut top_up) {
             recheck = false;
             if let Some(latest) = link.latest_progress()? {
                 progress = latest;
@@ -106,7 +141,7 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
                 link.flush()?;
                 return Ok(report);
             }
-            if !flow.may_step(&progress, steps) {
+            if !may_step(&progress, &mut top_up) {
                 wait_for_learner(link)?;
                 recheck = true;
                 continue;
@@ -134,7 +169,7 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
         }
         let next_key = env.key();
         let wire = |k: noise::NoiseKey| protocol::WireNoiseKey::new(k.stream, k.obs_index, k.permutation);
-        link.send(&Transition {
+        let sent = link.send(&Transition {
             env_step: steps,
             policy_version,
             obs_key: wire(obs_key),
@@ -145,12 +180,54 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
             obs: &obs,
             next_obs: env.original(),
             action: &action_f32,
-        })?;
+        });
+        match sent {
+            // Stopped while waiting for room in the learner's queue: the run needs no more.
+            Err(TransportError::Stopped) => return Ok(report),
+            other => other?,
+        }
         report.steps += 1;
         if step.terminated || step.truncated {
             report.episodes += 1;
             start_episode(env, &progress);
         }
+    }
+}
+
+/// The way out of a run's end that waits in vain: in the final window (see
+/// [`FlowControl::in_final_window`]), once the learner has gone [`STARVED_AFTER`] without a
+/// new transition, this actor may send as many as the learner still lacks. Several actors
+/// doing so at once send more than needed; the learner ends the run at its total and the
+/// rest is never counted.
+#[derive(Debug, Default)]
+struct TopUp {
+    /// The learner's count and when it was first seen.
+    quiet: Option<(u64, std::time::Instant)>,
+    /// This actor's sent count when topping up began, and what the learner lacked then.
+    topping: Option<(u64, u64)>,
+}
+
+impl TopUp {
+    fn allows(&mut self, flow: &FlowControl, progress: &Progress, sent: u64) -> bool {
+        let received = progress.transitions_received;
+        if !flow.in_final_window(progress) {
+            *self = TopUp::default();
+            return false;
+        }
+        if let Some((from, lacking)) = self.topping {
+            return sent - from < lacking;
+        }
+        match self.quiet {
+            Some((seen, since)) if seen == received => {
+                if since.elapsed() >= STARVED_AFTER {
+                    let lacking = progress.env_steps_allowed - received;
+                    self.topping = Some((sent, lacking));
+                    return true;
+                }
+            }
+            _ => self.quiet = Some((received, std::time::Instant::now())),
+        }
+        false
     }
 }
 
@@ -186,6 +263,32 @@ fn refresh_policy<L: ActorEnd + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_replacing_actor_never_starts_above_the_count_the_dead_one_reached() {
+        let seed: u64 = rand::random();
+        println!("seed {seed}");
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        // Two actors, lead 64, by hand: the other sent at most ceil(3064 / 2) = 1532.
+        let mut p = Progress::new(RunState::Running);
+        (p.transitions_received, p.env_steps_allowed) = (3000, 3064);
+        assert_eq!(replaced_count(&p, 2), 1468);
+        assert_eq!(replaced_count(&p, 1), 3000, "a single actor's count is the learner's");
+        p.transitions_received = 10;
+        p.env_steps_allowed = 74;
+        assert_eq!(replaced_count(&p, 4), 0, "early in a run: from 0");
+        for _ in 0..1000 {
+            let actors = rng.random_range(1..9u32);
+            let allowed = rng.random_range(1..100_000u64);
+            let most = allowed.div_ceil(u64::from(actors));
+            // Counts the flow control permits: each actor below its share of the allowed count.
+            let counts: Vec<u64> = (0..actors).map(|_| rng.random_range(0..=most)).collect();
+            let dead = rng.random_range(0..actors) as usize;
+            p.transitions_received = counts.iter().sum();
+            p.env_steps_allowed = allowed;
+            assert!(replaced_count(&p, actors) <= counts[dead], "{counts:?}, allowed {allowed}, dead {dead}");
+        }
+    }
 
     #[test]
     fn random_shares_add_up() {

@@ -6,7 +6,7 @@ use crate::train_cmd::{TrainArgs, progress_bar, run_dir};
 use anyhow::{Context, bail};
 use clap::Args;
 use protocol::{Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
-use runconfig::{RunPhase, RunState, Sync, SystemConfig, TrainConfig};
+use runconfig::{LockKind, RunLock, RunPhase, RunState, Sync, SystemConfig, TrainConfig};
 use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
@@ -184,10 +184,14 @@ fn save_state(state: &RunState, run_dir: &Path, log: &mut std::fs::File) {
     }
 }
 
-/// The run's config and folder: a new one from the options, or the one to
-/// resume.
-fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf)> {
+/// The run's config and folder, locked for this launch: a new one from the options, or the
+/// one to resume.
+fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, RunLock)> {
     if let Some(dir) = &args.resume {
+        if !dir.is_dir() {
+            bail!("cannot resume {}: no such run folder", dir.display());
+        }
+        let lock = RunLock::acquire(dir, LockKind::Run, "anf train")?;
         let config = runconfig::load(&dir.join("config.json")).context("cannot resume the run")?;
         if !dir.join(learner::CHECKPOINT_FILE).is_file() {
             bail!(
@@ -196,18 +200,20 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf)> {
                 learner::CHECKPOINT_FILE
             );
         }
-        return Ok((config, dir.clone()));
+        return Ok((config, dir.clone(), lock));
     }
     let config = args.config()?;
     let run_dir = run_dir(&args.train, &config);
+    let lock = RunLock::acquire(&run_dir, LockKind::Run, "anf train")?;
     runconfig::create_run_dir(&run_dir, &config)?;
-    Ok((config, run_dir))
+    Ok((config, run_dir, lock))
 }
 
 pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
     let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
-    let (config, run_dir) = config_and_dir(&args)?;
+    // Held to the end of the run: a second launch of this folder is refused, naming this one.
+    let (config, run_dir, _lock) = config_and_dir(&args)?;
     let resume = args.resume.is_some();
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
@@ -270,21 +276,33 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     save_state(&state, &run_dir, &mut launcher_log);
     let eval_args: Vec<String> = base.iter().cloned().chain(["--eval".to_owned()]).collect();
     let mut eval = Some(spawn(&actor_bin, &eval_args, "evaluation actor", &logs.join("eval-actor.log"), assets)?);
-    let actor_args = |id: u32, generation: u32| -> Vec<String> {
+    // A restart replaces an actor that stopped while the others went on.
+    let actor_args = |id: u32, generation: u32, replaces: bool| -> Vec<String> {
         let mut a = base.clone();
         a.extend(["--actor-id".to_owned(), id.to_string(), "--generation".to_owned(), generation.to_string()]);
+        if replaces {
+            a.push("--replaces".to_owned());
+        }
         a
     };
     // A resumed actor gets a generation (and so a noise and seed stream) that
     // no earlier launch of the run used.
-    let mut actors: Vec<(Proc, u32)> = Vec::new();
+    // Each actor with its generation and whether it finished (exit code 0).
+    let mut actors: Vec<(Proc, u32, bool)> = Vec::new();
     for id in 0..config.system.actors {
         let generation = state.actor_generations[id as usize];
         note(&mut launcher_log, &format!("actor {id} starts as generation {generation}"));
         let name = format!("actor {id}");
         actors.push((
-            spawn(&actor_bin, &actor_args(id, generation), &name, &logs.join(format!("actor-{id}.log")), assets)?,
+            spawn(
+                &actor_bin,
+                &actor_args(id, generation, false),
+                &name,
+                &logs.join(format!("actor-{id}.log")),
+                assets,
+            )?,
             generation,
+            false,
         ));
     }
 
@@ -293,6 +311,8 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let bar = progress_bar(total);
     let (mut last_updates, mut last_time) = (0u64, Instant::now());
     let mut updates_per_second = 0.0;
+    let (mut eval_rows, mut metric_rows) =
+        (LastRow::new(run_dir.join("eval.csv")), LastRow::new(run_dir.join("metrics.csv")));
     let outcome: anyhow::Result<()> = loop {
         std::thread::sleep(Duration::from_millis(200));
         if node.termination_requested() {
@@ -305,8 +325,8 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
                 updates_per_second = (p.updates - last_updates) as f64 / elapsed;
                 (last_updates, last_time) = (p.updates, Instant::now());
             }
-            let eval_return = last_eval(&run_dir.join("eval.csv")).map_or("-".to_owned(), |r| format!("{r:.1}"));
-            let lag = last_lag(&run_dir.join("metrics.csv")).map_or("-".to_owned(), |l| format!("{l:.1}"));
+            let eval_return = eval_rows.field(mean_return).map_or("-".to_owned(), |r| format!("{r:.1}"));
+            let lag = metric_rows.field(policy_lag).map_or("-".to_owned(), |l| format!("{l:.1}"));
             bar.set_message(format!(
                 "updates {} ({updates_per_second:.0}/s), eval return {eval_return}, policy lag {lag}",
                 p.updates
@@ -322,8 +342,17 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
             }
             break Err(anyhow::anyhow!("the learner stopped with {}: see {}", describe(status), learner.log.display()));
         }
-        for (proc_, generation) in actors.iter_mut() {
+        for (proc_, generation, finished) in actors.iter_mut() {
+            if *finished {
+                continue;
+            }
             if let Some(status) = proc_.child.try_wait()? {
+                if status.success() {
+                    // It saw the run end (or a stop): finished, not crashed.
+                    note(&mut launcher_log, &format!("{} finished", proc_.name));
+                    *finished = true;
+                    continue;
+                }
                 let id: u32 = proc_.name.trim_start_matches("actor ").parse().expect("actor names end with the id");
                 *generation += 1;
                 let message = format!(
@@ -337,7 +366,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
                 state.actor_generations[id as usize] = *generation;
                 state.actor_restarts += 1;
                 save_state(&state, &run_dir, &mut launcher_log);
-                *proc_ = spawn(&actor_bin, &actor_args(id, *generation), &proc_.name, &proc_.log, assets)?;
+                *proc_ = spawn(&actor_bin, &actor_args(id, *generation, true), &proc_.name, &proc_.log, assets)?;
             }
         }
         if let Some(e) = eval.as_mut()
@@ -364,7 +393,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         }
     }
     control.publish(&Control::new(Command::Stop))?;
-    let mut everyone: Vec<&mut Proc> = actors.iter_mut().map(|(p, _)| p).collect();
+    let mut everyone: Vec<&mut Proc> = actors.iter_mut().map(|(p, _, _)| p).collect();
     everyone.push(&mut learner);
     if let Some(e) = eval.as_mut() {
         everyone.push(e);
@@ -388,7 +417,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let summary = serde_json::json!({
         "event": "run_summary",
         "run_dir": run_dir,
-        "final_eval_return": last_eval(&run_dir.join("eval.csv")),
+        "final_eval_return": eval_rows.field(mean_return),
         "actor_restarts": state.actor_restarts,
     });
     println!("{summary}");
@@ -509,17 +538,59 @@ fn stop_all(procs: &mut [&mut Proc], log: &mut std::fs::File) {
     }
 }
 
-/// Mean return of the newest row of an `eval.csv`.
-fn last_eval(path: &Path) -> Option<f64> {
-    let text = std::fs::read_to_string(path).ok()?;
-    // train_step, env_step, update, permutation, mean_return, ...
-    text.lines().skip(1).last()?.split(',').nth(4)?.parse().ok()
+/// The newest complete row of a CSV file that grows while it is watched, read by what was
+/// appended since the last look (a 1M-step run's `metrics.csv` is megabytes; the progress bar
+/// looks five times a second).
+struct LastRow {
+    path: PathBuf,
+    offset: u64,
+    /// Bytes after the last newline (a row being written).
+    partial: Vec<u8>,
+    /// Complete lines so far, the header included.
+    lines: u64,
+    last: Option<String>,
 }
 
-/// Policy lag of the newest row of a `metrics.csv`.
-fn last_lag(path: &Path) -> Option<f64> {
-    let text = std::fs::read_to_string(path).ok()?;
-    text.lines().skip(1).last()?.split(',').next_back()?.parse().ok()
+impl LastRow {
+    fn new(path: PathBuf) -> LastRow {
+        LastRow { path, offset: 0, partial: Vec::new(), lines: 0, last: None }
+    }
+
+    /// Field `column` of the newest complete row (not the header), if it parses.
+    fn field(&mut self, column: impl Fn(&str) -> Option<&str>) -> Option<f64> {
+        use std::io::{Read, Seek, SeekFrom};
+        if let Ok(mut file) = std::fs::File::open(&self.path) {
+            if file.metadata().is_ok_and(|m| m.len() < self.offset) {
+                // Truncated (a resume cuts the rows after its checkpoint): read it again.
+                *self = LastRow::new(self.path.clone());
+            }
+            let mut appended = Vec::new();
+            if file.seek(SeekFrom::Start(self.offset)).is_ok() && file.read_to_end(&mut appended).is_ok() {
+                self.offset += appended.len() as u64;
+                self.partial.extend_from_slice(&appended);
+                if let Some(end) = self.partial.iter().rposition(|&b| b == b'\n') {
+                    let complete: Vec<u8> = self.partial.drain(..=end).collect();
+                    for line in String::from_utf8_lossy(&complete[..end]).split('\n') {
+                        self.lines += 1;
+                        if self.lines > 1 && !line.is_empty() {
+                            self.last = Some(line.to_owned());
+                        }
+                    }
+                }
+            }
+        }
+        column(self.last.as_deref()?)?.parse().ok()
+    }
+}
+
+/// Mean return of an `eval.csv` row (train_step, env_step, update, permutation, mean_return, ...).
+fn mean_return(row: &str) -> Option<&str> {
+    row.split(',').nth(4)
+}
+
+/// Policy lag of a `metrics.csv` row (its last field).
+fn policy_lag(row: &str) -> Option<&str> {
+    row.split(',').next_back()
 }
 
 /// The bytes of /dev/shm this run's channels take: every actor's transition segment and the
@@ -534,6 +605,30 @@ fn shm_needed(config: &TrainConfig) -> anyhow::Result<u64> {
 
 #[cfg(test)]
 mod tests {
+    use super::{LastRow, mean_return};
+
+    #[test]
+    fn the_last_row_is_read_from_what_was_appended() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("eval.csv");
+        let mut rows = LastRow::new(path.clone());
+        assert_eq!(rows.field(mean_return), None, "no file yet");
+        let append = |text: &str| {
+            use std::io::Write;
+            std::fs::OpenOptions::new().create(true).append(true).open(&path).unwrap().write_all(text.as_bytes())
+        };
+        append("train_step,env_step,update,permutation,mean_return\n").unwrap();
+        assert_eq!(rows.field(mean_return), None, "the header is not a row");
+        append("0,1000,0,0,-3.5\n1000,2000,1000,0,12").unwrap();
+        assert_eq!(rows.field(mean_return), Some(-3.5), "a row being written does not count yet");
+        append(".25\n").unwrap();
+        assert_eq!(rows.field(mean_return), Some(12.25));
+        assert_eq!(rows.offset, std::fs::metadata(&path).unwrap().len());
+        // A resume truncates the file to its checkpoint and writes on.
+        std::fs::write(&path, "train_step,env_step,update,permutation,mean_return\n0,1,0,0,7\n").unwrap();
+        assert_eq!(rows.field(mean_return), Some(7.0));
+    }
+
     #[test]
     fn an_older_launcher_log_gives_its_launches_and_every_actors_newest_generation() {
         let log = "run id r1, 2 actors, Bounded\nactor 0 starts as generation 0\nactor 1 starts as generation 0\n\

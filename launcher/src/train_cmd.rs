@@ -9,6 +9,7 @@ use local::{Progress, train_local};
 use nn::{SparseMoments, SparsityDistribution};
 use replay::{NoiseReplay, PermutationReplay, ReplayConfig, Storage};
 use runconfig::TrainConfig;
+use runconfig::{LockKind, RunLock};
 use std::path::PathBuf;
 
 /// Options of a training run.
@@ -230,6 +231,11 @@ pub fn progress_bar(total: u64) -> ProgressBar {
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let config = args.config()?;
     let run_dir = run_dir(&args, &config);
+    // This process is the run's owner and its learner: both locks, to the end of the run.
+    let _locks = (
+        RunLock::acquire(&run_dir, LockKind::Run, "anf train-local")?,
+        RunLock::acquire(&run_dir, LockKind::Learner, "anf train-local")?,
+    );
     let bar = progress_bar(config.random_steps + config.train_steps);
     let mut on_progress = |p: &Progress| {
         bar.set_position(p.env_step);

@@ -275,6 +275,24 @@ impl LearnerCore {
         Ok(header.policy_version)
     }
 
+    /// Says loudly when actors act with params far older than the flow control allows (ten
+    /// times the lead plus the publishing interval): the run then trains on data of a stale
+    /// policy, which the paper's setting does not have.
+    fn warn_if_lagging(&self, policy_lag: f64, update: u64) {
+        let lead = match self.config.system.sync {
+            runconfig::Sync::Lockstep => 1,
+            runconfig::Sync::Bounded { max_lead } => max_lead,
+        };
+        let bound = 10.0 * (lead as f64 + self.config.system.params_every as f64);
+        if policy_lag > bound {
+            let line = serde_json::json!({
+                "event": "policy_lag_warning", "update": update, "policy_lag": policy_lag, "bound": bound,
+                "message": "actors act with params far older than the lead allows: are they receiving params?",
+            });
+            eprintln!("{line}");
+        }
+    }
+
     /// Everything that follows the newest transition: an update (after the random phase) and
     /// what falls due with it, then flow control.
     fn train_on_newest<L: LearnerEnd + ?Sized>(
@@ -313,6 +331,7 @@ impl LearnerCore {
                 let mut row = self.block.finish(received, updates);
                 row.policy_lag = self.lag.0 as f64 / self.lag.1.max(1) as f64;
                 self.lag = (0, 0);
+                self.warn_if_lagging(row.policy_lag, updates);
                 self.updates_per_second = row.updates_per_second;
                 if let Some(logs) = self.logs.as_mut() {
                     logs.metrics.write(&row)?;

@@ -48,4 +48,7 @@ pub enum LearnerError {
     /// The checkpoint could not be written, or the one to resume from is refused.
     #[error(transparent)]
     Checkpoint(#[from] checkpoint::CheckpointError),
+    /// Another learner writes this run folder.
+    #[error(transparent)]
+    Lock(#[from] runconfig::LockError),
 }

@@ -17,6 +17,9 @@ use transport::shm::{PolicyFiles, RunDims, ShmLearner};
 /// to them; the launcher starts the other processes only after the first progress record, so
 /// nobody reads the logs or policy files before that.
 pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<LearnerReport, LearnerError> {
+    // Held to the end: a learner left over from a killed launch and a new one never write the
+    // same logs.
+    let _lock = runconfig::RunLock::acquire(run_dir, runconfig::LockKind::Learner, "anf-learner")?;
     let config: TrainConfig = runconfig::load(&run_dir.join("config.json"))?;
     // The task's dimensions and action box come from its definition: the learner needs no
     // physics (every actor checks its model against the same definition).

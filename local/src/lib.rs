@@ -117,7 +117,7 @@ pub fn train_local(
         let channels_for_actor = channels.clone();
         let actor = scope.spawn(move || {
             nn::compute::set_thread_float_mode(float_mode).expect("the calling thread runs in this mode");
-            let place = actor::ActorPlace { actor_id: 0, stream_id: 0, joining: false };
+            let place = actor::ActorPlace { actor_id: 0, stream_id: 0, start: actor::Start::Fresh };
             let result = actor::actor_loop(looped, &mut env, &mut actor_end, place);
             if result.is_err() {
                 channels_for_actor.stop();

@@ -6,6 +6,7 @@
 //!
 //! Only types, validation and files; no process or learning code.
 
+mod lock;
 mod run_dir;
 mod run_state;
 mod streams;
@@ -13,6 +14,7 @@ mod system;
 pub mod tensorboard;
 mod train;
 
+pub use lock::{LockError, LockKind, RunLock};
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
     truncate_logs_after,

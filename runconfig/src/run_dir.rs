@@ -17,6 +17,17 @@ pub enum RunDirError {
     /// The folder already holds a run.
     #[error("run folder {0} already holds a run (config.json exists): choose another --run-dir or remove it")]
     Exists(PathBuf),
+    /// The folder holds files but no run config.
+    #[error(
+        "run folder {dir} is not empty but holds no config.json ({found}): it is not a run to resume and \
+         starting one there would overwrite those files; choose another --run-dir or empty it"
+    )]
+    NotEmpty {
+        /// The folder.
+        dir: PathBuf,
+        /// What is in it.
+        found: String,
+    },
     /// A file operation failed.
     #[error("run folder {path}: {source}")]
     Io {
@@ -368,6 +379,19 @@ pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<(), RunDirErro
     let config_path = dir.join("config.json");
     if config_path.exists() {
         return Err(RunDirError::Exists(dir.to_owned()));
+    }
+    // Results without a config (a run whose config.json was deleted, another tool's folder)
+    // would be overwritten: only the locks this launch just took may be there.
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        let mut found: Vec<String> = entries
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|name| !matches!(name.as_str(), "run.lock" | "learner.lock"))
+            .collect();
+        if !found.is_empty() {
+            found.sort();
+            return Err(RunDirError::NotEmpty { dir: dir.to_owned(), found: found.join(", ") });
+        }
     }
     std::fs::create_dir_all(dir).map_err(|source| RunDirError::Io { path: dir.to_owned(), source })?;
     let text = serde_json::to_string_pretty(config).expect("configs always serialise") + "\n";

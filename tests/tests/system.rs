@@ -263,8 +263,9 @@ fn every_compute_thread_of_every_process_flushes_subnormals() {
     }
 }
 
-/// Pids of running `anf-actor` processes of `run_dir` with `--actor-id id`.
-fn actor_pids(run_dir: &Path, id: u32) -> Vec<u32> {
+/// Pids of running processes of `program` for `run_dir` whose arguments include `with` (e.g.
+/// `["--actor-id", "1"]`; empty: any).
+fn pids_of(run_dir: &Path, program: &str, with: &[&str]) -> Vec<u32> {
     let needle = run_dir.to_string_lossy().into_owned();
     std::fs::read_dir("/proc")
         .unwrap()
@@ -273,11 +274,30 @@ fn actor_pids(run_dir: &Path, id: u32) -> Vec<u32> {
             let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
             let args: Vec<String> =
                 cmdline.split(|&b| b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-            args.first().is_some_and(|a| a.ends_with("anf-actor"))
+            args.first().is_some_and(|a| a.ends_with(program))
                 && args.iter().any(|a| a == &needle)
-                && args.windows(2).any(|w| w[0] == "--actor-id" && w[1] == id.to_string())
+                && (with.is_empty() || args.windows(with.len()).any(|w| w.iter().zip(with).all(|(a, b)| a == b)))
         })
         .collect()
+}
+
+/// Pids of running `anf-actor` processes of `run_dir` with `--actor-id id`.
+fn actor_pids(run_dir: &Path, id: u32) -> Vec<u32> {
+    pids_of(run_dir, "anf-actor", &["--actor-id", &id.to_string()])
+}
+
+fn signal(pid: u32, name: &str) {
+    let status = Command::new("kill").args([&format!("-{name}"), &pid.to_string()]).status().unwrap();
+    assert!(status.success(), "kill -{name} {pid}");
+}
+
+/// Waits (under the watchdog) until `metrics.csv` of `run` has `rows` rows.
+fn wait_for_metrics_rows(run: &Path, rows: usize) {
+    let deadline = Instant::now() + WATCHDOG;
+    while read_or_empty(&run.join("metrics.csv")).lines().count() < rows + 1 {
+        assert!(Instant::now() < deadline, "the run never got to {rows} metrics rows");
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 #[test]
@@ -306,11 +326,9 @@ fn a_killed_actor_is_restarted_and_no_transition_is_counted_twice() {
     let launcher = read(&run.join("logs/launcher.log"));
     assert!(launcher.contains("actor 1 stopped with signal 9; restarting it as generation 1"), "{launcher}");
     let state = run_state(&run);
-    // The run state counts every restart. A restarted actor restarts its step count at 0 and
-    // runs ahead of the lead, so actors may die again on a full transition queue (issue 14;
-    // measured on the main of 2026-12-16 as well): at least the one restart.
-    assert!(state.actor_generations[1] >= 1, "{state:?}");
-    assert_eq!(state.actor_restarts, state.actor_generations.iter().sum::<u32>(), "{state:?}");
+    // Exactly the one restart: actors wait for room in a full learner queue instead of dying
+    // (before, a restarted actor's burst killed actors again, 7 to 12 restarts in a row).
+    assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![0, 1], 1), "{state:?}");
     assert!(!actor_pids(&run, 1).contains(&killed));
     assert_eq!(learner_counts(&run), (5000, 0, 4000), "each transition counted once, one update per training step");
 }
@@ -479,7 +497,7 @@ fn bad_system_options_are_refused() {
         (&["train", "--lockstep", "--actors", "2"], "lockstep needs exactly 1 actor"),
         (&["train", "--learner-bin", "/nonexistent/learner"], "/nonexistent/learner does not exist"),
         (&["train", "--actors", "0"], "0 is not in 1..=1024"),
-        (&["train", "--resume", "/nonexistent/run"], "cannot resume the run"),
+        (&["train", "--resume", "/nonexistent/run"], "cannot resume /nonexistent/run: no such run folder"),
     ];
     for (args, expected) in cases {
         let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
@@ -602,4 +620,79 @@ fn a_resume_refuses_a_histogram_file_that_changed_since_the_run_started() {
     let all = format!("{}{}", String::from_utf8_lossy(&output.stderr), read_or_empty(&run.join("logs/learner.log")));
     assert!(!output.status.success(), "the resume must fail:\n{all}");
     assert!(all.contains("changed since the run was configured"), "{all}");
+}
+
+#[test]
+fn a_second_launch_of_a_folder_in_use_is_refused_naming_the_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned()];
+    args.extend(train_args(&run, 500, 3000, 6));
+    let first = spawn_anf(&args);
+    wait_for_metrics_rows(&run, 1);
+    let pid = first.id();
+    for second in [vec!["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()], {
+        let mut local = vec!["train-local".to_owned()];
+        local.extend(train_args(&run, 500, 3000, 6));
+        local
+    }] {
+        let output = finish(spawn_anf(&second), "the second launch");
+        assert!(!output.status.success(), "{second:?} ran beside the first launch");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(stderr.contains(&format!("is in use by anf train (pid {pid}")), "{second:?}: {stderr}");
+    }
+    assert_success(&finish(first, "the first launch"), "the first launch");
+    let metrics = read(&run.join("metrics.csv"));
+    let updates: Vec<&str> = metrics.lines().skip(1).map(|l| l.split(',').nth(1).unwrap()).collect();
+    let mut unique = updates.clone();
+    unique.dedup();
+    assert_eq!(updates, unique, "every metrics row once");
+    assert_eq!(updates.len(), 3, "rows at updates 1000, 2000, 3000");
+    assert_eq!(learner_counts(&run), (3500, 0, 3000));
+}
+
+#[test]
+fn stopping_and_continuing_processes_of_a_run_is_harmless() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
+    args.extend(train_args(&run, 500, 4000, 7));
+    let child = spawn_anf(&args);
+    wait_for_metrics_rows(&run, 1);
+    // The learner stopped for 2 s: both actors fill its queue and must wait, not die. Then an
+    // actor and the evaluation actor, as Ctrl-Z and `fg` or a debugger would.
+    for (program, with, pause) in [
+        ("anf-learner", &[][..], 2000),
+        ("anf-actor", &["--actor-id", "0"][..], 1000),
+        ("anf-actor", &["--eval"][..], 1000),
+    ] {
+        let pids = pids_of(&run, program, with);
+        assert_eq!(pids.len(), 1, "{program} {with:?}: {pids:?}");
+        signal(pids[0], "STOP");
+        std::thread::sleep(Duration::from_millis(pause));
+        signal(pids[0], "CONT");
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let output = finish(child, "anf train");
+    assert_success(&output, "anf train with stopped processes");
+    let state = run_state(&run);
+    assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![0, 0], 0), "{state:?}");
+    assert_eq!(learner_counts(&run), (4500, 0, 4000));
+    assert_eq!(read(&run.join("eval.csv")).lines().count(), 4, "header + evaluations at 0, 2000, 4000");
+}
+
+#[test]
+fn actors_that_finish_at_the_end_of_a_run_are_not_restarted() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--actors".to_owned(), "6".to_owned()];
+    args.extend(train_args(&run, 600, 600, 8));
+    let output = finish(spawn_anf(&args), "anf train");
+    assert_success(&output, "anf train with 6 actors");
+    let state = run_state(&run);
+    assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![0; 6], 0), "{state:?}");
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(!launcher.contains("restarting"), "{launcher}");
+    assert!(!launcher.contains("did not stop in time"), "{launcher}");
+    assert_eq!(learner_counts(&run), (1200, 0, 600));
 }

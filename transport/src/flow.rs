@@ -50,6 +50,16 @@ impl FlowControl {
         }
     }
 
+    /// Whether the learner still lacks some of the run's last transitions although it allows
+    /// actors to reach the run's total (bounded flow only). Normally the actors' shares bring
+    /// them; if the count of an actor that replaced a dead one came out high, they never come
+    /// and an actor has to top the run up.
+    pub fn in_final_window(&self, progress: &Progress) -> bool {
+        !self.is_lockstep()
+            && progress.env_steps_allowed >= self.total_env_steps
+            && progress.transitions_received < self.total_env_steps
+    }
+
     /// Whether this is lockstep (one actor acting with exactly the learner's newest params).
     pub fn is_lockstep(&self) -> bool {
         self.sync == Sync::Lockstep

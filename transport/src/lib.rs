@@ -44,6 +44,9 @@ pub enum TransportError {
     /// A policy file could not be written or read.
     #[error(transparent)]
     PolicyFile(#[from] params::PolicyFileError),
+    /// The run is stopping: what was being sent or waited for is no longer needed.
+    #[error("the run is stopping")]
+    Stopped,
     /// Nothing arrived in time.
     #[error("nothing from the {peer} for {waited:?}")]
     Timeout {

@@ -223,8 +223,26 @@ impl ShmActor {
 }
 
 impl TransitionSink for ShmActor {
+    /// Sends `transition`, waiting as long as the learner's queue stays full: a learner that
+    /// writes a checkpoint, sits in a debugger or was stopped (SIGSTOP) takes nothing for a
+    /// while, and its actors wait for it (beating, so the launcher sees them alive) instead of
+    /// failing. A stop request ends the wait with [`TransportError::Stopped`]; a learner that
+    /// died leaves no subscriber once its node is cleaned up, which ends it with an error.
     fn send(&mut self, transition: &Transition<'_>) -> Result<(), TransportError> {
-        self.transitions.send(transition)?;
+        loop {
+            match self.transitions.send(transition) {
+                Ok(()) => break,
+                Err(protocol::SendError::Backpressure { .. }) => {
+                    if self.stop_requested()? {
+                        return Err(TransportError::Stopped);
+                    }
+                    self.node.cleanup_dead_nodes();
+                    self.flush()?;
+                    self.beat_if_due()?;
+                }
+                Err(other) => return Err(other.into()),
+            }
+        }
         self.unannounced += 1;
         if self.unannounced == NOTIFY_EVERY {
             self.flush()?;

@@ -29,6 +29,10 @@ struct Args {
     /// The run is resumed from a checkpoint (see `anf train --resume`).
     #[arg(long)]
     resume: bool,
+    /// This actor replaces one of the same id that stopped while the run went on (the
+    /// launcher's restart): it continues from that actor's count of the run's steps.
+    #[arg(long, conflicts_with = "eval")]
+    replaces: bool,
 }
 
 fn main() -> std::process::ExitCode {
@@ -58,7 +62,13 @@ fn main() -> std::process::ExitCode {
             run_id: args.run_id.clone(),
             actor_id: args.actor_id.unwrap_or(0),
             generation: args.generation,
-            resume: args.resume,
+            start: if args.replaces {
+                actor::Start::Replacing
+            } else if args.resume {
+                actor::Start::Joining
+            } else {
+                actor::Start::Fresh
+            },
         };
         actor::run_actor(&who)
             .map(|r| {

@@ -119,7 +119,11 @@ impl<K: EventKind> EventListener<K> {
 
     /// Blocks until a notification arrives (`Ok(true)`) or `timeout` has
     /// passed (`Ok(false)`). iceoryx2 may return early without an event; that
-    /// is waited out here. Either way, look at the data channel afterwards.
+    /// is waited out here. Any signal ends the wait early with `Ok(false)`: the
+    /// one that interrupted it may be SIGCONT after a stop (Ctrl-Z and `fg`, a
+    /// debugger), which is no reason to shut down, so callers look at
+    /// [`crate::ProcessNode::termination_requested`] instead. Either way, look
+    /// at the data channel afterwards.
     pub fn wait(&self, timeout: Duration) -> Result<bool, WaitError> {
         let start = Instant::now();
         loop {
@@ -127,7 +131,11 @@ impl<K: EventKind> EventListener<K> {
                 return Ok(false);
             };
             let mut notified = false;
-            self.listener.timed_wait(|_| notified = true, remaining).map_err(|e| self.wait_error(e))?;
+            match self.listener.timed_wait(|_| notified = true, remaining) {
+                Ok(_) => {}
+                Err(ListenerWaitError::InterruptSignal) => return Ok(false),
+                Err(e) => return Err(self.wait_error(e)),
+            }
             if notified {
                 return Ok(true);
             }
