@@ -32,8 +32,11 @@ enum Command {
     Bench(bench::BenchCommand),
     /// Train with a learner process and actor processes over shared memory
     /// (defaults: ANF-SAC on HalfCheetah-v3 at n_f 0.9, the paper's settings).
+    // Negative numbers are values (refused by each option's own check), not unknown flags.
+    #[command(allow_negative_numbers = true)]
     Train(system_cmd::SystemArgs),
     /// Train an agent in one process (the task is stepped in the learner).
+    #[command(allow_negative_numbers = true)]
     TrainLocal(train_cmd::TrainArgs),
     /// The paper's experiments (experiments/*.toml): run them here or on Slurm, see where
     /// they stand.
@@ -43,6 +46,7 @@ enum Command {
     Report(report_cmd::ReportArgs),
     /// The actor's parameter count of a setting, as the paper's tables count it (existing
     /// weights, biases not counted); takes train-local's options.
+    #[command(allow_negative_numbers = true)]
     Params(train_cmd::TrainArgs),
 }
 

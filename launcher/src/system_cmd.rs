@@ -215,6 +215,15 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     // Held to the end of the run: a second launch of this folder is refused, naming this one.
     let (config, run_dir, _lock) = config_and_dir(&args)?;
     let resume = args.resume.is_some();
+    if resume
+        && let Ok(Some(done)) = RunState::load(&run_dir)
+        && done.phase == RunPhase::Finished
+    {
+        eprintln!("run {} is already complete: nothing to resume", run_dir.display());
+        let summary = serde_json::json!({"event": "run_summary", "run_dir": run_dir, "already_complete": true});
+        println!("{summary}");
+        return Ok(());
+    }
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let launcher_text = std::fs::read_to_string(logs.join("launcher.log")).unwrap_or_default();
@@ -261,8 +270,9 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         }
         if let Some(status) = learner.child.try_wait()? {
             bail!(
-                "the learner stopped with {} before starting the run: see {}",
+                "the learner stopped with {} before starting the run: {} (log: {})",
                 describe(status),
+                error_line(&learner.log),
                 learner.log.display()
             );
         }
@@ -340,7 +350,12 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
             if status.success() {
                 break Ok(());
             }
-            break Err(anyhow::anyhow!("the learner stopped with {}: see {}", describe(status), learner.log.display()));
+            break Err(anyhow::anyhow!(
+                "the learner stopped with {}: {} (log: {})",
+                describe(status),
+                error_line(&learner.log),
+                learner.log.display()
+            ));
         }
         for (proc_, generation, finished) in actors.iter_mut() {
             if *finished {
@@ -536,6 +551,12 @@ fn stop_all(procs: &mut [&mut Proc], log: &mut std::fs::File) {
             let _ = p.child.wait();
         }
     }
+}
+
+/// The last `error:` line a process wrote to its log, for the launcher's own message.
+fn error_line(log: &Path) -> String {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    text.lines().rev().find(|l| l.starts_with("error:")).map_or("no error line in its log".to_owned(), str::to_owned)
 }
 
 /// The newest complete row of a CSV file that grows while it is watched, read by what was

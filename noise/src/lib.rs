@@ -47,6 +47,21 @@ pub enum NoiseConfigError {
     /// The Gaussian's mean must be finite.
     #[error("noise mean must be finite, got {0}")]
     Mean(f32),
+    /// `n_f` so close to 1 that the observation would have more features than anf supports.
+    #[error(
+        "noise fraction {noise_fraction} gives {noisy} features from {original} original ones; \
+         anf supports at most {MAX_NOISY_DIM}: use a noise fraction of at most {max_fraction} for this task"
+    )]
+    TooManyFeatures {
+        /// The fraction asked for.
+        noise_fraction: f64,
+        /// The task's original features.
+        original: usize,
+        /// What it would give.
+        noisy: usize,
+        /// The largest fraction within the limit, rounded down.
+        max_fraction: f64,
+    },
     /// A permutation period of zero steps.
     #[error("permutation period T_p must be at least 1 env step, got 0")]
     PermutationPeriod,
@@ -113,6 +128,27 @@ impl From<NoiseFraction> for f64 {
     fn from(value: NoiseFraction) -> f64 {
         value.0
     }
+}
+
+/// The most features an observation may have (original plus noise): Humanoid at n_f 0.999 has
+/// 376,000; a million is past what the learner's input layers fit in memory on a workstation.
+pub const MAX_NOISY_DIM: usize = 1_000_000;
+
+/// Refuses a noise fraction whose observation of `original_dim` features would be wider than
+/// [`MAX_NOISY_DIM`], before anything is allocated for it.
+pub fn check_noisy_dim(original_dim: usize, noise_fraction: NoiseFraction) -> Result<usize, NoiseConfigError> {
+    let noisy = noisy_dim(original_dim, noise_fraction);
+    if noisy <= MAX_NOISY_DIM {
+        return Ok(noisy);
+    }
+    // Rounded down to 6 decimals, so the suggested value is within the limit.
+    let max_fraction = ((1.0 - original_dim as f64 / MAX_NOISY_DIM as f64) * 1e6).floor() / 1e6;
+    Err(NoiseConfigError::TooManyFeatures {
+        noise_fraction: noise_fraction.get(),
+        original: original_dim,
+        noisy,
+        max_fraction,
+    })
 }
 
 /// `d_ene = ceil(d_og / (1 - n_f))`, computed so that a quotient that is an
@@ -223,6 +259,7 @@ impl NoiseSource {
     /// histogram file of an imitated-noise spec.
     pub fn new(spec: &NoiseSpec, original_dim: usize, run_seed: u64) -> Result<NoiseSource, NoiseConfigError> {
         spec.validate()?;
+        check_noisy_dim(original_dim, spec.noise_fraction)?;
         let sampler = match &spec.distribution {
             NoiseDistribution::Gaussian { mean, std } => Sampler::Gaussian { mean: *mean, std: *std },
             NoiseDistribution::Imitated { histograms, sha256 } => {
@@ -253,6 +290,7 @@ impl NoiseSource {
         histograms: Arc<FeatureHistograms>,
     ) -> Result<NoiseSource, NoiseConfigError> {
         spec.validate()?;
+        check_noisy_dim(original_dim, spec.noise_fraction)?;
         NoiseSource::check_histograms(&histograms, original_dim)?;
         Ok(NoiseSource::assemble(spec, original_dim, run_seed, Sampler::Imitated(histograms)))
     }
@@ -425,6 +463,19 @@ mod tests {
 
     fn fraction(value: f64) -> NoiseFraction {
         NoiseFraction::new(value).unwrap()
+    }
+
+    #[test]
+    fn a_noise_fraction_beyond_a_million_features_is_refused_naming_the_largest_allowed() {
+        // 17 / (1 - 0.999999999) is 1.7e10 features: refused before any allocation.
+        let message = check_noisy_dim(17, fraction(0.999_999_999)).unwrap_err().to_string();
+        assert!(message.contains("anf supports at most 1000000"), "{message}");
+        // 1 - 17 / 1e6 = 0.999983, by hand; and it is within the limit (17 / 0.000017 = 1e6).
+        assert!(message.contains("at most 0.999983 for this task"), "{message}");
+        assert_eq!(check_noisy_dim(17, fraction(0.999_983)).unwrap(), 1_000_000);
+        assert_eq!(check_noisy_dim(376, fraction(0.99)).unwrap(), 37_600);
+        let spec = NoiseSpec { noise_fraction: fraction(0.999_999_999), ..NoiseSpec::default() };
+        assert!(matches!(NoiseSource::new(&spec, 17, 0), Err(NoiseConfigError::TooManyFeatures { .. })));
     }
 
     /// The paper's full table of state dimensions (Table "tab:dims-full").

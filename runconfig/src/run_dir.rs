@@ -433,6 +433,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_new_run_refuses_a_folder_with_files_but_no_config() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = TrainConfig::paper(
+            taskspec::TaskConfig::new(taskspec::TaskName::Hopper),
+            noise::NoiseSpec::default(),
+            agents::AgentConfig::paper("SAC".parse().unwrap()),
+            1,
+        );
+        let run = dir.path().join("run");
+        std::fs::create_dir(&run).unwrap();
+        std::fs::write(run.join("run.lock"), "").unwrap();
+        create_run_dir(&run, &config).expect("only the launch's own lock is there");
+        let other = dir.path().join("other");
+        std::fs::create_dir(&other).unwrap();
+        for file in ["metrics.csv", "eval.csv"] {
+            std::fs::write(other.join(file), "kept\n").unwrap();
+        }
+        let message = create_run_dir(&other, &config).unwrap_err().to_string();
+        assert!(message.contains("is not empty but holds no config.json (eval.csv, metrics.csv)"), "{message}");
+        assert_eq!(std::fs::read_to_string(other.join("metrics.csv")).unwrap(), "kept\n");
+        assert!(!other.join("config.json").exists());
+    }
+
+    #[test]
     fn appended_logs_keep_one_header_and_drop_a_cut_row() {
         let dir = tempfile::tempdir().unwrap();
         let row = |update| MetricsRow {

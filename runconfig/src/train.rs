@@ -82,7 +82,16 @@ impl TrainConfig {
             }
         }
         self.system.validate()?;
-        if self.random_steps + self.train_steps == 0 {
+        noise::check_noisy_dim(self.task.name.dims().0, self.noise.noise_fraction).map_err(|e| e.to_string())?;
+        let Some(total) = self.random_steps.checked_add(self.train_steps) else {
+            return Err(format!(
+                "random_steps ({}) + train_steps ({}) is more env steps than a run can count (at most {})",
+                self.random_steps,
+                self.train_steps,
+                u64::MAX
+            ));
+        };
+        if total == 0 {
             return Err("a run needs at least one env step (random_steps + train_steps > 0)".to_owned());
         }
         Ok(())
@@ -106,5 +115,27 @@ mod tests {
         let old: TrainConfig = serde_json::from_value(json).unwrap();
         assert_eq!(old.checkpoint_every, 50_000);
         assert_eq!(old, config);
+    }
+
+    #[test]
+    fn step_counts_that_overflow_and_observations_too_wide_are_refused() {
+        let mut config = TrainConfig::paper(
+            TaskConfig::new(taskspec::TaskName::Hopper),
+            NoiseSpec::default(),
+            AgentConfig::paper("SAC".parse().unwrap()),
+            0,
+        );
+        assert_eq!(config.validate(), Ok(()));
+        config.train_steps = u64::MAX;
+        let message = config.validate().unwrap_err();
+        assert!(message.contains("more env steps than a run can count"), "{message}");
+        config.random_steps = 0;
+        assert_eq!(config.validate(), Ok(()), "u64::MAX steps in all is countable");
+        config.noise.noise_fraction = noise::NoiseFraction::new(0.999_999_999).unwrap();
+        let message = config.validate().unwrap_err();
+        assert!(
+            message.contains("features from 11 original ones") && message.contains("at most 0.999989"),
+            "{message}"
+        );
     }
 }

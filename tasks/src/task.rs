@@ -59,6 +59,10 @@ pub enum TaskError {
     },
 }
 
+/// MuJoCo 2.2's `mjMAXVAL`: `mj_checkPos` and `mj_checkVel` reset the data to the model's
+/// default state when any position or velocity exceeds it.
+pub const MUJOCO_MAX_VALUE: f64 = 1e10;
+
 /// An action or state does not fit the task.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StepError {
@@ -94,6 +98,20 @@ pub enum StepError {
         expected: usize,
         /// Values given.
         found: usize,
+    },
+    /// A state value MuJoCo would not take: it resets the simulation to the model's default
+    /// state when a position or velocity exceeds `mjMAXVAL` (1e10), and only warns.
+    #[error(
+        "{what}[{index}] is {value:e}: beyond MuJoCo's limit of {MUJOCO_MAX_VALUE:e} (mjMAXVAL), at which it \
+         silently resets the simulation; use values within it"
+    )]
+    StateTooLarge {
+        /// "qpos" or "qvel".
+        what: &'static str,
+        /// Position.
+        index: usize,
+        /// The value.
+        value: f64,
     },
     /// A NaN or infinite state value.
     #[error("{what}[{index}] is {value}: states must be finite")]
@@ -281,6 +299,9 @@ fn check_state(task: TaskName, what: &'static str, values: &[f64], expected: usi
     }
     if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(StepError::StateNotFinite { what, index, value });
+    }
+    if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| v.abs() > MUJOCO_MAX_VALUE) {
+        return Err(StepError::StateTooLarge { what, index, value });
     }
     Ok(())
 }

@@ -228,6 +228,18 @@ fn bad_input_gets_a_clear_error() {
         "standard deviation must be positive",
     );
     assert_fails_with(&["env", "info", "--task", "Hopper-v3", "--permute-every", "0"], "T_p must be at least 1");
+    // 11 / (1 - 0.999999999) features would abort on allocation; refused with the largest allowed.
+    let too_close_to_one = "use a noise fraction of at most 0.999989 for this task";
+    assert_fails_with(&["env", "info", "--task", "Hopper-v3", "--noise-fraction", "0.999999999"], too_close_to_one);
+    let run = dir.path().join("never").to_string_lossy().into_owned();
+    let train_local = |extra: &[&str]| -> Vec<String> {
+        ["train-local", "--task", "Hopper-v3", "--run-dir", &run].iter().chain(extra).map(|s| s.to_string()).collect()
+    };
+    assert_fails_with(&train_local(&["--noise-fraction", "0.999999999"]), too_close_to_one);
+    assert_fails_with(&train_local(&["--steps", "18446744073709551615"]), "more env steps than a run can count");
+    assert_fails_with(&train_local(&["--steps", "-5"]), "invalid value '-5' for '--steps <STEPS>'");
+    assert_fails_with(&train_local(&["--noise-mean", "-2", "--seed", "-1"]), "invalid value '-1' for '--seed <SEED>'");
+    assert!(!Path::new(&run).exists(), "a refused run leaves no folder");
     let bad_hist = write("bad.json", "{\"format\": \"anf-feature-histograms\"}");
     assert_fails_with(
         &["env", "info", "--task", "Hopper-v3", "--noise-histograms", &bad_hist],
@@ -243,6 +255,11 @@ fn bad_input_gets_a_clear_error() {
     assert_fails_with(&rollout(init, &word), "line 1: value 2 (\"zero\") is not a number");
     let wrong_len = write("init.json", "{\"qpos\": [0, 1.25], \"qvel\": [0, 0, 0, 0, 0, 0]}");
     assert_fails_with(&rollout(&wrong_len, &good_actions), "needs 6 qpos values, got 2");
+    // Beyond MuJoCo's mjMAXVAL it would silently reset to the default state.
+    let fast = write("init3.json", "{\"qpos\": [0, 1.25, 0, 0, 0, 0], \"qvel\": [0, 0, 0, 1e11, 0, 0]}");
+    assert_fails_with(&rollout(&fast, &good_actions), "qvel[3] is 1e11: beyond MuJoCo's limit of 1e10");
+    let far = write("init4.json", "{\"qpos\": [0, 1e300, 0, 0, 0, 0], \"qvel\": [0, 0, 0, 0, 0, 0]}");
+    assert_fails_with(&rollout(&far, &good_actions), "qpos[1] is 1e300: beyond MuJoCo's limit");
     let not_json = write("init2.json", "{\"qpos\": [0, NaN]}");
     assert_fails_with(&rollout(&not_json, &good_actions), "must be JSON");
     assert_fails_with(&rollout("/nonexistent/init.json", &good_actions), "cannot read init-state file");

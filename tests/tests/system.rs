@@ -104,6 +104,26 @@ fn a_short_run_with_two_actors_completes_and_leaves_a_complete_run_folder() {
     assert_eq!(state.phase, runconfig::RunPhase::Finished);
     assert_eq!((state.launches.len(), state.actor_generations.clone(), state.actor_restarts), (1, vec![0, 0], 0));
     assert_eq!(summary(&run.join("logs/eval-actor.log"), "evaluation_summary")["evaluations"], 3);
+
+    // Resuming a finished run says so and changes nothing.
+    let metrics = read(&run.join("metrics.csv"));
+    let resume = vec!["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    let again = finish(spawn_anf(&resume), "anf train --resume of a finished run");
+    assert_success(&again, "anf train --resume of a finished run");
+    assert!(String::from_utf8_lossy(&again.stderr).contains("is already complete: nothing to resume"));
+    assert_eq!(read(&run.join("metrics.csv")), metrics);
+    // A learner that fails at start: the launcher prints the learner's own error.
+    let state = read(&run.join("run_state.json")).replace("\"finished\"", "\"failed\"");
+    std::fs::write(run.join("run_state.json"), state).unwrap();
+    let checkpoint = run.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&checkpoint).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 1;
+    std::fs::write(&checkpoint, bytes).unwrap();
+    let failed = finish(spawn_anf(&resume), "anf train --resume of a corrupted checkpoint");
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success());
+    assert!(stderr.contains("before starting the run: error:") && stderr.contains("is corrupted"), "{stderr}");
 }
 
 /// In every noise mode, with PENE switching permutations on the training clock.
