@@ -247,7 +247,7 @@ fn refresh_policy<L: ActorEnd + ?Sized>(
             .map(|p| (snapshot.policy_version, p))
     };
     if policy.is_none() && !flow.is_lockstep() {
-        *policy = Some(build(&link.wait_for_params(STARTUP_TIMEOUT)?)?);
+        *policy = Some(build(&*link.wait_for_params(STARTUP_TIMEOUT)?)?);
     }
     if let Some(snapshot) = link.latest_params()?
         && policy.as_ref().is_none_or(|(v, _)| snapshot.policy_version != *v)

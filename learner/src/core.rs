@@ -182,9 +182,10 @@ impl LearnerCore {
         self.state.agent.connectivity(&positions)
     }
 
-    fn snapshot(&self) -> ParamsSnapshot {
+    /// The actor's params now, shared between publication and the evaluation point.
+    fn snapshot(&self) -> std::sync::Arc<ParamsSnapshot> {
         let agent = &self.state.agent;
-        snapshot_of(agent.actor(), agent.head(), agent.updates(), &self.low, &self.high)
+        std::sync::Arc::new(snapshot_of(agent.actor(), agent.head(), agent.updates(), &self.low, &self.high))
     }
 
     fn total(&self) -> u64 {

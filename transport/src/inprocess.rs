@@ -144,9 +144,9 @@ impl TransitionSource for InProcessLearner {
 }
 
 impl ParamsSink for InProcessLearner {
-    fn publish_params(&mut self, params: &ParamsSnapshot) -> Result<(), TransportError> {
+    fn publish_params(&mut self, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError> {
         self.params_version += 1;
-        let published = (self.params_version, Arc::new(params.clone()));
+        let published = (self.params_version, Arc::clone(params));
         // No wake-up: the progress record that follows wakes the actor (its waits re-check params).
         self.hub.update(&[], |s| s.params = Some(published));
         Ok(())
@@ -183,8 +183,8 @@ pub struct InProcessEvaluationPoints {
 }
 
 impl EvaluationSink for InProcessEvaluationPoints {
-    fn evaluation_point(&mut self, train_step: u64, params: &ParamsSnapshot) -> Result<(), TransportError> {
-        let params = Arc::new(params.clone());
+    fn evaluation_point(&mut self, train_step: u64, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError> {
+        let params = Arc::clone(params);
         self.hub.update(&[Waiter::Evaluation], |s| {
             s.evaluation_points.insert(train_step, params);
         });
@@ -214,25 +214,25 @@ impl TransitionSink for InProcessActor {
 }
 
 impl ParamsSource for InProcessActor {
-    fn latest_params(&mut self) -> Result<Option<ParamsSnapshot>, TransportError> {
+    fn latest_params(&mut self) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
         let state = self.hub.lock();
         match &state.params {
             Some((version, params)) if *version != self.params_seen => {
                 self.params_seen = *version;
-                Ok(Some(ParamsSnapshot::clone(params)))
+                Ok(Some(Arc::clone(params)))
             }
             _ => Ok(None),
         }
     }
 
-    fn wait_for_params(&mut self, timeout: Duration) -> Result<ParamsSnapshot, TransportError> {
+    fn wait_for_params(&mut self, timeout: Duration) -> Result<Arc<ParamsSnapshot>, TransportError> {
         self.hub.wait_until(Waiter::Actor, timeout, |s| s.params.is_some());
         let state = self.hub.lock();
         let Some((version, params)) = &state.params else {
             return Err(TransportError::Timeout { peer: "learner's params", waited: timeout });
         };
         self.params_seen = *version;
-        Ok(ParamsSnapshot::clone(params))
+        Ok(Arc::clone(params))
     }
 }
 
@@ -267,9 +267,9 @@ pub struct InProcessEvaluation {
 }
 
 impl EvaluationSource for InProcessEvaluation {
-    fn policy_at(&mut self, train_step: u64) -> Result<Option<ParamsSnapshot>, TransportError> {
+    fn policy_at(&mut self, train_step: u64) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
         // Taken out: each point is evaluated once, and its params need not stay in memory.
-        Ok(self.hub.lock().evaluation_points.remove(&train_step).map(|p| ParamsSnapshot::clone(&p)))
+        Ok(self.hub.lock().evaluation_points.remove(&train_step))
     }
 
     fn run_ending(&mut self) -> Result<bool, TransportError> {
@@ -312,8 +312,8 @@ mod tests {
         }
     }
 
-    fn params(version: u64) -> ParamsSnapshot {
-        ParamsSnapshot {
+    fn params(version: u64) -> Arc<ParamsSnapshot> {
+        Arc::new(ParamsSnapshot {
             policy_version: version,
             head: Head::DeterministicTanh,
             obs_dim: 1,
@@ -321,7 +321,7 @@ mod tests {
             action_scale: vec![1.0],
             action_offset: vec![0.0],
             layers: vec![SnapshotLayer::Dense { n_in: 1, n_out: 1, weights: vec![version as f32], bias: vec![0.0] }],
-        }
+        })
     }
 
     #[test]

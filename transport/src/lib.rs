@@ -18,6 +18,7 @@ pub mod shm;
 pub use flow::FlowControl;
 pub use protocol::{Command, ParamsSnapshot, Progress, Rejection, RunState, Transition, TransitionView};
 
+use std::sync::Arc;
 use std::time::Duration;
 
 /// A transport could not move a message.
@@ -79,8 +80,9 @@ pub trait TransitionSource {
 
 /// The learner's side of the variable source: params out to the actors.
 pub trait ParamsSink {
-    /// Makes `params` the newest params every actor sees.
-    fn publish_params(&mut self, params: &ParamsSnapshot) -> Result<(), TransportError>;
+    /// Makes `params` the newest params every actor sees (shared, so that a transport in
+    /// one address space hands them on without copying).
+    fn publish_params(&mut self, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError>;
 }
 
 /// The learner's side: progress (with flow control) out, stop requests in.
@@ -109,9 +111,9 @@ pub trait TransitionSink {
 /// The actor's side of the variable source: the newest params.
 pub trait ParamsSource {
     /// The newest params if they arrived since the last call.
-    fn latest_params(&mut self) -> Result<Option<ParamsSnapshot>, TransportError>;
+    fn latest_params(&mut self) -> Result<Option<Arc<ParamsSnapshot>>, TransportError>;
     /// Waits until some params exist.
-    fn wait_for_params(&mut self, timeout: Duration) -> Result<ParamsSnapshot, TransportError>;
+    fn wait_for_params(&mut self, timeout: Duration) -> Result<Arc<ParamsSnapshot>, TransportError>;
 }
 
 /// The actor's side: the learner's progress and the run's stop requests.
@@ -133,13 +135,13 @@ impl<T: TransitionSink + ParamsSource + ProgressSource + ?Sized> ActorEnd for T 
 /// The learner's side of evaluation: the policy of every evaluation point goes out here.
 pub trait EvaluationSink {
     /// Hands over the params the agent has at evaluation point `train_step`.
-    fn evaluation_point(&mut self, train_step: u64, params: &ParamsSnapshot) -> Result<(), TransportError>;
+    fn evaluation_point(&mut self, train_step: u64, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError>;
 }
 
 /// The evaluation actor's side: the policy of each evaluation point, in order.
 pub trait EvaluationSource {
     /// The params of evaluation point `train_step` once the learner has handed them over.
-    fn policy_at(&mut self, train_step: u64) -> Result<Option<ParamsSnapshot>, TransportError>;
+    fn policy_at(&mut self, train_step: u64) -> Result<Option<Arc<ParamsSnapshot>>, TransportError>;
     /// Whether the run is ending: a point without params by now will not get any.
     fn run_ending(&mut self) -> Result<bool, TransportError>;
     /// Sleeps until a new point may be there or `timeout` has passed.

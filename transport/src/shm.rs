@@ -14,6 +14,7 @@ use protocol::{
 };
 use runconfig::TrainConfig;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How long an actor waits for the learner at start before giving up.
@@ -140,7 +141,7 @@ impl TransitionSource for ShmLearner {
 }
 
 impl ParamsSink for ShmLearner {
-    fn publish_params(&mut self, params: &ParamsSnapshot) -> Result<(), TransportError> {
+    fn publish_params(&mut self, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError> {
         Ok(self.params.publish(params)?)
     }
 }
@@ -261,12 +262,12 @@ impl TransitionSink for ShmActor {
 }
 
 impl ParamsSource for ShmActor {
-    fn latest_params(&mut self) -> Result<Option<ParamsSnapshot>, TransportError> {
-        Ok(self.params.receive_latest()?)
+    fn latest_params(&mut self) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
+        Ok(self.params.receive_latest()?.map(Arc::new))
     }
 
-    fn wait_for_params(&mut self, timeout: Duration) -> Result<ParamsSnapshot, TransportError> {
-        Ok(self.params.wait_for_params(timeout)?)
+    fn wait_for_params(&mut self, timeout: Duration) -> Result<Arc<ParamsSnapshot>, TransportError> {
+        Ok(Arc::new(self.params.wait_for_params(timeout)?))
     }
 }
 
@@ -307,7 +308,7 @@ impl PolicyFiles {
 }
 
 impl EvaluationSink for PolicyFiles {
-    fn evaluation_point(&mut self, train_step: u64, params: &ParamsSnapshot) -> Result<(), TransportError> {
+    fn evaluation_point(&mut self, train_step: u64, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError> {
         Ok(params::save_policy(params, &params::policy_path(&self.dir, train_step))?)
     }
 }
@@ -340,13 +341,13 @@ impl ShmEvaluation {
 }
 
 impl EvaluationSource for ShmEvaluation {
-    fn policy_at(&mut self, train_step: u64) -> Result<Option<ParamsSnapshot>, TransportError> {
+    fn policy_at(&mut self, train_step: u64) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
         let path = params::policy_path(&self.dir, train_step);
         // Policy files are renamed into place whole, so one that exists is complete.
         if !path.exists() {
             return Ok(None);
         }
-        Ok(Some(params::load_policy(&path)?))
+        Ok(Some(Arc::new(params::load_policy(&path)?)))
     }
 
     fn run_ending(&mut self) -> Result<bool, TransportError> {
