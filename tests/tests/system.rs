@@ -635,6 +635,9 @@ fn a_resume_refuses_a_histogram_file_that_changed_since_the_run_started() {
     let mut file: serde_json::Value = serde_json::from_str(&read(&histograms)).unwrap();
     file["steps"] = serde_json::json!(301);
     std::fs::write(&histograms, file.to_string()).unwrap();
+    // As if the run had been interrupted (a finished run's resume has nothing to do).
+    let state = read(&run.join("run_state.json")).replace("\"finished\"", "\"interrupted\"");
+    std::fs::write(run.join("run_state.json"), state).unwrap();
     let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
     let output = finish(spawn_anf(&resume), "anf train --resume");
     let all = format!("{}{}", String::from_utf8_lossy(&output.stderr), read_or_empty(&run.join("logs/learner.log")));
