@@ -151,6 +151,15 @@ impl Flops {
         net.layers()[1..].iter().map(|l| self.per_sample(l.weight_count())).sum()
     }
 
+    /// What every twin-critic update does before its actor step: the target (the actor or its
+    /// target on next_obs, both target critics) and a TD step of each critic.
+    pub(crate) fn target_and_critic_steps<T: Float>(&self, actor: &Mlp<T>, critics: [&Mlp<T>; 2]) -> f64 {
+        let target = self.forward(actor) + 2.0 * self.forward(critics[0]);
+        let steps: f64 =
+            critics.iter().map(|c| self.forward(c) + self.weight_grad(c) + self.hidden_input_grad(c)).sum();
+        target + steps
+    }
+
     /// The input gradient of a critic into its action columns (the actor update's path).
     pub(crate) fn action_input_grad<T: Float>(&self, critic: &Mlp<T>, obs_dim: usize) -> f64 {
         let into_actions: u32 = critic.connections_per_input()[obs_dim..].iter().sum();

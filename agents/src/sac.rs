@@ -310,14 +310,12 @@ impl<T: Float> LearningAlgorithm<T> for Sac<T> {
         let f = Flops::new(batch);
         let (actor, [c1, c2]) = (&self.ac.actor.net, self.critics());
         let obs_dim = actor.n_in();
-        let target = f.forward(actor) + 2.0 * f.forward(c1);
-        let critics = [c1, c2].iter().map(|c| f.forward(c) + f.weight_grad(c) + f.hidden_input_grad(c)).sum::<f64>();
         let through_critics = [c1, c2]
             .iter()
             .map(|c| f.forward(c) + f.hidden_input_grad(c) + f.action_input_grad(c, obs_dim))
             .sum::<f64>();
         let actor_step = f.forward(actor) + through_critics + f.weight_grad(actor) + f.hidden_input_grad(actor);
-        target + critics + actor_step
+        f.target_and_critic_steps(actor, [c1, c2]) + actor_step
     }
 }
 

@@ -252,15 +252,13 @@ impl<T: Float> LearningAlgorithm<T> for Td3<T> {
         let f = Flops::new(batch);
         let (actor, [c1, c2]) = (&self.ac.actor.net, self.critics());
         let obs_dim = actor.n_in();
-        let target = f.forward(actor) + 2.0 * f.forward(c1);
-        let critics = [c1, c2].iter().map(|c| f.forward(c) + f.weight_grad(c) + f.hidden_input_grad(c)).sum::<f64>();
         let actor_step = f.forward(actor)
             + f.forward(c1)
             + f.hidden_input_grad(c1)
             + f.action_input_grad(c1, obs_dim)
             + f.weight_grad(actor)
             + f.hidden_input_grad(actor);
-        target + critics + actor_step / f64::from(self.td3.policy_delay)
+        f.target_and_critic_steps(actor, [c1, c2]) + actor_step / f64::from(self.td3.policy_delay)
     }
 }
 
