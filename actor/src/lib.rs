@@ -12,7 +12,9 @@ mod eval;
 mod process;
 
 pub use eval::evaluation_loop;
-pub use process::{ActorPlace, ActorReport, STARTUP_TIMEOUT, Start, actor_loop, random_share, replaced_count};
+pub use process::{
+    Actor, ActorPlace, ActorReport, STARTUP_TIMEOUT, Start, Step, actor_loop, random_share, replaced_count,
+};
 
 use protocol::RunId;
 use runconfig::{EVAL_ACTOR_ID, EvalLog};

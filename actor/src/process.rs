@@ -86,85 +86,165 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
     link: &mut L,
     place: ActorPlace,
 ) -> Result<ActorReport, ActorError> {
-    let actors = config.system.actors;
-    let spec = env.task_spec().clone();
-    let flow = FlowControl::new(&config.system, config.random_steps + config.train_steps);
-    let streams = Streams::actor(config.seed, place.stream_id);
-    let mut action_rng = Xoshiro256PlusPlus::seed_from_u64(streams.random_actions);
-    let mut exploration_rng = Xoshiro256PlusPlus::seed_from_u64(streams.exploration);
-    let random = random_share(config.random_steps, actors, place.actor_id);
-    let mut policy: Option<(u64, Policy)> = None;
-    let mut progress = link.wait_for_progress(STARTUP_TIMEOUT)?;
-    let resumed_steps = match place.start {
-        Start::Fresh => 0,
-        // As if it had made its share of the run's steps so far (the first progress holds the
-        // learner's count).
-        Start::Joining => progress.transitions_received / u64::from(actors),
-        Start::Replacing => replaced_count(&progress, actors),
-    };
-    let (mut obs, mut action_f32) = (vec![0.0f32; spec.obs_dim], vec![0.0f32; spec.action_dim]);
-    let mut report = ActorReport { steps: 0, episodes: 0 };
-    let wait_for_learner = |link: &mut L| -> Result<(), ActorError> {
-        link.flush()?;
-        link.wait(POLL)?;
-        Ok(())
-    };
-    // A PENE's permutation is the run's: the one of the learner's training steps at each
-    // episode start (in lockstep exactly train-local's count). Every change is logged as a
-    // JSON line, for scripts and tests.
-    let mut permutation: Option<u32> = None;
-    let mut start_episode = |env: &mut NoisyTask<E>, progress: &Progress| {
-        let index = env.permutation_for(progress.updates);
-        if config.noise.permute_every.is_some() && permutation != Some(index) {
+    let mut actor = Actor::start(config, env, link, place)?;
+    loop {
+        match actor.step(env, link)? {
+            Step::Sent => {}
+            Step::Wait => {
+                link.flush()?;
+                link.wait(POLL)?;
+            }
+            Step::Finished => return Ok(actor.report()),
+        }
+    }
+}
+
+/// What one call of [`Actor::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    /// It stepped the env and sent the transition.
+    Sent,
+    /// It may not step yet: the learner must first take in transitions or publish params.
+    Wait,
+    /// The run needs no more steps from it.
+    Finished,
+}
+
+/// A training actor between two env steps: [`actor_loop`]'s state, so that the same steps can
+/// be driven by the actor's own loop or, in lockstep, by the learner's thread (`train-local`),
+/// which then hands no step over between threads.
+pub struct Actor<'c> {
+    config: &'c TrainConfig,
+    place: ActorPlace,
+    spec: TaskSpec,
+    flow: FlowControl,
+    action_rng: Xoshiro256PlusPlus,
+    exploration_rng: Xoshiro256PlusPlus,
+    /// This actor's share of the random-action steps.
+    random: u64,
+    policy: Option<(u64, Policy)>,
+    progress: Progress,
+    /// Its count of the run's steps before this start.
+    resumed_steps: u64,
+    obs: Vec<f32>,
+    action_f32: Vec<f32>,
+    report: ActorReport,
+    /// The PENE permutation of the current episode, once one was logged.
+    permutation: Option<u32>,
+    /// The cached progress must be read again before the next step.
+    recheck: bool,
+    top_up: TopUp,
+}
+
+impl<'c> Actor<'c> {
+    /// Waits for the learner's first progress and starts the first episode.
+    pub fn start<L: ActorEnd + ?Sized, E: Environment>(
+        config: &'c TrainConfig,
+        env: &mut NoisyTask<E>,
+        link: &mut L,
+        place: ActorPlace,
+    ) -> Result<Actor<'c>, ActorError> {
+        let actors = config.system.actors;
+        let spec = env.task_spec().clone();
+        let streams = Streams::actor(config.seed, place.stream_id);
+        let progress = link.wait_for_progress(STARTUP_TIMEOUT)?;
+        let resumed_steps = match place.start {
+            Start::Fresh => 0,
+            // As if it had made its share of the run's steps so far (the first progress holds
+            // the learner's count).
+            Start::Joining => progress.transitions_received / u64::from(actors),
+            Start::Replacing => replaced_count(&progress, actors),
+        };
+        let mut actor = Actor {
+            config,
+            place,
+            flow: FlowControl::new(&config.system, config.random_steps + config.train_steps),
+            action_rng: Xoshiro256PlusPlus::seed_from_u64(streams.random_actions),
+            exploration_rng: Xoshiro256PlusPlus::seed_from_u64(streams.exploration),
+            random: random_share(config.random_steps, actors, place.actor_id),
+            policy: None,
+            progress,
+            resumed_steps,
+            obs: vec![0.0f32; spec.obs_dim],
+            action_f32: vec![0.0f32; spec.action_dim],
+            spec,
+            report: ActorReport { steps: 0, episodes: 0 },
+            permutation: None,
+            recheck: true,
+            top_up: TopUp::default(),
+        };
+        actor.start_episode(env);
+        Ok(actor)
+    }
+
+    /// What it did so far.
+    pub fn report(&self) -> ActorReport {
+        self.report
+    }
+
+    /// A PENE's permutation is the run's: the one of the learner's training steps at each
+    /// episode start (in lockstep exactly train-local's count). Every change is logged as a
+    /// JSON line, for scripts and tests.
+    fn start_episode<E: Environment>(&mut self, env: &mut NoisyTask<E>) {
+        let index = env.permutation_for(self.progress.updates);
+        if self.config.noise.permute_every.is_some() && self.permutation != Some(index) {
             let line = serde_json::json!({
-                "event": "permutation", "actor": place.actor_id, "permutation": index, "train_step": progress.updates,
+                "event": "permutation", "actor": self.place.actor_id, "permutation": index,
+                "train_step": self.progress.updates,
             });
             eprintln!("{line}");
-            permutation = Some(index);
+            self.permutation = Some(index);
         }
         env.reset(index);
-    };
-    start_episode(env, &progress);
-    let mut recheck = true;
-    let mut top_up = TopUp::default();
-    loop {
-        let steps = resumed_steps + report.steps;
-        let may_step = |progress: &Progress, top_up: &mut TopUp| {
-            flow.may_step(progress, steps) || top_up.allows(&flow, progress, report.steps)
-        };
-        if recheck || report.steps.is_multiple_of(CHECK_EVERY) || !may_step(&progress, &mut top_up) {
-            recheck = false;
+    }
+
+    fn may_step(&mut self, steps: u64) -> bool {
+        self.flow.may_step(&self.progress, steps) || self.top_up.allows(&self.flow, &self.progress, self.report.steps)
+    }
+
+    /// One env step with the newest params, its transition sent, if the flow control allows it.
+    pub fn step<L: ActorEnd + ?Sized, E: Environment>(
+        &mut self,
+        env: &mut NoisyTask<E>,
+        link: &mut L,
+    ) -> Result<Step, ActorError> {
+        let steps = self.resumed_steps + self.report.steps;
+        if self.recheck || self.report.steps.is_multiple_of(CHECK_EVERY) || !self.may_step(steps) {
+            self.recheck = false;
             if let Some(latest) = link.latest_progress()? {
-                progress = latest;
+                self.progress = latest;
             }
-            if link.stop_requested()? || progress.run_state() == Some(RunState::Stopping) {
+            if link.stop_requested()? || self.progress.run_state() == Some(RunState::Stopping) {
                 link.flush()?;
-                return Ok(report);
+                return Ok(Step::Finished);
             }
-            if !may_step(&progress, &mut top_up) {
-                wait_for_learner(link)?;
-                recheck = true;
-                continue;
+            if !self.may_step(steps) {
+                self.recheck = true;
+                return Ok(Step::Wait);
             }
         }
-        let (action, policy_version) = if steps < random {
-            let action: Vec<f64> =
-                spec.action_low.iter().zip(&spec.action_high).map(|(l, h)| action_rng.random_range(*l..*h)).collect();
+        let spec = &self.spec;
+        let (action, policy_version) = if steps < self.random {
+            let action: Vec<f64> = spec
+                .action_low
+                .iter()
+                .zip(&spec.action_high)
+                .map(|(l, h)| self.action_rng.random_range(*l..*h))
+                .collect();
             (action, 0)
         } else {
-            refresh_policy(&mut policy, link, config, &spec, &flow, &progress)?;
-            let Some((version, policy)) = policy.as_mut() else {
+            refresh_policy(&mut self.policy, link, self.config, spec, &self.flow, &self.progress)?;
+            let Some((version, policy)) = self.policy.as_mut() else {
                 // Lockstep: the params of this step are not published yet.
-                wait_for_learner(link)?;
-                recheck = true;
-                continue;
+                self.recheck = true;
+                return Ok(Step::Wait);
             };
-            (policy.act(env.observation(), Some(&mut exploration_rng)), *version)
+            (policy.act(env.observation(), Some(&mut self.exploration_rng)), *version)
         };
-        obs.copy_from_slice(env.original());
+        self.obs.copy_from_slice(env.original());
         let obs_key = env.key();
         let step = env.step(&action)?;
-        for (dst, &v) in action_f32.iter_mut().zip(&action) {
+        for (dst, &v) in self.action_f32.iter_mut().zip(&action) {
             *dst = v as f32;
         }
         let next_key = env.key();
@@ -177,20 +257,21 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
             reward: step.reward as f32,
             terminated: step.terminated,
             truncated: step.truncated,
-            obs: &obs,
+            obs: &self.obs,
             next_obs: env.original(),
-            action: &action_f32,
+            action: &self.action_f32,
         });
         match sent {
             // Stopped while waiting for room in the learner's queue: the run needs no more.
-            Err(TransportError::Stopped) => return Ok(report),
+            Err(TransportError::Stopped) => return Ok(Step::Finished),
             other => other?,
         }
-        report.steps += 1;
+        self.report.steps += 1;
         if step.terminated || step.truncated {
-            report.episodes += 1;
-            start_episode(env, &progress);
+            self.report.episodes += 1;
+            self.start_episode(env);
         }
+        Ok(Step::Sent)
     }
 }
 

@@ -1,20 +1,24 @@
 //! The single-process trainer (`anf train-local`): the same learner core,
-//! actor loop and evaluation loop as a distributed run, as three threads of
-//! one process over the in-process transport, in lockstep (one update per
-//! env step, each step acted with the newest params). It is the reference a
+//! actor steps and evaluation loop as a distributed run, in one process over
+//! the in-process transport, in lockstep (one update per env step, each step
+//! acted with the newest params): the actor steps on the learner's thread,
+//! the evaluation loop has a thread of its own. It is the reference a
 //! distributed run with one actor in lockstep reproduces bit for bit.
 //!
 //! Not for: anything of its own about learning or acting; a change to how
 //! runs train belongs in `learner` or `actor`, so both ways of running get it.
 
+use actor::{Actor, ActorError, ActorPlace, Start, Step};
 use agents::Connectivity;
 use learner::{CoreFiles, LearnerCore, LearnerError, LearnerLogs, Status};
 use noise::NoiseSource;
 use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, Sync, SystemConfig, TrainConfig};
 use std::path::Path;
-use std::sync::mpsc;
-use tasks::{Assets, NoisyTask, Task};
-use transport::inprocess::InProcess;
+use std::sync::{Arc, mpsc};
+use std::time::Duration;
+use tasks::{Assets, Environment, NoisyTask, Task};
+use transport::inprocess::{InProcess, InProcessActor, InProcessLearner};
+use transport::{ParamsSink, ParamsSnapshot, ProgressSink, Received, TransitionSource, TransportError};
 
 /// A run could not start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -36,7 +40,7 @@ pub enum TrainError {
     Learner(#[from] LearnerError),
     /// The actor or the evaluation failed.
     #[error(transparent)]
-    Actor(#[from] actor::ActorError),
+    Actor(#[from] ActorError),
     /// A thread of the run panicked.
     #[error("the {0} thread panicked")]
     Panicked(&'static str),
@@ -103,9 +107,17 @@ pub fn train_local(
     let mut core = LearnerCore::new(&looped, state, noise, action_box, files, false);
     let dims = protocol::TransitionDims { original_dim: spec.obs_dim as u32, action_dim: spec.action_dim as u32 };
     let channels = InProcess::new();
-    let (mut learner_end, mut actor_end, mut eval_end) =
-        (channels.learner(dims), channels.actor(dims), channels.evaluation());
-    // The threads compute like the calling one (its float mode: subnormals flushed or not).
+    let mut learner_end = ActorOnLearnerThread {
+        learner: channels.learner(dims),
+        actor_end: channels.actor(dims),
+        env: &mut env,
+        config: &looped,
+        actor: None,
+        failed: None,
+        channels: channels.clone(),
+    };
+    let mut eval_end = channels.evaluation();
+    // The evaluation thread computes like the calling one (its float mode: subnormals flushed or not).
     let float_mode = if nn::compute::thread_float().is(nn::compute::FloatMode::Flush) {
         nn::compute::FloatMode::Flush
     } else {
@@ -114,16 +126,6 @@ pub fn train_local(
     let (rows_tx, rows_rx) = mpsc::channel::<f64>();
     std::thread::scope(|scope| {
         let looped = &looped;
-        let channels_for_actor = channels.clone();
-        let actor = scope.spawn(move || {
-            nn::compute::set_thread_float_mode(float_mode).expect("the calling thread runs in this mode");
-            let place = actor::ActorPlace { actor_id: 0, stream_id: 0, start: actor::Start::Fresh };
-            let result = actor::actor_loop(looped, &mut env, &mut actor_end, place);
-            if result.is_err() {
-                channels_for_actor.stop();
-            }
-            result
-        });
         let channels_for_eval = channels.clone();
         let evaluation = scope.spawn(move || {
             nn::compute::set_thread_float_mode(float_mode).expect("the calling thread runs in this mode");
@@ -154,11 +156,13 @@ pub fn train_local(
         if learned.is_err() {
             channels.stop();
         }
-        let acted = actor.join().map_err(|_| TrainError::Panicked("actor"))?;
+        let acted = learner_end.failed.take();
         let evaluated = evaluation.join().map_err(|_| TrainError::Panicked("evaluation"))?;
         // The first failure is the cause; the others stopped because of it.
         let report = learned?;
-        acted?;
+        if let Some(error) = acted {
+            return Err(error.into());
+        }
         let evals = evaluated?;
         if !report.completed {
             return Err(TrainError::Incomplete(report.transitions));
@@ -170,4 +174,75 @@ pub fn train_local(
             connectivity: core.connectivity(),
         })
     })
+}
+
+/// The learner's end of a train-local run that also drives its actor: when the learner looks
+/// for a transition and none is queued, the actor takes its next step on the learner's thread.
+/// In lockstep every step needs the params of the update before it, so an actor thread would
+/// only hand each step back and forth (measured: some 5% of a run's time in wake-ups).
+struct ActorOnLearnerThread<'a, 'c, E: Environment> {
+    learner: InProcessLearner,
+    actor_end: InProcessActor,
+    env: &'a mut NoisyTask<E>,
+    config: &'c TrainConfig,
+    /// Started at the learner's first look, when its first progress is out.
+    actor: Option<Actor<'c>>,
+    /// Why the actor stopped, if it failed (the run is then stopped).
+    failed: Option<ActorError>,
+    channels: InProcess,
+}
+
+impl<E: Environment> ActorOnLearnerThread<'_, '_, E> {
+    fn step_actor(&mut self) -> Result<Step, ActorError> {
+        let actor = match &mut self.actor {
+            Some(actor) => actor,
+            None => {
+                let place = ActorPlace { actor_id: 0, stream_id: 0, start: Start::Fresh };
+                self.actor.insert(Actor::start(self.config, self.env, &mut self.actor_end, place)?)
+            }
+        };
+        actor.step(self.env, &mut self.actor_end)
+    }
+}
+
+impl<E: Environment> TransitionSource for ActorOnLearnerThread<'_, '_, E> {
+    fn receive(&mut self) -> Result<Option<Received<'_>>, TransportError> {
+        if self.failed.is_none() && self.learner.queued() == 0 {
+            // A step that must wait (never in lockstep once the learner looks) or that finds
+            // the run ending queues nothing, and the learner sees an empty queue.
+            if let Err(error) = self.step_actor() {
+                self.failed = Some(error);
+                self.channels.stop();
+            }
+        }
+        self.learner.receive()
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        self.learner.wait(timeout)
+    }
+
+    fn rejected(&self) -> u64 {
+        self.learner.rejected()
+    }
+}
+
+impl<E: Environment> ParamsSink for ActorOnLearnerThread<'_, '_, E> {
+    fn publish_params(&mut self, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError> {
+        self.learner.publish_params(params)
+    }
+}
+
+impl<E: Environment> ProgressSink for ActorOnLearnerThread<'_, '_, E> {
+    fn publish_progress(&mut self, progress: &transport::Progress) -> Result<(), TransportError> {
+        self.learner.publish_progress(progress)
+    }
+
+    fn stop_requested(&mut self) -> Result<bool, TransportError> {
+        self.learner.stop_requested()
+    }
+
+    fn keep_alive(&mut self) -> Result<(), TransportError> {
+        self.learner.keep_alive()
+    }
 }

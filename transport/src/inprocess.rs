@@ -123,6 +123,13 @@ pub struct InProcessLearner {
     params_version: u64,
 }
 
+impl InProcessLearner {
+    /// Transitions sent and not yet received.
+    pub fn queued(&self) -> usize {
+        self.hub.lock().transitions.len()
+    }
+}
+
 impl TransitionSource for InProcessLearner {
     fn receive(&mut self) -> Result<Option<Received<'_>>, TransportError> {
         self.current = self.hub.lock().transitions.pop_front();
