@@ -196,6 +196,7 @@ mod tests {
     #[test]
     fn gaussian_head_matches_finite_differences() {
         let seed = rand::random::<u64>();
+        println!("seed {seed}");
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let (batch, a) = (7, 3);
         let scale = ActionScale::<f64>::new(&[-0.4, -1.0, 0.0], &[0.4, 1.0, 2.0]);

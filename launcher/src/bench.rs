@@ -446,7 +446,7 @@ fn bench_train(
             };
             let mut windows = std::collections::BTreeMap::new();
             let mut last_report = Instant::now();
-            let mut on_progress = |p: &local::Progress| {
+            let mut on_progress = |p: &local::LocalProgress| {
                 if p.updates > 0 && p.updates.is_multiple_of(1000) {
                     windows.insert(p.updates, p.updates_per_second);
                 }

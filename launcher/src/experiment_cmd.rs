@@ -1,7 +1,7 @@
 //! `anf experiment ...`: the paper's experiments from `experiments/*.toml`, run on this machine
 //! or submitted to Slurm, and where they stand.
 
-use crate::system_cmd::SystemArgs;
+use crate::train_cmd::SystemArgs;
 use anyhow::{Context, bail};
 use clap::{Args, CommandFactory, Parser, Subcommand};
 use experiment::{Overrides, Plan, RunState, Runner, SlurmOptions, TrainOptions, Work};

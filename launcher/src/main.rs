@@ -7,8 +7,9 @@ mod env_cmd;
 mod experiment_cmd;
 mod options;
 mod report_cmd;
-mod system_cmd;
+mod run_args;
 mod train_cmd;
+mod train_local_cmd;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -34,10 +35,10 @@ enum Command {
     /// (defaults: ANF-SAC on HalfCheetah-v3 at n_f 0.9, the paper's settings).
     // Negative numbers are values (refused by each option's own check), not unknown flags.
     #[command(allow_negative_numbers = true)]
-    Train(system_cmd::SystemArgs),
+    Train(train_cmd::SystemArgs),
     /// Train an agent in one process (the task is stepped in the learner).
     #[command(allow_negative_numbers = true)]
-    TrainLocal(train_cmd::TrainArgs),
+    TrainLocal(run_args::TrainArgs),
     /// The paper's experiments (experiments/*.toml): run them here or on Slurm, see where
     /// they stand.
     #[command(subcommand)]
@@ -47,7 +48,7 @@ enum Command {
     /// The actor's parameter count of a setting, as the paper's tables count it (existing
     /// weights, biases not counted); takes train-local's options.
     #[command(allow_negative_numbers = true)]
-    Params(train_cmd::TrainArgs),
+    Params(run_args::TrainArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -67,8 +68,8 @@ fn main() -> std::process::ExitCode {
             match command {
                 Command::Env(command) => env_cmd::run(command),
                 Command::Bench(command) => bench::run(command),
-                Command::Train(args) => system_cmd::run(args),
-                Command::TrainLocal(args) => train_cmd::run(args),
+                Command::Train(args) => train_cmd::run(args),
+                Command::TrainLocal(args) => train_local_cmd::run(args),
                 Command::Experiment(command) => experiment_cmd::run(command),
                 Command::Report(args) => report_cmd::run(args),
                 Command::Params(args) => report_cmd::params(&args),

@@ -1,7 +1,7 @@
 //! `anf report` (run folders to tables and figures) and `anf params` (the paper's parameter
 //! count of a setting).
 
-use crate::train_cmd::TrainArgs;
+use crate::run_args::TrainArgs;
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;

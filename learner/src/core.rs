@@ -58,14 +58,23 @@ pub struct Status {
     pub updates_per_second: f64,
 }
 
+/// Transitions taken in and updates done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counts {
+    /// Transitions taken in.
+    pub transitions: u64,
+    /// Updates done.
+    pub updates: u64,
+}
+
 /// What a learner run did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearnerReport {
     /// Transitions taken in over the whole run (a resumed run: including those of its
     /// checkpoint).
     pub transitions: u64,
-    /// Transitions and updates of this process alone (a resumed run: after its checkpoint).
-    pub this_process: (u64, u64),
+    /// This process alone (a resumed run: after its checkpoint).
+    pub this_process: Counts,
     /// Transitions refused as malformed.
     pub rejected: u64,
     /// Updates done.
@@ -86,7 +95,7 @@ pub fn fresh_state(
     let (low, high) = action_box;
     Ok(LearnerState {
         agent: Agent::new(config.agent.clone(), noise.noisy_dim(), low, high, streams.agent)?,
-        replay: ReplayBuffer::new(config.replay, noise, low.len()).map_err(|e| LearnerError::Replay(e.to_string()))?,
+        replay: ReplayBuffer::new(config.replay, noise, low.len())?,
         sample_rng: Xoshiro256PlusPlus::seed_from_u64(streams.sampling),
         transitions_received: 0,
         permutation: 0,
@@ -103,7 +112,7 @@ pub struct LearnerCore {
     /// Final policy and checkpoints go here; `None` writes neither.
     run_dir: Option<PathBuf>,
     checkpoints: bool,
-    resumed_at: Option<(u64, u64)>,
+    resumed_at: Option<Counts>,
     flow: FlowControl,
     batch: Batch,
     block: MetricsBlock,
@@ -139,7 +148,8 @@ impl LearnerCore {
         resumed: bool,
     ) -> LearnerCore {
         let total = config.random_steps + config.train_steps;
-        let resumed_at = resumed.then_some((state.transitions_received, state.agent.updates()));
+        let resumed_at =
+            resumed.then_some(Counts { transitions: state.transitions_received, updates: state.agent.updates() });
         let mut progress = Progress::new(RunState::Running);
         progress.random_steps = config.random_steps;
         progress.transitions_received = state.transitions_received;
@@ -151,7 +161,7 @@ impl LearnerCore {
         };
         LearnerCore {
             batch: crate::update::new_batch(config.agent.batch_size, positions.noisy_dim(), action_box.0.len()),
-            connectivity: ConnectivityRecorder::new(positions, resumed_at.map(|(_, updates)| updates)),
+            connectivity: ConnectivityRecorder::new(positions, resumed_at.map(|at| at.updates)),
             flow: FlowControl::new(&config.system, total),
             config: config.clone(),
             low: action_box.0.to_vec(),
@@ -265,7 +275,7 @@ impl LearnerCore {
                 next_obs: view.next_obs(),
                 next_obs_key,
             })
-            .map_err(|e| LearnerError::Replay(e.to_string()))?;
+            ?;
         // The run's current permutation is the one of the newest transition.
         if next_obs_key.permutation > self.state.permutation {
             self.state.permutation = next_obs_key.permutation;
@@ -281,8 +291,8 @@ impl LearnerCore {
     /// policy, which the paper's setting does not have.
     fn warn_if_lagging(&self, policy_lag: f64, update: u64) {
         let lead = match self.config.system.sync {
-            runconfig::Sync::Lockstep => 1,
-            runconfig::Sync::Bounded { max_lead } => max_lead,
+            runconfig::SyncMode::Lockstep => 1,
+            runconfig::SyncMode::Bounded { max_lead } => max_lead,
         };
         let bound = 10.0 * (lead as f64 + self.config.system.params_every as f64);
         if policy_lag > bound {
@@ -405,10 +415,13 @@ impl LearnerCore {
         }
         self.progress.state = RunState::Stopping.code();
         link.publish_progress(&self.progress)?;
-        let resumed_at = self.resumed_at.unwrap_or((0, 0));
+        let resumed_at = self.resumed_at.unwrap_or_default();
         Ok(LearnerReport {
             transitions: received,
-            this_process: (received - resumed_at.0, self.state.agent.updates() - resumed_at.1),
+            this_process: Counts {
+                transitions: received - resumed_at.transitions,
+                updates: self.state.agent.updates() - resumed_at.updates,
+            },
             rejected: link.rejected(),
             updates: self.state.agent.updates(),
             completed,

@@ -17,7 +17,7 @@ mod update;
 pub use checkpoint::{
     CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint, save as save_checkpoint,
 };
-pub use core::{CoreFiles, LearnerCore, LearnerLogs, LearnerReport, Status, fresh_state};
+pub use core::{CoreFiles, Counts, LearnerCore, LearnerLogs, LearnerReport, Status, fresh_state};
 pub use process::run_learner;
 pub use update::{new_batch, sample_and_update};
 
@@ -33,9 +33,15 @@ pub enum LearnerError {
     /// The agent could not be built or updated.
     #[error(transparent)]
     Agent(#[from] agents::AgentError),
-    /// The replay buffer refused a setting or a transition.
+    /// The replay buffer refused its settings.
     #[error("replay buffer: {0}")]
-    Replay(String),
+    ReplayNew(#[from] replay::NewError),
+    /// The replay buffer refused a transition.
+    #[error("replay buffer: {0}")]
+    ReplayPush(#[from] replay::PushError),
+    /// The replay buffer could not fill a batch.
+    #[error("replay buffer: {0}")]
+    ReplaySample(#[from] replay::SampleError),
     /// Talking to the actors failed.
     #[error(transparent)]
     Transport(#[from] transport::TransportError),

@@ -20,7 +20,7 @@ pub fn sample_and_update<R: Rng + ?Sized>(
     let passes = agent.passes();
     let wanted = Draws { obs: passes.obs, next_obs: passes.next_obs };
     let batch_size = agent.config().batch_size;
-    let made = replay.sample(batch_size, rng, batch, wanted).map_err(|e| crate::LearnerError::Replay(e.to_string()))?;
+    let made = replay.sample(batch_size, rng, batch, wanted)?;
     let metrics = agent.update(BatchRef {
         obs: &batch.obs[..made.obs],
         actions: &batch.actions,

@@ -12,7 +12,7 @@ use actor::{Actor, ActorError, ActorPlace, Start, Step};
 use agents::Connectivity;
 use learner::{CoreFiles, LearnerCore, LearnerError, LearnerLogs, Status};
 use noise::NoiseSource;
-use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, Sync, SystemConfig, TrainConfig};
+use runconfig::{EVAL_ACTOR_ID, EvalRow, RunDir, SyncMode, SystemConfig, TrainConfig};
 use std::path::Path;
 use std::sync::{Arc, mpsc};
 use std::time::Duration;
@@ -25,7 +25,7 @@ use transport::{ParamsSink, ParamsSnapshot, ProgressSink, Received, TransitionSo
 pub enum TrainError {
     /// A configuration value is invalid.
     #[error("invalid run configuration: {0}")]
-    Config(String),
+    Config(#[from] runconfig::InvalidConfig),
     /// The run folder could not be created.
     #[error(transparent)]
     RunDir(#[from] runconfig::RunDirError),
@@ -51,7 +51,7 @@ pub enum TrainError {
 
 /// Where a run is, for a progress display.
 #[derive(Debug, Clone, Default)]
-pub struct Progress {
+pub struct LocalProgress {
     /// Env steps done.
     pub env_step: u64,
     /// Env steps the run will take.
@@ -84,12 +84,12 @@ pub fn train_local(
     config: &TrainConfig,
     assets: &Assets,
     run_dir: Option<&Path>,
-    on_progress: &mut dyn FnMut(&Progress),
+    on_progress: &mut dyn FnMut(&LocalProgress),
 ) -> Result<RunSummary, TrainError> {
-    config.validate().map_err(TrainError::Config)?;
+    config.validate()?;
     // The loops run in lockstep with one actor whatever the saved config says about processes.
     let looped =
-        TrainConfig { system: SystemConfig { actors: 1, sync: Sync::Lockstep, params_every: 1 }, ..config.clone() };
+        TrainConfig { system: SystemConfig { actors: 1, sync: SyncMode::Lockstep, params_every: 1 }, ..config.clone() };
     let mut env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, 0)?;
     let mut eval_env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, EVAL_ACTOR_ID)?;
     let spec = env.task_spec().clone();
@@ -144,7 +144,7 @@ pub fn train_local(
         let mut last_eval = None;
         let mut on_status = |status: &Status| {
             last_eval = rows_rx.try_iter().last().or(last_eval);
-            on_progress(&Progress {
+            on_progress(&LocalProgress {
                 env_step: status.env_step,
                 total_env_steps: status.total_env_steps,
                 updates: status.updates,

@@ -381,7 +381,9 @@ mod tests {
 
     #[test]
     fn f32_update_follows_the_formula_on_split_tensors() {
-        let mut rng = StdRng::seed_from_u64(rand::random());
+        let seed: u64 = rand::random();
+        println!("seed {seed}");
+        let mut rng = StdRng::seed_from_u64(seed);
         // Large enough to be split over both cores.
         let n = 4 * SPLIT_MIN + rng.random_range(0..100);
         let random =

@@ -6,6 +6,7 @@
 //!
 //! Only types, validation and files; no process or learning code.
 
+mod invalid;
 mod lock;
 mod run_dir;
 mod run_state;
@@ -14,6 +15,7 @@ mod system;
 pub mod tensorboard;
 mod train;
 
+pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
@@ -21,7 +23,7 @@ pub use run_dir::{
 };
 pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};
 pub use streams::{ActorStreams, EVAL_ACTOR_ID, Streams, actor_stream_id};
-pub use system::{Sync, SystemConfig};
+pub use system::{SyncMode, SystemConfig};
 pub use train::TrainConfig;
 
 use std::path::{Path, PathBuf};
@@ -46,12 +48,12 @@ pub enum ConfigFileError {
         message: String,
     },
     /// A value is out of range.
-    #[error("run config {path}: {message}")]
+    #[error("run config {path}: {source}")]
     Invalid {
         /// The file.
         path: PathBuf,
         /// What is wrong.
-        message: String,
+        source: InvalidConfig,
     },
 }
 
@@ -60,7 +62,7 @@ pub fn load(path: &Path) -> Result<TrainConfig, ConfigFileError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Io { path: path.to_owned(), source })?;
     let config: TrainConfig = serde_json::from_str(&text)
         .map_err(|e| ConfigFileError::Parse { path: path.to_owned(), message: e.to_string() })?;
-    config.validate().map_err(|message| ConfigFileError::Invalid { path: path.to_owned(), message })?;
+    config.validate().map_err(|source| ConfigFileError::Invalid { path: path.to_owned(), source })?;
     Ok(config)
 }
 

@@ -6,6 +6,7 @@ use replay::ReplayConfig;
 use serde::{Deserialize, Serialize};
 use taskspec::TaskConfig;
 
+use crate::InvalidConfig;
 use crate::system::SystemConfig;
 
 /// Everything that defines a run (with the code version, its results).
@@ -66,35 +67,27 @@ impl TrainConfig {
         }
     }
 
-    /// Checks the values no other crate checks; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        self.noise.validate().map_err(|e| e.to_string())?;
-        self.agent.validate().map_err(|e| e.to_string())?;
+    /// Checks the values no other crate checks, and those of its parts.
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        self.noise.validate()?;
+        self.agent.validate()?;
         let positive = [
             ("eval_every", self.eval_every),
             ("eval_episodes", u64::from(self.eval_episodes)),
             ("log_every", self.log_every),
             ("replay capacity", self.replay.capacity as u64),
         ];
-        for (field, value) in positive {
-            if value == 0 {
-                return Err(format!("{field} must be at least 1"));
-            }
+        if let Some((field, _)) = positive.iter().find(|(_, value)| *value == 0) {
+            return Err(InvalidConfig::Zero { field });
         }
         self.system.validate()?;
-        noise::check_noisy_dim(self.task.name.dims().0, self.noise.noise_fraction).map_err(|e| e.to_string())?;
-        let Some(total) = self.random_steps.checked_add(self.train_steps) else {
-            return Err(format!(
-                "random_steps ({}) + train_steps ({}) is more env steps than a run can count (at most {})",
-                self.random_steps,
-                self.train_steps,
-                u64::MAX
-            ));
-        };
-        if total == 0 {
-            return Err("a run needs at least one env step (random_steps + train_steps > 0)".to_owned());
+        noise::check_noisy_dim(self.task.name.dims().0, self.noise.noise_fraction)?;
+        let (random_steps, train_steps) = (self.random_steps, self.train_steps);
+        match random_steps.checked_add(train_steps) {
+            None => Err(InvalidConfig::StepsOverflow { random_steps, train_steps }),
+            Some(0) => Err(InvalidConfig::NoSteps),
+            Some(_) => Ok(()),
         }
-        Ok(())
     }
 }
 
@@ -127,12 +120,12 @@ mod tests {
         );
         assert_eq!(config.validate(), Ok(()));
         config.train_steps = u64::MAX;
-        let message = config.validate().unwrap_err();
+        let message = config.validate().unwrap_err().to_string();
         assert!(message.contains("more env steps than a run can count"), "{message}");
         config.random_steps = 0;
         assert_eq!(config.validate(), Ok(()), "u64::MAX steps in all is countable");
         config.noise.noise_fraction = noise::NoiseFraction::new(0.999_999_999).unwrap();
-        let message = config.validate().unwrap_err();
+        let message = config.validate().unwrap_err().to_string();
         assert!(
             message.contains("features from 11 original ones") && message.contains("at most 0.999989"),
             "{message}"

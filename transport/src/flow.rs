@@ -2,14 +2,14 @@
 //! the learner tells them.
 
 use protocol::Progress;
-use runconfig::{Sync, SystemConfig};
+use runconfig::{SyncMode, SystemConfig};
 
 /// The flow control of one run. The learner publishes `env_steps_allowed` (transitions trained
 /// on plus the lead); actors step only below it and wait on a progress event otherwise. The
 /// update-to-data ratio stays one update per training transition however many actors run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FlowControl {
-    sync: Sync,
+    sync: SyncMode,
     actors: u32,
     total_env_steps: u64,
 }
@@ -23,8 +23,8 @@ impl FlowControl {
     /// The global env-step count actors may reach once the learner took in `received`.
     pub fn allowed(&self, received: u64) -> u64 {
         let allowed = match self.sync {
-            Sync::Lockstep => received + 1,
-            Sync::Bounded { max_lead } => received.saturating_add(max_lead),
+            SyncMode::Lockstep => received + 1,
+            SyncMode::Bounded { max_lead } => received.saturating_add(max_lead),
         };
         allowed.min(self.total_env_steps)
     }
@@ -35,8 +35,8 @@ impl FlowControl {
     /// also announces before it sleeps.
     pub fn announce_every(&self) -> u64 {
         match self.sync {
-            Sync::Lockstep => 1,
-            Sync::Bounded { max_lead } => (max_lead / 4).max(1),
+            SyncMode::Lockstep => 1,
+            SyncMode::Bounded { max_lead } => (max_lead / 4).max(1),
         }
     }
 
@@ -45,8 +45,8 @@ impl FlowControl {
     /// ones; bounded, the actors' equal shares stay below the allowed count.
     pub fn may_step(&self, progress: &Progress, steps: u64) -> bool {
         match self.sync {
-            Sync::Lockstep => steps <= progress.transitions_received && progress.env_steps_allowed > steps,
-            Sync::Bounded { .. } => steps * u64::from(self.actors) < progress.env_steps_allowed,
+            SyncMode::Lockstep => steps <= progress.transitions_received && progress.env_steps_allowed > steps,
+            SyncMode::Bounded { .. } => steps * u64::from(self.actors) < progress.env_steps_allowed,
         }
     }
 
@@ -62,7 +62,7 @@ impl FlowControl {
 
     /// Whether this is lockstep (one actor acting with exactly the learner's newest params).
     pub fn is_lockstep(&self) -> bool {
-        self.sync == Sync::Lockstep
+        self.sync == SyncMode::Lockstep
     }
 }
 
@@ -74,7 +74,7 @@ mod tests {
     #[test]
     fn bounded_actors_share_the_lead_and_lockstep_waits_for_every_step() {
         let system = |sync, actors| SystemConfig { actors, sync, params_every: 1 };
-        let bounded = FlowControl::new(&system(Sync::Bounded { max_lead: 64 }, 2), 1000);
+        let bounded = FlowControl::new(&system(SyncMode::Bounded { max_lead: 64 }, 2), 1000);
         let mut p = Progress::new(RunState::Running);
         p.env_steps_allowed = bounded.allowed(0);
         assert_eq!(p.env_steps_allowed, 64);
@@ -83,14 +83,14 @@ mod tests {
         assert!(!bounded.may_step(&p, 32));
         assert_eq!(bounded.allowed(990), 1000, "never past the run's last step");
         assert_eq!(bounded.announce_every(), 16);
-        let lockstep = FlowControl::new(&system(Sync::Lockstep, 1), 1000);
+        let lockstep = FlowControl::new(&system(SyncMode::Lockstep, 1), 1000);
         p.transitions_received = 5;
         p.env_steps_allowed = lockstep.allowed(5);
         assert_eq!(p.env_steps_allowed, 6);
         assert!(lockstep.may_step(&p, 5));
         assert!(!lockstep.may_step(&p, 6));
         assert_eq!(lockstep.announce_every(), 1);
-        let huge = FlowControl::new(&system(Sync::Bounded { max_lead: u64::MAX }, 1), u64::MAX);
+        let huge = FlowControl::new(&system(SyncMode::Bounded { max_lead: u64::MAX }, 1), u64::MAX);
         assert_eq!(huge.allowed(7), u64::MAX, "no overflow");
     }
 }

@@ -36,8 +36,8 @@ fn main() -> std::process::ExitCode {
             eprintln!(
                 "learner: {:.1} s, {:.0} env steps/s, {:.1} updates/s",
                 report.seconds,
-                report.this_process.0 as f64 / report.seconds.max(1e-9),
-                report.this_process.1 as f64 / report.seconds.max(1e-9)
+                report.this_process.transitions as f64 / report.seconds.max(1e-9),
+                report.this_process.updates as f64 / report.seconds.max(1e-9)
             );
             eprintln!(
                 "learner: {} transitions ({} rejected), {} updates, {}",
@@ -53,7 +53,7 @@ fn main() -> std::process::ExitCode {
                 "rejected": report.rejected,
                 "updates": report.updates,
                 "completed": report.completed,
-                "this_process": {"transitions": report.this_process.0, "updates": report.this_process.1},
+                "this_process": {"transitions": report.this_process.transitions, "updates": report.this_process.updates},
                 "seconds": report.seconds,
             });
             eprintln!("{summary}");
