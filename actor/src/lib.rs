@@ -112,8 +112,12 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u6
     let mut env = NoisyTask::new(task, &config.noise, config.seed, EVAL_ACTOR_ID)?;
     // The log first: a run whose learner finishes before this actor is up still gets its
     // evaluations.
-    let (mut log, evaluated) =
-        if resume { EvalLog::append(run_dir)? } else { (EvalLog::create(run_dir, config.eval_episodes)?, Vec::new()) };
+    // A resumed or restarted one appends, unless the first one was stopped before it wrote the file.
+    let (mut log, evaluated) = if resume && run_dir.join("eval.csv").is_file() {
+        EvalLog::append(run_dir)?
+    } else {
+        (EvalLog::create(run_dir, config.eval_episodes)?, Vec::new())
+    };
     let mut source = ShmEvaluation::open(run_dir, run_id, &config)?;
     evaluation_loop(&config, &mut env, &mut source, Some(&mut log), &evaluated, &mut |_| {})
 }

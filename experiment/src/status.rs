@@ -51,9 +51,8 @@ pub fn train_state(run_dir: &Path) -> RunState {
         };
     };
     let total = config.random_steps + config.train_steps;
-    let evaluated = evaluated_points(&run_dir.join("eval.csv"));
-    let points = (0..=config.train_steps).step_by(config.eval_every.max(1) as usize);
-    let all_evaluated = config.train_steps == 0 || points.clone().all(|p| evaluated.contains(&p));
+    let evaluated = runconfig::evaluated_points(run_dir);
+    let all_evaluated = config.evaluation_points().all(|p| evaluated.contains(&p));
     if all_evaluated && run_dir.join("final_policy.bin").is_file() {
         return RunState::Done;
     }
@@ -62,13 +61,6 @@ pub fn train_state(run_dir: &Path) -> RunState {
         total,
         checkpoint: run_dir.join("checkpoint.bin").is_file(),
     }
-}
-
-/// The training steps that `eval.csv` has a complete row for.
-fn evaluated_points(path: &Path) -> Vec<u64> {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let complete = &text[..text.rfind('\n').map_or(0, |end| end + 1)];
-    complete.lines().skip(1).filter_map(|l| l.split(',').next()?.parse().ok()).collect()
 }
 
 /// The env step of the newest complete row of `metrics.csv`, reading only its end.

@@ -209,15 +209,22 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
     Ok((config, run_dir, lock))
 }
 
+/// Restarts of the evaluation actor a run allows: one that fails again and again fails on
+/// something a restart cannot mend (a bad policy file, say), and the run then reports the
+/// evaluation points it lacks.
+const EVAL_RESTARTS: u32 = 10;
+
 pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
     let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
     // Held to the end of the run: a second launch of this folder is refused, naming this one.
     let (config, run_dir, _lock) = config_and_dir(&args)?;
     let resume = args.resume.is_some();
+    let evaluated = runconfig::evaluated_points(&run_dir);
     if resume
         && let Ok(Some(done)) = RunState::load(&run_dir)
         && done.phase == RunPhase::Finished
+        && config.evaluation_points().all(|p| evaluated.contains(&p))
     {
         eprintln!("run {} is already complete: nothing to resume", run_dir.display());
         let summary = serde_json::json!({"event": "run_summary", "run_dir": run_dir, "already_complete": true});
@@ -264,11 +271,16 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     // The learner's first progress record comes after it has set up the run
     // (on resume: loaded the checkpoint, cut the logs, removed newer policy
     // files); the other processes read those, so they start after it.
-    loop {
+    // A learner that exits at once, successfully, resumed a run trained to its end (whose
+    // progress may be gone with it): only evaluations can be missing, and no actor is needed.
+    let trained_already = loop {
         if progress.latest()?.is_some() {
-            break;
+            break false;
         }
         if let Some(status) = learner.child.try_wait()? {
+            if status.success() && resume {
+                break true;
+            }
             bail!(
                 "the learner stopped with {} before starting the run: {} (log: {})",
                 describe(status),
@@ -281,11 +293,51 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
             bail!("interrupted while the learner was starting (logs in {})", logs.display());
         }
         std::thread::sleep(Duration::from_millis(50));
-    }
+    };
     state.phase = RunPhase::Running;
     save_state(&state, &run_dir, &mut launcher_log);
     let eval_args: Vec<String> = base.iter().cloned().chain(["--eval".to_owned()]).collect();
     let mut eval = Some(spawn(&actor_bin, &eval_args, "evaluation actor", &logs.join("eval-actor.log"), assets)?);
+    // A restarted evaluation actor appends to eval.csv and starts at the first evaluation point
+    // without a row; the policy files of the points it missed are still there.
+    let eval_restart_args: Vec<String> = {
+        let mut a = base.clone();
+        if !resume {
+            a.push("--resume".to_owned());
+        }
+        a.push("--eval".to_owned());
+        a
+    };
+    let supervise_eval = |eval: &mut Option<Proc>, state: &mut RunState, log: &mut std::fs::File| {
+        let Some(e) = eval.as_mut() else { return Ok::<_, anyhow::Error>(None) };
+        let Some(status) = e.child.try_wait()? else { return Ok(None) };
+        if status.success() {
+            *eval = None;
+            return Ok(None);
+        }
+        let message = if state.eval_restarts < EVAL_RESTARTS {
+            state.eval_restarts += 1;
+            let message = format!(
+                "the evaluation actor stopped with {} (see {}); restarting it at the first evaluation point \
+                 without a row",
+                describe(status),
+                e.log.display()
+            );
+            *e = spawn(&actor_bin, &eval_restart_args, "evaluation actor", &e.log, assets)?;
+            message
+        } else {
+            let message = format!(
+                "the evaluation actor stopped with {} (see {}), not restarted after {EVAL_RESTARTS} restarts",
+                describe(status),
+                e.log.display()
+            );
+            *eval = None;
+            message
+        };
+        note(log, &message);
+        save_state(state, &run_dir, log);
+        Ok(Some(message))
+    };
     // A restart replaces an actor that stopped while the others went on.
     let actor_args = |id: u32, generation: u32, replaces: bool| -> Vec<String> {
         let mut a = base.clone();
@@ -299,7 +351,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     // no earlier launch of the run used.
     // Each actor with its generation and whether it finished (exit code 0).
     let mut actors: Vec<(Proc, u32, bool)> = Vec::new();
-    for id in 0..config.system.actors {
+    for id in (0..config.system.actors).filter(|_| !trained_already) {
         let generation = state.actor_generations[id as usize];
         note(&mut launcher_log, &format!("actor {id} starts as generation {generation}"));
         let name = format!("actor {id}");
@@ -384,27 +436,34 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
                 *proc_ = spawn(&actor_bin, &actor_args(id, *generation, true), &proc_.name, &proc_.log, assets)?;
             }
         }
-        if let Some(e) = eval.as_mut()
-            && let Some(status) = e.child.try_wait()?
-        {
-            if !status.success() {
-                let message =
-                    format!("the evaluation actor stopped with {}: see {}", describe(status), e.log.display());
-                bar.println(&message);
-                note(&mut launcher_log, &message);
-            }
-            eval = None;
+        if let Some(message) = supervise_eval(&mut eval, &mut state, &mut launcher_log)? {
+            bar.println(&message);
         }
     };
     bar.finish_and_clear();
     // The learner is done (or failed): let the evaluation actor finish the
     // saved policies, then stop everything.
-    if outcome.is_ok()
-        && let Some(e) = eval.as_mut()
-    {
+    let mut outcome = outcome;
+    if outcome.is_ok() {
         let deadline = Instant::now() + Duration::from_secs(600);
-        while e.child.try_wait()?.is_none() && Instant::now() < deadline && !node.termination_requested() {
+        while eval.is_some() && Instant::now() < deadline && !node.termination_requested() {
+            if let Some(message) = supervise_eval(&mut eval, &mut state, &mut launcher_log)? {
+                eprintln!("{message}");
+            }
             std::thread::sleep(Duration::from_millis(100));
+        }
+        // Training is complete; a run without its evaluations is not.
+        let evaluated = runconfig::evaluated_points(&run_dir);
+        let missing: Vec<u64> = config.evaluation_points().filter(|p| !evaluated.contains(p)).collect();
+        if let Some(first) = missing.first() {
+            outcome = Err(anyhow::anyhow!(
+                "the run trained to its end, but {} of its {} evaluation points have no row in eval.csv (the first: \
+                 train step {first}); `anf train --resume {}` evaluates them from the saved policies (logs in {})",
+                missing.len(),
+                config.evaluation_points().count(),
+                run_dir.display(),
+                logs.display()
+            ));
         }
     }
     control.publish(&Control::new(Command::Stop))?;
@@ -434,6 +493,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         "run_dir": run_dir,
         "final_eval_return": eval_rows.field(mean_return),
         "actor_restarts": state.actor_restarts,
+        "eval_restarts": state.eval_restarts,
     });
     println!("{summary}");
     Ok(())

@@ -245,6 +245,17 @@ impl MetricsLog {
     }
 }
 
+/// The training steps of the complete rows of an `eval.csv` text.
+fn rows_evaluated(complete: &str) -> Vec<u64> {
+    complete.lines().skip(1).filter_map(|l| l.split(',').next()?.parse().ok()).collect()
+}
+
+/// The training steps that `eval.csv` in `dir` has a complete row for (none if it is missing).
+pub fn evaluated_points(dir: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(dir.join("eval.csv")).unwrap_or_default();
+    rows_evaluated(&text[..text.rfind('\n').map_or(0, |end| end + 1)])
+}
+
 impl EvalLog {
     /// Creates `eval.csv` in `dir` with one return column per episode.
     pub fn create(dir: &Path, episodes: u32) -> Result<EvalLog, RunDirError> {
@@ -267,7 +278,7 @@ impl EvalLog {
         // A row is complete once its newline is written; a kill mid-row
         // leaves a fragment, which the next row must not extend.
         let keep = text.rfind('\n').map_or(0, |end| end + 1);
-        let done = text[..keep].lines().skip(1).filter_map(|l| l.split(',').next()?.parse().ok()).collect();
+        let done = rows_evaluated(&text[..keep]);
         let file = append_file(&path)?;
         if keep != text.len() {
             file.set_len(keep as u64).map_err(|source| RunDirError::Io { path: path.clone(), source })?;

@@ -51,6 +51,9 @@ pub struct RunState {
     pub actor_generations: Vec<u32>,
     /// Training actors restarted after a crash, over every launch.
     pub actor_restarts: u32,
+    /// Evaluation actors restarted after a crash, over every launch.
+    #[serde(default)]
+    pub eval_restarts: u32,
 }
 
 /// `run_state.json` could not be read or written.
@@ -85,6 +88,7 @@ impl RunState {
             launches: vec![Launch { run_id: run_id.to_owned(), started_unix, resumed: false }],
             actor_generations: vec![0; actors as usize],
             actor_restarts: 0,
+            eval_restarts: 0,
         }
     }
 

@@ -67,6 +67,14 @@ impl TrainConfig {
         }
     }
 
+    /// The training steps the run is evaluated at: 0, `eval_every`, … up to `train_steps`;
+    /// none for a run without training.
+    pub fn evaluation_points(&self) -> impl Iterator<Item = u64> + Clone + use<> {
+        let every = self.eval_every.max(1);
+        let count = if self.train_steps == 0 { 0 } else { self.train_steps / every + 1 };
+        (0..count).map(move |k| k * every)
+    }
+
     /// Checks the values no other crate checks, and those of its parts.
     pub fn validate(&self) -> Result<(), InvalidConfig> {
         self.noise.validate()?;

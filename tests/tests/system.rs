@@ -719,3 +719,57 @@ fn actors_that_finish_at_the_end_of_a_run_are_not_restarted() {
     assert!(!launcher.contains("did not stop in time"), "{launcher}");
     assert_eq!(learner_counts(&run), (1200, 0, 600));
 }
+
+/// The training steps of `eval.csv`'s rows, in file order.
+fn eval_rows(run: &Path) -> Vec<u64> {
+    read(&run.join("eval.csv")).lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
+}
+
+#[test]
+fn a_killed_evaluation_actor_is_restarted_and_every_evaluation_point_gets_one_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned()];
+    args.extend(train_args(&run, 1000, 4000, 9));
+    // Five evaluation points (0, 1000, …, 4000) instead of three.
+    let every = args.iter().position(|a| a == "--eval-every").unwrap() + 1;
+    args[every] = "1000".to_owned();
+    let child = spawn_anf(&args);
+    let deadline = Instant::now() + WATCHDOG;
+    let killed = loop {
+        assert!(Instant::now() < deadline, "the run never got going");
+        if read_or_empty(&run.join("metrics.csv")).lines().count() >= 2
+            && let Some(&pid) = pids_of(&run, "anf-actor", &["--eval"]).first()
+        {
+            signal(pid, "KILL");
+            break pid;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let output = finish(child, "anf train");
+    assert_success(&output, "anf train after killing its evaluation actor");
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(launcher.contains("the evaluation actor stopped with signal 9"), "{launcher}");
+    let state = run_state(&run);
+    assert_eq!((state.eval_restarts, state.actor_restarts), (1, 0), "{state:?}");
+    assert!(!pids_of(&run, "anf-actor", &["--eval"]).contains(&killed));
+    let mut rows = eval_rows(&run);
+    rows.sort_unstable();
+    assert_eq!(rows, vec![0, 1000, 2000, 3000, 4000], "every point once, none lost, none twice");
+
+    // A finished run that lacks an evaluation row is not complete: --resume evaluates the point
+    // again from its saved policy, and only that point.
+    let text = read(&run.join("eval.csv"));
+    let without: String = text.lines().filter(|l| !l.starts_with("2000,")).map(|l| format!("{l}\n")).collect();
+    std::fs::write(run.join("eval.csv"), without).unwrap();
+    let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    let output = finish(spawn_anf(&resume), "anf train --resume");
+    assert_success(&output, "anf train --resume of a run lacking an evaluation");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(!stdout.contains("already_complete"), "{stdout}");
+    let mut rows = eval_rows(&run);
+    assert_eq!(rows.last(), Some(&2000), "the missing point is evaluated and appended: {rows:?}");
+    rows.sort_unstable();
+    assert_eq!(rows, vec![0, 1000, 2000, 3000, 4000]);
+    assert_eq!(learner_counts(&run), (5000, 0, 4000), "resuming a trained run trains no more");
+}
