@@ -114,7 +114,7 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u6
     // evaluations.
     // A resumed or restarted one appends, unless the first one was stopped before it wrote the file.
     let (mut log, evaluated) = if resume && run_dir.join("eval.csv").is_file() {
-        EvalLog::append(run_dir)?
+        EvalLog::append(run_dir, config.eval_episodes)?
     } else {
         (EvalLog::create(run_dir, config.eval_episodes)?, Vec::new())
     };

@@ -138,14 +138,19 @@ fn save_with(run_dir: &Path, config: &str, state: &LearnerState) -> Result<u64, 
     };
     let body = bincode::serde::encode_to_vec(body, bincode::config::standard()).expect("checkpoints always encode");
     let partial = run_dir.join(PARTIAL_FILE);
-    let mut file = std::fs::File::create(&partial).map_err(io(&partial))?;
-    file.write_all(MAGIC)
-        .and_then(|()| file.write_all(&FORMAT_VERSION.to_le_bytes()))
-        .and_then(|()| file.write_all(&(body.len() as u64).to_le_bytes()))
-        .and_then(|()| file.write_all(&body))
-        .and_then(|()| file.write_all(&Sha256::digest(&body)))
-        .and_then(|()| file.sync_all())
-        .map_err(io(&partial))?;
+    let written = std::fs::File::create(&partial).and_then(|mut file| {
+        file.write_all(MAGIC)
+            .and_then(|()| file.write_all(&FORMAT_VERSION.to_le_bytes()))
+            .and_then(|()| file.write_all(&(body.len() as u64).to_le_bytes()))
+            .and_then(|()| file.write_all(&body))
+            .and_then(|()| file.write_all(&Sha256::digest(&body)))
+            .and_then(|()| file.sync_all())
+    });
+    if let Err(e) = written {
+        // A full disk: the half-written file would hold the space the run needs to go on.
+        let _ = std::fs::remove_file(&partial);
+        return Err(io(&partial)(e));
+    }
     let path = run_dir.join(CHECKPOINT_FILE);
     std::fs::rename(&partial, &path).map_err(io(&path))?;
     std::fs::File::open(run_dir).and_then(|dir| dir.sync_all()).map_err(io(run_dir))?;
@@ -162,6 +167,18 @@ pub fn load(
     action_box: (&[f64], &[f64]),
     noise: NoiseSource,
 ) -> Result<LearnerState, CheckpointError> {
+    let partial = run_dir.join(PARTIAL_FILE);
+    if partial.exists() {
+        // Left by a write that was killed: checkpoint.bin is the newest whole checkpoint.
+        std::fs::remove_file(&partial).map_err(io(&partial))?;
+        eprintln!(
+            "{}",
+            serde_json::json!({"event": "note", "message": format!(
+                "removed {}, left by a checkpoint write that did not finish; resuming from {CHECKPOINT_FILE}",
+                partial.display()
+            )})
+        );
+    }
     let path = run_dir.join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&path).map_err(io(&path))?;
     let body = body_of(&path, &bytes)?;
@@ -259,6 +276,24 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> O
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A tmpfs mounted over a folder for one test (a real full disk), unmounted when dropped.
+    struct Tmpfs(std::path::PathBuf);
+
+    impl Tmpfs {
+        /// `None` without the right to mount (root).
+        fn mount(dir: &std::path::Path, size: &str) -> Option<Tmpfs> {
+            let status =
+                std::process::Command::new("mount").args(["-t", "tmpfs", "-o", size, "tmpfs"]).arg(dir).status();
+            status.is_ok_and(|s| s.success()).then(|| Tmpfs(dir.to_owned()))
+        }
+    }
+
+    impl Drop for Tmpfs {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
     use agents::{AgentConfig, Variant};
     use noise::{NoiseFraction, NoiseKey, NoiseSpec};
     use rand::SeedableRng;
@@ -313,6 +348,39 @@ mod tests {
 
     fn load_from(dir: &Path, config: &TrainConfig, noise: &NoiseSource) -> Result<LearnerState, CheckpointError> {
         load(dir, config, noise.noisy_dim(), (&LOW, &HIGH), noise.clone())
+    }
+
+    #[test]
+    fn a_partial_file_left_by_a_killed_write_is_removed_at_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        save(dir.path(), &config, &state).unwrap();
+        std::fs::write(dir.path().join(PARTIAL_FILE), b"ANFCKPT half of a checkpoint").unwrap();
+        let loaded = load_from(dir.path(), &config, &noise).unwrap();
+        assert_eq!(loaded.transitions_received, 12, "resumed from checkpoint.bin");
+        assert!(!dir.path().join(PARTIAL_FILE).exists());
+    }
+
+    /// A real full disk (a tmpfs smaller than the checkpoint; mounting needs root, as CI has).
+    #[test]
+    fn a_checkpoint_that_does_not_fit_the_disk_keeps_the_previous_one_and_frees_its_space() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        save(dir.path(), &config, &state).unwrap();
+        let size = std::fs::metadata(dir.path().join(CHECKPOINT_FILE)).unwrap().len();
+        let Some(_mounted) = Tmpfs::mount(dir.path(), &format!("size={}", size + size / 2)) else {
+            println!("skipped: mounting a tmpfs needs root");
+            return;
+        };
+        save(dir.path(), &config, &state).unwrap();
+        // The second one cannot fit beside the first.
+        let error = save(dir.path(), &config, &state).unwrap_err().to_string();
+        assert!(error.contains(PARTIAL_FILE) && error.contains("No space"), "{error}");
+        assert!(!dir.path().join(PARTIAL_FILE).exists(), "the half-written file is gone");
+        let loaded = load_from(dir.path(), &config, &noise).unwrap();
+        assert_eq!(loaded.transitions_received, 12, "the previous checkpoint is whole");
     }
 
     #[test]

@@ -264,18 +264,15 @@ impl LearnerCore {
             permutation: k.permutation,
         };
         let (obs_key, next_obs_key) = (key(&header.obs_key), key(&header.next_obs_key));
-        self.state
-            .replay
-            .push(TransitionRef {
-                obs: view.obs(),
-                obs_key,
-                action: view.action(),
-                reward: header.reward,
-                terminated: header.terminated != 0,
-                next_obs: view.next_obs(),
-                next_obs_key,
-            })
-            ?;
+        self.state.replay.push(TransitionRef {
+            obs: view.obs(),
+            obs_key,
+            action: view.action(),
+            reward: header.reward,
+            terminated: header.terminated != 0,
+            next_obs: view.next_obs(),
+            next_obs_key,
+        })?;
         // The run's current permutation is the one of the newest transition.
         if next_obs_key.permutation > self.state.permutation {
             self.state.permutation = next_obs_key.permutation;

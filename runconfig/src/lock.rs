@@ -106,7 +106,19 @@ mod tests {
         // holds the run's.
         let learner = RunLock::acquire(&run, LockKind::Learner, "anf-learner").unwrap();
         drop(first);
-        let again = RunLock::acquire(&run, LockKind::Run, "anf train-local").unwrap();
+        // A process that another test of this binary forks shares the lock's open file until it
+        // execs (the file is close-on-exec), so the lock can outlive the drop by that moment.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        let again = loop {
+            match RunLock::acquire(&run, LockKind::Run, "anf train-local") {
+                Ok(lock) => break lock,
+                Err(e) if std::time::Instant::now() < deadline => {
+                    println!("retrying: {e}");
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+                Err(e) => panic!("the dropped lock was never freed: {e}"),
+            }
+        };
         let text = std::fs::read_to_string(run.join("run.lock")).unwrap();
         assert!(text.starts_with("anf train-local (pid"), "the new holder replaced the record: {text}");
         drop((again, learner));

@@ -118,24 +118,79 @@ pub struct ConnectivityRow<'a> {
     pub original_inputs: String,
 }
 
+/// A CSV log that only ever holds whole lines under its header: each write is one `write_all`
+/// of complete rows (the header first while the file has none), and a write that fails (a full
+/// disk) is cut back to the last whole row, so neither a failure nor a resume after one leaves
+/// a torn line or a file without its header.
+struct CsvFile {
+    path: PathBuf,
+    file: File,
+    /// Bytes of whole lines.
+    len: u64,
+}
+
+impl CsvFile {
+    fn create(path: &Path) -> Result<CsvFile, RunDirError> {
+        Ok(CsvFile { path: path.to_owned(), file: create_file(path)?, len: 0 })
+    }
+
+    /// Opens an existing log to add rows, cutting a torn last line (a kill or a full disk
+    /// mid-write). Returns the complete text kept.
+    fn append(path: &Path) -> Result<(CsvFile, String), RunDirError> {
+        let io = |source| RunDirError::Io { path: path.to_owned(), source };
+        let mut text = std::fs::read_to_string(path).map_err(io)?;
+        let file = append_file(path)?;
+        let keep = text.rfind('\n').map_or(0, |end| end + 1);
+        if keep != text.len() {
+            file.set_len(keep as u64).map_err(io)?;
+            text.truncate(keep);
+        }
+        Ok((CsvFile { path: path.to_owned(), file, len: keep as u64 }, text))
+    }
+
+    /// Writes `header` (if the file has none yet) and `lines`, each ending in a newline.
+    fn write(&mut self, header: impl FnOnce() -> String, lines: &str) -> Result<(), RunDirError> {
+        let mut bytes = if self.len == 0 { header() } else { String::new() };
+        bytes.push_str(lines);
+        if let Err(source) = self.file.write_all(bytes.as_bytes()) {
+            // Best effort: the error reported is the write's.
+            let _ = self.file.set_len(self.len);
+            return Err(RunDirError::Io { path: self.path.clone(), source });
+        }
+        self.len += bytes.len() as u64;
+        Ok(())
+    }
+
+    /// Writes serialisable rows under the header their field names make.
+    fn write_rows<R: Serialize>(&mut self, rows: &[R]) -> Result<(), RunDirError> {
+        let csv_error = |source| RunDirError::Csv { path: self.path.clone(), source };
+        let to_text = |with_header: bool| -> Result<String, csv::Error> {
+            let mut w = csv::WriterBuilder::new().has_headers(with_header).from_writer(Vec::new());
+            rows.iter().try_for_each(|row| w.serialize(row))?;
+            let bytes = w.into_inner().map_err(|e| csv::Error::from(e.into_error()))?;
+            Ok(String::from_utf8(bytes).expect("csv writes the UTF-8 it is given"))
+        };
+        let with_header = to_text(self.len == 0).map_err(csv_error)?;
+        if self.len == 0 { self.write(|| with_header, "") } else { self.write(String::new, &with_header) }
+    }
+}
+
 /// `metrics.csv`: averaged update metrics.
 pub struct MetricsLog {
-    path: PathBuf,
-    writer: csv::Writer<File>,
+    csv: CsvFile,
     events: EventFile,
 }
 
 /// `eval.csv`: one row per evaluation.
 pub struct EvalLog {
-    path: PathBuf,
-    file: File,
+    csv: CsvFile,
+    episodes: u32,
     events: EventFile,
 }
 
 /// `connectivity.csv`: connections per input neuron over time.
 pub struct ConnectivityLog {
-    path: PathBuf,
-    writer: csv::Writer<File>,
+    csv: CsvFile,
     events: EventFile,
 }
 
@@ -203,36 +258,23 @@ fn append_file(path: &Path) -> Result<File, RunDirError> {
     File::options().append(true).open(path).map_err(|source| RunDirError::Io { path: path.to_owned(), source })
 }
 
-/// A csv writer that adds rows to an existing file without a second header.
-fn append_csv(path: &Path) -> Result<csv::Writer<File>, RunDirError> {
-    Ok(csv::WriterBuilder::new().has_headers(false).from_writer(append_file(path)?))
-}
-
 impl MetricsLog {
     /// Creates `metrics.csv` in `dir`.
     pub fn create(dir: &Path) -> Result<MetricsLog, RunDirError> {
-        let path = dir.join("metrics.csv");
-        Ok(MetricsLog {
-            writer: csv::Writer::from_writer(create_file(&path)?),
-            path,
-            events: create_events(dir, "learner")?,
-        })
+        Ok(MetricsLog { csv: CsvFile::create(&dir.join("metrics.csv"))?, events: create_events(dir, "learner")? })
     }
 
     /// Opens the existing `metrics.csv` in `dir` (a resumed run) to add rows.
     pub fn append(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
+        let (csv, _) = CsvFile::append(&path)?;
         let events = rebuild_events(dir, "learner", &path, metrics_scalars)?;
-        Ok(MetricsLog { writer: append_csv(&path)?, path, events })
+        Ok(MetricsLog { csv, events })
     }
 
     /// Appends a row.
     pub fn write(&mut self, row: &MetricsRow) -> Result<(), RunDirError> {
-        let path = &self.path;
-        self.writer
-            .serialize(row)
-            .and_then(|()| self.writer.flush().map_err(csv::Error::from))
-            .map_err(|source| RunDirError::Csv { path: path.clone(), source })?;
+        self.csv.write_rows(std::slice::from_ref(row))?;
         let value = serde_json::to_value(row).expect("metrics rows serialise");
         let values = value
             .as_object()
@@ -243,6 +285,16 @@ impl MetricsLog {
             .collect::<Vec<_>>();
         self.events.write(row.env_step, &values)
     }
+}
+
+/// The header of `eval.csv` with `episodes` return columns, with its newline.
+fn log_header(episodes: u32) -> String {
+    let header: Vec<String> = ["train_step", "env_step", "update", "permutation", "mean_return"]
+        .into_iter()
+        .map(str::to_owned)
+        .chain((0..episodes).map(|i| format!("return_{i}")))
+        .collect();
+    header.join(",") + "\n"
 }
 
 /// The training steps of the complete rows of an `eval.csv` text.
@@ -259,32 +311,23 @@ pub fn evaluated_points(dir: &Path) -> Vec<u64> {
 impl EvalLog {
     /// Creates `eval.csv` in `dir` with one return column per episode.
     pub fn create(dir: &Path, episodes: u32) -> Result<EvalLog, RunDirError> {
-        let path = dir.join("eval.csv");
-        let mut file = create_file(&path)?;
-        let header: Vec<String> = ["train_step", "env_step", "update", "permutation", "mean_return"]
-            .into_iter()
-            .map(str::to_owned)
-            .chain((0..episodes).map(|i| format!("return_{i}")))
-            .collect();
-        writeln!(file, "{}", header.join(",")).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
-        Ok(EvalLog { path, file, events: create_events(dir, "eval")? })
+        let mut log =
+            EvalLog { csv: CsvFile::create(&dir.join("eval.csv"))?, episodes, events: create_events(dir, "eval")? };
+        // The header at once: the file says what it is before the first evaluation ends.
+        log.csv.write(|| log_header(episodes), "")?;
+        Ok(log)
     }
 
-    /// Opens the existing `eval.csv` in `dir` (a resumed run) to add rows,
-    /// with the training steps it already has a row for.
-    pub fn append(dir: &Path) -> Result<(EvalLog, Vec<u64>), RunDirError> {
+    /// Opens the existing `eval.csv` in `dir` (a resumed run, `episodes` per evaluation) to add
+    /// rows, with the training steps it already has a row for.
+    pub fn append(dir: &Path, episodes: u32) -> Result<(EvalLog, Vec<u64>), RunDirError> {
         let path = dir.join("eval.csv");
-        let text = std::fs::read_to_string(&path).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
-        // A row is complete once its newline is written; a kill mid-row
-        // leaves a fragment, which the next row must not extend.
-        let keep = text.rfind('\n').map_or(0, |end| end + 1);
-        let done = rows_evaluated(&text[..keep]);
-        let file = append_file(&path)?;
-        if keep != text.len() {
-            file.set_len(keep as u64).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
-        }
+        let (csv, text) = CsvFile::append(&path)?;
+        let done = rows_evaluated(&text);
         let events = rebuild_events(dir, "eval", &path, eval_scalars)?;
-        Ok((EvalLog { path, file, events }, done))
+        let mut log = EvalLog { csv, episodes, events };
+        log.csv.write(|| log_header(episodes), "")?;
+        Ok((log, done))
     }
 
     /// Appends a row.
@@ -298,9 +341,8 @@ impl EvalLog {
         ];
         fields.push(mean.to_string());
         fields.extend(row.returns.iter().map(f64::to_string));
-        writeln!(self.file, "{}", fields.join(","))
-            .and_then(|()| self.file.flush())
-            .map_err(|source| RunDirError::Io { path: self.path.clone(), source })?;
+        let episodes = self.episodes;
+        self.csv.write(|| log_header(episodes), &(fields.join(",") + "\n"))?;
         let values = [
             ("eval/train_step".to_owned(), row.train_step as f64),
             ("eval/permutation".to_owned(), f64::from(row.permutation)),
@@ -313,25 +355,21 @@ impl EvalLog {
 impl ConnectivityLog {
     /// Creates `connectivity.csv` in `dir`.
     pub fn create(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
-        let path = dir.join("connectivity.csv");
         let events = create_events(dir, "connectivity")?;
-        Ok(ConnectivityLog { writer: csv::Writer::from_writer(create_file(&path)?), path, events })
+        Ok(ConnectivityLog { csv: CsvFile::create(&dir.join("connectivity.csv"))?, events })
     }
 
     /// Opens the existing `connectivity.csv` in `dir` (a resumed run) to add rows.
     pub fn append(dir: &Path) -> Result<ConnectivityLog, RunDirError> {
         let path = dir.join("connectivity.csv");
+        let (csv, _) = CsvFile::append(&path)?;
         let events = rebuild_events(dir, "connectivity", &path, connectivity_scalars)?;
-        Ok(ConnectivityLog { writer: append_csv(&path)?, path, events })
+        Ok(ConnectivityLog { csv, events })
     }
 
     /// Appends rows.
     pub fn write(&mut self, rows: &[ConnectivityRow<'_>]) -> Result<(), RunDirError> {
-        let path = &self.path;
-        rows.iter()
-            .try_for_each(|row| self.writer.serialize(row))
-            .and_then(|()| self.writer.flush().map_err(csv::Error::from))
-            .map_err(|source| RunDirError::Csv { path: path.clone(), source })?;
+        self.csv.write_rows(rows)?;
         for row in rows {
             let prefix = format!("{}/layer{}", row.network, row.layer);
             let mut values = vec![(format!("{prefix}/mean_original"), row.mean_original)];
@@ -443,6 +481,24 @@ impl RunDir {
 mod tests {
     use super::*;
 
+    /// A tmpfs mounted over a folder for one test (a real full disk), unmounted when dropped.
+    struct Tmpfs(std::path::PathBuf);
+
+    impl Tmpfs {
+        /// `None` without the right to mount (root).
+        fn mount(dir: &std::path::Path, size: &str) -> Option<Tmpfs> {
+            let status =
+                std::process::Command::new("mount").args(["-t", "tmpfs", "-o", size, "tmpfs"]).arg(dir).status();
+            status.is_ok_and(|s| s.success()).then(|| Tmpfs(dir.to_owned()))
+        }
+    }
+
+    impl Drop for Tmpfs {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
+
     #[test]
     fn a_new_run_refuses_a_folder_with_files_but_no_config() {
         let dir = tempfile::tempdir().unwrap();
@@ -501,7 +557,7 @@ mod tests {
         log.write(&eval(5)).unwrap();
         let path = dir.path().join("eval.csv");
         std::fs::write(&path, std::fs::read_to_string(&path).unwrap() + "10,10,1").unwrap();
-        let (mut log, done) = EvalLog::append(dir.path()).unwrap();
+        let (mut log, done) = EvalLog::append(dir.path(), 1).unwrap();
         assert_eq!(done, [0, 5], "the cut row is not an evaluation");
         log.write(&eval(10)).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
@@ -509,6 +565,90 @@ mod tests {
             text.lines().map(|l| l.split(',').next().unwrap()).collect::<Vec<_>>(),
             ["train_step", "0", "5", "10"]
         );
+    }
+
+    fn metrics_row(update: u64) -> MetricsRow {
+        MetricsRow {
+            env_step: update,
+            update,
+            qf1_loss: 0.5,
+            qf2_loss: 0.5,
+            qf1_mean: 0.0,
+            qf2_mean: 0.0,
+            actor_loss: 0.0,
+            alpha: None,
+            log_prob: None,
+            updates_per_second: 0.0,
+            policy_lag: 0.0,
+        }
+    }
+
+    #[test]
+    fn logs_left_empty_or_torn_by_a_failure_get_their_header_back_on_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let read = |name: &str| std::fs::read_to_string(dir.path().join(name)).unwrap();
+        // A learner that failed before its first row (a full disk at the first checkpoint) left
+        // metrics.csv empty, and eval.csv with half a header.
+        std::fs::write(dir.path().join("metrics.csv"), "").unwrap();
+        std::fs::write(dir.path().join("eval.csv"), "train_step,env_st").unwrap();
+        std::fs::write(dir.path().join("connectivity.csv"), "env_step,update,net").unwrap();
+        MetricsLog::append(dir.path()).unwrap().write(&metrics_row(7)).unwrap();
+        let metrics = read("metrics.csv");
+        assert!(metrics.starts_with("env_step,update,qf1_loss,"), "{metrics}");
+        assert_eq!(metrics.lines().nth(1).unwrap().split(',').take(3).collect::<Vec<_>>(), ["7", "7", "0.5"]);
+        let (_, done) = EvalLog::append(dir.path(), 2).unwrap();
+        assert!(done.is_empty());
+        assert_eq!(read("eval.csv"), "train_step,env_step,update,permutation,mean_return,return_0,return_1\n");
+        let row = ConnectivityRow {
+            env_step: 3,
+            update: 1,
+            network: "actor",
+            layer: 0,
+            permutation: 0,
+            mean_original: 2.0,
+            mean_noise: 1.0,
+            per_input: "2 1".to_owned(),
+            original_inputs: "0".to_owned(),
+        };
+        ConnectivityLog::append(dir.path()).unwrap().write(&[row]).unwrap();
+        let connectivity = read("connectivity.csv");
+        assert_eq!(connectivity.lines().count(), 2, "{connectivity}");
+        assert!(connectivity.starts_with("env_step,update,network,layer,"), "{connectivity}");
+    }
+
+    /// A real full disk: a 16 KiB tmpfs (mounting needs root, as CI has; elsewhere the test says
+    /// so and checks nothing).
+    #[test]
+    fn a_write_that_fills_the_disk_leaves_only_whole_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let Some(_mounted) = Tmpfs::mount(dir.path(), "size=16k") else {
+            println!("skipped: mounting a tmpfs needs root");
+            return;
+        };
+        // Some room to free again afterwards.
+        let filler = dir.path().join("filler");
+        std::fs::write(&filler, vec![0u8; 8192]).unwrap();
+        let path = dir.path().join("metrics.csv");
+        let mut log = CsvFile::create(&path).unwrap();
+        let mut written = 0;
+        let error = loop {
+            match log.write_rows(&[metrics_row(written)]) {
+                Ok(()) => written += 1,
+                Err(e) => break e,
+            }
+            assert!(written < 10_000, "16 KiB never filled");
+        };
+        assert!(error.to_string().contains("metrics.csv") && error.to_string().contains("No space"), "{error}");
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.ends_with('\n'), "no torn last line");
+        assert_eq!(text.lines().count() as u64, written + 1, "the header and every row written");
+        // Room again: the log goes on after its last whole row.
+        std::fs::remove_file(&filler).unwrap();
+        let (mut log, _) = CsvFile::append(&path).unwrap();
+        log.write_rows(&[metrics_row(written)]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count() as u64, written + 2);
+        assert_eq!(text.lines().last().unwrap().split(',').next(), Some(written.to_string().as_str()));
     }
 
     #[test]
