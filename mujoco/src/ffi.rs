@@ -72,6 +72,9 @@ pub struct Api {
     _library: libloading::Library,
 }
 
+/// MuJoCo's warning and error handler type.
+pub type MessageHandler = unsafe extern "C" fn(*const c_char);
+
 /// Library names tried in order: the versioned soname first.
 const LIBRARY_NAMES: [&str; 2] = ["libmujoco.so.2.2.2", "libmujoco.so"];
 
@@ -101,6 +104,16 @@ impl Api {
                 // the pointer is only used while `_library` keeps it mapped.
                 *unsafe { library.get($name)? }
             };
+        }
+        // SAFETY: `mju_user_warning` and `mju_user_error` are MuJoCo 2.2.2's global handler
+        // pointers (mujoco.h: `extern void (*mju_user_warning)(const char*)`): the symbols'
+        // addresses are the variables', each of that C type. They are set once, here, before
+        // any model or data exists, and the library stays mapped while `_library` lives.
+        unsafe {
+            let warning: libloading::Symbol<'_, *mut Option<MessageHandler>> = library.get(b"mju_user_warning")?;
+            **warning = Some(crate::messages::on_warning);
+            let error: libloading::Symbol<'_, *mut Option<MessageHandler>> = library.get(b"mju_user_error")?;
+            **error = Some(crate::messages::on_error);
         }
         Ok(Api {
             mj_version: function!(b"mj_version"),

@@ -7,9 +7,13 @@
 //! nothing about tasks, rewards or noise: that lives in `tasks`.
 //!
 //! Struct layouts differ between MuJoCo versions, so every model load checks
-//! that the library reports version 2.2.2 and refuses any other.
+//! that the library reports version 2.2.2 and refuses any other. MuJoCo's own
+//! warnings and errors go to stderr ([`warnings_seen`] counts the warnings).
 
 mod ffi;
+mod messages;
+
+pub use messages::warnings_seen;
 
 use std::ffi::{CStr, CString, c_char, c_int};
 use std::path::{Path, PathBuf};

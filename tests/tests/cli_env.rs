@@ -265,3 +265,37 @@ fn bad_input_gets_a_clear_error() {
     assert_fails_with(&rollout("/nonexistent/init.json", &good_actions), "cannot read init-state file");
     assert!(Path::new(init).exists());
 }
+
+#[test]
+fn mujoco_warnings_reach_stderr_as_json_and_stay_out_of_the_output() {
+    let dir = tempfile::tempdir().unwrap();
+    // Within what anf accepts (|qvel| < 1e10), but the first step's accelerations overflow and
+    // MuJoCo resets the state, with a warning that its default handler prints to stdout and
+    // MUJOCO_LOG.TXT.
+    let init = dir.path().join("init.json");
+    std::fs::write(&init, r#"{"qpos": [0, 1.25, 0, 0, 0, 0], "qvel": [0, 0, 9e9, 0, 0, 0]}"#).unwrap();
+    let actions = dir.path().join("actions.txt");
+    std::fs::write(&actions, "0 0 0\n0 0 0\n").unwrap();
+    let output = Command::new(anf_bin())
+        .current_dir(dir.path())
+        .args(["env", "rollout", "--task", "Hopper-v3", "--init-state"])
+        .arg(&init)
+        .arg("--actions")
+        .arg(&actions)
+        .output()
+        .unwrap();
+    let out = stdout(&output);
+    assert_eq!(out.lines().count(), 2, "{out}");
+    for line in out.lines() {
+        serde_json::from_str::<Value>(line).unwrap_or_else(|e| panic!("stdout holds only step lines: {e}: {line}"));
+    }
+    let warnings: Vec<Value> = String::from_utf8_lossy(&output.stderr)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| v["event"] == "mujoco_warning")
+        .collect();
+    assert_eq!(warnings.len(), 1, "{}", String::from_utf8_lossy(&output.stderr));
+    let message = warnings[0]["message"].as_str().unwrap();
+    assert!(message.contains("huge value in QACC") && message.contains("unstable"), "{message}");
+    assert!(!dir.path().join("MUJOCO_LOG.TXT").exists(), "nothing written into the working directory");
+}
