@@ -205,7 +205,10 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
     let config = args.config()?;
     let run_dir = run_dir(&args.train, &config);
     let lock = RunLock::acquire(&run_dir, LockKind::Run, "anf train")?;
-    runconfig::create_run_dir(&run_dir, &config)?;
+    let removed = runconfig::create_run_dir(&run_dir, &config)?;
+    if !removed.is_empty() {
+        eprintln!("{}", runconfig::failed_start_note(&run_dir, &removed));
+    }
     Ok((config, run_dir, lock))
 }
 

@@ -19,6 +19,7 @@ pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
+    failed_start_note,
     evaluated_points, truncate_logs_after,
 };
 pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};

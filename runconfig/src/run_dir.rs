@@ -14,8 +14,10 @@ use std::path::{Path, PathBuf};
 /// A run folder could not be created or written.
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
-    /// The folder already holds a run.
-    #[error("run folder {0} already holds a run (config.json exists): choose another --run-dir or remove it")]
+    /// The folder already holds a run with results.
+    #[error(
+        "run folder {0} already holds a run with results: `anf train --resume` it, or choose another --run-dir"
+    )]
     Exists(PathBuf),
     /// The folder holds files but no run config.
     #[error(
@@ -422,12 +424,44 @@ pub fn truncate_logs_after(dir: &Path, update: u64) -> Result<usize, RunDirError
     Ok(removed)
 }
 
-/// Writes `config.json` into a new run folder (creating it), refusing a
-/// folder that already holds a run.
-pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<(), RunDirError> {
+/// The files of a run folder that hold results: a run folder with none of them is one whose
+/// start failed (or was killed in its random phase, before any checkpoint), and starting
+/// afresh there loses nothing.
+fn results_in(dir: &Path) -> Vec<&'static str> {
+    let has_rows = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).is_ok_and(|text| text.lines().nth(1).is_some_and(|l| !l.is_empty()))
+    };
+    let files = ["checkpoint.bin", "final_policy.bin"].into_iter().filter(|f| dir.join(f).exists());
+    let logs = ["metrics.csv", "eval.csv", "connectivity.csv"].into_iter().filter(|f| has_rows(f));
+    files.chain(logs).collect()
+}
+
+/// Writes `config.json` into a new run folder (creating it), refusing a folder that holds a
+/// run's results or files of another kind. What a failed start left (a config, empty logs,
+/// the step-0 policy, process logs) is removed first; returns those names, for a note.
+pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<Vec<String>, RunDirError> {
     let config_path = dir.join("config.json");
+    let mut removed = Vec::new();
     if config_path.exists() {
-        return Err(RunDirError::Exists(dir.to_owned()));
+        if !results_in(dir).is_empty() {
+            return Err(RunDirError::Exists(dir.to_owned()));
+        }
+        let io = |path: &Path| {
+            let path = path.to_owned();
+            move |source| RunDirError::Io { path, source }
+        };
+        for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+            let entry = entry.map_err(io(dir))?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            // The locks are this launch's own.
+            if matches!(name.as_str(), "run.lock" | "learner.lock") {
+                continue;
+            }
+            let path = entry.path();
+            if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) }.map_err(io(&path))?;
+            removed.push(name);
+        }
+        removed.sort();
     }
     // Results without a config (a run whose config.json was deleted, another tool's folder)
     // would be overwritten: only the locks this launch just took may be there.
@@ -444,7 +478,21 @@ pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<(), RunDirErro
     }
     std::fs::create_dir_all(dir).map_err(|source| RunDirError::Io { path: dir.to_owned(), source })?;
     let text = serde_json::to_string_pretty(config).expect("configs always serialise") + "\n";
-    std::fs::write(&config_path, text).map_err(|source| RunDirError::Io { path: config_path, source })
+    std::fs::write(&config_path, text).map_err(|source| RunDirError::Io { path: config_path, source })?;
+    Ok(removed)
+}
+
+/// The note that a new run replaced what a failed start left in `dir` (a JSON line).
+pub fn failed_start_note(dir: &Path, removed: &[String]) -> String {
+    serde_json::json!({
+        "event": "note",
+        "message": format!(
+            "{} held a run that never produced results (a failed start); removed its files ({}) and started afresh",
+            dir.display(),
+            removed.join(", ")
+        ),
+    })
+    .to_string()
 }
 
 /// A run folder with all its logs, as one process (the single-process
@@ -462,7 +510,10 @@ pub struct RunDir {
 impl RunDir {
     /// Creates the folder with `config.json` and every log.
     pub fn create(dir: &Path, config: &TrainConfig) -> Result<RunDir, RunDirError> {
-        create_run_dir(dir, config)?;
+        let removed = create_run_dir(dir, config)?;
+        if !removed.is_empty() {
+            eprintln!("{}", failed_start_note(dir, &removed));
+        }
         Ok(RunDir {
             dir: dir.to_owned(),
             metrics: MetricsLog::create(dir)?,

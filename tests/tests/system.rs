@@ -773,3 +773,29 @@ fn a_killed_evaluation_actor_is_restarted_and_every_evaluation_point_gets_one_ro
     assert_eq!(rows, vec![0, 1000, 2000, 3000, 4000]);
     assert_eq!(learner_counts(&run), (5000, 0, 4000), "resuming a trained run trains no more");
 }
+
+#[test]
+fn a_run_whose_start_failed_can_be_started_again_in_the_same_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned()];
+    args.extend(train_args(&run, 200, 200, 10));
+    // A learner that fails before the run starts (as a full disk or a bad binary would).
+    let failing: Vec<String> = args.iter().cloned().chain(["--learner-bin".to_owned(), "/bin/false".to_owned()]).collect();
+    let output = finish(spawn_anf(&failing), "anf train with a failing learner");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("the learner stopped with exit code 1 before starting the run"), "{stderr}");
+    assert!(run.join("config.json").exists(), "the failed start left its config");
+    // The same command again starts afresh: the failed start left no results to keep.
+    let output = finish(spawn_anf(&args), "anf train after a failed start");
+    assert_success(&output, "anf train after a failed start");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("held a run that never produced results (a failed start)"), "{stderr}");
+    assert_eq!(learner_counts(&run), (400, 0, 200));
+    // A run with results is refused as before.
+    let output = finish(spawn_anf(&args), "anf train into a finished run");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("already holds a run with results"), "{stderr}");
+}
