@@ -68,8 +68,20 @@ pub enum CheckpointError {
         message: String,
     },
     /// The checkpoint belongs to another config.
-    #[error("checkpoint.bin is from another run config: field {0} differs")]
-    OtherConfig(String),
+    #[error(
+        "checkpoint.bin is from another run config: {field} is {stored} in the checkpoint and {ours} in this run{}",
+        if more.is_empty() { String::new() } else { format!(" (other fields that differ: {})", more.join(", ")) }
+    )]
+    OtherConfig {
+        /// The difference that matters most (task, then algorithm, noise, seed, the rest).
+        field: String,
+        /// Its value in the checkpoint (JSON).
+        stored: String,
+        /// Its value in this run's config (JSON).
+        ours: String,
+        /// The other fields that differ.
+        more: Vec<String>,
+    },
     /// The agent state is refused.
     #[error("checkpoint.bin: {0}")]
     Agent(#[from] agents::CheckpointError),
@@ -196,8 +208,22 @@ pub fn load(
         Err(_) => stored,
     };
     let ours = serde_json::to_value(config).expect("configs always serialise");
-    if let Some(field) = first_difference(&stored, &ours, "") {
-        return Err(CheckpointError::OtherConfig(field));
+    let mut differences = Vec::new();
+    differences_of(&stored, &ours, "", &mut differences);
+    // What a user mixed up first: a checkpoint of another task or algorithm is reported as such,
+    // not by the first field in alphabetical order.
+    let rank = |field: &str| {
+        let order = ["task", "agent.variant", "noise", "seed"];
+        order.iter().position(|p| field == *p || field.starts_with(&format!("{p}."))).unwrap_or(order.len())
+    };
+    differences.sort_by_key(|(field, _, _)| rank(field));
+    if let Some(((field, stored, ours), rest)) = differences.split_first() {
+        return Err(CheckpointError::OtherConfig {
+            field: field.clone(),
+            stored: stored.to_string(),
+            ours: ours.to_string(),
+            more: rest.iter().map(|(f, _, _)| f.clone()).collect(),
+        });
     }
     let (low, high) = action_box;
     let agent = Agent::restore(config.agent.clone(), obs_dim, low, high, &body.agent)?;
@@ -256,20 +282,24 @@ fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8], CheckpointError
     Ok(body)
 }
 
-/// The dotted name of the first field where `a` and `b` differ.
-fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Option<String> {
-    use serde_json::Value::Object;
+/// Every leaf where two configs differ, as (dotted field, value in `a`, value in `b`); a field
+/// one side lacks counts with `null`.
+fn differences_of(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    at: &str,
+    out: &mut Vec<(String, serde_json::Value, serde_json::Value)>,
+) {
+    use serde_json::Value::{Null, Object};
     let name = |key: &str| if at.is_empty() { key.to_owned() } else { format!("{at}.{key}") };
     match (a, b) {
         (Object(a), Object(b)) => {
-            let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
-            keys.into_iter().find_map(|k| match (a.get(k), b.get(k)) {
-                (Some(x), Some(y)) => first_difference(x, y, &name(k)),
-                _ => Some(name(k)),
-            })
+            for k in a.keys().chain(b.keys().filter(|k| !a.contains_key(*k))) {
+                differences_of(a.get(k).unwrap_or(&Null), b.get(k).unwrap_or(&Null), &name(k), out);
+            }
         }
-        _ if a == b => None,
-        _ => Some(if at.is_empty() { "(whole config)".to_owned() } else { at.to_owned() }),
+        _ if a == b => {}
+        _ => out.push((if at.is_empty() { "(whole config)".to_owned() } else { at.to_owned() }, a.clone(), b.clone())),
     }
 }
 
@@ -424,10 +454,29 @@ mod tests {
         assert!(refused(&newer, &config).contains("format version 2"));
         let mut other = config.clone();
         other.agent.lr = 3e-4;
-        assert_eq!(refused(&good, &other), "checkpoint.bin is from another run config: field agent.lr differs");
+        assert_eq!(
+            refused(&good, &other),
+            "checkpoint.bin is from another run config: agent.lr is 0.001 in the checkpoint and 0.0003 in this run"
+        );
         other = config.clone();
         other.seed = 2;
-        assert_eq!(refused(&good, &other), "checkpoint.bin is from another run config: field seed differs");
+        assert_eq!(
+            refused(&good, &other),
+            format!(
+                "checkpoint.bin is from another run config: seed is {} in the checkpoint and 2 in this run",
+                config.seed
+            )
+        );
+        // Another task (and so other defaults) is named as such, before fields that sort first.
+        other = config.clone();
+        other.task = TaskConfig::new(TaskName::Walker2d);
+        other.checkpoint_every += 1;
+        other.agent.lr = 3e-4;
+        assert_eq!(
+            refused(&good, &other),
+            "checkpoint.bin is from another run config: task.name is \"Hopper-v3\" in the checkpoint and \
+             \"Walker2d-v3\" in this run (other fields that differ: agent.lr, checkpoint_every)"
+        );
         std::fs::write(&path, &good).unwrap();
         assert!(load_from(dir.path(), &config, &noise).is_ok());
     }
@@ -451,6 +500,10 @@ mod tests {
         legacy["agent"]["policy_delay"] = serde_json::json!(3);
         save_with(dir.path(), &legacy.to_string(), &state).unwrap();
         let message = load_from(dir.path(), &config, &noise).err().expect("refused").to_string();
-        assert!(message.starts_with("checkpoint.bin is from another run config: field agent."), "{message}");
+        assert!(
+            message.starts_with("checkpoint.bin is from another run config: agent.")
+                && message.contains("policy_delay"),
+            "{message}"
+        );
     }
 }

@@ -64,7 +64,10 @@ mod tests {
 
     #[test]
     fn messages_become_valid_json_strings() {
-        assert_eq!(json_string("Nan, Inf or huge value in QACC at DOF 0."), "\"Nan, Inf or huge value in QACC at DOF 0.\"");
+        assert_eq!(
+            json_string("Nan, Inf or huge value in QACC at DOF 0."),
+            "\"Nan, Inf or huge value in QACC at DOF 0.\""
+        );
         assert_eq!(json_string("a \"b\" \\ c\n"), "\"a \\\"b\\\" \\\\ c\\u000a\"");
     }
 }

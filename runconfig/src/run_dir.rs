@@ -15,9 +15,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
     /// The folder already holds a run with results.
-    #[error(
-        "run folder {0} already holds a run with results: `anf train --resume` it, or choose another --run-dir"
-    )]
+    #[error("run folder {0} already holds a run with results: `anf train --resume` it, or choose another --run-dir")]
     Exists(PathBuf),
     /// The folder holds files but no run config.
     #[error(
@@ -458,7 +456,8 @@ pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<Vec<String>, R
                 continue;
             }
             let path = entry.path();
-            if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) }.map_err(io(&path))?;
+            if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) }
+                .map_err(io(&path))?;
             removed.push(name);
         }
         removed.sort();

@@ -781,7 +781,8 @@ fn a_run_whose_start_failed_can_be_started_again_in_the_same_folder() {
     let mut args = vec!["train".to_owned()];
     args.extend(train_args(&run, 200, 200, 10));
     // A learner that fails before the run starts (as a full disk or a bad binary would).
-    let failing: Vec<String> = args.iter().cloned().chain(["--learner-bin".to_owned(), "/bin/false".to_owned()]).collect();
+    let failing: Vec<String> =
+        args.iter().cloned().chain(["--learner-bin".to_owned(), "/bin/false".to_owned()]).collect();
     let output = finish(spawn_anf(&failing), "anf train with a failing learner");
     assert!(!output.status.success());
     let stderr = String::from_utf8_lossy(&output.stderr);
