@@ -57,6 +57,9 @@ impl Assets {
             (None, Some(dir)) => PathBuf::from(dir),
             (None, None) => Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("assets"),
         };
+        // Absolute, so that the processes a launcher starts (and their messages) name the same
+        // folder from any working directory; a path the OS cannot make absolute stays as given.
+        let dir = std::path::absolute(&dir).unwrap_or(dir);
         Assets { dir }
     }
 
@@ -92,6 +95,14 @@ fn pinned_sha256(file: &str) -> Option<&'static str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_relative_assets_folder_is_made_absolute_against_the_working_directory() {
+        let assets = Assets::locate(Some(Path::new("some/assets")));
+        assert_eq!(assets.dir(), std::env::current_dir().unwrap().join("some/assets"));
+        let given = Path::new("/srv/anf/assets");
+        assert_eq!(Assets::locate(Some(given)).dir(), given);
+    }
 
     #[test]
     fn every_model_file_is_pinned() {
