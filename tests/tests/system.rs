@@ -55,10 +55,12 @@ fn read(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// The JSON line `{"event": event, ...}` of a process log.
+/// The newest JSON line `{"event": event, ...}` of a process log (logs are appended to by
+/// every launch of a run).
 fn summary(log_path: &Path, event: &str) -> serde_json::Value {
     let log = read(log_path);
     log.lines()
+        .rev()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .find(|v| v["event"] == event)
         .unwrap_or_else(|| panic!("no {event} line in {}:\n{log}", log_path.display()))
@@ -799,4 +801,31 @@ fn a_run_whose_start_failed_can_be_started_again_in_the_same_folder() {
     assert!(!output.status.success());
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("already holds a run with results"), "{stderr}");
+}
+
+#[test]
+fn the_processes_of_a_run_end_with_their_launcher_and_the_run_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
+    args.extend(train_args(&run, 1000, 4000, 11));
+    let mut launcher = spawn_anf(&args);
+    wait_for_metrics_rows(&run, 2);
+    let run_processes = || [pids_of(&run, "anf-learner", &[]), pids_of(&run, "anf-actor", &[])].concat();
+    assert_eq!(run_processes().len(), 4, "learner, two actors and the evaluation actor");
+    signal(launcher.id(), "KILL");
+    launcher.wait().unwrap();
+    // Each gets SIGTERM from the kernel when the launcher dies, and shuts down.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !run_processes().is_empty() {
+        assert!(Instant::now() < deadline, "orphans of a killed launcher still run: {:?}", run_processes());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    let output = finish(spawn_anf(&resume), "anf train --resume after its launcher was killed");
+    assert_success(&output, "anf train --resume after its launcher was killed");
+    assert_eq!(learner_counts(&run).0, 5000);
+    let mut rows = eval_rows(&run);
+    rows.sort_unstable();
+    assert_eq!(rows, vec![0, 2000, 4000]);
 }
