@@ -67,6 +67,7 @@ pub fn evaluation_loop(
                 }
             }
             returns.push(episode_return);
+            source.episode_done()?;
         }
         let row = EvalRow {
             train_step: next,
@@ -79,7 +80,6 @@ pub fn evaluation_loop(
             log.write(&row)?;
         }
         on_row(row);
-        source.evaluated()?;
         done += 1;
         next += config.eval_every;
     }

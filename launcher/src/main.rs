@@ -5,9 +5,12 @@
 mod bench;
 mod env_cmd;
 mod experiment_cmd;
+mod heartbeats;
 mod options;
+mod progress_view;
 mod report_cmd;
 mod run_args;
+mod supervisor;
 mod train_cmd;
 mod train_local_cmd;
 

@@ -241,6 +241,9 @@ impl LearnerCore {
                 };
                 took_any = true;
                 self.train_on_newest(policy_version, link, evaluations, on_status)?;
+                // While actors keep the queue full this loop runs on: the heartbeat (about one a
+                // second; a look at the clock otherwise) must not wait for it to drain.
+                link.keep_alive()?;
             }
             if self.progress.transitions_received >= total {
                 completed = true;
@@ -365,7 +368,6 @@ impl LearnerCore {
                 updates: self.progress.updates,
                 updates_per_second: self.updates_per_second,
             });
-            link.keep_alive()?;
         }
         Ok(())
     }

@@ -707,6 +707,60 @@ fn stopping_and_continuing_processes_of_a_run_is_harmless() {
 }
 
 #[test]
+fn hung_processes_are_replaced_and_a_stopped_launcher_harms_no_one() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args: Vec<String> = "train --actors 2 --hang-timeout 5".split_whitespace().map(str::to_owned).collect();
+    args.extend(train_args(&run, 500, 6000, 9));
+    // Its own process group, to stop the launcher with all its processes.
+    let child = Command::new(anf_bin())
+        .args(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    wait_for_metrics_rows(&run, 1);
+    // The whole run stopped for longer than the hang timeout (Ctrl-Z of the launcher and
+    // `fg`): the launcher did not watch that silence, so nobody is replaced for it.
+    let group = format!("-{}", child.id());
+    assert!(Command::new("kill").args(["-STOP", "--", &group]).status().unwrap().success());
+    std::thread::sleep(Duration::from_secs(7));
+    assert!(Command::new("kill").args(["-CONT", "--", &group]).status().unwrap().success());
+    // Actor 1 and the evaluation actor stop and stay stopped: hung, they are replaced.
+    let stopped: Vec<u32> = [&["--actor-id", "1"][..], &["--eval"][..]]
+        .iter()
+        .map(|with| {
+            let pids = pids_of(&run, "anf-actor", with);
+            assert_eq!(pids.len(), 1, "{with:?}: {pids:?}");
+            signal(pids[0], "STOP");
+            pids[0]
+        })
+        .collect();
+    let output = finish(child, "anf train");
+    assert_success(&output, "anf train with hung processes");
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(launcher.contains("the launcher itself did not run for"), "{launcher}");
+    for hung in ["actor 1", "the evaluation actor"] {
+        let line = launcher
+            .lines()
+            .find(|l| l.contains(&format!("{hung} has sent no heartbeat for")) && l.ends_with("hung, killing it"));
+        assert!(line.is_some(), "{hung} is killed as hung:\n{launcher}");
+    }
+    let state = run_state(&run);
+    assert_eq!(
+        (state.actor_generations.clone(), state.actor_restarts, state.eval_restarts),
+        (vec![0, 1], 1, 1),
+        "one replacement each, none for the stop of the whole run:\n{launcher}"
+    );
+    let alive: Vec<u32> = pids_of(&run, "anf-actor", &[]);
+    assert!(stopped.iter().all(|pid| !alive.contains(pid)), "the hung processes were killed: {alive:?}");
+    assert_eq!(learner_counts(&run), (6500, 0, 6000), "no transition lost or counted twice");
+    assert_eq!(eval_rows(&run), [0, 3000, 6000], "every evaluation point once");
+}
+
+#[test]
 fn actors_that_finish_at_the_end_of_a_run_are_not_restarted() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");

@@ -292,7 +292,7 @@ impl EvaluationSource for InProcessEvaluation {
         Ok(())
     }
 
-    fn evaluated(&mut self) -> Result<(), TransportError> {
+    fn episode_done(&mut self) -> Result<(), TransportError> {
         Ok(())
     }
 }

@@ -146,6 +146,7 @@ pub trait EvaluationSource {
     fn run_ending(&mut self) -> Result<bool, TransportError>;
     /// Sleeps until a new point may be there or `timeout` has passed.
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError>;
-    /// Called after each evaluation (a supervisor's liveness signal).
-    fn evaluated(&mut self) -> Result<(), TransportError>;
+    /// Called after each evaluation episode (a supervisor's liveness signal: an evaluation of
+    /// many long episodes can take minutes).
+    fn episode_done(&mut self) -> Result<(), TransportError>;
 }

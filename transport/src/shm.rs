@@ -323,6 +323,7 @@ pub struct ShmEvaluation {
     listener: ProgressListener,
     control: ControlSubscriber,
     heartbeat: HeartbeatPublisher,
+    last_beat: Instant,
 }
 
 impl ShmEvaluation {
@@ -336,6 +337,7 @@ impl ShmEvaluation {
             control: ControlSubscriber::open(&node)?,
             heartbeat: HeartbeatPublisher::open(&node, 0)?,
             node,
+            last_beat: Instant::now(),
         })
     }
 }
@@ -362,8 +364,11 @@ impl EvaluationSource for ShmEvaluation {
         Ok(())
     }
 
-    fn evaluated(&mut self) -> Result<(), TransportError> {
-        self.heartbeat.beat()?;
+    fn episode_done(&mut self) -> Result<(), TransportError> {
+        if self.last_beat.elapsed() > KEEP_ALIVE_EVERY {
+            self.heartbeat.beat()?;
+            self.last_beat = Instant::now();
+        }
         Ok(())
     }
 }
