@@ -10,16 +10,19 @@
 
 mod eval;
 mod process;
+mod state;
 
 pub use eval::evaluation_loop;
 pub use process::{
-    Actor, ActorPlace, ActorReport, STARTUP_TIMEOUT, Start, Step, actor_loop, random_share, replaced_count,
+    Actor, ActorPlace, ActorReport, STARTUP_TIMEOUT, Saving, Start, Step, actor_loop, random_share, replaced_count,
 };
+pub use state::{ActorState, StateFileError, StateFiles, load_state, states_dir};
 
 use protocol::RunId;
 use runconfig::{EVAL_ACTOR_ID, EvalLog};
 use std::path::{Path, PathBuf};
 use tasks::{Assets, NoisyTask, Task};
+use transport::ProgressSource;
 use transport::shm::{RunDims, ShmActor, ShmEvaluation};
 
 /// Why an actor or the evaluation loop stopped with an error.
@@ -58,6 +61,12 @@ pub enum ActorError {
         /// The environment's.
         expected: (u32, u32),
     },
+    /// A saved actor state could not be read or written.
+    #[error(transparent)]
+    StateFile(#[from] StateFileError),
+    /// A saved actor state does not fit this actor's environment.
+    #[error("cannot continue from the saved actor state: {0}")]
+    Restore(#[from] tasks::RestoreError),
     /// The actor id is outside the run's actors.
     #[error("actor id {actor_id} is out of range: the run has {actors} actors (ids 0..{actors})")]
     ActorId {
@@ -95,12 +104,34 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
     if who.actor_id >= actors {
         return Err(ActorError::ActorId { actor_id: who.actor_id, actors });
     }
-    let stream_id = runconfig::actor_stream_id(who.actor_id, who.generation);
-    let mut env =
-        NoisyTask::new(Task::new(config.task, &Assets::locate(None))?, &config.noise, config.seed, stream_id)?;
+    let mut stream_id = runconfig::actor_stream_id(who.actor_id, who.generation);
+    let new_env = |stream_id| -> Result<NoisyTask, ActorError> {
+        Ok(NoisyTask::new(Task::new(config.task, &Assets::locate(None))?, &config.noise, config.seed, stream_id)?)
+    };
+    let mut env = new_env(stream_id)?;
     let mut link = ShmActor::open(&who.run_id, &config, who.actor_id, who.generation, dims_of(&env))?;
+    let saving = if config.system.sync == runconfig::SyncMode::Lockstep {
+        let restore = if who.start == Start::Joining {
+            // In lockstep the learner's count waits for this actor, so it is the checkpoint's.
+            let count = link.wait_for_progress(STARTUP_TIMEOUT)?.transitions_received;
+            let state = load_state(&who.run_dir, who.actor_id, count)?;
+            let line = serde_json::json!({"event": "actor_state", "count": count, "restored": state.is_some()});
+            eprintln!("{line}");
+            state
+        } else {
+            None
+        };
+        if let Some(state) = &restore {
+            // The saved stream goes on; the new generation's is not used.
+            stream_id = state.stream_id;
+            env = new_env(stream_id)?;
+        }
+        Some(Saving { files: StateFiles::new(&who.run_dir, who.actor_id, &config), restore })
+    } else {
+        None
+    };
     let place = ActorPlace { actor_id: who.actor_id, stream_id, start: who.start };
-    actor_loop(&config, &mut env, &mut link, place)
+    actor_loop(&config, &mut env, &mut link, place, saving)
 }
 
 /// Runs the evaluation actor process until every evaluation point of the run is evaluated or

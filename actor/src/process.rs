@@ -4,6 +4,7 @@
 //! `train-local` (in-process).
 
 use crate::ActorError;
+use crate::state::{ActorState, StateFiles};
 use agents::Policy;
 use params::{ParamsSnapshot, policy_of};
 use rand::rngs::Xoshiro256PlusPlus;
@@ -85,8 +86,9 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
     env: &mut NoisyTask<E>,
     link: &mut L,
     place: ActorPlace,
+    saving: Option<Saving>,
 ) -> Result<ActorReport, ActorError> {
-    let mut actor = Actor::start(config, env, link, place)?;
+    let mut actor = Actor::start(config, env, link, place, saving)?;
     loop {
         match actor.step(env, link)? {
             Step::Sent => {}
@@ -97,6 +99,14 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
             Step::Finished => return Ok(actor.report()),
         }
     }
+}
+
+/// A lockstep actor's saved states: where they go, and the one to continue from.
+pub struct Saving {
+    /// Where the states go.
+    pub files: StateFiles,
+    /// The state to continue from (a resumed run's, of the learner's count).
+    pub restore: Option<ActorState>,
 }
 
 /// What one call of [`Actor::step`] did.
@@ -134,15 +144,18 @@ pub struct Actor<'c> {
     /// The cached progress must be read again before the next step.
     recheck: bool,
     top_up: TopUp,
+    states: Option<StateFiles>,
 }
 
 impl<'c> Actor<'c> {
     /// Waits for the learner's first progress and starts the first episode.
+    /// With `saving`, it saves its states for a resume and continues from the one given.
     pub fn start<L: ActorEnd + ?Sized, E: Environment>(
         config: &'c TrainConfig,
         env: &mut NoisyTask<E>,
         link: &mut L,
         place: ActorPlace,
+        saving: Option<Saving>,
     ) -> Result<Actor<'c>, ActorError> {
         let actors = config.system.actors;
         let spec = env.task_spec().clone();
@@ -172,9 +185,29 @@ impl<'c> Actor<'c> {
             permutation: None,
             recheck: true,
             top_up: TopUp::default(),
+            states: None,
         };
-        actor.start_episode(env);
+        let (states, restore) = saving.map_or((None, None), |s| (Some(s.files), s.restore));
+        actor.states = states;
+        match restore {
+            Some(state) => actor.restore(env, state)?,
+            None => actor.start_episode(env),
+        }
         Ok(actor)
+    }
+
+    /// Continues from a saved state: mid-episode, or with the episode start its last step
+    /// led to.
+    fn restore<E: Environment>(&mut self, env: &mut NoisyTask<E>, state: ActorState) -> Result<(), ActorError> {
+        env.restore(&state.env)?;
+        self.resumed_steps = state.steps;
+        self.action_rng = state.action_rng;
+        self.exploration_rng = state.exploration_rng;
+        self.permutation = state.permutation;
+        if let Some(permutation) = state.pending_reset {
+            self.start_episode_with(env, permutation);
+        }
+        Ok(())
     }
 
     /// What it did so far.
@@ -187,6 +220,10 @@ impl<'c> Actor<'c> {
     /// JSON line, for scripts and tests.
     fn start_episode<E: Environment>(&mut self, env: &mut NoisyTask<E>) {
         let index = env.permutation_for(self.progress.updates);
+        self.start_episode_with(env, index);
+    }
+
+    fn start_episode_with<E: Environment>(&mut self, env: &mut NoisyTask<E>, index: u32) {
         if self.config.noise.permute_every.is_some() && self.permutation != Some(index) {
             let line = serde_json::json!({
                 "event": "permutation", "actor": self.place.actor_id, "permutation": index,
@@ -196,6 +233,14 @@ impl<'c> Actor<'c> {
             self.permutation = Some(index);
         }
         env.reset(index);
+    }
+
+    /// The run needs no more steps: a saving actor writes its last states.
+    fn finished(&mut self) -> Result<Step, ActorError> {
+        if let Some(files) = self.states.as_mut() {
+            files.at_stop()?;
+        }
+        Ok(Step::Finished)
     }
 
     fn may_step(&mut self, steps: u64) -> bool {
@@ -216,7 +261,7 @@ impl<'c> Actor<'c> {
             }
             if link.stop_requested()? || self.progress.run_state() == Some(RunState::Stopping) {
                 link.flush()?;
-                return Ok(Step::Finished);
+                return self.finished();
             }
             if !self.may_step(steps) {
                 self.recheck = true;
@@ -248,6 +293,20 @@ impl<'c> Actor<'c> {
             *dst = v as f32;
         }
         let next_key = env.key();
+        if let Some(files) = self.states.as_mut() {
+            // Before the send: once the learner has taken this transition in (and may have
+            // checkpointed), its state is on disk.
+            let ended = step.terminated || step.truncated;
+            files.before_send(ActorState {
+                steps: steps + 1,
+                stream_id: self.place.stream_id,
+                action_rng: self.action_rng.clone(),
+                exploration_rng: self.exploration_rng.clone(),
+                permutation: self.permutation,
+                env: env.state(),
+                pending_reset: ended.then(|| env.permutation_for(self.progress.updates)),
+            })?;
+        }
         let wire = |k: noise::NoiseKey| protocol::WireNoiseKey::new(k.stream, k.obs_index, k.permutation);
         let sent = link.send(&Transition {
             env_step: steps,
@@ -263,7 +322,7 @@ impl<'c> Actor<'c> {
         });
         match sent {
             // Stopped while waiting for room in the learner's queue: the run needs no more.
-            Err(TransportError::Stopped) => return Ok(Step::Finished),
+            Err(TransportError::Stopped) => return self.finished(),
             other => other?,
         }
         self.report.steps += 1;

@@ -198,7 +198,7 @@ impl<E: Environment> ActorOnLearnerThread<'_, '_, E> {
             Some(actor) => actor,
             None => {
                 let place = ActorPlace { actor_id: 0, stream_id: 0, start: Start::Fresh };
-                self.actor.insert(Actor::start(self.config, self.env, &mut self.actor_end, place)?)
+                self.actor.insert(Actor::start(self.config, self.env, &mut self.actor_end, place, None)?)
             }
         };
         actor.step(self.env, &mut self.actor_end)

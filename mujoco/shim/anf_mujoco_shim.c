@@ -24,6 +24,8 @@ typedef struct {
   mjtNum* cvel;
   mjtNum* qfrc_actuator;
   mjtNum* cfrc_ext;
+  mjtNum* time;
+  mjtNum* qacc_warmstart;
 } anf_data_view;
 
 void anf_model_view_get(const mjModel* m, anf_model_view* out) {
@@ -46,6 +48,8 @@ void anf_data_view_get(mjData* d, anf_data_view* out) {
   out->cvel = d->cvel;
   out->qfrc_actuator = d->qfrc_actuator;
   out->cfrc_ext = d->cfrc_ext;
+  out->time = &d->time;
+  out->qacc_warmstart = d->qacc_warmstart;
 }
 
 int anf_header_version(void) { return mjVERSION_HEADER; }

@@ -44,6 +44,9 @@ pub struct DataView {
     pub cvel: *mut f64,
     pub qfrc_actuator: *mut f64,
     pub cfrc_ext: *mut f64,
+    /// `&d->time`: one double.
+    pub time: *mut f64,
+    pub qacc_warmstart: *mut f64,
 }
 
 unsafe extern "C" {

@@ -254,6 +254,8 @@ enum Field {
     Cvel,
     QfrcActuator,
     CfrcExt,
+    Time,
+    QaccWarmstart,
 }
 
 /// Simulation state of one model (`mjData`).
@@ -325,6 +327,8 @@ impl Data {
             Field::Cvel => (view.cvel, model.nbody() * 6),
             Field::QfrcActuator => (view.qfrc_actuator, model.nv()),
             Field::CfrcExt => (view.cfrc_ext, model.nbody() * 6),
+            Field::Time => (view.time, 1),
+            Field::QaccWarmstart => (view.qacc_warmstart, model.nv()),
         }
     }
 
@@ -376,6 +380,33 @@ impl Data {
     /// Body centres of mass in world frame (nbody x 3).
     pub fn xipos(&self) -> &[f64] {
         self.slice(Field::Xipos)
+    }
+
+    /// Body centres of mass (nbody x 3), writable: restoring a saved state puts back the
+    /// values a task reads before its next `mj_step` recomputes them.
+    pub fn xipos_mut(&mut self) -> &mut [f64] {
+        self.slice_mut(Field::Xipos)
+    }
+
+    /// Simulation time.
+    pub fn time(&self) -> f64 {
+        self.slice(Field::Time)[0]
+    }
+
+    /// Sets the simulation time.
+    pub fn set_time(&mut self, time: f64) {
+        self.slice_mut(Field::Time)[0] = time;
+    }
+
+    /// The constraint solver's warm start (nv): `mj_step` leaves the accelerations it found
+    /// here and starts from them next time, so a state restored without it steps differently.
+    pub fn qacc_warmstart(&self) -> &[f64] {
+        self.slice(Field::QaccWarmstart)
+    }
+
+    /// The warm start (nv), writable.
+    pub fn qacc_warmstart_mut(&mut self) -> &mut [f64] {
+        self.slice_mut(Field::QaccWarmstart)
     }
 
     /// Body inertias in the centre-of-mass frame (nbody x 10).

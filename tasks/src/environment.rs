@@ -19,6 +19,35 @@ pub trait Environment: Send {
     /// One env step; refuses actions of the wrong length or not finite, and steps after the
     /// episode ended.
     fn step(&mut self, action: &[f64]) -> Result<Step, StepError>;
+    /// Everything that decides the next steps, mid-episode included.
+    fn state(&self) -> EnvState;
+    /// Continues exactly from `state` (of this task): the next steps equal those the saved
+    /// environment would have taken, bit for bit. Refuses a state of other dimensions or with
+    /// values that are not finite.
+    fn restore(&mut self, state: &EnvState) -> Result<(), StepError>;
+}
+
+/// An environment's state between two steps, as [`Environment::state`] takes it: for a
+/// resumed run to continue the episodes its actor was in (lockstep runs resume bit for bit).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EnvState {
+    /// Simulation time.
+    pub time: f64,
+    /// Generalised positions (nq).
+    pub qpos: Vec<f64>,
+    /// Generalised velocities (nv).
+    pub qvel: Vec<f64>,
+    /// The constraint solver's warm start (nv); without it the next step differs in the last bits.
+    pub qacc_warmstart: Vec<f64>,
+    /// Body centres of mass (nbody x 3): Humanoid's reward reads them before its step
+    /// recomputes them (as Gym does), so they are part of the state.
+    pub xipos: Vec<f64>,
+    /// The current observation.
+    pub obs: Vec<f64>,
+    /// Steps of the current episode.
+    pub episode_steps: u32,
+    /// The episode ended (terminated or truncated).
+    pub done: bool,
 }
 
 impl Environment for Task {
@@ -40,5 +69,13 @@ impl Environment for Task {
 
     fn step(&mut self, action: &[f64]) -> Result<Step, StepError> {
         Task::step(self, action)
+    }
+
+    fn state(&self) -> EnvState {
+        Task::state(self)
+    }
+
+    fn restore(&mut self, state: &EnvState) -> Result<(), StepError> {
+        Task::restore(self, state)
     }
 }

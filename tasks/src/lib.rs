@@ -17,8 +17,8 @@ mod record;
 mod task;
 
 pub use assets::{ASSETS_ENV, AssetError, Assets};
-pub use environment::Environment;
-pub use noisy::NoisyTask;
+pub use environment::{EnvState, Environment};
+pub use noisy::{NoisyState, NoisyTask, RestoreError};
 pub use record::{RecordingPolicy, record_histograms, record_histograms_with};
 pub use task::{Physics, Step, StepError, Task, TaskError, TaskSpec};
 pub use taskspec::{ContactForces, EPISODE_STEPS, TaskConfig, TaskName, UnknownTask};

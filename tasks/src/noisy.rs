@@ -2,7 +2,7 @@
 //! noise features (ENE) and, for a PENE, permuted every `T_p` training steps
 //! of the run (the caller says which permutation each episode gets).
 
-use crate::environment::Environment;
+use crate::environment::{EnvState, Environment};
 use crate::task::{Step, StepError, Task, TaskSpec};
 use noise::{NoiseConfigError, NoiseKey, NoiseSource, NoiseSpec, actor_stream};
 use rand::SeedableRng;
@@ -29,6 +29,44 @@ pub struct NoisyTask<E: Environment = Task> {
     /// `obs` holds the noisy form of the current `key`.
     obs_current: bool,
     key: NoiseKey,
+}
+
+/// A [`NoisyTask`]'s state between two steps ([`NoisyTask::state`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NoisyState {
+    /// The wrapped environment's.
+    pub env: EnvState,
+    /// The noise stream (run seed and actor stream).
+    pub stream: u64,
+    /// Index of the next observation in the stream.
+    pub next_obs_index: u64,
+    /// Env steps over all episodes.
+    pub env_steps: u64,
+    /// The current episode's PENE permutation.
+    pub permutation: u32,
+    /// The reset-noise generator.
+    pub reset_rng: Xoshiro256PlusPlus,
+}
+
+/// Why a saved [`NoisyState`] was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum RestoreError {
+    /// Saved by an environment of another noise stream.
+    #[error(
+        "the saved state is of noise stream {saved:#x}, this environment's is {ours:#x}: another actor or run seed"
+    )]
+    Stream {
+        /// The saved stream.
+        saved: u64,
+        /// This environment's.
+        ours: u64,
+    },
+    /// Saved before the first observation.
+    #[error("the saved state has no observation yet")]
+    NoObservation,
+    /// The environment refused its part.
+    #[error(transparent)]
+    Env(#[from] StepError),
 }
 
 impl<E: Environment> NoisyTask<E> {
@@ -147,6 +185,37 @@ impl<E: Environment> NoisyTask<E> {
         Ok(step)
     }
 
+    /// Everything that decides the next observations, noise and resets.
+    pub fn state(&self) -> NoisyState {
+        NoisyState {
+            env: self.task.state(),
+            stream: self.stream,
+            next_obs_index: self.next_obs_index,
+            env_steps: self.env_steps,
+            permutation: self.permutation,
+            reset_rng: self.reset_rng.clone(),
+        }
+    }
+
+    /// Continues exactly from `state`, which must be of this environment's stream (the same
+    /// run seed and actor stream) and task.
+    pub fn restore(&mut self, state: &NoisyState) -> Result<(), RestoreError> {
+        if state.stream != self.stream {
+            return Err(RestoreError::Stream { saved: state.stream, ours: self.stream });
+        }
+        if state.next_obs_index == 0 {
+            return Err(RestoreError::NoObservation);
+        }
+        self.task.restore(&state.env)?;
+        self.env_steps = state.env_steps;
+        self.permutation = state.permutation;
+        self.reset_rng = state.reset_rng.clone();
+        self.next_obs_index = state.next_obs_index - 1;
+        // The saved observation again, under its own key.
+        self.emit();
+        Ok(())
+    }
+
     fn emit(&mut self) {
         for (o, &v) in self.original.iter_mut().zip(self.task.observation()) {
             *o = v as f32;
@@ -206,6 +275,22 @@ mod tests {
         fn step(&mut self, action: &[f64]) -> Result<Step, StepError> {
             self.obs = vec![self.obs[0] + 0.1 * self.obs[1], self.obs[1] + action[0]];
             Ok(Step { reward: self.obs[0], terminated: false, truncated: false })
+        }
+        fn state(&self) -> crate::EnvState {
+            crate::EnvState {
+                time: 0.0,
+                qpos: vec![self.obs[0]],
+                qvel: vec![self.obs[1]],
+                qacc_warmstart: vec![],
+                xipos: vec![],
+                obs: self.obs.clone(),
+                episode_steps: 0,
+                done: false,
+            }
+        }
+        fn restore(&mut self, state: &crate::EnvState) -> Result<(), StepError> {
+            self.obs = state.obs.clone();
+            Ok(())
         }
     }
 

@@ -2,6 +2,7 @@
 //! observation, reward, termination, reset and frame-skip definitions.
 
 use crate::assets::{AssetError, Assets};
+use crate::environment::EnvState;
 use crate::gym::{Definition, ResetNoise, StepOutcome, definition};
 use mujoco::{Data, LoadError, MakeDataError, Model};
 use rand::{Rng, RngExt};
@@ -92,7 +93,7 @@ pub enum StepError {
     StateLength {
         /// The task.
         task: TaskName,
-        /// "qpos" or "qvel".
+        /// Which part of the state.
         what: &'static str,
         /// Model size.
         expected: usize,
@@ -122,6 +123,14 @@ pub enum StepError {
         index: usize,
         /// The value.
         value: f64,
+    },
+    /// A saved state past the end of an episode.
+    #[error("a saved state has {found} steps in its episode; episodes end after {most}")]
+    EpisodeSteps {
+        /// Steps in the saved state.
+        found: u32,
+        /// Steps of a whole episode.
+        most: u32,
     },
 }
 
@@ -246,6 +255,47 @@ impl Task {
         Ok(&self.obs)
     }
 
+    /// The state between two steps ([`EnvState`]).
+    pub fn state(&self) -> EnvState {
+        let data = &self.data;
+        EnvState {
+            time: data.time(),
+            qpos: data.qpos().to_vec(),
+            qvel: data.qvel().to_vec(),
+            qacc_warmstart: data.qacc_warmstart().to_vec(),
+            xipos: data.xipos().to_vec(),
+            obs: self.obs.clone(),
+            episode_steps: self.episode_steps,
+            done: self.done,
+        }
+    }
+
+    /// Continues from `state`. No `mj_forward`: the next `mj_step` recomputes every derived
+    /// quantity from the restored ones, exactly as it would have in the saved task. (The Gym
+    /// models have no actuator activations, so `act` is not part of the state.)
+    pub fn restore(&mut self, state: &EnvState) -> Result<(), StepError> {
+        let name = self.config.name;
+        check_state(name, "qpos", &state.qpos, self.spec.nq)?;
+        check_state(name, "qvel", &state.qvel, self.spec.nv)?;
+        check_finite(name, "qacc_warmstart", &state.qacc_warmstart, self.spec.nv)?;
+        check_finite(name, "xipos", &state.xipos, self.data.xipos().len())?;
+        check_finite(name, "obs", &state.obs, self.spec.obs_dim)?;
+        check_finite(name, "time", &[state.time], 1)?;
+        if state.episode_steps > EPISODE_STEPS {
+            return Err(StepError::EpisodeSteps { found: state.episode_steps, most: EPISODE_STEPS });
+        }
+        self.data.reset();
+        self.data.set_time(state.time);
+        self.data.qpos_mut().copy_from_slice(&state.qpos);
+        self.data.qvel_mut().copy_from_slice(&state.qvel);
+        self.data.qacc_warmstart_mut().copy_from_slice(&state.qacc_warmstart);
+        self.data.xipos_mut().copy_from_slice(&state.xipos);
+        self.obs.copy_from_slice(&state.obs);
+        self.episode_steps = state.episode_steps;
+        self.done = state.done;
+        Ok(())
+    }
+
     fn restart(&mut self, qpos: &[f64], qvel: &[f64]) {
         self.data.reset();
         self.data.qpos_mut().copy_from_slice(qpos);
@@ -304,6 +354,16 @@ fn check_state(task: TaskName, what: &'static str, values: &[f64], expected: usi
         return Err(StepError::StateTooLarge { what, index, value });
     }
     Ok(())
+}
+
+fn check_finite(task: TaskName, what: &'static str, values: &[f64], expected: usize) -> Result<(), StepError> {
+    if values.len() != expected {
+        return Err(StepError::StateLength { task, what, expected, found: values.len() });
+    }
+    match values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        Some((index, &value)) => Err(StepError::StateNotFinite { what, index, value }),
+        None => Ok(()),
+    }
 }
 
 /// A task's bare physics: its model stepped `frame_skip` times per action, without Gym's

@@ -153,3 +153,67 @@ fn task_dimensions_without_the_model_match_the_loaded_task() {
         assert_eq!(name.dims(), (spec.obs_dim, spec.action_dim), "{name:?}");
     }
 }
+
+/// One step of a fixed action pattern; at an episode's end the next one starts. Returns the
+/// bits of everything the step produced: reward, flags, the noisy observation and its key.
+fn pattern_step(env: &mut NoisyTask, t: usize) -> (u64, bool, bool, Vec<u32>, (u64, u64, u32)) {
+    let action_dim = env.task_spec().action_dim;
+    let action: Vec<f64> = (0..action_dim).map(|i| ((t * 5 + i * 7) % 13) as f64 / 13.0 - 0.5).collect();
+    let step = env.step(&action).unwrap();
+    let key = env.key();
+    let out = (
+        step.reward.to_bits(),
+        step.terminated,
+        step.truncated,
+        bits(env.observation()),
+        (key.stream, key.obs_index, key.permutation),
+    );
+    if step.terminated || step.truncated {
+        env.reset(1);
+    }
+    out
+}
+
+#[test]
+fn a_saved_state_continues_every_task_bit_for_bit() {
+    for name in [TaskName::HalfCheetah, TaskName::Hopper, TaskName::Walker2d, TaskName::Humanoid] {
+        let noise = spec(0.9, Some(500));
+        let mut env = NoisyTask::new(task(name), &noise, 11, 3).unwrap();
+        env.reset(0);
+        // Mid-episode, with episode ends before and after (the resets draw from the saved
+        // reset-noise generator).
+        for t in 0..1700 {
+            pattern_step(&mut env, t);
+        }
+        // Through a file, as an actor's state is saved.
+        let saved: tasks::NoisyState = serde_json::from_str(&serde_json::to_string(&env.state()).unwrap()).unwrap();
+        let expected: Vec<_> = (1700..2600).map(|t| pattern_step(&mut env, t)).collect();
+        let mut restored = NoisyTask::new(task(name), &noise, 11, 3).unwrap();
+        restored.restore(&saved).unwrap();
+        let got: Vec<_> = (1700..2600).map(|t| pattern_step(&mut restored, t)).collect();
+        let first_difference = expected.iter().zip(&got).position(|(a, b)| a != b);
+        assert_eq!(first_difference, None, "{name:?}: the restored environment differs from step 1700 + this");
+        // Another actor's stream is refused.
+        let mut other = NoisyTask::new(task(name), &noise, 11, 4).unwrap();
+        assert!(matches!(other.restore(&saved), Err(tasks::RestoreError::Stream { .. })), "{name:?}");
+    }
+}
+
+#[test]
+fn a_state_saved_without_the_warm_start_would_drift() {
+    // Why the warm start is part of the state: without it the restored Hopper steps differently
+    // in the last bits, so a test that restores it is not vacuous.
+    let noise = spec(0.5, None);
+    let mut env = NoisyTask::new(task(TaskName::Hopper), &noise, 2, 0).unwrap();
+    env.reset(0);
+    for t in 0..40 {
+        pattern_step(&mut env, t);
+    }
+    let mut saved = env.state();
+    let expected: Vec<_> = (40..80).map(|t| pattern_step(&mut env, t)).collect();
+    saved.env.qacc_warmstart.iter_mut().for_each(|a| *a = 0.0);
+    let mut restored = NoisyTask::new(task(TaskName::Hopper), &noise, 2, 0).unwrap();
+    restored.restore(&saved).unwrap();
+    let got: Vec<_> = (40..80).map(|t| pattern_step(&mut restored, t)).collect();
+    assert_ne!(expected, got);
+}

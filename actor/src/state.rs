@@ -1,0 +1,229 @@
+//! A lockstep actor's saved states: what a resumed run needs to continue the actor exactly
+//! where the learner's checkpoint left it, so that a lockstep run killed and resumed ends with
+//! the params of an uninterrupted one, bit for bit.
+//!
+//! In lockstep the learner's count equals the actor's, and the learner checkpoints after
+//! taking in transition N. The actor writes its state after step N *before* sending it at the
+//! learner's periodic checkpoint counts, so a checkpoint at N always has its actor state; at a
+//! stop (the learner then checkpoints at its count, which is the actor's or one less) it
+//! writes its last two states. Without a state of the checkpoint's count (a run that was not
+//! in lockstep, files removed), a resumed actor starts a new stream as before.
+
+use crate::ActorError;
+use rand::rngs::Xoshiro256PlusPlus;
+use runconfig::TrainConfig;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use tasks::NoisyState;
+
+/// Where a run's actor states live.
+pub fn states_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("actor-states")
+}
+
+/// The file of actor `actor_id`'s state at count `steps`.
+fn state_path(dir: &Path, actor_id: u32, steps: u64) -> PathBuf {
+    dir.join(format!("actor-{actor_id}-{steps:012}.json"))
+}
+
+/// State files kept per actor: the newest periodic ones and the two of a stop.
+const KEEP: usize = 4;
+
+/// A training actor's state after its `steps`-th step of the run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ActorState {
+    /// The run's steps this actor had made.
+    pub steps: u64,
+    /// Its noise and seed stream.
+    pub stream_id: u32,
+    /// The random-action generator.
+    pub action_rng: Xoshiro256PlusPlus,
+    /// The exploration-noise generator.
+    pub exploration_rng: Xoshiro256PlusPlus,
+    /// The PENE permutation last logged.
+    pub permutation: Option<u32>,
+    /// The environment after the step.
+    pub env: NoisyState,
+    /// The step ended its episode: the next one starts with this permutation (decided, as the
+    /// actor does, from the learner's count it had seen).
+    pub pending_reset: Option<u32>,
+}
+
+/// Why a saved actor state could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum StateFileError {
+    /// Reading, writing or listing failed.
+    #[error("actor state {path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not an actor state of this version.
+    #[error("actor state {path} is damaged: {detail}; remove it (the resumed actor then starts a new stream)")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        detail: String,
+    },
+}
+
+/// Saves a lockstep actor's states ([`crate::Actor`] calls it before every send).
+pub struct StateFiles {
+    dir: PathBuf,
+    actor_id: u32,
+    random_steps: u64,
+    checkpoint_every: u64,
+    last: VecDeque<ActorState>,
+}
+
+impl StateFiles {
+    /// The state files of actor `actor_id` of the run in `run_dir`.
+    pub fn new(run_dir: &Path, actor_id: u32, config: &TrainConfig) -> StateFiles {
+        StateFiles {
+            dir: states_dir(run_dir),
+            actor_id,
+            random_steps: config.random_steps,
+            checkpoint_every: config.checkpoint_every,
+            last: VecDeque::with_capacity(2),
+        }
+    }
+
+    /// Whether the learner checkpoints after taking in transition `steps` (one update per
+    /// transition after the random phase).
+    fn checkpoint_at(&self, steps: u64) -> bool {
+        self.checkpoint_every > 0
+            && (steps == self.random_steps
+                || (steps > self.random_steps && (steps - self.random_steps).is_multiple_of(self.checkpoint_every)))
+    }
+
+    /// Takes the state after a step, before its transition is sent.
+    pub fn before_send(&mut self, state: ActorState) -> Result<(), ActorError> {
+        if self.checkpoint_at(state.steps) {
+            self.write(&state)?;
+        }
+        if self.last.len() == 2 {
+            self.last.pop_front();
+        }
+        self.last.push_back(state);
+        Ok(())
+    }
+
+    /// At a stop: the learner checkpoints at the count it took in, which is this actor's last
+    /// one or the one before.
+    pub fn at_stop(&mut self) -> Result<(), ActorError> {
+        for state in &self.last {
+            self.write(state)?;
+        }
+        Ok(())
+    }
+
+    fn write(&self, state: &ActorState) -> Result<(), StateFileError> {
+        let io = |path: &Path| {
+            let path = path.to_owned();
+            move |source| StateFileError::Io { path, source }
+        };
+        std::fs::create_dir_all(&self.dir).map_err(io(&self.dir))?;
+        let path = state_path(&self.dir, self.actor_id, state.steps);
+        let partial = path.with_extension("partial");
+        let text = serde_json::to_vec(state).expect("an actor state serializes");
+        std::fs::write(&partial, text).map_err(io(&partial))?;
+        std::fs::rename(&partial, &path).map_err(io(&path))?;
+        self.prune().map_err(io(&self.dir))
+    }
+
+    /// Keeps the newest [`KEEP`] states of this actor.
+    fn prune(&self) -> std::io::Result<()> {
+        let mut mine = saved_counts(&self.dir, self.actor_id)?;
+        mine.sort_unstable();
+        let remove = mine.len().saturating_sub(KEEP);
+        for steps in &mine[..remove] {
+            std::fs::remove_file(state_path(&self.dir, self.actor_id, *steps))?;
+        }
+        Ok(())
+    }
+}
+
+/// The counts of actor `actor_id`'s saved states.
+fn saved_counts(dir: &Path, actor_id: u32) -> std::io::Result<Vec<u64>> {
+    let prefix = format!("actor-{actor_id}-");
+    let mut counts = Vec::new();
+    for entry in std::fs::read_dir(dir)? {
+        let name = entry?.file_name();
+        let name = name.to_string_lossy();
+        if let Some(steps) = name.strip_prefix(&prefix).and_then(|n| n.strip_suffix(".json")) {
+            counts.extend(steps.parse::<u64>().ok());
+        }
+    }
+    Ok(counts)
+}
+
+/// Actor `actor_id`'s saved state at count `steps`, if there is one.
+pub fn load_state(run_dir: &Path, actor_id: u32, steps: u64) -> Result<Option<ActorState>, StateFileError> {
+    let path = state_path(&states_dir(run_dir), actor_id, steps);
+    let text = match std::fs::read(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(StateFileError::Io { path, source }),
+    };
+    let state: ActorState = serde_json::from_slice(&text)
+        .map_err(|e| StateFileError::Format { path: path.clone(), detail: e.to_string() })?;
+    if state.steps != steps {
+        return Err(StateFileError::Format { path, detail: format!("it holds count {}", state.steps) });
+    }
+    Ok(Some(state))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn states_are_written_at_the_learners_checkpoint_counts_and_the_newest_are_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = TrainConfig::paper(
+            tasks::TaskConfig::new(tasks::TaskName::Hopper),
+            noise::NoiseSpec::default(),
+            agents::AgentConfig::paper("ANF-SAC".parse().unwrap()),
+            7,
+        );
+        (config.random_steps, config.checkpoint_every) = (100, 50);
+        let mut files = StateFiles::new(dir.path(), 0, &config);
+        assert_eq!(
+            (1..=400).filter(|s| files.checkpoint_at(*s)).collect::<Vec<u64>>(),
+            [100, 150, 200, 250, 300, 350, 400],
+            "the end of the random phase, then every 50 updates"
+        );
+        config.checkpoint_every = 0;
+        assert!(!StateFiles::new(dir.path(), 0, &config).checkpoint_at(100), "no checkpoints, no states");
+        let task =
+            tasks::Task::new(tasks::TaskConfig::new(tasks::TaskName::Hopper), &tasks::Assets::locate(None)).unwrap();
+        let mut env = tasks::NoisyTask::new(task, &noise::NoiseSpec::default(), 1, 0).unwrap();
+        env.reset(0);
+        let state = |steps| ActorState {
+            steps,
+            stream_id: 0,
+            action_rng: rand::SeedableRng::seed_from_u64(1),
+            exploration_rng: rand::SeedableRng::seed_from_u64(2),
+            permutation: None,
+            env: env.state(),
+            pending_reset: None,
+        };
+        for steps in 90..=260 {
+            files.before_send(state(steps)).unwrap();
+        }
+        let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
+        kept.sort_unstable();
+        assert_eq!(kept, [100, 150, 200, 250], "the newest four checkpoint counts");
+        files.at_stop().unwrap();
+        let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
+        kept.sort_unstable();
+        assert_eq!(kept, [200, 250, 259, 260], "a stop adds the last two");
+        assert_eq!(load_state(dir.path(), 0, 259).unwrap(), Some(state(259)));
+        assert_eq!(load_state(dir.path(), 0, 100).unwrap(), None, "pruned");
+        std::fs::write(state_path(&states_dir(dir.path()), 0, 7), b"{").unwrap();
+        assert!(matches!(load_state(dir.path(), 0, 7), Err(StateFileError::Format { .. })));
+    }
+}
