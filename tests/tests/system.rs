@@ -883,3 +883,187 @@ fn the_processes_of_a_run_end_with_their_launcher_and_the_run_resumes() {
     rows.sort_unstable();
     assert_eq!(rows, vec![0, 2000, 4000]);
 }
+
+/// What a soak test kills with SIGKILL.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Victim {
+    Learner,
+    /// The learner while it writes a checkpoint.
+    LearnerInCheckpoint,
+    Actor,
+    EvalActor,
+    Launcher,
+    /// The launcher's whole process group.
+    Everyone,
+}
+
+/// Starts `anf train` with `args` in its own process group.
+fn spawn_group(args: &[String]) -> Child {
+    use std::os::unix::process::CommandExt;
+    Command::new(anf_bin()).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0).spawn().unwrap()
+}
+
+/// Runs `args` (a fresh `anf train` into `run`) and kills `kills` processes of it at random
+/// moments after its first checkpoint, each a random one of `victims`, resuming whenever the
+/// kill ended the launch, until the run completes. Returns what was killed, in order.
+fn soak(run: &Path, args: &[String], kills: usize, victims: &[Victim], rng: &mut impl rand::Rng) -> Vec<Victim> {
+    use rand::RngExt;
+    let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    let run_processes = || [pids_of(run, "anf-learner", &[]), pids_of(run, "anf-actor", &[])].concat();
+    let deadline = Instant::now() + WATCHDOG * 3;
+    let mut launch = spawn_group(args);
+    let mut killed = Vec::new();
+    while killed.len() < kills {
+        // Killed before its first checkpoint, a run has nothing to resume from.
+        while !run.join("checkpoint.bin").is_file() && launch.try_wait().unwrap().is_none() {
+            assert!(Instant::now() < deadline, "no first checkpoint");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(rng.random_range(100..2500)));
+        if launch.try_wait().unwrap().is_some() {
+            break;
+        }
+        let victim = victims[rng.random_range(0..victims.len())];
+        let pids = match victim {
+            Victim::Learner => pids_of(run, "anf-learner", &[]),
+            Victim::LearnerInCheckpoint => {
+                // The checkpoint is written to checkpoint.partial, then renamed.
+                let watch = Instant::now();
+                while !run.join("checkpoint.partial").exists() && watch.elapsed() < Duration::from_secs(10) {
+                    std::thread::sleep(Duration::from_micros(500));
+                }
+                pids_of(run, "anf-learner", &[])
+            }
+            Victim::Actor => pids_of(run, "anf-actor", &["--actor-id"]),
+            Victim::EvalActor => pids_of(run, "anf-actor", &["--eval"]),
+            Victim::Launcher => vec![launch.id()],
+            Victim::Everyone => vec![],
+        };
+        if victim == Victim::Everyone {
+            let _ = Command::new("kill").args(["-9", "--", &format!("-{}", launch.id())]).status();
+        } else if let Some(pid) = pids.get(rng.random_range(0..pids.len().max(1))) {
+            let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+        } else {
+            continue;
+        }
+        println!("kill {} of the soak: {victim:?}", killed.len() + 1);
+        killed.push(victim);
+        if matches!(victim, Victim::Actor | Victim::EvalActor) {
+            // The launcher replaces it; the run goes on.
+            continue;
+        }
+        // Learner, launcher or everyone: the launch ends; resume once all of it is gone.
+        while launch.try_wait().unwrap().is_none() || !run_processes().is_empty() {
+            assert!(Instant::now() < deadline, "the killed launch never ended: {:?}", run_processes());
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        launch = spawn_group(&resume);
+    }
+    // The last launch may have been ended by a kill of its final moments: resume until done.
+    for _ in 0..3 {
+        let output = finish(launch, "the soak's last launch");
+        if output.status.success() {
+            return killed;
+        }
+        println!("the last launch failed, resuming: {}", String::from_utf8_lossy(&output.stderr));
+        while !run_processes().is_empty() {
+            assert!(Instant::now() < deadline, "a failed launch left processes: {:?}", run_processes());
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        launch = spawn_group(&resume);
+    }
+    panic!("the soaked run did not complete after three more resumes");
+}
+
+/// Every log of a completed run of `train` training steps has each of its rows exactly once.
+fn assert_every_row_once(run: &Path, random: u64, train: u64) {
+    let learner_log = read(&run.join("logs/learner.log"));
+    assert_eq!(learner_counts(run), (random + train, 0, train), "the full count:\n{learner_log}");
+    let mut points = eval_rows(run);
+    points.sort_unstable();
+    let expected: Vec<u64> = (0..=train).step_by((train / 2) as usize).collect();
+    assert_eq!(points, expected, "one row per evaluation point");
+    let metrics = read(&run.join("metrics.csv"));
+    let updates: Vec<u64> = metrics.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let expected: Vec<u64> = (1..=train / 1000).map(|k| k * 1000).collect();
+    assert_eq!(updates, expected, "one metrics row per block:\n{metrics}");
+    let connectivity = read(&run.join("connectivity.csv"));
+    let rows: Vec<(u64, String)> = connectivity
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let fields: Vec<&str> = l.split(',').collect();
+            (fields[1].parse().unwrap(), fields[2].to_owned())
+        })
+        .collect();
+    let mut unique = rows.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(rows.len(), unique.len(), "connectivity rows repeat:\n{connectivity}");
+    assert!(rows.windows(2).all(|w| w[0].0 <= w[1].0), "connectivity rows out of order:\n{connectivity}");
+}
+
+/// A lockstep soak: `kills` random kills (never of the training actor alone, whose replacement
+/// takes a new stream), then the run's params must equal an uninterrupted run's.
+fn lockstep_soak(kills: usize, train: u64) {
+    use rand::SeedableRng;
+    let seed: u64 = rand::random();
+    println!("soak seed {seed}");
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, run) = (dir.path().join("reference"), dir.path().join("run"));
+    let args = |run: &Path| {
+        let mut args: Vec<String> =
+            "train --lockstep --checkpoint-every 250".split_whitespace().map(str::to_owned).collect();
+        args.extend(train_args(run, 500, train, 12));
+        args
+    };
+    let uninterrupted = spawn_anf(&args(&reference));
+    let victims = [Victim::Learner, Victim::LearnerInCheckpoint, Victim::EvalActor, Victim::Launcher, Victim::Everyone];
+    let killed = soak(&run, &args(&run), kills, &victims, &mut rng);
+    assert_success(&finish(uninterrupted, "the uninterrupted run"), "the uninterrupted run");
+    assert_eq!(killed.len(), kills, "the run ended before every kill: {killed:?}");
+    assert_every_row_once(&run, 500, train);
+    let actor_log = read(&run.join("logs/actor-0.log"));
+    // A launch may be killed before its actor gets that far; none may start a new stream.
+    assert!(
+        actor_log.contains(r#""restored":true"#) && !actor_log.contains(r#""restored":false"#),
+        "every resume continued the actor's saved state:\n{actor_log}"
+    );
+    assert_eq!(
+        std::fs::read(run.join("final_policy.bin")).unwrap(),
+        std::fs::read(reference.join("final_policy.bin")).unwrap(),
+        "after {killed:?} the run's final params differ from the uninterrupted run's"
+    );
+}
+
+#[test]
+fn a_lockstep_run_killed_at_random_moments_resumes_to_the_params_of_an_uninterrupted_one() {
+    lockstep_soak(4, 3000);
+}
+
+#[test]
+#[ignore = "a long soak (about 15 minutes here): run by hand before a release"]
+fn long_soak_of_random_kills() {
+    lockstep_soak(15, 10_000);
+    use rand::SeedableRng;
+    let seed: u64 = rand::random();
+    println!("soak seed {seed}");
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args: Vec<String> =
+        "train --actors 2 --checkpoint-every 400".split_whitespace().map(str::to_owned).collect();
+    args.extend(train_args(&run, 1000, 10_000, 13));
+    let victims = [
+        Victim::Learner,
+        Victim::LearnerInCheckpoint,
+        Victim::Actor,
+        Victim::EvalActor,
+        Victim::Launcher,
+        Victim::Everyone,
+    ];
+    let killed = soak(&run, &args, 15, &victims, &mut rng);
+    println!("killed {killed:?}");
+    assert_every_row_once(&run, 1000, 10_000);
+}
