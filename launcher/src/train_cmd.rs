@@ -144,9 +144,9 @@ fn legacy_state(launcher_log: &str, actors: u32) -> RunState {
     state
 }
 
-/// The run's config and folder, locked for this launch: a new one from the options, or the
-/// one to resume.
-fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, RunLock)> {
+/// The run's config and folder, locked for this launch, and whether it resumes: a new run
+/// from the options, or the one to resume.
+fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, RunLock, bool)> {
     if let Some(dir) = &args.resume {
         if !dir.is_dir() {
             bail!("cannot resume {}: no such run folder", dir.display());
@@ -154,13 +154,19 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
         let lock = RunLock::acquire(dir, LockKind::Run, "anf train")?;
         let config = runconfig::load(&dir.join("config.json")).context("cannot resume the run")?;
         if !dir.join(learner::CHECKPOINT_FILE).is_file() {
-            bail!(
-                "cannot resume {}: it has no {} (the learner writes one every checkpoint_every updates)",
+            // Killed before its first checkpoint (the end of the random phase, or the first
+            // checkpoint_every updates): nothing to resume from, so it starts over.
+            let removed = runconfig::start_over(dir, &config)?;
+            let message = format!(
+                "{} has no {} (it was stopped before its first checkpoint): it starts over; removed {}",
                 dir.display(),
-                learner::CHECKPOINT_FILE
+                learner::CHECKPOINT_FILE,
+                removed.join(", ")
             );
+            eprintln!("{}", serde_json::json!({"event": "note", "message": message}));
+            return Ok((config, dir.clone(), lock, false));
         }
-        return Ok((config, dir.clone(), lock));
+        return Ok((config, dir.clone(), lock, true));
     }
     let config = args.config()?;
     let run_dir = run_dir(&args.train, &config);
@@ -169,15 +175,14 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
     if !removed.is_empty() {
         eprintln!("{}", runconfig::failed_start_note(&run_dir, &removed));
     }
-    Ok((config, run_dir, lock))
+    Ok((config, run_dir, lock, false))
 }
 
 pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
     let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
     // Held to the end of the run: a second launch of this folder is refused, naming this one.
-    let (config, run_dir, _lock) = config_and_dir(&args)?;
-    let resume = args.resume.is_some();
+    let (config, run_dir, _lock, resume) = config_and_dir(&args)?;
     if resume && already_complete(&run_dir, &config) {
         eprintln!("run {} is already complete: nothing to resume", run_dir.display());
         let summary = serde_json::json!({"event": "run_summary", "run_dir": run_dir, "already_complete": true});

@@ -19,7 +19,7 @@ pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
-    evaluated_points, failed_start_note, truncate_logs_after,
+    evaluated_points, failed_start_note, start_over, truncate_logs_after,
 };
 pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};
 pub use streams::{ActorStreams, EVAL_ACTOR_ID, Streams, actor_stream_id};

@@ -444,23 +444,7 @@ pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<Vec<String>, R
         if !results_in(dir).is_empty() {
             return Err(RunDirError::Exists(dir.to_owned()));
         }
-        let io = |path: &Path| {
-            let path = path.to_owned();
-            move |source| RunDirError::Io { path, source }
-        };
-        for entry in std::fs::read_dir(dir).map_err(io(dir))? {
-            let entry = entry.map_err(io(dir))?;
-            let name = entry.file_name().to_string_lossy().into_owned();
-            // The locks are this launch's own.
-            if matches!(name.as_str(), "run.lock" | "learner.lock") {
-                continue;
-            }
-            let path = entry.path();
-            if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) }
-                .map_err(io(&path))?;
-            removed.push(name);
-        }
-        removed.sort();
+        removed = remove_all_but_locks(dir)?;
     }
     // Results without a config (a run whose config.json was deleted, another tool's folder)
     // would be overwritten: only the locks this launch just took may be there.
@@ -478,6 +462,37 @@ pub fn create_run_dir(dir: &Path, config: &TrainConfig) -> Result<Vec<String>, R
     std::fs::create_dir_all(dir).map_err(|source| RunDirError::Io { path: dir.to_owned(), source })?;
     let text = serde_json::to_string_pretty(config).expect("configs always serialise") + "\n";
     std::fs::write(&config_path, text).map_err(|source| RunDirError::Io { path: config_path, source })?;
+    Ok(removed)
+}
+
+/// Removes everything in `dir` but the locks (this launch's own); returns the names, sorted.
+fn remove_all_but_locks(dir: &Path) -> Result<Vec<String>, RunDirError> {
+    let io = |path: &Path| {
+        let path = path.to_owned();
+        move |source| RunDirError::Io { path, source }
+    };
+    let mut removed = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let entry = entry.map_err(io(dir))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if matches!(name.as_str(), "run.lock" | "learner.lock") {
+            continue;
+        }
+        let path = entry.path();
+        if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) }.map_err(io(&path))?;
+        removed.push(name);
+    }
+    removed.sort();
+    Ok(removed)
+}
+
+/// Starts the run in `dir` over with its `config`: for a run killed before its first
+/// checkpoint (the end of the random phase), which has nothing to resume from. Everything it
+/// wrote is removed; returns the names, for a note.
+pub fn start_over(dir: &Path, config: &TrainConfig) -> Result<Vec<String>, RunDirError> {
+    let removed = remove_all_but_locks(dir)?;
+    let created = create_run_dir(dir, config)?;
+    debug_assert!(created.is_empty(), "the folder was emptied");
     Ok(removed)
 }
 

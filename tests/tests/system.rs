@@ -884,6 +884,37 @@ fn the_processes_of_a_run_end_with_their_launcher_and_the_run_resumes() {
     assert_eq!(rows, vec![0, 2000, 4000]);
 }
 
+#[test]
+fn a_run_killed_before_its_first_checkpoint_starts_over_on_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args = vec!["train".to_owned()];
+    args.extend(train_args(&run, 3000, 1000, 14));
+    let launch = spawn_group(&args);
+    // The step-0 evaluation is written early in the random phase; the first checkpoint comes
+    // at its end.
+    let deadline = Instant::now() + WATCHDOG;
+    while eval_rows_or_none(&run).is_none_or(|rows| rows.is_empty()) {
+        assert!(Instant::now() < deadline, "no step-0 evaluation");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(!run.join("checkpoint.bin").exists(), "killed before the first checkpoint");
+    let _ = Command::new("kill").args(["-9", "--", &format!("-{}", launch.id())]).status();
+    let _ = finish(launch, "the killed launch");
+    let resume = ["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()];
+    let output = finish(spawn_anf(&resume), "anf train --resume");
+    assert_success(&output, "anf train --resume of a run without a checkpoint");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("it starts over"), "{output:?}");
+    assert_eq!(learner_counts(&run), (4000, 0, 1000));
+    assert_eq!(eval_rows(&run), [0, 500, 1000], "the killed start's row is gone, each point once");
+}
+
+/// `eval.csv`'s training steps, if the file is there.
+fn eval_rows_or_none(run: &Path) -> Option<Vec<u64>> {
+    let text = std::fs::read_to_string(run.join("eval.csv")).ok()?;
+    Some(text.lines().skip(1).filter_map(|l| l.split(',').next()?.parse().ok()).collect())
+}
+
 /// What a soak test kills with SIGKILL.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Victim {
