@@ -218,11 +218,21 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         actor_bin,
         assets: args.train.task.assets.clone(),
         run_dir: run_dir.clone(),
-        run_id,
+        run_id: run_id.clone(),
         resume,
     };
     let hang_timeout = (args.hang_timeout > 0).then(|| Duration::from_secs(args.hang_timeout));
-    let mut supervisor = Supervisor::start(config.clone(), log, state, spawner, channels, hang_timeout)?;
+    let mut supervisor = match Supervisor::start(config.clone(), log, state, spawner, channels, hang_timeout) {
+        Ok(supervisor) => supervisor,
+        Err(e) => {
+            // Nothing of the run is left running (the learner exited or was killed): its shared
+            // memory goes with it.
+            if let Err(cleanup) = protocol::remove_run_resources(&run_id) {
+                eprintln!("could not remove the run's shared memory: {cleanup}");
+            }
+            return Err(e);
+        }
+    };
     let mut view = ProgressView::new(&run_dir, config.random_steps + config.train_steps);
     let trained = supervisor.watch(&mut view);
     view.clear();

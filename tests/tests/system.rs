@@ -844,6 +844,13 @@ fn a_run_whose_start_failed_can_be_started_again_in_the_same_folder() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("the learner stopped with exit code 1 before starting the run"), "{stderr}");
     assert!(run.join("config.json").exists(), "the failed start left its config");
+    let failed_id = run_state(&run).launches[0].run_id.clone();
+    let leftovers: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|name| name.contains(&failed_id))
+        .collect();
+    assert_eq!(leftovers, Vec::<String>::new(), "the failed start removed its shared memory");
     // The same command again starts afresh: the failed start left no results to keep.
     let output = finish(spawn_anf(&args), "anf train after a failed start");
     assert_success(&output, "anf train after a failed start");
