@@ -126,6 +126,9 @@ impl Runner {
         let err = file.try_clone().map_err(|e| io(e.to_string()))?;
         command.env("RAYON_NUM_THREADS", self.threads.max(1).to_string());
         command.stdin(Stdio::null()).stdout(file).stderr(err);
+        // A killed runner's runs stop cleanly (checkpointed) and the next `experiment run`
+        // resumes them, instead of running on unwatched.
+        end_with_parent(&mut command);
         let child = command.spawn().map_err(|e| io(format!("cannot start {}: {e}", self.anf.display())))?;
         Ok(Started::Process(child))
     }
@@ -240,4 +243,25 @@ fn set_aside(folder: &Path) -> Result<PathBuf, String> {
         .expect("some suffix is free");
     std::fs::rename(folder, &aside).map_err(|e| format!("cannot move {} aside: {e}", folder.display()))?;
     Ok(aside)
+}
+
+/// Makes the process `command` starts end with this one: if this process dies (kill -9
+/// included), the kernel sends the child SIGTERM, and anf's processes shut down on it as on
+/// Ctrl-C. Every process anf starts is started so (the launcher's, the experiment runner's).
+pub fn end_with_parent(command: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = rustix::process::getpid();
+    // SAFETY: the closure runs in the child between fork and exec; it makes two system calls
+    // (prctl, getppid) and builds its error without allocating, so it takes no lock the
+    // parent's other threads may have held at the fork.
+    unsafe {
+        command.pre_exec(move || {
+            rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::TERM))?;
+            // The parent may have died before the call above.
+            if rustix::process::getppid() != Some(parent) {
+                return Err(rustix::io::Errno::SRCH.into());
+            }
+            Ok(())
+        });
+    }
 }

@@ -16,7 +16,7 @@ mod plan;
 mod slurm;
 mod status;
 
-pub use exec::{RunError, Runner, Started, Tick};
+pub use exec::{RunError, Runner, Started, Tick, end_with_parent};
 pub use file::{ExperimentFile, FileError, Settings, StageFile, Value};
 pub use plan::{Overrides, Plan, Run, Stage, TrainOptions, Work, run_dir};
 pub use slurm::{SlurmError, SlurmOptions, array_script, check_time, shell_quote, submit};

@@ -9,7 +9,6 @@ use anyhow::{Context, bail};
 use protocol::{Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
 use runconfig::{RunPhase, RunState, TrainConfig};
 use std::fs::OpenOptions;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -137,22 +136,9 @@ fn spawn(bin: &Path, args: &[String], name: &str, log: &Path, assets: Option<&Pa
     if let Some(assets) = assets {
         command.env(tasks::ASSETS_ENV, assets);
     }
-    let launcher = rustix::process::getpid();
-    // SAFETY: the closure runs in the child between fork and exec; it makes two system calls
-    // (prctl, getppid) and builds its error without allocating, so it takes no lock the
-    // launcher's other threads may have held at the fork.
-    unsafe {
-        command.pre_exec(move || {
-            // The run's processes end with their launcher: if it is killed (kill -9 included),
-            // they get SIGTERM and shut down as on Ctrl-C (the learner writes its checkpoint).
-            rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::TERM))?;
-            // The launcher may have died before the call above.
-            if rustix::process::getppid() != Some(launcher) {
-                return Err(rustix::io::Errno::SRCH.into());
-            }
-            Ok(())
-        });
-    }
+    // The run's processes end with their launcher: if it is killed (kill -9 included), they
+    // get SIGTERM and shut down as on Ctrl-C (the learner writes its checkpoint).
+    experiment::end_with_parent(&mut command);
     let child = command.spawn().with_context(|| format!("cannot start {} ({})", name, bin.display()))?;
     Ok(Proc { name: name.to_owned(), child, log: log.to_owned() })
 }

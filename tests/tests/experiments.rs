@@ -189,3 +189,57 @@ fn params_counts_the_actor_as_the_papers_tables() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown algorithm"));
 }
+
+/// Processes whose arguments name `path`.
+fn processes_naming(path: &Path) -> Vec<u32> {
+    let needle = path.to_string_lossy().into_owned();
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            cmdline.split(|&b| b == 0).any(|a| String::from_utf8_lossy(a).contains(&needle))
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_runner_takes_its_runs_down_and_the_next_run_finishes_them() {
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("one.toml");
+    std::fs::write(
+        &file,
+        r#"name = "one"
+description = "one run"
+seeds = 1
+steps = 3000
+random_steps = 500
+grid = { algorithm = ["SAC"] }
+fixed = { task = "Hopper-v3", noise_fraction = 0.9, eval_every = 1500, eval_episodes = 1 }
+"#,
+    )
+    .unwrap();
+    let out = dir.path().join("one-runs");
+    let args = ["experiment", "run", file.to_str().unwrap(), "--jobs", "1", "--out", out.to_str().unwrap()];
+    let mut runner = Command::new(anf_bin()).args(args).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let run = out.join("main/algorithm=SAC,seed=0");
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while std::fs::read_to_string(run.join("metrics.csv")).map_or(0, |m| m.lines().count()) < 2 {
+        assert!(Instant::now() < deadline, "the run never got to training");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    runner.kill().unwrap();
+    runner.wait().unwrap();
+    // Its `anf train` gets SIGTERM from the kernel, and stops its run (checkpointed).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !processes_naming(&run).is_empty() {
+        assert!(Instant::now() < deadline, "the killed runner's run goes on: {:?}", processes_naming(&run));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(run.join("checkpoint.bin").is_file(), "the run stopped with a checkpoint");
+    let output = anf(&args);
+    check(&output, "the next experiment run");
+    let points: Vec<u64> = evals(&run).iter().map(|(step, _)| *step).collect();
+    assert_eq!(points, [0, 1500, 3000], "resumed to its end, each evaluation once");
+}
