@@ -88,7 +88,8 @@ impl Runner {
                             eprintln!("run {}: no checkpoint to resume from; moved to {}", run.id, aside.display());
                         }
                         if let Some(parent) = folder.parent() {
-                            std::fs::create_dir_all(parent).map_err(|e| io(e.to_string()))?;
+                            std::fs::create_dir_all(parent)
+                                .map_err(|e| io(format!("cannot create {}: {e}", parent.display())))?;
                         }
                         let resolved = args.iter().enumerate().map(|(i, a)| {
                             if paths.contains(&i) { dir.join(a).to_string_lossy().into_owned() } else { a.clone() }
@@ -104,7 +105,7 @@ impl Runner {
                 }
                 let out = dir.join(format!("{}.json", run.id));
                 if let Some(parent) = out.parent() {
-                    std::fs::create_dir_all(parent).map_err(|e| io(e.to_string()))?;
+                    std::fs::create_dir_all(parent).map_err(|e| io(format!("cannot create {}: {e}", parent.display())))?;
                 }
                 let policy = run_dir(dir, source_run).join("final_policy.bin");
                 // Written under another name and renamed by `finish`, so a half-written file is
@@ -123,7 +124,7 @@ impl Runner {
             .append(true)
             .open(&log)
             .map_err(|e| io(format!("cannot open {}: {e}", log.display())))?;
-        let err = file.try_clone().map_err(|e| io(e.to_string()))?;
+        let err = file.try_clone().map_err(|e| io(format!("cannot share {}: {e}", log.display())))?;
         command.env("RAYON_NUM_THREADS", self.threads.max(1).to_string());
         command.stdin(Stdio::null()).stdout(file).stderr(err);
         // A killed runner's runs stop cleanly (checkpointed) and the next `experiment run`
