@@ -105,7 +105,8 @@ impl Runner {
                 }
                 let out = dir.join(format!("{}.json", run.id));
                 if let Some(parent) = out.parent() {
-                    std::fs::create_dir_all(parent).map_err(|e| io(format!("cannot create {}: {e}", parent.display())))?;
+                    std::fs::create_dir_all(parent)
+                        .map_err(|e| io(format!("cannot create {}: {e}", parent.display())))?;
                 }
                 let policy = run_dir(dir, source_run).join("final_policy.bin");
                 // Written under another name and renamed by `finish`, so a half-written file is

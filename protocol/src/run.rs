@@ -193,6 +193,9 @@ pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, CleanupError> {
         if let NodeState::Dead(dead) = state {
             match dead.try_remove_stale_resources() {
                 Ok(()) => report.cleaned += 1,
+                // Another process or thread creating a node of the run is cleaning it up right
+                // now (iceoryx2 does so on creation): not a failure, as iceoryx2 itself counts it.
+                Err(iceoryx2::node::NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode) => {}
                 Err(_) => report.failed += 1,
             }
         }
