@@ -26,9 +26,6 @@ fn state_path(dir: &Path, actor_id: u32, steps: u64) -> PathBuf {
     dir.join(format!("actor-{actor_id}-{steps:012}.json"))
 }
 
-/// State files kept per actor: the newest periodic ones and the two of a stop.
-const KEEP: usize = 4;
-
 /// A training actor's state after its `steps`-th step of the run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ActorState {
@@ -120,6 +117,12 @@ impl StateFiles {
         Ok(())
     }
 
+    /// The learner's checkpoint count before `steps`, if any.
+    fn previous_checkpoint(&self, steps: u64) -> Option<u64> {
+        let previous = steps.checked_sub(self.checkpoint_every)?;
+        (previous >= self.random_steps).then_some(previous).filter(|p| self.checkpoint_at(*p))
+    }
+
     fn write(&self, state: &ActorState) -> Result<(), StateFileError> {
         let io = |path: &Path| {
             let path = path.to_owned();
@@ -131,16 +134,19 @@ impl StateFiles {
         let text = serde_json::to_vec(state).expect("an actor state serializes");
         std::fs::write(&partial, text).map_err(io(&partial))?;
         std::fs::rename(&partial, &path).map_err(io(&path))?;
-        self.prune().map_err(io(&self.dir))
+        match self.previous_checkpoint(state.steps) {
+            Some(previous) if self.checkpoint_at(state.steps) => self.prune_below(previous).map_err(io(&self.dir)),
+            _ => Ok(()),
+        }
     }
 
-    /// Keeps the newest [`KEEP`] states of this actor.
-    fn prune(&self) -> std::io::Result<()> {
-        let mut mine = saved_counts(&self.dir, self.actor_id)?;
-        mine.sort_unstable();
-        let remove = mine.len().saturating_sub(KEEP);
-        for steps in &mine[..remove] {
-            std::fs::remove_file(state_path(&self.dir, self.actor_id, *steps))?;
+    /// Removes this actor's states below `count`. Called at checkpoint count P with the one
+    /// before, P': this actor stepped past P', which in lockstep the learner allows only once
+    /// its checkpoint at P' is written, so the learner never resumes from below P' (the state
+    /// of P' and any stop state above it stay, since the checkpoint at P may never complete).
+    fn prune_below(&self, count: u64) -> std::io::Result<()> {
+        for steps in saved_counts(&self.dir, self.actor_id)?.into_iter().filter(|s| *s < count) {
+            std::fs::remove_file(state_path(&self.dir, self.actor_id, steps))?;
         }
         Ok(())
     }
@@ -216,13 +222,21 @@ mod tests {
         }
         let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
         kept.sort_unstable();
-        assert_eq!(kept, [100, 150, 200, 250], "the newest four checkpoint counts");
+        assert_eq!(kept, [200, 250], "the newest checkpoint count and the one before");
         files.at_stop().unwrap();
         let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
         kept.sort_unstable();
         assert_eq!(kept, [200, 250, 259, 260], "a stop adds the last two");
         assert_eq!(load_state(dir.path(), 0, 259).unwrap(), Some(state(259)));
         assert_eq!(load_state(dir.path(), 0, 100).unwrap(), None, "pruned");
+        // A resumed actor (from 259, say) keeps the stop states above the checkpoint before
+        // its next one: the learner may yet resume from them.
+        for steps in 259..=300 {
+            files.before_send(state(steps)).unwrap();
+        }
+        let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
+        kept.sort_unstable();
+        assert_eq!(kept, [250, 259, 260, 300]);
         std::fs::write(state_path(&states_dir(dir.path()), 0, 7), b"{").unwrap();
         assert!(matches!(load_state(dir.path(), 0, 7), Err(StateFileError::Format { .. })));
     }
