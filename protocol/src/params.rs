@@ -240,6 +240,10 @@ fn check_csr(layer: usize, n_in: u32, n_out: u32, row_ptr: &[u32], cols: &[u32])
         if w[0] > w[1] {
             return Err(csr(format!("row_ptr decreases at row {j}: {} > {}", w[0], w[1])));
         }
+        // Before slicing: a row may end past the entries and a later row_ptr decrease.
+        if w[1] > last {
+            return Err(csr(format!("row_ptr[{}] is {} but there are {last} entries", j + 1, w[1])));
+        }
         let row = &cols[w[0] as usize..w[1] as usize];
         if let Some(&c) = row.iter().find(|&&c| c >= n_in) {
             return Err(csr(format!("row {j} has column {c} >= n_in {n_in}")));
@@ -469,6 +473,7 @@ impl<'a> Words<'a> {
 pub(crate) mod tests {
     use super::*;
     use crate::wire::PROTOCOL_VERSION;
+    use proptest::prelude::*;
 
     /// A small deterministic pseudo-random sequence for test data.
     pub(crate) struct Lcg(pub u64);
@@ -607,6 +612,13 @@ pub(crate) mod tests {
         bad[5] = 6;
         let err = ParamsSnapshot::decode(&header, &bad).unwrap_err();
         assert!(matches!(err, DecodeError::Csr { layer: 0, .. }), "{err}");
+
+        // A row ending past the entries, with a decrease after it (found by a property test:
+        // it sliced the column indices out of bounds).
+        let mut bad = words.clone();
+        bad[1] = u32::MAX;
+        let err = ParamsSnapshot::decode(&header, &bad).unwrap_err();
+        assert!(err.to_string().contains("row_ptr[1] is 4294967295 but there are"), "{err}");
     }
 
     #[test]
@@ -628,5 +640,175 @@ pub(crate) mod tests {
         assert_eq!(s.validate(), Err(DecodeError::NonFinite { layer: 1, part: "bias", index: 2 }));
         let mut words = vec![0; good.encoded_len() + 1];
         assert!(matches!(good.encode_into(&mut words), Err(DecodeError::TargetLength { .. })));
+    }
+
+    /// A valid snapshot: 1 to 4 layers, each dense or sparse, with small random shapes.
+    fn snapshots() -> impl Strategy<Value = ParamsSnapshot> {
+        let hidden = prop::collection::vec((1u32..12, any::<bool>()), 0..4);
+        (1u32..24, hidden, any::<bool>(), any::<bool>(), 1..=MAX_ACTIONS as u32, 0.0f32..1.0, any::<u64>()).prop_map(
+            |(obs_dim, hidden, last_sparse, gaussian, action_dim, density, seed)| {
+                let head = if gaussian { Head::TanhGaussian } else { Head::DeterministicTanh };
+                let mut rng = Lcg(seed);
+                let out = (head.output_dim(action_dim) as u32, last_sparse);
+                let (mut n_in, mut layers) = (obs_dim, Vec::new());
+                for (n_out, is_sparse) in hidden.into_iter().chain([out]) {
+                    let layer =
+                        if is_sparse { sparse(n_in, n_out, density, &mut rng) } else { dense(n_in, n_out, &mut rng) };
+                    layers.push(layer);
+                    n_in = n_out;
+                }
+                ParamsSnapshot {
+                    policy_version: seed,
+                    head,
+                    obs_dim,
+                    action_dim,
+                    action_scale: (0..action_dim).map(|_| rng.next_f32()).collect(),
+                    action_offset: (0..action_dim).map(|_| rng.next_f32()).collect(),
+                    layers,
+                }
+            },
+        )
+    }
+
+    /// Values that reach the checks: small codes and widths, special floats, anything.
+    fn word() -> impl Strategy<Value = u32> {
+        prop_oneof![
+            0u32..4,
+            0u32..64,
+            Just(u32::MAX),
+            Just(f32::NAN.to_bits()),
+            Just(f32::INFINITY.to_bits()),
+            any::<u32>()
+        ]
+    }
+
+    /// Header field `field` (in declaration order, arrays flattened) of `h`.
+    fn header_field(h: &mut ParamsHeader, field: usize) -> &mut u32 {
+        match field {
+            0 => &mut h.protocol_version,
+            1 => &mut h.head,
+            2 => &mut h.obs_dim,
+            3 => &mut h.action_dim,
+            4 => &mut h.n_layers,
+            5 => &mut h.reserved,
+            f if f < 6 + 4 * MAX_LAYERS => {
+                let desc = &mut h.layers[(f - 6) / 4];
+                [&mut desc.n_in, &mut desc.n_out, &mut desc.kind, &mut desc.nnz].into_iter().nth((f - 6) % 4).unwrap()
+            }
+            f => unreachable!("header field {f}"),
+        }
+    }
+    const HEADER_FIELDS: usize = 6 + 4 * MAX_LAYERS;
+
+    /// A decoded snapshot is the canonical form of its wire data: it encodes back to the same
+    /// words, and to the same header up to the parts decoding ignores (reserved, unused layers).
+    fn assert_canonical(snapshot: &ParamsSnapshot, header: &ParamsHeader, words: &[u32]) -> Result<(), TestCaseError> {
+        let (h, w) = encoded(snapshot);
+        prop_assert_eq!(&w[..], words);
+        let mut expected = *header;
+        expected.reserved = 0;
+        expected.layers[header.n_layers as usize..].fill(LayerDesc::default());
+        prop_assert_eq!(h, expected);
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn valid_snapshots_round_trip(snapshot in snapshots()) {
+            let (header, words) = encoded(&snapshot);
+            prop_assert_eq!(words.len(), snapshot.encoded_len());
+            prop_assert_eq!(ParamsSnapshot::decode(&header, &words).unwrap(), snapshot);
+        }
+
+        /// The header fixes every length, so a payload word can only break the CSR structure
+        /// or a value.
+        #[test]
+        fn a_changed_payload_word_decodes_canonically_or_is_refused_as_csr_or_non_finite(
+            snapshot in snapshots(),
+            changes in prop::collection::vec((any::<prop::sample::Index>(), word()), 1..4),
+        ) {
+            let (header, mut words) = encoded(&snapshot);
+            let len = words.len();
+            for (at, value) in changes {
+                words[at.index(len)] = value;
+            }
+            match ParamsSnapshot::decode(&header, &words) {
+                Ok(decoded) => assert_canonical(&decoded, &header, &words)?,
+                Err(DecodeError::Csr { .. } | DecodeError::NonFinite { .. }) => {}
+                Err(e) => prop_assert!(false, "unexpected error {e}"),
+            }
+        }
+
+        #[test]
+        fn a_payload_of_another_length_is_refused_with_both_lengths(snapshot in snapshots(), len in 0usize..2000) {
+            let (header, mut words) = encoded(&snapshot);
+            let expected = words.len() as u64;
+            prop_assume!(len as u64 != expected);
+            words.resize(len, 0);
+            prop_assert_eq!(
+                ParamsSnapshot::decode(&header, &words),
+                Err(DecodeError::PayloadLength { found: len as u64, expected })
+            );
+        }
+
+        #[test]
+        fn a_changed_header_decodes_canonically_or_is_refused(
+            snapshot in snapshots(),
+            changes in prop::collection::vec((0..HEADER_FIELDS, word()), 1..4),
+            scale in prop::option::of((0..MAX_ACTIONS, any::<f32>())),
+        ) {
+            let (mut header, words) = encoded(&snapshot);
+            for (field, value) in changes {
+                *header_field(&mut header, field) = value;
+            }
+            if let Some((i, value)) = scale {
+                header.action_scale[i] = value;
+            }
+            let result = ParamsSnapshot::decode(&header, &words);
+            if header.protocol_version != PROTOCOL_VERSION {
+                prop_assert!(matches!(result, Err(DecodeError::Version(_))), "{result:?}");
+            } else if let Ok(decoded) = result {
+                assert_canonical(&decoded, &header, &words)?;
+            }
+        }
+
+        /// Headers and payloads from scratch, with small values so that some pass the checks.
+        #[test]
+        fn arbitrary_wire_data_decodes_canonically_or_is_refused(
+            fields in prop::collection::vec(prop_oneof![0u32..3, 1u32..9, word()], HEADER_FIELDS),
+            words in prop::collection::vec(word(), 0..200),
+        ) {
+            let mut header = ParamsHeader::empty();
+            for (field, value) in fields.into_iter().enumerate().skip(1) {
+                *header_field(&mut header, field) = value;
+            }
+            if let Ok(decoded) = ParamsSnapshot::decode(&header, &words) {
+                assert_canonical(&decoded, &header, &words)?;
+            }
+        }
+    }
+
+    /// Every layer claims the most a header can describe; decoding must refuse by the payload
+    /// length before allocating anything for the layers (else this aborts, out of memory).
+    #[test]
+    fn huge_claimed_layers_are_refused_before_allocating() {
+        let mut header = ParamsHeader::empty();
+        (header.n_layers, header.action_dim) = (MAX_LAYERS as u32, 1);
+        header.action_scale[0] = 1.0;
+        for desc in &mut header.layers {
+            *desc = LayerDesc { n_in: u32::MAX, n_out: u32::MAX, kind: LayerKind::Sparse.code(), nnz: u32::MAX };
+        }
+        let per_layer = (u64::from(u32::MAX) + 1) + 2 * u64::from(u32::MAX) + u64::from(u32::MAX);
+        assert_eq!(
+            ParamsSnapshot::decode(&header, &[0; 16]),
+            Err(DecodeError::PayloadLength { found: 16, expected: MAX_LAYERS as u64 * per_layer })
+        );
+        header.layers[0].kind = LayerKind::Dense.code();
+        assert!(matches!(
+            ParamsSnapshot::decode(&header, &[0; 16]),
+            Err(DecodeError::Length { layer: 0, part: "nnz", .. })
+        ));
     }
 }
