@@ -177,6 +177,7 @@ impl EnvSpec {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     pub(crate) fn halfcheetah() -> EnvSpec {
         EnvSpec {
@@ -223,5 +224,103 @@ pub(crate) mod tests {
             ]
         );
         assert!(learner.differences(&halfcheetah()).is_empty());
+    }
+
+    fn wires() -> impl Strategy<Value = EnvSpecWire> {
+        let task = prop_oneof![
+            "[A-Za-z0-9-]{0,32}".prop_map(|name| {
+                let mut task = [0u8; TASK_NAME_LEN];
+                task[..name.len()].copy_from_slice(name.as_bytes());
+                task
+            }),
+            any::<[u8; TASK_NAME_LEN]>(),
+        ];
+        let version = prop_oneof![Just(PROTOCOL_VERSION), any::<u32>()];
+        let dims = any::<(u32, u32, u32, u32)>();
+        (version, task, dims, any::<(u64, u32, u32, u64, u64, u32)>()).prop_map(
+            |(protocol_version, task, (original_dim, noisy_dim, action_dim, reserved), floats_and_more)| {
+                let (fraction, mean, std, permute_every, run_seed, noise_kind) = floats_and_more;
+                EnvSpecWire {
+                    protocol_version,
+                    task,
+                    original_dim,
+                    noisy_dim,
+                    action_dim,
+                    noise_fraction: f64::from_bits(fraction),
+                    noise_mean: f32::from_bits(mean),
+                    noise_std: f32::from_bits(std),
+                    permute_every,
+                    run_seed,
+                    noise_kind,
+                    reserved,
+                }
+            },
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn valid_specs_round_trip_bit_for_bit(
+            task in "[A-Za-z0-9é😀_-]{1,8}",
+            dims in any::<(u32, u32, u32, u32)>(),
+            floats in any::<(u64, u32, u32)>(),
+            steps in any::<(u64, u64)>(),
+        ) {
+            let spec = EnvSpec {
+                task,
+                original_dim: dims.0,
+                noisy_dim: dims.1,
+                action_dim: dims.2,
+                noise_fraction: f64::from_bits(floats.0),
+                noise_mean: f32::from_bits(floats.1),
+                noise_std: f32::from_bits(floats.2),
+                noise_kind: dims.3,
+                permute_every: steps.0,
+                run_seed: steps.1,
+            };
+            let back = EnvSpec::from_wire(&spec.to_wire().unwrap()).unwrap();
+            prop_assert_eq!(&back.task, &spec.task);
+            prop_assert!(back.differences(&spec).is_empty(), "{:?}", back.differences(&spec));
+        }
+
+        /// A received record is refused for its version first, then for a task name that is
+        /// not UTF-8; anything else decodes to what it says, the name ending at the first NUL.
+        #[test]
+        fn any_received_record_decodes_or_is_refused_with_its_reason(wire in wires()) {
+            let name_len = wire.task.iter().position(|&b| b == 0).unwrap_or(TASK_NAME_LEN);
+            let name = core::str::from_utf8(&wire.task[..name_len]);
+            match EnvSpec::from_wire(&wire) {
+                Err(SpecError::Payload(PayloadError::ProtocolVersion { what, ours, theirs })) => {
+                    prop_assert_eq!((what, ours, theirs), ("env spec", PROTOCOL_VERSION, wire.protocol_version));
+                    prop_assert_ne!(theirs, PROTOCOL_VERSION);
+                }
+                Err(SpecError::TaskEncoding) => {
+                    prop_assert_eq!(wire.protocol_version, PROTOCOL_VERSION);
+                    prop_assert!(name.is_err());
+                }
+                Err(e) => prop_assert!(false, "unexpected error {e}"),
+                Ok(spec) => {
+                    prop_assert_eq!(wire.protocol_version, PROTOCOL_VERSION);
+                    prop_assert_eq!(Ok(spec.task.as_str()), name);
+                    if !spec.task.is_empty() {
+                        let again = spec.to_wire().unwrap();
+                        let mut task = wire.task;
+                        task[name_len..].fill(0);
+                        prop_assert_eq!(again.task, task);
+                        prop_assert_eq!(
+                            (again.original_dim, again.noisy_dim, again.action_dim, again.noise_kind),
+                            (wire.original_dim, wire.noisy_dim, wire.action_dim, wire.noise_kind)
+                        );
+                        prop_assert_eq!(
+                            (again.noise_fraction.to_bits(), again.noise_mean.to_bits(), again.noise_std.to_bits()),
+                            (wire.noise_fraction.to_bits(), wire.noise_mean.to_bits(), wire.noise_std.to_bits())
+                        );
+                        prop_assert_eq!((again.permute_every, again.run_seed), (wire.permute_every, wire.run_seed));
+                    }
+                }
+            }
+        }
     }
 }

@@ -302,3 +302,110 @@ pub(crate) fn header_for(
         ..TransitionHeader::default()
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Small dims, and ones no payload can have.
+    fn dim() -> impl Strategy<Value = u32> {
+        prop_oneof![0u32..6, Just(u32::MAX), any::<u32>()]
+    }
+
+    /// A value that is finite most of the time.
+    fn value() -> impl Strategy<Value = f32> {
+        prop_oneof![4 => -1e3f32..1e3, 1 => Just(f32::NAN), 1 => Just(f32::NEG_INFINITY), 1 => any::<f32>()]
+    }
+
+    fn header(original_dim: u32, action_dim: u32) -> TransitionHeader {
+        TransitionHeader { protocol_version: PROTOCOL_VERSION, original_dim, action_dim, ..TransitionHeader::default() }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// The view borrows the sample, so a header claiming huge dims costs nothing: it is
+        /// refused by the slice length.
+        #[test]
+        fn a_view_is_made_exactly_for_the_right_version_and_length(
+            version in prop_oneof![Just(PROTOCOL_VERSION), any::<u32>()],
+            original_dim in dim(),
+            action_dim in dim(),
+            len in 0usize..24,
+        ) {
+            let h = TransitionHeader { protocol_version: version, ..header(original_dim, action_dim) };
+            let data: Vec<f32> = (0..len).map(|i| i as f32).collect();
+            let expected = 2 * original_dim as usize + action_dim as usize;
+            match TransitionView::new(&h, &data) {
+                Ok(view) => {
+                    prop_assert!(version == PROTOCOL_VERSION && len == expected);
+                    let parts = [view.obs(), view.next_obs(), view.action()];
+                    let lens = parts.map(<[f32]>::len);
+                    prop_assert_eq!(lens, [original_dim as usize, original_dim as usize, action_dim as usize]);
+                    prop_assert_eq!(parts.concat(), data);
+                }
+                Err(TransitionError::ProtocolVersion { ours, theirs }) => {
+                    prop_assert_eq!((ours, theirs), (PROTOCOL_VERSION, version));
+                    prop_assert_ne!(version, PROTOCOL_VERSION);
+                }
+                Err(TransitionError::SliceLength { expected: e, found }) => {
+                    prop_assert_eq!((e, found), (expected, len));
+                    prop_assert!(version == PROTOCOL_VERSION && len != expected);
+                }
+                Err(e) => prop_assert!(false, "unexpected error {e}"),
+            }
+        }
+
+        /// `validate` refuses with the first broken rule, in the documented order, and accepts
+        /// everything else.
+        #[test]
+        fn validate_refuses_the_first_broken_rule(
+            dims in (0u32..4, 0u32..4),
+            run_dims in prop_oneof![3 => Just(None), 1 => (0u32..4, 0u32..4).prop_map(Some)],
+            actor_id in prop_oneof![0u32..6, any::<u32>()],
+            max_actors in 0u32..6,
+            flags in (prop_oneof![3 => 0u8..2, 1 => any::<u8>()], prop_oneof![3 => 0u8..2, 1 => any::<u8>()]),
+            reward in value(),
+            data in prop::collection::vec(value(), 16),
+        ) {
+            let (original_dim, action_dim) = dims;
+            let h = TransitionHeader {
+                actor_id,
+                reward,
+                terminated: flags.0,
+                truncated: flags.1,
+                ..header(original_dim, action_dim)
+            };
+            let data = &data[..2 * original_dim as usize + action_dim as usize];
+            let view = TransitionView::new(&h, data).unwrap();
+            let (o, a) = run_dims.unwrap_or(dims);
+            let run = TransitionDims { original_dim: o, action_dim: a };
+            let d = original_dim as usize;
+            let non_finite = [("obs", &data[..d]), ("next_obs", &data[d..2 * d]), ("action", &data[2 * d..])]
+                .into_iter()
+                .find_map(|(field, part)| part.iter().position(|v| !v.is_finite()).map(|index| (field, index)));
+            let expected = if (o, a) != dims {
+                Err(TransitionError::Dims {
+                    expected_original: o,
+                    expected_action: a,
+                    found_original: original_dim,
+                    found_action: action_dim,
+                })
+            } else if actor_id >= max_actors {
+                Err(TransitionError::ActorId { actor_id, max_actors })
+            } else if flags.0 > 1 {
+                Err(TransitionError::Flag { field: "terminated", value: flags.0 })
+            } else if flags.1 > 1 {
+                Err(TransitionError::Flag { field: "truncated", value: flags.1 })
+            } else if !reward.is_finite() {
+                Err(TransitionError::NonFinite { field: "reward", index: 0 })
+            } else if let Some((field, index)) = non_finite {
+                Err(TransitionError::NonFinite { field, index })
+            } else {
+                Ok(())
+            };
+            prop_assert_eq!(view.validate(run, max_actors), expected);
+        }
+    }
+}

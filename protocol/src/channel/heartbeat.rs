@@ -74,11 +74,47 @@ impl HeartbeatSubscriber {
         let Some(sample) = self.subscriber.receive().map_err(|e| receive_error(&self.service, e))? else {
             return Ok(None);
         };
-        let beat = *sample.payload();
-        let checked = check_version("heartbeat", beat.protocol_version).and_then(|()| match beat.sender_role() {
-            Some(_) => Ok(beat),
-            None => Err(PayloadError::UnknownCode { what: "heartbeat", field: "role", value: beat.role }),
-        });
-        checked.map(Some).map_err(|error| ReceiveError::Invalid { service: self.service.clone(), error })
+        checked(*sample.payload())
+            .map(Some)
+            .map_err(|error| ReceiveError::Invalid { service: self.service.clone(), error })
+    }
+}
+
+/// A received beat, if its version is ours and its role code known.
+fn checked(beat: Heartbeat) -> Result<Heartbeat, PayloadError> {
+    check_version("heartbeat", beat.protocol_version)?;
+    match beat.sender_role() {
+        Some(_) => Ok(beat),
+        None => Err(PayloadError::UnknownCode { what: "heartbeat", field: "role", value: beat.role }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::PROTOCOL_VERSION;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// The version is checked first, then the role code; ids, pids and counters are any value.
+        #[test]
+        fn a_beat_is_accepted_exactly_with_our_version_and_a_known_role(
+            protocol_version in prop_oneof![Just(PROTOCOL_VERSION), any::<u32>()],
+            role in prop_oneof![0u32..5, any::<u32>()],
+            fields in any::<(u32, u32, u32, u32, u64)>(),
+        ) {
+            let (id, generation, pid, reserved, counter) = fields;
+            let beat = Heartbeat { protocol_version, role, id, generation, pid, reserved, counter };
+            let expected = if protocol_version != PROTOCOL_VERSION {
+                Err(PayloadError::ProtocolVersion { what: "heartbeat", ours: PROTOCOL_VERSION, theirs: protocol_version })
+            } else if role > 3 {
+                Err(PayloadError::UnknownCode { what: "heartbeat", field: "role", value: role })
+            } else {
+                Ok(beat)
+            };
+            prop_assert_eq!(checked(beat), expected);
+        }
     }
 }

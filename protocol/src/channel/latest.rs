@@ -207,3 +207,73 @@ impl<T: LatestValue> LatestSubscriber<T> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{Command, PROTOCOL_VERSION, RunState};
+    use proptest::prelude::*;
+
+    fn version() -> impl Strategy<Value = u32> {
+        prop_oneof![Just(PROTOCOL_VERSION), any::<u32>()]
+    }
+
+    fn code() -> impl Strategy<Value = u32> {
+        prop_oneof![0u32..4, any::<u32>()]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// The version is checked first, then the state code; the counters are any value.
+        #[test]
+        fn progress_is_accepted_exactly_with_our_version_and_a_known_state(
+            protocol_version in version(),
+            state in code(),
+            counters in any::<[u64; 5]>(),
+        ) {
+            let [updates, policy_version, transitions_received, env_steps_allowed, random_steps] = counters;
+            let progress = Progress {
+                protocol_version,
+                state,
+                updates,
+                policy_version,
+                transitions_received,
+                env_steps_allowed,
+                random_steps,
+            };
+            let expected = if protocol_version != PROTOCOL_VERSION {
+                Err(PayloadError::ProtocolVersion { what: "progress", ours: PROTOCOL_VERSION, theirs: protocol_version })
+            } else if RunState::from_code(state).is_none() {
+                Err(PayloadError::UnknownCode { what: "progress", field: "state", value: state })
+            } else {
+                Ok(())
+            };
+            prop_assert_eq!(progress.check(), expected);
+            prop_assert_eq!(progress.run_state().is_some(), matches!(state, 1 | 2));
+        }
+
+        #[test]
+        fn control_is_accepted_exactly_with_our_version_and_a_known_command(
+            protocol_version in version(),
+            command in code(),
+        ) {
+            let control = Control { protocol_version, command };
+            let expected = if protocol_version != PROTOCOL_VERSION {
+                Err(PayloadError::ProtocolVersion { what: "control", ours: PROTOCOL_VERSION, theirs: protocol_version })
+            } else if Command::from_code(command).is_none() {
+                Err(PayloadError::UnknownCode { what: "control", field: "command", value: command })
+            } else {
+                Ok(())
+            };
+            prop_assert_eq!(control.check(), expected);
+            prop_assert_eq!(control.command().is_some(), matches!(command, 0 | 2));
+        }
+
+        #[test]
+        fn an_env_spec_record_is_accepted_exactly_with_our_version(protocol_version in version()) {
+            let wire = EnvSpecWire { protocol_version, ..EnvSpecWire::default() };
+            prop_assert_eq!(wire.check().is_ok(), protocol_version == PROTOCOL_VERSION);
+        }
+    }
+}
