@@ -9,9 +9,11 @@ use std::path::{Path, PathBuf};
 const MAGIC: &str = "anf-policy";
 const FORMAT_VERSION: u32 = 1;
 
+/// The magic is borrowed from the file's bytes: bincode allocates an owned string's claimed
+/// length before reading it, so a corrupt length would abort the process.
 #[derive(Serialize, Deserialize)]
-struct Stored {
-    magic: String,
+struct Stored<'a> {
+    magic: &'a str,
     format_version: u32,
     policy_version: u64,
     head: u32,
@@ -62,7 +64,7 @@ pub fn policy_path(dir: &Path, version: u64) -> PathBuf {
 /// Writes `snapshot` to `path` atomically (a reader never sees half a file).
 pub fn save_policy(snapshot: &ParamsSnapshot, path: &Path) -> Result<(), PolicyFileError> {
     let stored = Stored {
-        magic: MAGIC.to_owned(),
+        magic: MAGIC,
         format_version: FORMAT_VERSION,
         policy_version: snapshot.policy_version,
         head: snapshot.head.code(),
@@ -94,8 +96,8 @@ pub fn save_policy(snapshot: &ParamsSnapshot, path: &Path) -> Result<(), PolicyF
 pub fn load_policy(path: &Path) -> Result<ParamsSnapshot, PolicyFileError> {
     let bytes = std::fs::read(path).map_err(|source| PolicyFileError::Io { path: path.to_owned(), source })?;
     let format = |message: String| PolicyFileError::Format { path: path.to_owned(), message };
-    let (stored, used): (Stored, usize) =
-        bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).map_err(|e| format(e.to_string()))?;
+    let (stored, used): (Stored, usize) = bincode::serde::borrow_decode_from_slice(&bytes, bincode::config::standard())
+        .map_err(|e| format(e.to_string()))?;
     if used != bytes.len() {
         return Err(format(format!("{} trailing bytes", bytes.len() - used)));
     }
@@ -133,6 +135,8 @@ mod tests {
     use super::*;
     use crate::snapshot_of;
     use agents::{Agent, AgentConfig};
+    use proptest::prelude::*;
+    use protocol::wire::Head;
 
     #[test]
     fn policies_round_trip_and_damaged_files_are_refused() {
@@ -152,5 +156,164 @@ mod tests {
         let err = load_policy(&path).unwrap_err().to_string();
         assert!(err.contains("is not an anf policy file"), "{err}");
         assert!(matches!(load_policy(&dir.path().join("none.bin")), Err(PolicyFileError::Io { .. })));
+    }
+
+    /// A valid snapshot: 1 to 3 layers, dense or sparse, small shapes, values from `seed`.
+    fn snapshots() -> impl Strategy<Value = ParamsSnapshot> {
+        let hidden = prop::collection::vec((1u32..10, any::<bool>()), 0..3);
+        (1u32..16, hidden, any::<bool>(), any::<bool>(), 1u32..=8, any::<u64>()).prop_map(
+            |(obs_dim, hidden, last_sparse, gaussian, action_dim, seed)| {
+                let mut state = seed;
+                let mut next = move || {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+                };
+                let head = if gaussian { Head::TanhGaussian } else { Head::DeterministicTanh };
+                let out = (head.output_dim(action_dim) as u32, last_sparse);
+                let (mut n_in, mut layers) = (obs_dim, Vec::new());
+                for (n_out, sparse) in hidden.into_iter().chain([out]) {
+                    let bias = (0..n_out).map(|_| next()).collect();
+                    layers.push(if sparse {
+                        let (mut row_ptr, mut cols) = (vec![0], Vec::new());
+                        for _ in 0..n_out {
+                            cols.extend((0..n_in).filter(|_| next() > 0.0));
+                            row_ptr.push(cols.len() as u32);
+                        }
+                        let values = cols.iter().map(|_| next()).collect();
+                        SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias }
+                    } else {
+                        SnapshotLayer::Dense { n_in, n_out, weights: (0..n_in * n_out).map(|_| next()).collect(), bias }
+                    });
+                    n_in = n_out;
+                }
+                ParamsSnapshot {
+                    policy_version: seed,
+                    head,
+                    obs_dim,
+                    action_dim,
+                    action_scale: (0..action_dim).map(|_| next()).collect(),
+                    action_offset: (0..action_dim).map(|_| next()).collect(),
+                    layers,
+                }
+            },
+        )
+    }
+
+    /// The bytes `save_policy` writes for `snapshot`.
+    fn file_bytes(dir: &Path, snapshot: &ParamsSnapshot) -> Vec<u8> {
+        let path = dir.join("policy.bin");
+        save_policy(snapshot, &path).unwrap();
+        std::fs::read(&path).unwrap()
+    }
+
+    fn load_bytes(dir: &Path, bytes: &[u8]) -> Result<ParamsSnapshot, PolicyFileError> {
+        let path = dir.join("policy.bin");
+        std::fs::write(&path, bytes).unwrap();
+        load_policy(&path)
+    }
+
+    fn format_message(result: Result<ParamsSnapshot, PolicyFileError>) -> Result<String, TestCaseError> {
+        match result {
+            Err(PolicyFileError::Format { message, .. }) => Ok(message),
+            other => Err(TestCaseError::fail(format!("expected a format error, got {other:?}"))),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+
+        #[test]
+        fn saved_policies_load_equal(snapshot in snapshots()) {
+            let dir = tempfile::tempdir().unwrap();
+            let bytes = file_bytes(dir.path(), &snapshot);
+            prop_assert_eq!(load_bytes(dir.path(), &bytes).unwrap(), snapshot);
+        }
+
+        #[test]
+        fn random_bytes_are_not_a_policy_file(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+            let dir = tempfile::tempdir().unwrap();
+            format_message(load_bytes(dir.path(), &bytes))?;
+        }
+
+        #[test]
+        fn a_truncated_policy_file_is_refused(snapshot in snapshots(), cut in any::<prop::sample::Index>()) {
+            let dir = tempfile::tempdir().unwrap();
+            let bytes = file_bytes(dir.path(), &snapshot);
+            format_message(load_bytes(dir.path(), &bytes[..cut.index(bytes.len())]))?;
+        }
+
+        #[test]
+        fn bytes_after_a_policy_are_refused(snapshot in snapshots(), extra in prop::collection::vec(any::<u8>(), 1..64)) {
+            let dir = tempfile::tempdir().unwrap();
+            let mut bytes = file_bytes(dir.path(), &snapshot);
+            bytes.extend(&extra);
+            let message = format_message(load_bytes(dir.path(), &bytes))?;
+            prop_assert_eq!(message, format!("{} trailing bytes", extra.len()));
+        }
+
+        /// A changed byte is refused, or (a changed weight, say) reads as another valid
+        /// policy, which saves back to exactly these bytes.
+        #[test]
+        fn a_changed_policy_file_is_refused_or_reads_as_a_valid_policy(
+            snapshot in snapshots(),
+            changes in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..4),
+        ) {
+            let dir = tempfile::tempdir().unwrap();
+            let mut bytes = file_bytes(dir.path(), &snapshot);
+            let len = bytes.len();
+            for (at, value) in changes {
+                bytes[at.index(len)] = value;
+            }
+            match load_bytes(dir.path(), &bytes) {
+                Ok(changed) => prop_assert_eq!(file_bytes(dir.path(), &changed), bytes),
+                other => drop(format_message(other)?),
+            }
+        }
+    }
+
+    /// bincode prefixes strings and sequences with their length: a file claiming 2^60 (or
+    /// 2^64 - 1) elements must be refused by the bytes it lacks, not by an allocation failure.
+    #[test]
+    fn huge_claimed_lengths_are_refused_before_allocating() {
+        #[derive(Serialize)]
+        struct Prefix<'a> {
+            magic: &'a str,
+            format_version: u32,
+            policy_version: u64,
+            head: u32,
+            obs_dim: u32,
+            action_dim: u32,
+            action_scale: Vec<f32>,
+            action_offset: Vec<f32>,
+            then: (u64, u32, u32, u32, u64),
+        }
+        let dir = tempfile::tempdir().unwrap();
+        for claimed in [1u64 << 60, u64::MAX] {
+            let mut magic = vec![0xfd];
+            magic.extend(claimed.to_le_bytes());
+            magic.extend(MAGIC.as_bytes());
+            let message = format_message(load_bytes(dir.path(), &magic)).unwrap();
+            assert!(message.contains("UnexpectedEnd"), "magic length {claimed}: {message}");
+            // The number of layers, then the weights of a dense first layer.
+            for then in [(claimed, 0, 0, 0, 0), (1, 0, 3, 2, claimed)] {
+                let prefix = Prefix {
+                    magic: MAGIC,
+                    format_version: FORMAT_VERSION,
+                    policy_version: 1,
+                    head: 1,
+                    obs_dim: 3,
+                    action_dim: 2,
+                    action_scale: vec![1.0; 2],
+                    action_offset: vec![0.0; 2],
+                    then,
+                };
+                let mut bytes = bincode::serde::encode_to_vec(&prefix, bincode::config::standard()).unwrap();
+                if then.0 == claimed {
+                    bytes.truncate(bytes.len() - 4);
+                }
+                let message = format_message(load_bytes(dir.path(), &bytes)).unwrap();
+                assert!(message.contains("UnexpectedEnd"), "{then:?}: {message}");
+            }
+        }
     }
 }
