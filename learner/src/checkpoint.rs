@@ -46,8 +46,11 @@ pub enum CheckpointError {
         /// Its version.
         found: u32,
     },
-    /// Shorter than its header announces.
-    #[error("{path} is truncated: {found} bytes, its header announces {expected}")]
+    /// Shorter or longer than its header announces.
+    #[error(
+        "{path} {}: {found} bytes, its header announces {expected}",
+        if found < expected { "is truncated" } else { "has bytes past its end" }
+    )]
     Truncated {
         /// The file.
         path: PathBuf,
@@ -271,7 +274,8 @@ fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8], CheckpointError
     if found != FORMAT_VERSION {
         return Err(CheckpointError::Version { path: path.to_owned(), found });
     }
-    let expected = (HEADER + DIGEST) as u64 + body_len(bytes) as u64;
+    // Saturating: a corrupt length near 2^64 must not wrap to the file's size.
+    let expected = ((HEADER + DIGEST) as u64).saturating_add(body_len(bytes) as u64);
     if bytes.len() as u64 != expected {
         return Err(truncated(expected));
     }
