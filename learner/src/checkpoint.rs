@@ -120,14 +120,16 @@ struct BodyRef<'a> {
     replay: &'a [u8],
 }
 
+/// Borrowed from the file's bytes: bincode allocates an owned string's claimed length before
+/// reading it (a corrupt length would abort the process), and the parts are not copied.
 #[derive(Deserialize)]
-struct Body {
-    config: String,
+struct Body<'a> {
+    config: &'a str,
     transitions_received: u64,
     permutation: u32,
     sample_rng: Xoshiro256PlusPlus,
-    agent: Vec<u8>,
-    replay: Vec<u8>,
+    agent: &'a [u8],
+    replay: &'a [u8],
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -197,12 +199,12 @@ pub fn load(
     let path = run_dir.join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&path).map_err(io(&path))?;
     let body = body_of(&path, &bytes)?;
-    let (body, read): (Body, usize) = bincode::serde::decode_from_slice(body, bincode::config::standard())
+    let (body, read): (Body, usize) = bincode::serde::borrow_decode_from_slice(body, bincode::config::standard())
         .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
     if read != body_len(&bytes) {
         return Err(CheckpointError::Decode { path, message: "trailing bytes in the body".to_owned() });
     }
-    let stored: serde_json::Value = serde_json::from_str(&body.config)
+    let stored: serde_json::Value = serde_json::from_str(body.config)
         .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
     // Through the config type first, so that a checkpoint written by an older layout of the
     // same settings (see agents' ConfigFile) compares equal.
@@ -229,8 +231,8 @@ pub fn load(
         });
     }
     let (low, high) = action_box;
-    let agent = Agent::restore(config.agent.clone(), obs_dim, low, high, &body.agent)?;
-    let replay = ReplayBuffer::restore(config.replay, noise, low.len(), &body.replay)?;
+    let agent = Agent::restore(config.agent.clone(), obs_dim, low, high, body.agent)?;
+    let replay = ReplayBuffer::restore(config.replay, noise, low.len(), body.replay)?;
     let received = body.transitions_received;
     let total = config.random_steps + config.train_steps;
     let expected_updates = received.saturating_sub(config.random_steps);
