@@ -332,8 +332,10 @@ mod tests {
     }
     use agents::{AgentConfig, Variant};
     use noise::{NoiseFraction, NoiseKey, NoiseSpec};
+    use proptest::prelude::*;
     use rand::SeedableRng;
     use replay::TransitionRef;
+    use std::sync::OnceLock;
     use taskspec::{TaskConfig, TaskName};
 
     const D_OG: usize = 5;
@@ -511,5 +513,194 @@ mod tests {
                 && message.contains("policy_delay"),
             "{message}"
         );
+    }
+
+    /// A valid checkpoint file's bytes, with the config and noise it loads with (made once:
+    /// the properties below load thousands of variants of it).
+    fn good() -> &'static (Vec<u8>, TrainConfig, NoiseSource) {
+        static GOOD: OnceLock<(Vec<u8>, TrainConfig, NoiseSource)> = OnceLock::new();
+        GOOD.get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let config = config();
+            let (state, noise) = state(&config);
+            save(dir.path(), &config, &state).unwrap();
+            (std::fs::read(dir.path().join(CHECKPOINT_FILE)).unwrap(), config, noise)
+        })
+    }
+
+    fn load_bytes(bytes: &[u8]) -> Result<LearnerState, CheckpointError> {
+        let (_, config, noise) = good();
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(CHECKPOINT_FILE), bytes).unwrap();
+        load_from(dir.path(), config, noise)
+    }
+
+    /// A file of `header` and `body` with the body's correct checksum.
+    fn signed(header: &[u8], body: &[u8]) -> Vec<u8> {
+        [header, body, Sha256::digest(body).as_slice()].concat()
+    }
+
+    fn header_of(body_len: u64) -> Vec<u8> {
+        [&MAGIC[..], &FORMAT_VERSION.to_le_bytes(), &body_len.to_le_bytes()].concat()
+    }
+
+    /// What the framing alone (magic, version, length, checksum) says of `bytes`.
+    fn framing_error(bytes: &[u8]) -> Option<&'static str> {
+        if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+            Some("magic")
+        } else if bytes.len() < HEADER {
+            Some("truncated")
+        } else if bytes[MAGIC.len()..MAGIC.len() + 4] != FORMAT_VERSION.to_le_bytes() {
+            Some("version")
+        } else if bytes.len() as u128 != (HEADER + DIGEST) as u128 + body_len(bytes) as u128 {
+            Some("truncated")
+        } else if Sha256::digest(&bytes[HEADER..bytes.len() - DIGEST]).as_slice() != &bytes[bytes.len() - DIGEST..] {
+            Some("checksum")
+        } else {
+            None
+        }
+    }
+
+    fn kind(error: &CheckpointError) -> &'static str {
+        match error {
+            CheckpointError::Io { .. } => "io",
+            CheckpointError::Magic(_) => "magic",
+            CheckpointError::Version { .. } => "version",
+            CheckpointError::Truncated { .. } => "truncated",
+            CheckpointError::Checksum(_) => "checksum",
+            CheckpointError::Decode { .. } => "decode",
+            CheckpointError::OtherConfig { .. } => "other config",
+            CheckpointError::Agent(_) => "agent",
+            CheckpointError::Replay(_) => "replay",
+            CheckpointError::Counters(_) => "counters",
+        }
+    }
+
+    /// Random bytes, some behind a real magic and version, some with a consistent length.
+    fn junk() -> impl Strategy<Value = Vec<u8>> {
+        let tail = prop::collection::vec(any::<u8>(), 0..160);
+        (0..4usize, tail).prop_map(|(framing, tail)| match framing {
+            0 => tail,
+            1 => [&MAGIC[..], &tail].concat(),
+            2 => [&MAGIC[..], &FORMAT_VERSION.to_le_bytes(), &tail].concat(),
+            _ => [header_of(tail.len().saturating_sub(DIGEST) as u64), tail].concat(),
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn random_bytes_are_refused_by_their_framing(bytes in junk()) {
+            let error = load_bytes(&bytes).err().expect("refused");
+            prop_assert_eq!(Some(kind(&error)), framing_error(&bytes), "{}", error);
+        }
+
+        /// Every byte counts: the header's fields, then the checksummed body and the checksum.
+        #[test]
+        fn a_changed_byte_is_refused_by_the_part_it_hits(at in any::<prop::sample::Index>(), flip in 1..=255u8) {
+            let mut bytes = good().0.clone();
+            let at = at.index(bytes.len());
+            bytes[at] ^= flip;
+            let expected = match at {
+                _ if at < MAGIC.len() => "magic",
+                _ if at < MAGIC.len() + 4 => "version",
+                _ if at < HEADER => "truncated",
+                _ => "checksum",
+            };
+            let error = load_bytes(&bytes).err().expect("refused");
+            prop_assert_eq!(kind(&error), expected, "{}", error);
+        }
+
+        #[test]
+        fn a_truncated_checkpoint_is_refused_as_truncated(cut in any::<prop::sample::Index>()) {
+            let file = &good().0;
+            let len = cut.index(file.len());
+            let error = load_bytes(&file[..len]).err().expect("refused");
+            match error {
+                CheckpointError::Magic(_) => prop_assert!(len < MAGIC.len()),
+                CheckpointError::Truncated { found, expected, .. } => {
+                    prop_assert_eq!(found, len as u64);
+                    prop_assert_eq!(expected, (if len < HEADER { HEADER } else { file.len() }) as u64);
+                }
+                other => prop_assert!(false, "{}", other),
+            }
+        }
+
+        #[test]
+        fn bytes_after_a_checkpoint_are_refused(extra in prop::collection::vec(any::<u8>(), 1..100)) {
+            let file = &good().0;
+            let error = load_bytes(&[file, &extra[..]].concat()).err().expect("refused");
+            prop_assert!(
+                matches!(error, CheckpointError::Truncated { found, expected, .. }
+                    if found == (file.len() + extra.len()) as u64 && expected == file.len() as u64),
+                "{}", error
+            );
+            prop_assert!(error.to_string().contains("has bytes past its end"), "{}", error);
+        }
+    }
+
+    proptest! {
+        // Each case restores an agent and a buffer.
+        #![proptest_config(ProptestConfig::with_cases(128))]
+
+        /// A body changed and signed again (a bug of the writer, or a file made by hand) gets
+        /// past the checksum: the decoders behind it refuse it with a typed error or load it.
+        #[test]
+        fn a_changed_body_with_a_valid_checksum_loads_or_is_refused(
+            changes in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..4),
+            cut in prop::option::weighted(0.2, any::<prop::sample::Index>()),
+        ) {
+            let file = &good().0;
+            let mut body = file[HEADER..file.len() - DIGEST].to_vec();
+            let len = body.len();
+            for (at, value) in changes {
+                body[at.index(len)] = value;
+            }
+            if let Some(cut) = cut {
+                body.truncate(cut.index(len));
+            }
+            if let Err(error) = load_bytes(&signed(&header_of(body.len() as u64), &body)) {
+                let kind = kind(&error);
+                prop_assert!(
+                    ["decode", "other config", "agent", "replay", "counters"].contains(&kind),
+                    "{}: {}", kind, error
+                );
+            }
+        }
+    }
+
+    /// Lengths a header or a bincode prefix claims are checked against the bytes present, before
+    /// anything of that length is allocated (else these abort, out of memory) or sliced.
+    #[test]
+    fn huge_claimed_lengths_are_refused_before_allocating() {
+        let file = &good().0;
+        let body = &file[HEADER..file.len() - DIGEST];
+        for claimed in [1u64 << 60, u64::MAX] {
+            let bytes = [&header_of(claimed)[..], &file[HEADER..]].concat();
+            let error = load_bytes(&bytes).err().expect("refused");
+            assert!(
+                matches!(error, CheckpointError::Truncated { found, .. } if found == file.len() as u64),
+                "body length {claimed}: {error}"
+            );
+        }
+        // Header, body and checksum add up to 2^64 + 20 bytes: 20 if the sum wraps.
+        let error = load_bytes(&header_of(0u64.wrapping_sub(DIGEST as u64))).err().expect("refused");
+        assert!(matches!(error, CheckpointError::Truncated { found: 20, .. }), "{error}");
+        // The config string, then the agent's bytes, claim 2^60 bytes (bincode's 0xfd prefix:
+        // a u64 length follows) in a body that is signed.
+        let huge = [&[0xfd][..], &(1u64 << 60).to_le_bytes()].concat();
+        let standard = bincode::config::standard();
+        let (_, config_end): (&str, usize) = bincode::serde::borrow_decode_from_slice(body, standard).unwrap();
+        let (_, counters_and_rng): ((u64, u32, Xoshiro256PlusPlus), usize) =
+            bincode::serde::decode_from_slice(&body[config_end..], standard).unwrap();
+        let agent_at = config_end + counters_and_rng;
+        for body in [[&huge[..], &body[config_end..]].concat(), [&body[..agent_at], &huge[..]].concat()] {
+            let error = load_bytes(&signed(&header_of(body.len() as u64), &body)).err().expect("refused");
+            assert!(
+                matches!(&error, CheckpointError::Decode { message, .. } if message.contains("UnexpectedEnd")),
+                "{error}"
+            );
+        }
     }
 }
