@@ -140,9 +140,10 @@ pub struct FeatureHistograms {
 impl FeatureHistograms {
     /// Reads and validates a file written by [`FeatureHistograms::save`].
     pub fn load(path: &Path) -> Result<FeatureHistograms, HistogramError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| HistogramError::Io { path: path.to_owned(), message: e.to_string() })?;
-        let mut histograms: FeatureHistograms = serde_json::from_str(&text)
+        // Bytes, not text: a file that is not UTF-8 is no histogram file, rather than unreadable.
+        let bytes =
+            std::fs::read(path).map_err(|e| HistogramError::Io { path: path.to_owned(), message: e.to_string() })?;
+        let mut histograms: FeatureHistograms = serde_json::from_slice(&bytes)
             .map_err(|e| HistogramError::Parse { path: path.to_owned(), message: e.to_string() })?;
         let invalid = |problem: String| HistogramError::Invalid { path: path.to_owned(), problem };
         if histograms.format != FORMAT {
@@ -246,6 +247,7 @@ impl HistogramRecorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use rand::SeedableRng;
     use rand::rngs::Xoshiro256PlusPlus;
 
@@ -323,5 +325,109 @@ mod tests {
         }
         let missing = FeatureHistograms::load(Path::new("/nonexistent/h.json")).unwrap_err();
         assert!(matches!(missing, HistogramError::Io { .. }));
+    }
+
+    /// A valid histogram: strictly increasing edges inside ±MAX_EDGE, masses summing to 1.
+    fn histograms() -> impl Strategy<Value = FeatureHistogram> {
+        (-MAX_EDGE / 2.0..MAX_EDGE / 2.0, prop::collection::vec((1e-6f64..1e6, 0.0f64..1.0), 1..12)).prop_map(
+            |(start, bins)| {
+                let mut edges = vec![start];
+                for (width, _) in &bins {
+                    edges.push(edges[edges.len() - 1] + width);
+                }
+                let total: f64 = bins.iter().map(|(_, m)| m).sum();
+                let mass = if total > 0.0 {
+                    bins.iter().map(|(_, m)| m / total).collect()
+                } else {
+                    vec![1.0 / bins.len() as f64; bins.len()]
+                };
+                FeatureHistogram::new(edges, mass).unwrap()
+            },
+        )
+    }
+
+    fn file_of(features: Vec<FeatureHistogram>) -> FeatureHistograms {
+        FeatureHistograms {
+            format: FORMAT.to_owned(),
+            version: VERSION,
+            task: "Test-v0".to_owned(),
+            steps: 10,
+            policy: "random".to_owned(),
+            features,
+        }
+    }
+
+    fn load_bytes(name: &str, bytes: &[u8]) -> Result<FeatureHistograms, HistogramError> {
+        let path = temp_file(name);
+        std::fs::write(&path, bytes).unwrap();
+        let loaded = FeatureHistograms::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        loaded
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn saved_histograms_load_equal_and_sample_inside_their_range(
+            features in prop::collection::vec(histograms(), 1..5),
+            seed: u64,
+        ) {
+            let histograms = file_of(features);
+            let text = serde_json::to_string_pretty(&histograms).unwrap();
+            let loaded = load_bytes("prop-roundtrip.json", text.as_bytes()).unwrap();
+            prop_assert_eq!(&loaded, &histograms);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+            for feature in &loaded.features {
+                let v = feature.sample(&mut rng);
+                prop_assert!(feature.edges[0] <= v && v <= feature.edges[feature.edges.len() - 1], "{v}");
+            }
+        }
+
+        /// Bytes that are not JSON, or not UTF-8, are not a histogram file.
+        #[test]
+        fn random_bytes_are_not_a_histogram_file(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+            let error = load_bytes("prop-random.json", &bytes).unwrap_err();
+            prop_assert!(matches!(error, HistogramError::Parse { .. }), "{error}");
+        }
+
+        /// Any edges and masses JSON can hold: the file loads exactly when every feature is
+        /// valid, and is otherwise refused naming the first invalid feature.
+        #[test]
+        fn edges_and_masses_load_or_are_refused_naming_the_feature(
+            features in prop::collection::vec(
+                (
+                    prop::collection::vec(prop_oneof![-3.0f64..3.0, Just(0.0), Just(2e9), any::<f64>()], 0..5),
+                    prop::collection::vec(prop_oneof![Just(0.5), Just(1.0), Just(-0.0), -1.0f64..1.0], 0..4),
+                ),
+                0..4,
+            ),
+        ) {
+            let features: Vec<_> = features
+                .into_iter()
+                .map(|(edges, mass)| FeatureHistogram { edges, mass, cumulative: Vec::new() })
+                .collect();
+            let first_invalid =
+                features.iter().position(|f| FeatureHistogram::new(f.edges.clone(), f.mass.clone()).is_err());
+            // JSON has no NaN or infinity: those are written as null and refused by the parser.
+            let finite = features.iter().all(|f| f.edges.iter().chain(&f.mass).all(|v| v.is_finite()));
+            let text = serde_json::to_string(&file_of(features.clone())).unwrap();
+            match load_bytes("prop-values.json", text.as_bytes()) {
+                Ok(loaded) => {
+                    prop_assert!(finite && !features.is_empty() && first_invalid.is_none());
+                    prop_assert_eq!(loaded.features.len(), features.len());
+                }
+                Err(HistogramError::Parse { .. }) => prop_assert!(!finite),
+                Err(HistogramError::Invalid { problem, .. }) => {
+                    prop_assert!(finite);
+                    match first_invalid {
+                        _ if features.is_empty() => prop_assert_eq!(problem, "has no features"),
+                        Some(i) => prop_assert!(problem.starts_with(&format!("feature {i} ")), "{problem}"),
+                        None => prop_assert!(false, "refused valid features: {problem}"),
+                    }
+                }
+                Err(e) => prop_assert!(false, "{e}"),
+            }
+        }
     }
 }
