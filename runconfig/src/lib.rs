@@ -59,8 +59,9 @@ pub enum ConfigFileError {
 
 /// Reads and validates a config file.
 pub fn load(path: &Path) -> Result<TrainConfig, ConfigFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Io { path: path.to_owned(), source })?;
-    let config: TrainConfig = serde_json::from_str(&text)
+    // Bytes, not text: a file that is not UTF-8 is no run config, rather than unreadable.
+    let bytes = std::fs::read(path).map_err(|source| ConfigFileError::Io { path: path.to_owned(), source })?;
+    let config: TrainConfig = serde_json::from_slice(&bytes)
         .map_err(|e| ConfigFileError::Parse { path: path.to_owned(), message: e.to_string() })?;
     config.validate().map_err(|source| ConfigFileError::Invalid { path: path.to_owned(), source })?;
     Ok(config)
@@ -70,4 +71,126 @@ pub fn load(path: &Path) -> Result<TrainConfig, ConfigFileError> {
 pub fn save(config: &TrainConfig, path: &Path) -> Result<(), ConfigFileError> {
     let text = serde_json::to_string_pretty(config).expect("configs always serialise") + "\n";
     std::fs::write(path, text).map_err(|source| ConfigFileError::Io { path: path.to_owned(), source })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::AgentConfig;
+    use noise::{NoiseFraction, NoiseSpec};
+    use proptest::prelude::*;
+    use serde_json::Value;
+    use taskspec::{TaskConfig, TaskName};
+
+    const VARIANTS: [&str; 7] = ["SAC", "TD3", "ANF-SAC", "ANF-TD3", "DS-SAC", "Static-ANF-SAC", "Sparser-ANF-TD3"];
+    const TASKS: [TaskName; 4] = [TaskName::HalfCheetah, TaskName::Hopper, TaskName::Walker2d, TaskName::Humanoid];
+
+    fn configs() -> impl Strategy<Value = TrainConfig> {
+        (0..TASKS.len(), 0..VARIANTS.len(), 0.0f64..0.99, any::<u64>(), 0u64..100_000, 1u64..10_000_000).prop_map(
+            |(task, variant, noise_fraction, seed, random_steps, train_steps)| {
+                let noise =
+                    NoiseSpec { noise_fraction: NoiseFraction::new(noise_fraction).unwrap(), ..NoiseSpec::default() };
+                let agent = AgentConfig::paper(VARIANTS[variant].parse().unwrap());
+                let mut config = TrainConfig::paper(TaskConfig::new(TASKS[task]), noise, agent, seed);
+                (config.random_steps, config.train_steps) = (random_steps, train_steps);
+                config
+            },
+        )
+    }
+
+    /// JSON values of every kind, edge numbers included.
+    fn json_values() -> impl Strategy<Value = Value> {
+        prop_oneof![
+            Just(Value::Null),
+            any::<bool>().prop_map(Value::from),
+            prop_oneof![Just(0i64), Just(-1), Just(i64::MIN), 0i64..100].prop_map(Value::from),
+            prop_oneof![Just(u64::MAX), any::<u64>()].prop_map(Value::from),
+            prop_oneof![Just(0.5f64), Just(1.0), Just(-0.0), Just(1e300), any::<f64>()].prop_map(Value::from),
+            "[a-z_-]{0,12}".prop_map(Value::from),
+            Just(Value::Array(vec![])),
+            Just(Value::Object(serde_json::Map::new())),
+        ]
+    }
+
+    /// Pointers to every leaf of `value`.
+    fn leaves(value: &Value, at: String, out: &mut Vec<String>) {
+        match value {
+            Value::Object(map) if !map.is_empty() => map
+                .iter()
+                .for_each(|(k, v)| leaves(v, format!("{at}/{}", k.replace('~', "~0").replace('/', "~1")), out)),
+            Value::Array(items) if !items.is_empty() => {
+                items.iter().enumerate().for_each(|(i, v)| leaves(v, format!("{at}/{i}"), out))
+            }
+            _ => out.push(at),
+        }
+    }
+
+    fn load_bytes(bytes: &[u8]) -> Result<TrainConfig, ConfigFileError> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("config.json");
+        std::fs::write(&path, bytes).unwrap();
+        load(&path)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn saved_configs_load_equal(config in configs()) {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("config.json");
+            save(&config, &path).unwrap();
+            prop_assert_eq!(load(&path).unwrap(), config);
+        }
+
+        #[test]
+        fn random_bytes_are_not_a_run_config(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+            let error = load_bytes(&bytes).unwrap_err();
+            prop_assert!(matches!(error, ConfigFileError::Parse { .. }), "{error}");
+        }
+
+        /// Any field set to any JSON value: the config loads (and then is valid and saves back
+        /// to itself), or is refused as unparsable or as invalid, each exactly when it is.
+        #[test]
+        fn a_changed_field_loads_or_is_refused_with_its_kind(
+            config in configs(),
+            at in any::<prop::sample::Index>(),
+            value in json_values(),
+        ) {
+            let mut json = serde_json::to_value(&config).unwrap();
+            let mut pointers = Vec::new();
+            leaves(&json, String::new(), &mut pointers);
+            *json.pointer_mut(&pointers[at.index(pointers.len())]).unwrap() = value;
+            let text = json.to_string();
+            let parsed = serde_json::from_str::<TrainConfig>(&text);
+            match load_bytes(text.as_bytes()) {
+                Ok(loaded) => {
+                    prop_assert_eq!(loaded.validate(), Ok(()));
+                    prop_assert_eq!(load_bytes(serde_json::to_string(&loaded).unwrap().as_bytes()).unwrap(), loaded);
+                }
+                Err(ConfigFileError::Parse { .. }) => prop_assert!(parsed.is_err()),
+                Err(ConfigFileError::Invalid { source, .. }) => {
+                    prop_assert_eq!(parsed.map(|c| c.validate()).ok(), Some(Err(source)));
+                }
+                Err(e) => prop_assert!(false, "{e}"),
+            }
+        }
+    }
+
+    /// Internally tagged enums buffer any value they meet: nesting is bounded by the parser's
+    /// recursion limit, not by the stack.
+    #[test]
+    fn deeply_nested_values_are_refused_by_the_parser() {
+        let agent = AgentConfig::paper("SAC".parse().unwrap());
+        let config = TrainConfig::paper(TaskConfig::new(TaskName::Hopper), NoiseSpec::default(), agent, 0);
+        let mut json = serde_json::to_value(&config).unwrap();
+        json["noise"]["distribution"]["deep"] = Value::from("nested");
+        let nested = format!("{}{}", "[".repeat(100_000), "]".repeat(100_000));
+        let text = json.to_string().replace("\"nested\"", &nested);
+        let error = load_bytes(text.as_bytes()).unwrap_err();
+        assert!(
+            matches!(&error, ConfigFileError::Parse { message, .. } if message.contains("recursion limit exceeded")),
+            "{error}"
+        );
+    }
 }
