@@ -77,6 +77,18 @@ pub enum RunStateError {
         /// The parser's message.
         message: String,
     },
+    /// The file parses, but a counter a resume or a restart adds to is at its maximum.
+    #[error(
+        "{path}: {field} is {}, the largest value, so the run cannot go on without reusing a value; the file is \
+         corrupt: remove it, and the next `anf train --resume` rebuilds it from logs/launcher.log",
+        u32::MAX
+    )]
+    Exhausted {
+        /// The file.
+        path: PathBuf,
+        /// The counter, e.g. `actor_generations[3]`.
+        field: String,
+    },
 }
 
 impl RunState {
@@ -108,12 +120,26 @@ impl RunState {
     /// version, or never launched as processes).
     pub fn load(run_dir: &Path) -> Result<Option<RunState>, RunStateError> {
         let path = run_dir.join(RUN_STATE_FILE);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(text) => text,
+        // Bytes, not text: a file that is not UTF-8 is no run state, rather than unreadable.
+        let bytes = match std::fs::read(&path) {
+            Ok(bytes) => bytes,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(source) => return Err(RunStateError::Io { path, source }),
         };
-        serde_json::from_str(&text).map(Some).map_err(|e| RunStateError::Parse { path, message: e.to_string() })
+        let state: RunState = serde_json::from_slice(&bytes)
+            .map_err(|e| RunStateError::Parse { path: path.clone(), message: e.to_string() })?;
+        // A resume adds one to every generation and a restart to actor_restarts: at u32::MAX
+        // that wraps, and a wrapped generation reuses an actor's noise and seed streams.
+        let exhausted = state
+            .actor_generations
+            .iter()
+            .position(|&g| g == u32::MAX)
+            .map(|id| format!("actor_generations[{id}]"))
+            .or_else(|| (state.actor_restarts == u32::MAX).then(|| "actor_restarts".to_owned()));
+        match exhausted {
+            Some(field) => Err(RunStateError::Exhausted { path, field }),
+            None => Ok(Some(state)),
+        }
     }
 
     /// Writes it to `run_dir` atomically: a temporary file, synced, renamed over the old one.
@@ -138,6 +164,7 @@ impl RunState {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn a_run_state_round_trips_and_a_resume_moves_every_actor_to_an_unused_generation() {
@@ -158,5 +185,85 @@ mod tests {
         std::fs::write(dir.path().join(RUN_STATE_FILE), "{\"phase\": \"sleeping\"}").unwrap();
         let err = RunState::load(dir.path()).unwrap_err().to_string();
         assert!(err.contains("run_state.json is not an anf run state") && err.contains("sleeping"), "{err}");
+        // Found by a property test: the resume wrapped this generation to 0, a used one.
+        state.actor_generations[1] = u32::MAX;
+        state.save(dir.path()).unwrap();
+        let err = RunState::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("actor_generations[1] is 4294967295, the largest value"), "{err}");
+    }
+
+    /// Counters near the ends of their range, and small ones.
+    fn count() -> impl Strategy<Value = u32> {
+        prop_oneof![0u32..5, Just(u32::MAX - 1), Just(u32::MAX), any::<u32>()]
+    }
+
+    fn states() -> impl Strategy<Value = RunState> {
+        let phase = prop::sample::select(vec![
+            RunPhase::Starting,
+            RunPhase::Running,
+            RunPhase::Finished,
+            RunPhase::Failed,
+            RunPhase::Interrupted,
+        ]);
+        let launch = ("[a-z0-9-]{1,12}", any::<u64>(), any::<bool>())
+            .prop_map(|(run_id, started_unix, resumed)| Launch { run_id, started_unix, resumed });
+        (
+            phase,
+            prop::option::of(".{0,20}"),
+            prop::collection::vec(launch, 1..4),
+            prop::collection::vec(count(), 0..6),
+            count(),
+            count(),
+        )
+            .prop_map(|(phase, message, launches, actor_generations, actor_restarts, eval_restarts)| {
+                RunState { phase, message, launches, actor_generations, actor_restarts, eval_restarts }
+            })
+    }
+
+    fn load_bytes(bytes: &[u8]) -> Result<Option<RunState>, RunStateError> {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(RUN_STATE_FILE), bytes).unwrap();
+        RunState::load(dir.path())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// A saved state loads equal, or is refused because a resume could not move one of its
+        /// actors to an unused generation; a loaded one resumes with every actor past the
+        /// newest generation it ran as.
+        #[test]
+        fn saved_states_load_equal_and_resume_to_unused_generations(state in states(), actors in 0u32..8) {
+            let dir = tempfile::tempdir().unwrap();
+            state.save(dir.path()).unwrap();
+            match RunState::load(dir.path()) {
+                Ok(loaded) => {
+                    let mut loaded = loaded.unwrap();
+                    prop_assert_eq!(&loaded, &state);
+                    loaded.resume("next", 1, actors);
+                    prop_assert_eq!(loaded.actor_generations.len(), actors as usize);
+                    for (id, generation) in loaded.actor_generations.iter().enumerate() {
+                        let newest = state.actor_generations.get(id).copied();
+                        prop_assert!(newest.is_none_or(|g| *generation > g), "actor {}: {} after {:?}", id, generation, newest);
+                    }
+                }
+                Err(RunStateError::Exhausted { field, .. }) => {
+                    let first = state.actor_generations.iter().position(|&g| g == u32::MAX);
+                    let expected = match first {
+                        Some(id) => format!("actor_generations[{id}]"),
+                        None => "actor_restarts".to_owned(),
+                    };
+                    prop_assert!(first.is_some() || state.actor_restarts == u32::MAX);
+                    prop_assert_eq!(field, expected);
+                }
+                Err(e) => prop_assert!(false, "{e}"),
+            }
+        }
+
+        #[test]
+        fn random_bytes_are_not_a_run_state(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+            let error = load_bytes(&bytes).unwrap_err();
+            prop_assert!(matches!(error, RunStateError::Parse { .. }), "{error}");
+        }
     }
 }
