@@ -168,3 +168,123 @@ impl ExperimentFile {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn toml_values() -> impl Strategy<Value = toml::Value> {
+        prop_oneof![
+            any::<bool>().prop_map(toml::Value::from),
+            any::<i64>().prop_map(toml::Value::from),
+            prop_oneof![-1e6f64..1e6, Just(0.5), Just(-0.0)].prop_map(toml::Value::from),
+            "[A-Za-z0-9 ._/-]{0,12}".prop_map(toml::Value::from),
+        ]
+    }
+
+    fn settings(grid: bool) -> impl Strategy<Value = Settings> {
+        let value = if grid {
+            prop::collection::vec(toml_values(), 1..4).prop_map(toml::Value::from).boxed()
+        } else {
+            toml_values().boxed()
+        };
+        prop::collection::vec(("[a-z_]{1,10}", value), 0..4).prop_map(|pairs| pairs.into_iter().collect())
+    }
+
+    fn stages() -> impl Strategy<Value = StageFile> {
+        let name = "[a-z_]{1,8}";
+        (name, settings(true), settings(false), prop::option::of(name), prop::option::of(any::<u64>()), any::<bool>())
+            .prop_map(|(name, grid, fixed, from, record_steps, recording)| StageFile {
+                name,
+                grid,
+                fixed,
+                record_from: from.clone().filter(|_| recording),
+                record_steps,
+                noise_histograms_from: from.filter(|_| !recording),
+                seeds: None,
+            })
+    }
+
+    /// Experiment files in both forms: a single top-level grid, or stages.
+    fn files() -> impl Strategy<Value = ExperimentFile> {
+        let single = (settings(true), settings(false)).prop_map(|(g, f)| (Some(g), Some(f), Vec::new()));
+        let staged = prop::collection::vec(stages(), 1..4).prop_map(|stages| (None, None, stages));
+        ("[a-z_]{1,12}", ".{0,24}", any::<(u32, u64, u64)>(), prop_oneof![single, staged]).prop_map(
+            |(name, description, (seeds, steps, random_steps), (grid, fixed, stages))| ExperimentFile {
+                name,
+                description,
+                seeds,
+                steps,
+                random_steps,
+                grid,
+                fixed,
+                stages,
+            },
+        )
+    }
+
+    /// `ExperimentFile` has no `PartialEq` (it holds floats from TOML): compare what it says.
+    fn same(a: &ExperimentFile, b: &ExperimentFile) -> bool {
+        format!("{a:?}") == format!("{b:?}")
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn written_files_parse_to_what_they_say(file in files()) {
+            let text = toml::to_string(&file).unwrap();
+            let parsed = ExperimentFile::parse(&text, Path::new("x.toml")).unwrap();
+            prop_assert!(same(&parsed, &file), "{text}");
+        }
+
+        #[test]
+        fn random_text_is_refused_naming_the_file(text in ".{0,200}") {
+            match ExperimentFile::parse(&text, Path::new("random.toml")) {
+                Err(FileError::Parse { path, .. }) => prop_assert_eq!(path, Path::new("random.toml")),
+                other => prop_assert!(false, "{other:?}"),
+            }
+        }
+
+        /// A file with characters deleted, replaced or inserted parses (to a file that writes
+        /// and parses back to itself) or is refused as a parse error.
+        #[test]
+        fn a_changed_file_parses_or_is_refused(
+            file in files(),
+            edits in prop::collection::vec((any::<prop::sample::Index>(), prop::option::of(prop::char::any()), any::<bool>()), 1..4),
+        ) {
+            let mut text: Vec<char> = toml::to_string(&file).unwrap().chars().collect();
+            for (at, new, insert) in edits {
+                let at = at.index(text.len());
+                match (new, insert) {
+                    (Some(c), true) => text.insert(at, c),
+                    (Some(c), false) => text[at] = c,
+                    (None, _) => drop(text.remove(at)),
+                }
+            }
+            let text: String = text.into_iter().collect();
+            match ExperimentFile::parse(&text, Path::new("x.toml")) {
+                Ok(changed) => {
+                    let again = ExperimentFile::parse(&toml::to_string(&changed).unwrap(), Path::new("x.toml")).unwrap();
+                    prop_assert!(same(&again, &changed));
+                }
+                Err(FileError::Parse { .. }) => {}
+                Err(e) => prop_assert!(false, "{e}"),
+            }
+        }
+    }
+
+    /// Settings hold any TOML value: nesting is bounded by the parser's depth limit, not by
+    /// the stack.
+    #[test]
+    fn deeply_nested_values_are_refused_by_the_parser() {
+        let nested = format!("{}{}", "[".repeat(100_000), "]".repeat(100_000));
+        let dotted = vec!["a"; 100_000].join(".");
+        for setting in [format!("a = {nested}"), format!("{dotted} = 1")] {
+            let text = format!("name = \"x\"\nseeds = 1\nsteps = 1\n[grid]\n{setting}\n");
+            let error = ExperimentFile::parse(&text, Path::new("deep.toml")).unwrap_err();
+            assert!(matches!(&error, FileError::Parse { message, .. } if message.contains("recursion")), "{error}");
+        }
+    }
+}
