@@ -35,6 +35,16 @@ pub enum PlanFileError {
         /// What failed.
         message: String,
     },
+    /// The file is not an experiment plan.
+    #[error(
+        "{path} is not an experiment plan ({message}); `anf experiment run` writes it again from the experiment file"
+    )]
+    Parse {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The parser's message.
+        message: String,
+    },
     /// The folder holds another experiment's plan.
     #[error(
         "{path} holds another plan (experiment {found}, or runs that differ from this one's): choose another --out folder, or run the experiment it holds"
@@ -70,7 +80,109 @@ pub fn save_plan(dir: &Path, plan: &Plan, file_text: &str) -> Result<(), PlanFil
 /// Reads the plan of experiment folder `dir`.
 pub fn load_plan(dir: &Path) -> Result<Plan, PlanFileError> {
     let path = dir.join("plan.json");
-    let text =
-        std::fs::read_to_string(&path).map_err(|e| PlanFileError::Io { path: path.clone(), message: e.to_string() })?;
-    serde_json::from_str(&text).map_err(|e| PlanFileError::Io { path, message: format!("not an experiment plan: {e}") })
+    // Bytes, not text: a file that is not UTF-8 is no plan, rather than unreadable.
+    let bytes = std::fs::read(&path).map_err(|e| PlanFileError::Io { path: path.clone(), message: e.to_string() })?;
+    serde_json::from_slice(&bytes).map_err(|e| PlanFileError::Parse { path, message: e.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn runs() -> impl Strategy<Value = Run> {
+        let train = (prop::collection::vec("[a-z0-9=.-]{1,8}", 0..6), prop::collection::vec(0usize..6, 0..2))
+            .prop_map(|(args, paths)| Work::Train { task: "Hopper-v3".to_owned(), args, paths });
+        let record = ("[a-z/=,0-9]{1,16}", any::<u64>()).prop_map(|(source, steps)| Work::Record {
+            task: "Hopper-v3".to_owned(),
+            source,
+            steps,
+        });
+        let cell = prop::collection::vec(("[a-z_]{1,8}", "[A-Za-z0-9.-]{1,8}"), 0..3);
+        ("[a-z/=,0-9]{1,24}", cell, any::<u32>(), prop_oneof![train, record]).prop_map(|(id, cell, seed, work)| Run {
+            id,
+            cell,
+            seed,
+            work,
+        })
+    }
+
+    fn plans() -> impl Strategy<Value = Plan> {
+        let stage = ("[a-z_]{1,8}", prop::collection::vec(runs(), 0..4)).prop_map(|(name, runs)| Stage { name, runs });
+        let overrides = (prop::option::of(any::<u32>()), prop::option::of(any::<u64>()))
+            .prop_map(|(seeds, steps)| Overrides { seeds, steps, only: vec![("algorithm".into(), "SAC".into())] });
+        ("[a-z_]{1,8}", ".{0,16}", any::<(u32, u64, u64)>(), overrides, prop::collection::vec(stage, 0..3)).prop_map(
+            |(name, description, (seeds, steps, random_steps), overrides, stages)| Plan {
+                name,
+                description,
+                seeds,
+                steps,
+                random_steps,
+                overrides,
+                stages,
+            },
+        )
+    }
+
+    fn load_bytes(bytes: &[u8]) -> Result<Plan, PlanFileError> {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("plan.json"), bytes).unwrap();
+        load_plan(dir.path())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn saved_plans_load_equal(plan in plans()) {
+            let dir = tempfile::tempdir().unwrap();
+            save_plan(dir.path(), &plan, "name = \"x\"\n").unwrap();
+            prop_assert_eq!(load_plan(dir.path()).unwrap(), plan);
+        }
+
+        #[test]
+        fn random_bytes_are_not_a_plan(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+            let error = load_bytes(&bytes).unwrap_err();
+            prop_assert!(matches!(error, PlanFileError::Parse { .. }), "{error}");
+        }
+
+        /// A saved plan with characters deleted, replaced or inserted is a plan (one that
+        /// saves back to itself) or is refused as no plan.
+        #[test]
+        fn a_changed_plan_loads_or_is_refused_as_no_plan(
+            plan in plans(),
+            edits in prop::collection::vec((any::<prop::sample::Index>(), prop::option::of(prop::char::any()), any::<bool>()), 1..4),
+        ) {
+            let mut text: Vec<char> = serde_json::to_string_pretty(&plan).unwrap().chars().collect();
+            for (at, new, insert) in edits {
+                let at = at.index(text.len());
+                match (new, insert) {
+                    (Some(c), true) => text.insert(at, c),
+                    (Some(c), false) => text[at] = c,
+                    (None, _) => drop(text.remove(at)),
+                }
+            }
+            let text: String = text.into_iter().collect();
+            match load_bytes(text.as_bytes()) {
+                Ok(changed) => prop_assert_eq!(load_bytes(serde_json::to_string(&changed).unwrap().as_bytes()).unwrap(), changed),
+                Err(PlanFileError::Parse { .. }) => {}
+                Err(e) => prop_assert!(false, "{e}"),
+            }
+        }
+    }
+
+    /// `Work` is internally tagged, so serde buffers whatever a run's `work` holds: nesting is
+    /// bounded by the parser's recursion limit, not by the stack.
+    #[test]
+    fn deeply_nested_values_are_refused_by_the_parser() {
+        let nested = format!("{}{}", "[".repeat(100_000), "]".repeat(100_000));
+        let text = format!(
+            r#"{{"name":"x","description":"","seeds":1,"steps":1,"random_steps":0,"overrides":{{"seeds":null,"steps":null,"only":[]}},"stages":[{{"name":"main","runs":[{{"id":"a","cell":[],"seed":0,"work":{{"deep":{nested},"kind":"train"}}}}]}}]}}"#
+        );
+        let error = load_bytes(text.as_bytes()).unwrap_err();
+        assert!(
+            matches!(&error, PlanFileError::Parse { message, .. } if message.contains("recursion limit exceeded")),
+            "{error}"
+        );
+    }
 }
