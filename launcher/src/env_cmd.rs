@@ -155,9 +155,9 @@ struct InitState {
 }
 
 fn read_init_state(path: &Path) -> anyhow::Result<InitState> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read init-state file {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| {
+    // Bytes, not text: a file that is not UTF-8 is refused for its shape, like any non-JSON.
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read init-state file {}", path.display()))?;
+    serde_json::from_slice(&bytes).with_context(|| {
         format!("init-state file {} must be JSON {{\"qpos\": [numbers], \"qvel\": [numbers]}}", path.display())
     })
 }
@@ -374,6 +374,7 @@ fn histogram(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn parse(text: &str) -> anyhow::Result<Vec<Vec<f64>>> {
         parse_actions(text, 2, Path::new("a.txt"))
@@ -394,5 +395,115 @@ mod tests {
             let err = parse(text).unwrap_err().to_string();
             assert!(err.contains(expected), "{text:?}: {err}");
         }
+    }
+
+    /// Finite numbers of every magnitude, signed zeros included.
+    fn finite() -> impl Strategy<Value = f64> {
+        prop_oneof![-2.0f64..2.0, Just(-0.0), any::<f64>().prop_filter("finite", |v| v.is_finite())]
+    }
+
+    /// The first line (1-based) `parse_actions` must refuse in `text`, if any.
+    fn first_bad_line(text: &str, action_dim: usize) -> Option<usize> {
+        let lines: Vec<&str> = text.lines().collect();
+        let last = lines.iter().rposition(|l| !l.trim().is_empty()).map_or(0, |i| i + 1);
+        lines[..last]
+            .iter()
+            .position(|line| {
+                let values: Vec<&str> = line.split_whitespace().collect();
+                values.len() != action_dim || values.iter().any(|v| v.parse::<f64>().map_or(true, |n| !n.is_finite()))
+            })
+            .map(|i| i + 1)
+    }
+
+    fn init_state_of(bytes: &[u8]) -> anyhow::Result<InitState> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("init.json");
+        std::fs::write(&path, bytes).unwrap();
+        read_init_state(&path)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// Numbers written with `{}` (Rust's shortest exact form), separated by any blanks,
+        /// with blank lines after the last action, read back bit for bit.
+        #[test]
+        fn written_actions_parse_bit_for_bit(
+            (action_dim, actions) in (1usize..6).prop_flat_map(|d| {
+                (Just(d), prop::collection::vec(prop::collection::vec(finite(), d), 1..20))
+            }),
+            blanks in prop::sample::select(vec![" ", "\t", "  \t "]),
+            tail in prop::sample::select(vec!["", "\n", "\n\n  \n", "\r\n"]),
+        ) {
+            let lines: Vec<String> =
+                actions.iter().map(|a| a.iter().map(f64::to_string).collect::<Vec<_>>().join(blanks)).collect();
+            let text = lines.join("\n") + tail;
+            let parsed = parse_actions(&text, action_dim, Path::new("a.txt")).unwrap();
+            let bits = |a: &[Vec<f64>]| a.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&parsed), bits(&actions));
+            prop_assert_eq!(parsed.len(), actions.len());
+        }
+
+        /// Any text: the actions of every line up to the last non-blank one, or an error
+        /// naming the first line that is not `action_dim` finite numbers.
+        #[test]
+        fn any_text_parses_or_is_refused_naming_the_first_bad_line(
+            text in "([0-9 .eE+-]|\t|\n|nan|inf|x){0,60}",
+            action_dim in 1usize..4,
+        ) {
+            match (parse_actions(&text, action_dim, Path::new("a.txt")), first_bad_line(&text, action_dim)) {
+                (Ok(actions), None) => {
+                    prop_assert!(actions.iter().all(|a| a.len() == action_dim && a.iter().all(|v| v.is_finite())));
+                    let last = text.lines().collect::<Vec<_>>().iter().rposition(|l| !l.trim().is_empty());
+                    prop_assert_eq!(Some(actions.len()), last.map(|i| i + 1));
+                }
+                (Err(e), None) => {
+                    prop_assert!(text.trim().is_empty(), "{e}");
+                    prop_assert!(e.to_string().ends_with("holds no actions"), "{e}");
+                }
+                (Err(e), Some(line)) => {
+                    let message = e.to_string();
+                    prop_assert!(message.starts_with(&format!("actions file a.txt line {line}: ")), "{message}");
+                }
+                (Ok(actions), Some(line)) => prop_assert!(false, "line {line} accepted: {actions:?}"),
+            }
+        }
+
+        #[test]
+        fn written_init_states_read_back(
+            qpos in prop::collection::vec(finite(), 0..30),
+            qvel in prop::collection::vec(finite(), 0..30),
+        ) {
+            let text = serde_json::json!({"qpos": qpos, "qvel": qvel}).to_string();
+            let state = init_state_of(text.as_bytes()).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!((bits(&state.qpos), bits(&state.qvel)), (bits(&qpos), bits(&qvel)));
+        }
+
+        /// Bytes that are not the JSON shape (not UTF-8, other keys, other types) are refused
+        /// with the shape the file must have.
+        #[test]
+        fn other_init_state_files_are_refused_with_the_expected_shape(
+            bytes in prop_oneof![
+                prop::collection::vec(any::<u8>(), 0..128),
+                prop::sample::select(vec![
+                    br#"{"qpos": [1], "qvel": [2], "act": []}"#.to_vec(),
+                    br#"{"qpos": [1]}"#.to_vec(),
+                    br#"{"qpos": ["1"], "qvel": []}"#.to_vec(),
+                    br#"{"qpos": [1e999], "qvel": []}"#.to_vec(),
+                ]),
+            ],
+        ) {
+            let message = format!("{:#}", init_state_of(&bytes).err().expect("refused"));
+            prop_assert!(message.contains("init.json must be JSON {\"qpos\": [numbers], \"qvel\": [numbers]}"), "{message}");
+        }
+    }
+
+    /// The count of numbers is checked before an action is allocated, so an absurd dimension
+    /// costs nothing.
+    #[test]
+    fn a_huge_action_dim_is_refused_before_allocating() {
+        let err = parse_actions("1 2\n", usize::MAX, Path::new("a.txt")).unwrap_err().to_string();
+        assert!(err.contains(&format!("line 1: expected {} numbers", usize::MAX)), "{err}");
     }
 }
