@@ -115,7 +115,10 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
             // In lockstep the learner's count waits for this actor, so it is the checkpoint's.
             let count = link.wait_for_progress(STARTUP_TIMEOUT)?.transitions_received;
             let state = load_state(&who.run_dir, who.actor_id, count)?;
-            let line = serde_json::json!({"event": "actor_state", "count": count, "restored": state.is_some()});
+            let saved = state::saved_states(&who.run_dir, who.actor_id);
+            let line = serde_json::json!({
+                "event": "actor_state", "count": count, "restored": state.is_some(), "saved": saved,
+            });
             eprintln!("{line}");
             state
         } else {

@@ -152,6 +152,14 @@ impl StateFiles {
     }
 }
 
+/// The counts of actor `actor_id`'s saved states in the run in `run_dir` (none without the
+/// folder), sorted.
+pub fn saved_states(run_dir: &Path, actor_id: u32) -> Vec<u64> {
+    let mut counts = saved_counts(&states_dir(run_dir), actor_id).unwrap_or_default();
+    counts.sort_unstable();
+    counts
+}
+
 /// The counts of actor `actor_id`'s saved states.
 fn saved_counts(dir: &Path, actor_id: u32) -> std::io::Result<Vec<u64>> {
     let prefix = format!("actor-{actor_id}-");
