@@ -313,28 +313,12 @@ fn differences_of(
 mod tests {
     use super::*;
 
-    /// A tmpfs mounted over a folder for one test (a real full disk), unmounted when dropped.
-    struct Tmpfs(std::path::PathBuf);
-
-    impl Tmpfs {
-        /// `None` without the right to mount (root).
-        fn mount(dir: &std::path::Path, size: &str) -> Option<Tmpfs> {
-            let status =
-                std::process::Command::new("mount").args(["-t", "tmpfs", "-o", size, "tmpfs"]).arg(dir).status();
-            status.is_ok_and(|s| s.success()).then(|| Tmpfs(dir.to_owned()))
-        }
-    }
-
-    impl Drop for Tmpfs {
-        fn drop(&mut self) {
-            let _ = std::process::Command::new("umount").arg(&self.0).status();
-        }
-    }
     use agents::{AgentConfig, Variant};
     use noise::{NoiseFraction, NoiseKey, NoiseSpec};
     use proptest::prelude::*;
     use rand::SeedableRng;
     use replay::TransitionRef;
+    use runconfig::test_support::Tmpfs;
     use std::sync::OnceLock;
     use taskspec::{TaskConfig, TaskName};
 

@@ -13,6 +13,8 @@ mod run_state;
 mod streams;
 mod system;
 pub mod tensorboard;
+#[cfg(any(test, feature = "test-support"))]
+pub mod test_support;
 mod train;
 
 pub use invalid::InvalidConfig;

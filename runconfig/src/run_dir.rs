@@ -546,23 +546,7 @@ impl RunDir {
 mod tests {
     use super::*;
 
-    /// A tmpfs mounted over a folder for one test (a real full disk), unmounted when dropped.
-    struct Tmpfs(std::path::PathBuf);
-
-    impl Tmpfs {
-        /// `None` without the right to mount (root).
-        fn mount(dir: &std::path::Path, size: &str) -> Option<Tmpfs> {
-            let status =
-                std::process::Command::new("mount").args(["-t", "tmpfs", "-o", size, "tmpfs"]).arg(dir).status();
-            status.is_ok_and(|s| s.success()).then(|| Tmpfs(dir.to_owned()))
-        }
-    }
-
-    impl Drop for Tmpfs {
-        fn drop(&mut self) {
-            let _ = std::process::Command::new("umount").arg(&self.0).status();
-        }
-    }
+    use crate::test_support::Tmpfs;
 
     #[test]
     fn a_new_run_refuses_a_folder_with_files_but_no_config() {
