@@ -118,7 +118,7 @@ fn launch_state(
     }
     let mut state = match RunState::load(run_dir)? {
         Some(state) => state,
-        None => legacy_state(launcher_text, actors),
+        None => legacy_state(launcher_text, actors)?,
     };
     state.resume(run_id.as_str(), unix_now(), actors);
     Ok(state)
@@ -126,7 +126,7 @@ fn launch_state(
 
 /// The run state a `launcher.log` of an older version implies: its launches' run ids and the
 /// newest generation of every actor.
-fn legacy_state(launcher_log: &str, actors: u32) -> RunState {
+fn legacy_state(launcher_log: &str, actors: u32) -> anyhow::Result<RunState> {
     let mut state = RunState::new("", 0, actors);
     state.launches.clear();
     for line in launcher_log.lines() {
@@ -138,10 +138,16 @@ fn legacy_state(launcher_log: &str, actors: u32) -> RunState {
             && let (Ok(id), Ok(generation)) = (id.parse::<usize>(), generation.parse::<u32>())
             && let Some(slot) = state.actor_generations.get_mut(id)
         {
+            // A resume starts one past it: u32::MAX would wrap to 0 and reuse a stream.
+            if generation == u32::MAX {
+                bail!(
+                    "logs/launcher.log names actor {id} at generation {generation}, the last there is: it is corrupt"
+                );
+            }
             *slot = (*slot).max(generation);
         }
     }
-    state
+    Ok(state)
 }
 
 /// The run's config and folder, locked for this launch, and whether it resumes: a new run
@@ -301,9 +307,11 @@ mod tests {
     fn an_older_launcher_log_gives_its_launches_and_every_actors_newest_generation() {
         let log = "run id r1, 2 actors, Bounded\nactor 0 starts as generation 0\nactor 1 starts as generation 0\n\
                    actor 1 stopped with signal 9; restarting it as generation 1\nactor 1 starts as generation 1\n";
-        let mut state = super::legacy_state(log, 2);
+        let mut state = super::legacy_state(log, 2).unwrap();
         assert_eq!(state.launches.iter().map(|l| l.run_id.as_str()).collect::<Vec<_>>(), ["r1"]);
         state.resume("r2", 0, 2);
         assert_eq!(state.actor_generations, [1, 2], "one past the newest generation of each actor");
+        let corrupt = format!("actor 0 starts as generation {}\n", u32::MAX);
+        assert!(super::legacy_state(&corrupt, 1).unwrap_err().to_string().contains("it is corrupt"));
     }
 }
