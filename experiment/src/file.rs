@@ -254,16 +254,7 @@ mod tests {
             file in files(),
             edits in prop::collection::vec((any::<prop::sample::Index>(), prop::option::of(prop::char::any()), any::<bool>()), 1..4),
         ) {
-            let mut text: Vec<char> = toml::to_string(&file).unwrap().chars().collect();
-            for (at, new, insert) in edits {
-                let at = at.index(text.len());
-                match (new, insert) {
-                    (Some(c), true) => text.insert(at, c),
-                    (Some(c), false) => text[at] = c,
-                    (None, _) => drop(text.remove(at)),
-                }
-            }
-            let text: String = text.into_iter().collect();
+            let text = crate::edit_chars(&toml::to_string(&file).unwrap(), &edits);
             match ExperimentFile::parse(&text, Path::new("x.toml")) {
                 Ok(changed) => {
                     let again = ExperimentFile::parse(&toml::to_string(&changed).unwrap(), Path::new("x.toml")).unwrap();

@@ -85,6 +85,22 @@ pub fn load_plan(dir: &Path) -> Result<Plan, PlanFileError> {
     serde_json::from_slice(&bytes).map_err(|e| PlanFileError::Parse { path, message: e.to_string() })
 }
 
+/// `text` with each edit applied in turn at its position: a character inserted (`true`) or
+/// replaced (`false`), or deleted (`None`). For property tests of the file decoders.
+#[cfg(test)]
+fn edit_chars(text: &str, edits: &[(proptest::sample::Index, Option<char>, bool)]) -> String {
+    let mut text: Vec<char> = text.chars().collect();
+    for (at, new, insert) in edits {
+        let at = at.index(text.len());
+        match (new, insert) {
+            (Some(c), true) => text.insert(at, *c),
+            (Some(c), false) => text[at] = *c,
+            (None, _) => drop(text.remove(at)),
+        }
+    }
+    text.into_iter().collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -153,16 +169,7 @@ mod tests {
             plan in plans(),
             edits in prop::collection::vec((any::<prop::sample::Index>(), prop::option::of(prop::char::any()), any::<bool>()), 1..4),
         ) {
-            let mut text: Vec<char> = serde_json::to_string_pretty(&plan).unwrap().chars().collect();
-            for (at, new, insert) in edits {
-                let at = at.index(text.len());
-                match (new, insert) {
-                    (Some(c), true) => text.insert(at, c),
-                    (Some(c), false) => text[at] = c,
-                    (None, _) => drop(text.remove(at)),
-                }
-            }
-            let text: String = text.into_iter().collect();
+            let text = crate::edit_chars(&serde_json::to_string_pretty(&plan).unwrap(), &edits);
             match load_bytes(text.as_bytes()) {
                 Ok(changed) => prop_assert_eq!(load_bytes(serde_json::to_string(&changed).unwrap().as_bytes()).unwrap(), changed),
                 Err(PlanFileError::Parse { .. }) => {}
