@@ -708,19 +708,12 @@ fn stopping_and_continuing_processes_of_a_run_is_harmless() {
 
 #[test]
 fn hung_processes_are_replaced_and_a_stopped_launcher_harms_no_one() {
-    use std::os::unix::process::CommandExt;
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     let mut args: Vec<String> = "train --actors 2 --hang-timeout 5".split_whitespace().map(str::to_owned).collect();
     args.extend(train_args(&run, 500, 6000, 9));
     // Its own process group, to stop the launcher with all its processes.
-    let child = Command::new(anf_bin())
-        .args(&args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .process_group(0)
-        .spawn()
-        .unwrap();
+    let child = spawn_group(&args);
     wait_for_metrics_rows(&run, 1);
     // The whole run stopped for longer than the hang timeout (Ctrl-Z of the launcher and
     // `fg`): the launcher did not watch that silence, so nobody is replaced for it.
