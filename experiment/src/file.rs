@@ -247,8 +247,8 @@ mod tests {
             }
         }
 
-        /// A file with characters deleted, replaced or inserted parses (to a file that writes
-        /// and parses back to itself) or is refused as a parse error.
+        /// A file with characters deleted, replaced or inserted parses (to a file whose written
+        /// form parses back to itself) or is refused as a parse error.
         #[test]
         fn a_changed_file_parses_or_is_refused(
             file in files(),
@@ -257,8 +257,11 @@ mod tests {
             let text = crate::edit_chars(&toml::to_string(&file).unwrap(), &edits);
             match ExperimentFile::parse(&text, Path::new("x.toml")) {
                 Ok(changed) => {
-                    let again = ExperimentFile::parse(&toml::to_string(&changed).unwrap(), Path::new("x.toml")).unwrap();
-                    prop_assert!(same(&again, &changed));
+                    // The writer puts tables after plain values, so an edit that made a dotted
+                    // key reorders the settings: compare what the two files write.
+                    let written = toml::to_string(&changed).unwrap();
+                    let again = ExperimentFile::parse(&written, Path::new("x.toml")).unwrap();
+                    prop_assert_eq!(toml::to_string(&again).unwrap(), written);
                 }
                 Err(FileError::Parse { .. }) => {}
                 Err(e) => prop_assert!(false, "{e}"),
