@@ -82,7 +82,10 @@ pub fn load_plan(dir: &Path) -> Result<Plan, PlanFileError> {
     let path = dir.join("plan.json");
     // Bytes, not text: a file that is not UTF-8 is no plan, rather than unreadable.
     let bytes = std::fs::read(&path).map_err(|e| PlanFileError::Io { path: path.clone(), message: e.to_string() })?;
-    serde_json::from_slice(&bytes).map_err(|e| PlanFileError::Parse { path, message: e.to_string() })
+    let plan: Plan =
+        serde_json::from_slice(&bytes).map_err(|e| PlanFileError::Parse { path: path.clone(), message: e.to_string() })?;
+    plan.check_names().map_err(|message| PlanFileError::Parse { path, message })?;
+    Ok(plan)
 }
 
 /// `text` with each edit applied in turn at its position: a character inserted (`true`) or
@@ -123,19 +126,41 @@ mod tests {
         })
     }
 
+    /// `plan` with the names [`Plan::check_names`] asks for: ids made `<stage>/<n>,<id>`,
+    /// recordings of an earlier training run (or training runs, without one), path arguments
+    /// made file names.
+    fn with_valid_names(mut plan: Plan) -> Plan {
+        let mut trained: Vec<String> = Vec::new();
+        let mut n = 0;
+        for stage in &mut plan.stages {
+            for run in &mut stage.runs {
+                run.id = format!("{}/{n},{}", stage.name, run.id.replace('/', "_"));
+                n += 1;
+                match &mut run.work {
+                    Work::Record { source, .. } => match trained.get(n % trained.len().max(1)) {
+                        Some(id) => source.clone_from(id),
+                        None => run.work = Work::Train { task: "Hopper-v3".to_owned(), args: vec![], paths: vec![] },
+                    },
+                    Work::Train { args, paths, .. } => {
+                        paths.retain(|i| *i < args.len());
+                        for &i in paths.iter() {
+                            args[i] = format!("{}.json", args[i].replace('.', "_"));
+                        }
+                    }
+                }
+            }
+            trained.extend(stage.runs.iter().filter(|r| matches!(r.work, Work::Train { .. })).map(|r| r.id.clone()));
+        }
+        plan
+    }
+
     fn plans() -> impl Strategy<Value = Plan> {
         let stage = ("[a-z_]{1,8}", prop::collection::vec(runs(), 0..4)).prop_map(|(name, runs)| Stage { name, runs });
         let overrides = (prop::option::of(any::<u32>()), prop::option::of(any::<u64>()))
             .prop_map(|(seeds, steps)| Overrides { seeds, steps, only: vec![("algorithm".into(), "SAC".into())] });
         ("[a-z_]{1,8}", ".{0,16}", any::<(u32, u64, u64)>(), overrides, prop::collection::vec(stage, 0..3)).prop_map(
-            |(name, description, (seeds, steps, random_steps), overrides, stages)| Plan {
-                name,
-                description,
-                seeds,
-                steps,
-                random_steps,
-                overrides,
-                stages,
+            |(name, description, (seeds, steps, random_steps), overrides, stages)| {
+                with_valid_names(Plan { name, description, seeds, steps, random_steps, overrides, stages })
             },
         )
     }

@@ -247,6 +247,59 @@ impl Plan {
     pub fn run(&self, id: &str) -> Option<&Run> {
         self.runs().find(|r| r.id == id)
     }
+
+    /// Checks what a plan read from a file uses as folder and file names: every run id is
+    /// `<its stage>/<one name>` and unique, every recording's source is a training run of an
+    /// earlier stage, and every path argument names a file inside the experiment folder. A
+    /// hand-edited plan must not make a run write outside its experiment.
+    pub fn check_names(&self) -> Result<(), String> {
+        let mut seen = std::collections::HashSet::new();
+        let mut earlier: Vec<&Run> = Vec::new();
+        for stage in &self.stages {
+            if !safe_name(&stage.name) {
+                return Err(format!("stage name {:?} is not letters, digits, '-' and '_'", stage.name));
+            }
+            for run in &stage.runs {
+                let name = run.id.strip_prefix(&stage.name).and_then(|rest| rest.strip_prefix('/'));
+                if !name.is_some_and(plain_component) {
+                    return Err(format!("run id {:?} is not {}/<a name without '/'>", run.id, stage.name));
+                }
+                if !seen.insert(run.id.as_str()) {
+                    return Err(format!("run id {:?} appears twice", run.id));
+                }
+                match &run.work {
+                    Work::Record { source, .. } => {
+                        if !earlier.iter().any(|r| &r.id == source && matches!(r.work, Work::Train { .. })) {
+                            return Err(format!(
+                                "run {:?} records from {source:?}, not a training run of an earlier stage",
+                                run.id
+                            ));
+                        }
+                    }
+                    Work::Train { args, paths, .. } => {
+                        for &i in paths {
+                            let inside = args.get(i).is_some_and(|a| {
+                                Path::new(a).components().all(|c| matches!(c, std::path::Component::Normal(_)))
+                            });
+                            if !inside {
+                                return Err(format!(
+                                    "run {:?}'s argument {i} is not a path inside the experiment folder",
+                                    run.id
+                                ));
+                            }
+                        }
+                    }
+                }
+            }
+            earlier.extend(&stage.runs);
+        }
+        Ok(())
+    }
+}
+
+/// One normal path component: not empty, `.` or `..`, without `/` or NUL.
+fn plain_component(name: &str) -> bool {
+    !matches!(name, "" | "." | "..") && !name.contains(['/', '\0'])
 }
 
 /// The runs of a recording stage: one per run of `source`.

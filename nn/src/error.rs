@@ -34,6 +34,16 @@ pub enum LayerError {
         /// `n_in * n_out`, or the storage limit of `u32::MAX - 1` connections if smaller.
         capacity: usize,
     },
+    /// A stored matrix's values do not fill its rows and columns.
+    #[error("a stored {n_rows} x {n_cols} matrix holds {found} values")]
+    MatrixShape {
+        /// Its rows.
+        n_rows: usize,
+        /// Its columns.
+        n_cols: usize,
+        /// The values it holds.
+        found: usize,
+    },
     /// A buffer handed to `from_parts` has the wrong length.
     #[error("{what} has length {found}, expected {expected}")]
     Length {

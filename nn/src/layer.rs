@@ -51,15 +51,25 @@ pub struct DenseLayer<T> {
 /// The serialized form of a [`DenseLayer`], validated on the way in.
 #[derive(Deserialize)]
 struct DenseParts<T: nalgebra::Scalar> {
-    weights: DMatrix<T>,
+    weights: StoredMatrix<T>,
     bias: DVector<T>,
 }
+
+/// A `DMatrix` as nalgebra serializes it: values in column-major order, rows, columns.
+/// Decoded by hand because nalgebra multiplies rows by columns unchecked, which a damaged
+/// file can overflow.
+#[derive(Deserialize)]
+struct StoredMatrix<T>(Vec<T>, usize, usize);
 
 impl<T: Float> TryFrom<DenseParts<T>> for DenseLayer<T> {
     type Error = LayerError;
 
     fn try_from(p: DenseParts<T>) -> Result<Self, LayerError> {
-        DenseLayer::from_parts(p.weights, p.bias)
+        let StoredMatrix(values, n_rows, n_cols) = p.weights;
+        if n_rows.checked_mul(n_cols) != Some(values.len()) {
+            return Err(LayerError::MatrixShape { n_rows, n_cols, found: values.len() });
+        }
+        DenseLayer::from_parts(DMatrix::from_vec(n_rows, n_cols, values), p.bias)
     }
 }
 

@@ -10,12 +10,16 @@ fn subnormal_product() -> f32 {
     black_box(f32::MIN_POSITIVE) * black_box(0.125f32)
 }
 
+/// 2^-129 from its bits (2^20 times the smallest subnormal, 2^-149): `2f32.powi(-129)` is 0 in a
+/// debug build, where 2^129 overflows before the division.
+const SUBNORMAL: f32 = f32::from_bits(1 << 20);
+
 #[test]
 fn init_sets_the_float_mode_in_the_calling_thread_and_in_every_pool_thread() {
     // A new thread inherits its creator's float environment, so start from a known IEEE thread.
     std::thread::spawn(|| {
         set_thread_float_mode(FloatMode::Ieee).unwrap();
-        assert_eq!(subnormal_product(), 2f32.powi(-129), "IEEE keeps the subnormal");
+        assert_eq!(subnormal_product(), SUBNORMAL, "IEEE keeps the subnormal");
         assert!(thread_float().is(FloatMode::Ieee));
 
         let threads = nn::compute::init(FloatMode::Flush, PoolThreads::Exactly(3)).unwrap();
@@ -34,7 +38,7 @@ fn init_sets_the_float_mode_in_the_calling_thread_and_in_every_pool_thread() {
 
         // Back to IEEE in this thread only.
         set_thread_float_mode(FloatMode::Ieee).unwrap();
-        assert_eq!(subnormal_product(), 2f32.powi(-129));
+        assert_eq!(subnormal_product(), SUBNORMAL);
         assert!(thread_float().is(FloatMode::Ieee) && !thread_float().is(FloatMode::Flush));
     })
     .join()

@@ -243,3 +243,35 @@ fixed = { task = "Hopper-v3", noise_fraction = 0.9, eval_every = 1500, eval_epis
     let points: Vec<u64> = evals(&run).iter().map(|(step, _)| *step).collect();
     assert_eq!(points, [0, 1500, 3000], "resumed to its end, each evaluation once");
 }
+
+/// Every shipped experiment writes a plan that reads back (the checks on its run names and
+/// paths included), and a hand-edited plan whose run would write outside the experiment
+/// folder is refused, naming the run.
+#[test]
+fn every_shipped_plan_reads_back_and_an_escaping_run_id_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
+    let mut names: Vec<String> = std::fs::read_dir(&shipped)
+        .unwrap()
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(str::to_owned))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 12, "{names:?}");
+    for name in &names {
+        let out = dir.path().join(name);
+        let out = out.to_str().unwrap();
+        check(&anf(&["experiment", "commands", name, "--out", out]), &format!("experiment commands {name}"));
+        check(&anf(&["experiment", "status", out]), &format!("experiment status {name}"));
+    }
+    let out = dir.path().join("imitated-noise");
+    let plan = std::fs::read_to_string(out.join("plan.json")).unwrap();
+    let first_id = plan.split("\"id\": \"").nth(1).unwrap().split('"').next().unwrap().to_owned();
+    let stage = first_id.split('/').next().unwrap();
+    let escaping = plan.replacen(&format!("\"id\": \"{first_id}\""), &format!("\"id\": \"{stage}/../../x\""), 1);
+    std::fs::write(out.join("plan.json"), escaping).unwrap();
+    let output = anf(&["experiment", "status", out.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    let named = format!(r#"run id "{stage}/../../x" is not {stage}/<a name without '/'>"#);
+    assert!(stderr.contains(&named) && stderr.contains("plan.json"), "{stderr}");
+}

@@ -54,3 +54,24 @@ fn from_layers_checks_widths() {
         Some(SpecError::WidthMismatch { layer: 1, n_in: 5, prev_out: 3 })
     );
 }
+
+/// A dense layer is stored as nalgebra stores its matrix and vector (so files written before
+/// the checked decoder load), and values that do not fill the stored shape are refused, even
+/// when rows times columns overflows.
+#[test]
+fn a_stored_dense_layer_keeps_nalgebras_form_and_a_damaged_shape_is_refused() {
+    let config = bincode::config::standard();
+    let weights = DMatrix::from_vec(2, 3, vec![1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    let bias = nalgebra::DVector::from_vec(vec![0.5f32, -0.5]);
+    let layer = DenseLayer::from_parts(weights.clone(), bias.clone()).unwrap();
+    let bytes = bincode::serde::encode_to_vec(&layer, config).unwrap();
+    assert_eq!(bytes, bincode::serde::encode_to_vec((&weights, &bias), config).unwrap());
+    let (decoded, _): (DenseLayer<f32>, usize) = bincode::serde::decode_from_slice(&bytes, config).unwrap();
+    assert_eq!(decoded, layer);
+    for (n_rows, n_cols) in [(3, 3), (usize::MAX / 2 + 1, 2), (usize::MAX, usize::MAX)] {
+        let damaged = ((vec![1.0f32; 6], n_rows, n_cols), &bias);
+        let bytes = bincode::serde::encode_to_vec(damaged, config).unwrap();
+        let error = bincode::serde::decode_from_slice::<DenseLayer<f32>, _>(&bytes, config).unwrap_err();
+        assert!(error.to_string().contains(&format!("a stored {n_rows} x {n_cols} matrix holds 6 values")), "{error}");
+    }
+}
