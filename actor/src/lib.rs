@@ -16,7 +16,7 @@ pub use eval::evaluation_loop;
 pub use process::{
     Actor, ActorPlace, ActorReport, STARTUP_TIMEOUT, Saving, Start, Step, actor_loop, random_share, replaced_count,
 };
-pub use state::{ActorState, StateFileError, StateFiles, load_state, states_dir};
+pub use state::{ActorState, StateFileError, StateFiles, load_state};
 
 use protocol::RunId;
 use runconfig::{EVAL_ACTOR_ID, EvalLog};

@@ -6,25 +6,18 @@
 //! taking in transition N. The actor writes its state after step N *before* sending it at the
 //! learner's periodic checkpoint counts, so a checkpoint at N always has its actor state; at a
 //! stop (the learner then checkpoints at its count, which is the actor's or one less) it
-//! writes its last two states. Without a state of the checkpoint's count (a run that was not
-//! in lockstep, files removed), a resumed actor starts a new stream as before.
+//! writes its last two states. The learner removes the states below each checkpoint it has
+//! written (it alone knows which checkpoint is the newest whole one). Without a state of the
+//! checkpoint's count (a run that was not in lockstep, files removed), a resumed actor starts
+//! a new stream as before.
 
 use crate::ActorError;
 use rand::rngs::Xoshiro256PlusPlus;
 use runconfig::TrainConfig;
+use runconfig::{actor_state_path, actor_states_dir};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use tasks::NoisyState;
-
-/// Where a run's actor states live.
-pub fn states_dir(run_dir: &Path) -> PathBuf {
-    run_dir.join("actor-states")
-}
-
-/// The file of actor `actor_id`'s state at count `steps`.
-fn state_path(dir: &Path, actor_id: u32, steps: u64) -> PathBuf {
-    dir.join(format!("actor-{actor_id}-{steps:012}.json"))
-}
 
 /// A training actor's state after its `steps`-th step of the run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -69,7 +62,7 @@ pub enum StateFileError {
 
 /// Saves a lockstep actor's states ([`crate::Actor`] calls it before every send).
 pub struct StateFiles {
-    dir: PathBuf,
+    run_dir: PathBuf,
     actor_id: u32,
     random_steps: u64,
     checkpoint_every: u64,
@@ -80,7 +73,7 @@ impl StateFiles {
     /// The state files of actor `actor_id` of the run in `run_dir`.
     pub fn new(run_dir: &Path, actor_id: u32, config: &TrainConfig) -> StateFiles {
         StateFiles {
-            dir: states_dir(run_dir),
+            run_dir: run_dir.to_owned(),
             actor_id,
             random_steps: config.random_steps,
             checkpoint_every: config.checkpoint_every,
@@ -117,66 +110,31 @@ impl StateFiles {
         Ok(())
     }
 
-    /// The learner's checkpoint count before `steps`, if any.
-    fn previous_checkpoint(&self, steps: u64) -> Option<u64> {
-        let previous = steps.checked_sub(self.checkpoint_every)?;
-        (previous >= self.random_steps).then_some(previous).filter(|p| self.checkpoint_at(*p))
-    }
-
     fn write(&self, state: &ActorState) -> Result<(), StateFileError> {
         let io = |path: &Path| {
             let path = path.to_owned();
             move |source| StateFileError::Io { path, source }
         };
-        std::fs::create_dir_all(&self.dir).map_err(io(&self.dir))?;
-        let path = state_path(&self.dir, self.actor_id, state.steps);
+        let dir = actor_states_dir(&self.run_dir);
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        let path = actor_state_path(&self.run_dir, self.actor_id, state.steps);
         let partial = path.with_extension("partial");
         let text = serde_json::to_vec(state).expect("an actor state serializes");
         std::fs::write(&partial, text).map_err(io(&partial))?;
-        std::fs::rename(&partial, &path).map_err(io(&path))?;
-        match self.previous_checkpoint(state.steps) {
-            Some(previous) if self.checkpoint_at(state.steps) => self.prune_below(previous).map_err(io(&self.dir)),
-            _ => Ok(()),
-        }
-    }
-
-    /// Removes this actor's states below `count`. Called at checkpoint count P with the one
-    /// before, P': this actor stepped past P', which in lockstep the learner allows only once
-    /// its checkpoint at P' is written, so the learner never resumes from below P' (the state
-    /// of P' and any stop state above it stay, since the checkpoint at P may never complete).
-    fn prune_below(&self, count: u64) -> std::io::Result<()> {
-        for steps in saved_counts(&self.dir, self.actor_id)?.into_iter().filter(|s| *s < count) {
-            std::fs::remove_file(state_path(&self.dir, self.actor_id, steps))?;
-        }
-        Ok(())
+        std::fs::rename(&partial, &path).map_err(io(&path))
     }
 }
 
 /// The counts of actor `actor_id`'s saved states in the run in `run_dir` (none without the
 /// folder), sorted.
 pub fn saved_states(run_dir: &Path, actor_id: u32) -> Vec<u64> {
-    let mut counts = saved_counts(&states_dir(run_dir), actor_id).unwrap_or_default();
-    counts.sort_unstable();
-    counts
-}
-
-/// The counts of actor `actor_id`'s saved states.
-fn saved_counts(dir: &Path, actor_id: u32) -> std::io::Result<Vec<u64>> {
-    let prefix = format!("actor-{actor_id}-");
-    let mut counts = Vec::new();
-    for entry in std::fs::read_dir(dir)? {
-        let name = entry?.file_name();
-        let name = name.to_string_lossy();
-        if let Some(steps) = name.strip_prefix(&prefix).and_then(|n| n.strip_suffix(".json")) {
-            counts.extend(steps.parse::<u64>().ok());
-        }
-    }
-    Ok(counts)
+    let saved = runconfig::saved_actor_states(run_dir).unwrap_or_default();
+    saved.into_iter().filter(|(a, _)| *a == actor_id).map(|(_, steps)| steps).collect()
 }
 
 /// Actor `actor_id`'s saved state at count `steps`, if there is one.
 pub fn load_state(run_dir: &Path, actor_id: u32, steps: u64) -> Result<Option<ActorState>, StateFileError> {
-    let path = state_path(&states_dir(run_dir), actor_id, steps);
+    let path = actor_state_path(run_dir, actor_id, steps);
     let text = match std::fs::read(&path) {
         Ok(text) => text,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -195,7 +153,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn states_are_written_at_the_learners_checkpoint_counts_and_the_newest_are_kept() {
+    fn states_are_written_at_the_learners_checkpoint_counts_and_at_a_stop() {
         let dir = tempfile::tempdir().unwrap();
         let mut config = TrainConfig::paper(
             tasks::TaskConfig::new(tasks::TaskName::Hopper),
@@ -228,24 +186,13 @@ mod tests {
         for steps in 90..=260 {
             files.before_send(state(steps)).unwrap();
         }
-        let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
-        kept.sort_unstable();
-        assert_eq!(kept, [200, 250], "the newest checkpoint count and the one before");
+        assert_eq!(saved_states(dir.path(), 0), [100, 150, 200, 250], "every checkpoint count (the learner removes them)");
         files.at_stop().unwrap();
-        let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
-        kept.sort_unstable();
-        assert_eq!(kept, [200, 250, 259, 260], "a stop adds the last two");
+        assert_eq!(saved_states(dir.path(), 0), [100, 150, 200, 250, 259, 260], "a stop adds the last two");
         assert_eq!(load_state(dir.path(), 0, 259).unwrap(), Some(state(259)));
-        assert_eq!(load_state(dir.path(), 0, 100).unwrap(), None, "pruned");
-        // A resumed actor (from 259, say) keeps the stop states above the checkpoint before
-        // its next one: the learner may yet resume from them.
-        for steps in 259..=300 {
-            files.before_send(state(steps)).unwrap();
-        }
-        let mut kept = saved_counts(&states_dir(dir.path()), 0).unwrap();
-        kept.sort_unstable();
-        assert_eq!(kept, [250, 259, 260, 300]);
-        std::fs::write(state_path(&states_dir(dir.path()), 0, 7), b"{").unwrap();
+        assert_eq!(load_state(dir.path(), 0, 120).unwrap(), None, "never written");
+        assert_eq!(saved_states(dir.path(), 1), Vec::<u64>::new(), "another actor's");
+        std::fs::write(actor_state_path(dir.path(), 0, 7), b"{").unwrap();
         assert!(matches!(load_state(dir.path(), 0, 7), Err(StateFileError::Format { .. })));
     }
 }

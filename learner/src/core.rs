@@ -399,6 +399,12 @@ impl LearnerCore {
             bytes as f64 / 1e6,
             started.elapsed().as_secs_f64()
         );
+        // Only the learner knows that this checkpoint is whole, so it, not the actor, retires
+        // the lockstep actor states no resume can need any more.
+        if let Err(e) = runconfig::remove_actor_states_below(run_dir, self.state.transitions_received) {
+            let message = format!("cannot remove old actor states in {}: {e}", run_dir.display());
+            eprintln!("{}", serde_json::json!({"event": "warning", "message": message}));
+        }
         Ok(())
     }
 

@@ -6,6 +6,7 @@
 //!
 //! Only types, validation and files; no process or learning code.
 
+mod actor_states;
 mod invalid;
 mod lock;
 mod run_dir;
@@ -17,6 +18,7 @@ pub mod tensorboard;
 pub mod test_support;
 mod train;
 
+pub use actor_states::{actor_state_path, actor_states_dir, remove_actor_states_below, saved_actor_states};
 pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};
 pub use run_dir::{

@@ -1066,6 +1066,10 @@ fn lockstep_soak(kills: usize, train: u64) {
         std::fs::read(reference.join("final_policy.bin")).unwrap(),
         "after {killed:?} the run's final params differ from the uninterrupted run's"
     );
+    // The last checkpoint (after the last transition) retired every older state; the actor's
+    // stop then wrote its last two.
+    let end = 500 + train;
+    assert_eq!(runconfig::saved_actor_states(&run).unwrap(), [(0, end - 1), (0, end)]);
 }
 
 #[test]
