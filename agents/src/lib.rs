@@ -61,9 +61,9 @@ impl<T: Float> Agent<T> {
         self.algorithm.config()
     }
 
-    /// One update from a minibatch.
+    /// One update from a minibatch, on rayon's pool (see [`nn::compute::on_pool`]).
     pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
-        self.algorithm.update(batch)
+        nn::compute::on_pool(|| self.algorithm.update(batch))
     }
 
     /// The passes over `obs` and `next_obs` the next update runs: a batch

@@ -80,11 +80,140 @@ const BLOCK: usize = 16;
 /// Fills `out` with `mean + std * z`, z standard normal. Block `k` of 32
 /// values holds the cosines of pairs `16k..16k + 16`, then their sines.
 pub fn fill_gaussian(seed: u64, mean: f32, std: f32, out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx512::available() {
+        // SAFETY: the CPU has AVX-512 F and DQ, checked just above.
+        return unsafe { avx512::fill_gaussian(seed, mean, std, out) };
+    }
+    fill_with(pairs, seed, mean, std, out);
+}
+
+/// [`fill_gaussian`] with `pairs` making each block's standard normal values.
+#[inline(always)]
+fn fill_with(mut pairs: impl FnMut(u64, u64, &mut [f32; 2 * BLOCK]), seed: u64, mean: f32, std: f32, out: &mut [f32]) {
     let mut z = [0.0f32; 2 * BLOCK];
     for (block, chunk) in out.chunks_mut(2 * BLOCK).enumerate() {
         pairs(seed, (block * BLOCK) as u64, &mut z);
         for (value, z) in chunk.iter_mut().zip(&z) {
             *value = mean + std * z;
+        }
+    }
+}
+
+/// [`pairs`] on all 16 lanes of AVX-512 registers. The compiler vectorises the scalar code
+/// only 8 lanes wide on CPUs it tunes for 256-bit vectors (Skylake-SP among them), which
+/// halves its speed; written out by hand, every lane does exactly the scalar code's IEEE
+/// operations in the same order (no fused multiply-adds), so the values are the same bits.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{BLOCK, GOLDEN_GAMMA};
+    use std::arch::x86_64::*;
+
+    pub(super) fn available() -> bool {
+        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq")
+    }
+
+    /// [`super::fill_gaussian`] with these pairs.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub(super) fn fill_gaussian(seed: u64, mean: f32, std: f32, out: &mut [f32]) {
+        super::fill_with(|seed, first, z| pairs(seed, first, z), seed, mean, std, out);
+    }
+
+    #[target_feature(enable = "avx512f,avx512dq")]
+    fn mix64(z: __m512i) -> __m512i {
+        let z = _mm512_xor_si512(z, _mm512_srli_epi64::<30>(z));
+        let z = _mm512_mullo_epi64(z, _mm512_set1_epi64(0xbf58_476d_1ce4_e5b9_u64 as i64));
+        let z = _mm512_xor_si512(z, _mm512_srli_epi64::<27>(z));
+        let z = _mm512_mullo_epi64(z, _mm512_set1_epi64(0x94d0_49bb_1331_11eb_u64 as i64));
+        _mm512_xor_si512(z, _mm512_srli_epi64::<31>(z))
+    }
+
+    /// The low 32 bits of each 64-bit lane of `lo` (lanes 0..8) and `hi` (lanes 8..16).
+    #[target_feature(enable = "avx512f")]
+    fn narrow(lo: __m512i, hi: __m512i) -> __m512i {
+        _mm512_inserti64x4::<1>(_mm512_castsi256_si512(_mm512_cvtepi64_epi32(lo)), _mm512_cvtepi64_epi32(hi))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    fn ln_unit(x: __m512) -> __m512 {
+        let bits = _mm512_castps_si512(x);
+        let exponent = _mm512_sub_epi32(
+            _mm512_and_si512(_mm512_srli_epi32::<23>(bits), _mm512_set1_epi32(0xff)),
+            _mm512_set1_epi32(127),
+        );
+        let mantissa = _mm512_castsi512_ps(_mm512_or_si512(
+            _mm512_and_si512(bits, _mm512_set1_epi32(0x007f_ffff)),
+            _mm512_set1_epi32(0x3f80_0000),
+        ));
+        let fold = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(mantissa, _mm512_set1_ps(std::f32::consts::SQRT_2));
+        let mantissa = _mm512_mask_mul_ps(mantissa, fold, mantissa, _mm512_set1_ps(0.5));
+        let exponent = _mm512_mask_add_epi32(exponent, fold, exponent, _mm512_set1_epi32(1));
+        let one = _mm512_set1_ps(1.0);
+        let s = _mm512_div_ps(_mm512_sub_ps(mantissa, one), _mm512_add_ps(mantissa, one));
+        let s2 = _mm512_mul_ps(s, s);
+        let term = |c: f32, rest: __m512| _mm512_add_ps(_mm512_set1_ps(c), _mm512_mul_ps(s2, rest));
+        let series = term(2.0 / 7.0, _mm512_set1_ps(2.0 / 9.0));
+        let series = term(2.0, term(2.0 / 3.0, term(2.0 / 5.0, series)));
+        let series = _mm512_mul_ps(s, series);
+        _mm512_add_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(exponent), _mm512_set1_ps(std::f32::consts::LN_2)), series)
+    }
+
+    /// `(sin 2πt, cos 2πt)`, as [`super::sincos_turns`].
+    #[target_feature(enable = "avx512f,avx512dq")]
+    fn sincos_turns(t: __m512) -> (__m512, __m512) {
+        let quarter = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(_mm512_add_ps(
+            _mm512_mul_ps(t, _mm512_set1_ps(4.0)),
+            _mm512_set1_ps(0.5),
+        ));
+        let phi = _mm512_mul_ps(
+            _mm512_sub_ps(t, _mm512_mul_ps(quarter, _mm512_set1_ps(0.25))),
+            _mm512_set1_ps(std::f32::consts::TAU),
+        );
+        let p2 = _mm512_mul_ps(phi, phi);
+        let term = |c: f32, rest: __m512| _mm512_add_ps(_mm512_set1_ps(c), _mm512_mul_ps(p2, rest));
+        let sin = term(1.0, term(-1.0 / 6.0, term(1.0 / 120.0, term(-1.0 / 5040.0, _mm512_set1_ps(1.0 / 362_880.0)))));
+        let sin = _mm512_mul_ps(phi, sin);
+        let cos = term(1.0 / 40_320.0, _mm512_set1_ps(-1.0 / 3_628_800.0));
+        let cos = term(1.0, term(-0.5, term(1.0 / 24.0, term(-1.0 / 720.0, cos))));
+        let q = _mm512_and_si512(
+            _mm512_castps_si512(_mm512_add_ps(quarter, _mm512_set1_ps(8_388_608.0))),
+            _mm512_set1_epi32(7),
+        );
+        let bit = |v: __m512i, b: i32| _mm512_test_epi32_mask(v, _mm512_set1_epi32(b));
+        let swap = bit(q, 1);
+        let (s, c) = (_mm512_mask_blend_ps(swap, sin, cos), _mm512_mask_blend_ps(swap, cos, sin));
+        let negate = |v: __m512, m: __mmask16| _mm512_mask_xor_ps(v, m, v, _mm512_set1_ps(-0.0));
+        let s = negate(s, bit(q, 2));
+        let c = negate(c, bit(_mm512_add_epi32(q, _mm512_set1_epi32(1)), 2));
+        (s, c)
+    }
+
+    #[target_feature(enable = "avx512f,avx512dq")]
+    pub(super) fn pairs(seed: u64, first: u64, z: &mut [f32; 2 * BLOCK]) {
+        let hash = |lanes: __m512i| {
+            let counters = _mm512_add_epi64(_mm512_set1_epi64(first as i64), lanes);
+            mix64(_mm512_add_epi64(
+                _mm512_set1_epi64(seed as i64),
+                _mm512_mullo_epi64(counters, _mm512_set1_epi64(GOLDEN_GAMMA as i64)),
+            ))
+        };
+        let lo = hash(_mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0));
+        let hi = hash(_mm512_set_epi64(15, 14, 13, 12, 11, 10, 9, 8));
+        let scale = _mm512_set1_ps(1.0 / (1u32 << 24) as f32);
+        let top = narrow(_mm512_srli_epi64::<40>(lo), _mm512_srli_epi64::<40>(hi));
+        let u1 = _mm512_mul_ps(_mm512_add_ps(_mm512_cvtepi32_ps(top), _mm512_set1_ps(0.5)), scale);
+        let middle = _mm512_and_si512(
+            narrow(_mm512_srli_epi64::<16>(lo), _mm512_srli_epi64::<16>(hi)),
+            _mm512_set1_epi32(0x00ff_ffff),
+        );
+        let u2 = _mm512_mul_ps(_mm512_cvtepi32_ps(middle), scale);
+        let r = _mm512_sqrt_ps(_mm512_mul_ps(_mm512_set1_ps(-2.0), ln_unit(u1)));
+        let (s, c) = sincos_turns(u2);
+        let (cosines, sines) = z.split_at_mut(BLOCK);
+        // SAFETY: each half of `z` holds BLOCK = 16 f32, one unaligned 512-bit store.
+        unsafe {
+            _mm512_storeu_ps(cosines.as_mut_ptr(), _mm512_mul_ps(r, c));
+            _mm512_storeu_ps(sines.as_mut_ptr(), _mm512_mul_ps(r, s));
         }
     }
 }
@@ -105,6 +234,38 @@ mod tests {
             assert!((s as f64 - angle.sin()).abs() < 1e-6 && (c as f64 - angle.cos()).abs() < 1e-6, "sincos({t})");
         }
         assert!(ln_unit(0.5 / (1u32 << 24) as f32).is_finite());
+    }
+
+    /// The AVX-512 blocks equal the scalar ones bit for bit, at the start of streams, at
+    /// random counters and where the counter wraps around.
+    #[test]
+    fn the_avx512_pairs_are_the_scalar_ones_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !avx512::available() {
+                println!("no AVX-512 F and DQ on this CPU: only the scalar path runs here");
+                return;
+            }
+            let seed: u64 = rand::random();
+            println!("seed {seed}");
+            let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(seed);
+            let mut starts: Vec<u64> = (0..64).map(|k| k * BLOCK as u64).collect();
+            starts.extend((0..2000).map(|_| rand::Rng::next_u64(&mut rng)));
+            starts.push(u64::MAX - 7);
+            for (i, first) in starts.into_iter().enumerate() {
+                let stream = if i % 2 == 0 { rand::Rng::next_u64(&mut rng) } else { i as u64 };
+                let (mut scalar, mut wide) = ([0.0f32; 2 * BLOCK], [0.0f32; 2 * BLOCK]);
+                pairs(stream, first, &mut scalar);
+                // SAFETY: the CPU has AVX-512 F and DQ, checked above.
+                unsafe { avx512::pairs(stream, first, &mut wide) };
+                assert_eq!(scalar.map(f32::to_bits), wide.map(f32::to_bits), "stream {stream}, pairs from {first}");
+            }
+            let mut scalar = vec![0.0f32; 1001];
+            let mut wide = scalar.clone();
+            fill_with(pairs, 99, 0.5, 2.0, &mut scalar);
+            fill_gaussian(99, 0.5, 2.0, &mut wide);
+            assert_eq!(scalar, wide, "a whole stream, the last block partial");
+        }
     }
 
     #[test]
