@@ -61,9 +61,9 @@ impl<T: Float> Agent<T> {
         self.algorithm.config()
     }
 
-    /// One update from a minibatch, on rayon's pool (see [`nn::compute::on_pool`]).
+    /// One update from a minibatch.
     pub fn update(&mut self, batch: BatchRef<'_, T>) -> Result<UpdateMetrics, AgentError> {
-        nn::compute::on_pool(|| self.algorithm.update(batch))
+        self.algorithm.update(batch)
     }
 
     /// The passes over `obs` and `next_obs` the next update runs: a batch

@@ -10,18 +10,8 @@ pub fn new_batch(batch_size: usize, noisy_dim: usize, action_dim: usize) -> Batc
 }
 
 /// Samples a batch with as many noise draws as the agent's next update has passes (under
-/// fresh-per-forward noise; one otherwise), then updates the agent on it: both in one visit
-/// to rayon's pool.
-pub fn sample_and_update<R: Rng + Send + ?Sized>(
-    agent: &mut Agent<f32>,
-    replay: &mut ReplayBuffer,
-    rng: &mut R,
-    batch: &mut Batch,
-) -> Result<UpdateMetrics, crate::LearnerError> {
-    nn::compute::on_pool(|| sample_and_update_here(agent, replay, rng, batch))
-}
-
-fn sample_and_update_here<R: Rng + Send + ?Sized>(
+/// fresh-per-forward noise; one otherwise), then updates the agent on it.
+pub fn sample_and_update<R: Rng + ?Sized>(
     agent: &mut Agent<f32>,
     replay: &mut ReplayBuffer,
     rng: &mut R,

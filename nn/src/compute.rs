@@ -182,15 +182,6 @@ pub fn pool_threads() -> usize {
     rayon::current_num_threads()
 }
 
-/// Runs `f` on a thread of rayon's global pool (directly, if called from one), the caller
-/// waiting. Work that `f` splits with `rayon::join` then stays inside the pool: each join is
-/// a push onto the worker's queue that the other worker steals, instead of a job injected from
-/// outside and the caller put to sleep and woken again, which an update pays a dozen times.
-/// What runs where does not change what is computed.
-pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    rayon::scope(|_| f())
-}
-
 /// Sets `mode` in the calling thread only (see [`init`] for every compute thread).
 pub fn set_thread_float_mode(mode: FloatMode) -> Result<(), ComputeInitError> {
     #[cfg(target_arch = "x86_64")]
