@@ -186,7 +186,11 @@ mod tests {
         for steps in 90..=260 {
             files.before_send(state(steps)).unwrap();
         }
-        assert_eq!(saved_states(dir.path(), 0), [100, 150, 200, 250], "every checkpoint count (the learner removes them)");
+        assert_eq!(
+            saved_states(dir.path(), 0),
+            [100, 150, 200, 250],
+            "every checkpoint count (the learner removes them)"
+        );
         files.at_stop().unwrap();
         assert_eq!(saved_states(dir.path(), 0), [100, 150, 200, 250, 259, 260], "a stop adds the last two");
         assert_eq!(load_state(dir.path(), 0, 259).unwrap(), Some(state(259)));

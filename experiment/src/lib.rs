@@ -82,8 +82,8 @@ pub fn load_plan(dir: &Path) -> Result<Plan, PlanFileError> {
     let path = dir.join("plan.json");
     // Bytes, not text: a file that is not UTF-8 is no plan, rather than unreadable.
     let bytes = std::fs::read(&path).map_err(|e| PlanFileError::Io { path: path.clone(), message: e.to_string() })?;
-    let plan: Plan =
-        serde_json::from_slice(&bytes).map_err(|e| PlanFileError::Parse { path: path.clone(), message: e.to_string() })?;
+    let plan: Plan = serde_json::from_slice(&bytes)
+        .map_err(|e| PlanFileError::Parse { path: path.clone(), message: e.to_string() })?;
     plan.check_names().map_err(|message| PlanFileError::Parse { path, message })?;
     Ok(plan)
 }
