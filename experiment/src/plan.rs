@@ -166,21 +166,7 @@ impl Plan {
                 return Err(error(at("name"), stage.name.clone(), "stage names must be unique".into()));
             }
             let runs = if let Some(source) = &stage.record_from {
-                if !stage.grid.is_empty() || !stage.fixed.is_empty() || stage.noise_histograms_from.is_some() {
-                    return Err(error(
-                        at("record_from"),
-                        source.clone(),
-                        "a recording stage takes only record_from and record_steps".into(),
-                    ));
-                }
-                let Some(source_stage) = stages.iter().find(|s| &s.name == source) else {
-                    return Err(error(at("record_from"), source.clone(), "the name of an earlier stage".into()));
-                };
-                let record_steps = stage.record_steps.unwrap_or(10_000);
-                if record_steps == 0 {
-                    return Err(error(at("record_steps"), "0".into(), "at least 1 env step".into()));
-                }
-                record_runs(&stage.name, source_stage, record_steps)
+                recording_stage(stage, source, &stages)
                     .map_err(|(field, value, accepted)| error(at(&field), value, accepted))?
             } else {
                 let histograms = match &stage.noise_histograms_from {
@@ -208,21 +194,7 @@ impl Plan {
         }
         if let Some(i) = only_used.iter().position(|used| !used) {
             let (key, value) = &overrides.only[i];
-            let values: Vec<String> = stage_files
-                .iter()
-                .filter_map(|s| s.grid.get(key))
-                .filter_map(|v| v.as_array())
-                .flatten()
-                .filter_map(scalar)
-                .map(|v| v.label())
-                .collect();
-            let accepted = if values.is_empty() {
-                let keys: Vec<&str> = stage_files.iter().flat_map(|s| s.grid.keys()).map(String::as_str).collect();
-                format!("--only takes a grid setting: one of {}", keys.join(", "))
-            } else {
-                format!("--only {key} takes one of the grid's values: {}", values.join(", "))
-            };
-            return Err(error(format!("--only {key}"), value.clone(), accepted));
+            return Err(error(format!("--only {key}"), value.clone(), only_accepts(&stage_files, key)));
         }
         if stages.iter().all(|s| s.runs.is_empty()) {
             return Err(error("--only".into(), "(every cell filtered out)".into(), "keep at least one cell".into()));
@@ -326,6 +298,44 @@ fn record_runs(name: &str, source: &Stage, steps: u64) -> Result<Vec<Run>, (Stri
         .collect()
 }
 
+/// The runs of a recording stage (`record_from` = `source`): one recording per training run
+/// of the source stage, checked to take nothing else.
+fn recording_stage(stage: &StageFile, source: &str, earlier: &[Stage]) -> Result<Vec<Run>, (String, String, String)> {
+    if !stage.grid.is_empty() || !stage.fixed.is_empty() || stage.noise_histograms_from.is_some() {
+        return Err((
+            "record_from".into(),
+            source.to_owned(),
+            "a recording stage takes only record_from and record_steps".into(),
+        ));
+    }
+    let Some(source_stage) = earlier.iter().find(|s| s.name == source) else {
+        return Err(("record_from".into(), source.to_owned(), "the name of an earlier stage".into()));
+    };
+    let record_steps = stage.record_steps.unwrap_or(10_000);
+    if record_steps == 0 {
+        return Err(("record_steps".into(), "0".into(), "at least 1 env step".into()));
+    }
+    record_runs(&stage.name, source_stage, record_steps)
+}
+
+/// What `--only KEY=...` accepts when its value matched no stage's grid.
+fn only_accepts(stage_files: &[StageFile], key: &str) -> String {
+    let values: Vec<String> = stage_files
+        .iter()
+        .filter_map(|s| s.grid.get(key))
+        .filter_map(|v| v.as_array())
+        .flatten()
+        .filter_map(scalar)
+        .map(|v| v.label())
+        .collect();
+    if values.is_empty() {
+        let keys: Vec<&str> = stage_files.iter().flat_map(|s| s.grid.keys()).map(String::as_str).collect();
+        format!("--only takes a grid setting: one of {}", keys.join(", "))
+    } else {
+        format!("--only {key} takes one of the grid's values: {}", values.join(", "))
+    }
+}
+
 /// What expanding one training stage needs.
 struct TrainStage<'a> {
     stage: &'a StageFile,
@@ -368,8 +378,21 @@ impl TrainStage<'_> {
         overrides: &Overrides,
         only_used: &mut [bool],
     ) -> Result<Vec<Run>, (String, String, String)> {
-        // The grid's axes, each checked value by value.
-        let mut axes: Vec<(String, Vec<Value>)> = Vec::new();
+        let axes = self.axes(at)?;
+        let fixed = fixed_settings(&self.stage.fixed, at, |field, key, value| self.check_setting(field, key, value))?;
+        let cells = cells(&axes, overrides, only_used);
+        let mut runs = Vec::new();
+        for cell in &cells {
+            for seed in 0..self.seeds {
+                runs.push(self.run(at, cell, &fixed, seed, histograms)?);
+            }
+        }
+        Ok(runs)
+    }
+
+    /// The grid's axes, each checked value by value.
+    fn axes(&self, at: &dyn Fn(&str) -> String) -> Result<Vec<Axis>, (String, String, String)> {
+        let mut axes = Vec::new();
         for (key, values) in &self.stage.grid {
             let field = at(&format!("grid.{key}"));
             let Some(array) = values.as_array().filter(|a| !a.is_empty()) else {
@@ -385,95 +408,105 @@ impl TrainStage<'_> {
             }
             axes.push((key.clone(), axis));
         }
-        let fixed = fixed_settings(&self.stage.fixed, at, |field, key, value| self.check_setting(field, key, value))?;
-        // Cells: the cartesian product, first axis outermost; --only filters.
-        let mut cells: Vec<Vec<(String, Value)>> = vec![Vec::new()];
-        for (key, axis) in &axes {
-            cells = cells
-                .into_iter()
-                .flat_map(|cell| {
-                    axis.iter().map(move |v| {
-                        let mut c = cell.clone();
-                        c.push((key.clone(), v.clone()));
-                        c
-                    })
-                })
+        Ok(axes)
+    }
+
+    /// The run of one cell and seed: its `anf train` arguments, checked as a whole.
+    fn run(
+        &self,
+        at: &dyn Fn(&str) -> String,
+        cell: &[(String, Value)],
+        fixed: &[(String, Value)],
+        seed: u32,
+        histograms: Option<&Stage>,
+    ) -> Result<Run, (String, String, String)> {
+        let mut args: Vec<String> = Vec::new();
+        for (key, value) in cell.iter().chain(fixed) {
+            args.extend(option_args(key, value));
+        }
+        args.extend(["--seed".into(), seed.to_string(), "--steps".into(), self.steps.to_string()]);
+        args.extend(["--random-steps".into(), self.random_steps.to_string()]);
+        let mut paths = Vec::new();
+        let task =
+            cell.iter().chain(fixed).find(|(k, _)| k == "task").map_or("HalfCheetah-v3".to_owned(), |(_, v)| v.label());
+        let label: Vec<String> = cell.iter().map(|(k, v)| format!("{k}={}", v.label().replace('/', "_"))).collect();
+        let cell_text = if label.is_empty() { String::new() } else { format!("{},", label.join(",")) };
+        if let Some(record) = histograms {
+            let matching: Vec<&Run> = record
+                .runs
+                .iter()
+                .filter(|r| r.seed == seed && matches!(&r.work, Work::Record { task: t, .. } if *t == task))
                 .collect();
+            let [source] = matching[..] else {
+                return Err((
+                    at("noise_histograms_from"),
+                    record.name.clone(),
+                    format!(
+                        "needs exactly one recording of {task} with seed {seed}, it has {}: give the recorded \
+                         stage one run per task and seed",
+                        matching.len()
+                    ),
+                ));
+            };
+            args.push("--noise-histograms".into());
+            paths.push(args.len());
+            args.push(format!("{}.json", source.id));
         }
-        for (i, (key, value)) in overrides.only.iter().enumerate() {
-            if axes.iter().any(|(k, axis)| k == key && axis.iter().any(|v| &v.label() == value)) {
-                only_used[i] = true;
-                cells.retain(|cell| cell.iter().any(|(k, v)| k == key && &v.label() == value));
-            }
-        }
-        let mut runs = Vec::new();
-        for cell in &cells {
-            for seed in 0..self.seeds {
-                let mut args: Vec<String> = Vec::new();
-                for (key, value) in cell.iter().chain(&fixed) {
-                    args.extend(option_args(key, value));
+        // The histogram files are made by an earlier stage: check the rest.
+        let checked = if paths.is_empty() { &args[..] } else { &args[..args.len() - 2] };
+        self.options.check(checked).map_err(|message| {
+            let first = message.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid").trim().to_owned();
+            let first = first.strip_prefix("error: ").unwrap_or(&first).to_owned();
+            // Name the setting the message is about, if it names one.
+            let culprit = cell
+                .iter()
+                .chain(fixed)
+                .find(|(k, _)| first.contains(&format!("--{}", k.replace('_', "-"))) || first.contains(k.as_str()));
+            match culprit {
+                Some((key, value)) => {
+                    let section = if cell.iter().any(|(k, _)| k == key) { "grid" } else { "fixed" };
+                    let context = format!("{first} (in the cell {})", label.join(", "));
+                    (at(&format!("{section}.{key}")), value.label(), context)
                 }
-                args.extend(["--seed".into(), seed.to_string(), "--steps".into(), self.steps.to_string()]);
-                args.extend(["--random-steps".into(), self.random_steps.to_string()]);
-                let mut paths = Vec::new();
-                let task = cell
-                    .iter()
-                    .chain(&fixed)
-                    .find(|(k, _)| k == "task")
-                    .map_or("HalfCheetah-v3".to_owned(), |(_, v)| v.label());
-                let label: Vec<String> =
-                    cell.iter().map(|(k, v)| format!("{k}={}", v.label().replace('/', "_"))).collect();
-                let cell_text = if label.is_empty() { String::new() } else { format!("{},", label.join(",")) };
-                if let Some(record) = histograms {
-                    let matching: Vec<&Run> = record
-                        .runs
-                        .iter()
-                        .filter(|r| r.seed == seed && matches!(&r.work, Work::Record { task: t, .. } if *t == task))
-                        .collect();
-                    let [source] = matching[..] else {
-                        return Err((
-                            at("noise_histograms_from"),
-                            record.name.clone(),
-                            format!(
-                                "needs exactly one recording of {task} with seed {seed}, it has {}: give the recorded \
-                                 stage one run per task and seed",
-                                matching.len()
-                            ),
-                        ));
-                    };
-                    args.push("--noise-histograms".into());
-                    paths.push(args.len());
-                    args.push(format!("{}.json", source.id));
-                }
-                // The histogram files are made by an earlier stage: check the rest.
-                let checked = if paths.is_empty() { &args[..] } else { &args[..args.len() - 2] };
-                self.options.check(checked).map_err(|message| {
-                    let first = message.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid").trim().to_owned();
-                    let first = first.strip_prefix("error: ").unwrap_or(&first).to_owned();
-                    // Name the setting the message is about, if it names one.
-                    let culprit = cell.iter().chain(&fixed).find(|(k, _)| {
-                        first.contains(&format!("--{}", k.replace('_', "-"))) || first.contains(k.as_str())
-                    });
-                    match culprit {
-                        Some((key, value)) => {
-                            let section = if cell.iter().any(|(k, _)| k == key) { "grid" } else { "fixed" };
-                            let context = format!("{first} (in the cell {})", label.join(", "));
-                            (at(&format!("{section}.{key}")), value.label(), context)
-                        }
-                        None => (at("grid"), format!("the cell {}", label.join(", ")), first),
-                    }
-                })?;
-                runs.push(Run {
-                    id: format!("{}/{cell_text}seed={seed}", self.stage.name),
-                    cell: cell.iter().map(|(k, v)| (k.clone(), v.label())).collect(),
-                    seed,
-                    work: Work::Train { task, args, paths },
-                });
+                None => (at("grid"), format!("the cell {}", label.join(", ")), first),
             }
-        }
-        Ok(runs)
+        })?;
+        Ok(Run {
+            id: format!("{}/{cell_text}seed={seed}", self.stage.name),
+            cell: cell.iter().map(|(k, v)| (k.clone(), v.label())).collect(),
+            seed,
+            work: Work::Train { task, args, paths },
+        })
     }
 }
+
+/// A stage's cells: the cartesian product of its axes, first axis outermost, filtered by
+/// `--only` (marking in `only_used` each filter that matched an axis).
+fn cells(axes: &[Axis], overrides: &Overrides, only_used: &mut [bool]) -> Vec<Vec<(String, Value)>> {
+    let mut cells: Vec<Vec<(String, Value)>> = vec![Vec::new()];
+    for (key, axis) in axes {
+        cells = cells
+            .into_iter()
+            .flat_map(|cell| {
+                axis.iter().map(move |v| {
+                    let mut c = cell.clone();
+                    c.push((key.clone(), v.clone()));
+                    c
+                })
+            })
+            .collect();
+    }
+    for (i, (key, value)) in overrides.only.iter().enumerate() {
+        if axes.iter().any(|(k, axis)| k == key && axis.iter().any(|v| &v.label() == value)) {
+            only_used[i] = true;
+            cells.retain(|cell| cell.iter().any(|(k, v)| k == key && &v.label() == value));
+        }
+    }
+    cells
+}
+
+/// A grid axis: a setting's key and its values.
+type Axis = (String, Vec<Value>);
 
 type SettingCheck<'a> = dyn Fn(&str, &str, &Value) -> Result<(), (String, String, String)> + 'a;
 

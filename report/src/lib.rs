@@ -182,12 +182,25 @@ fn actor_params(run: &RunData) -> Option<usize> {
 
 fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) -> Result<(), ReportError> {
     let (cells, varying) = cells::group(runs);
-    let md = &mut outputs.markdown;
-    let _ = writeln!(md, "## {name}\n");
-    let _ = writeln!(md, "From `{}`: {} runs in {} cells.\n", input.display(), runs.len(), cells.len());
+    let _ = writeln!(outputs.markdown, "## {name}\n");
+    let _ = writeln!(outputs.markdown, "From `{}`: {} runs in {} cells.\n", input.display(), runs.len(), cells.len());
+    run_rows(outputs, name, runs, &cells, &varying);
+    cell_table(outputs, name, runs, &cells, &varying);
+    sparse_settings(&mut outputs.markdown, runs, &cells);
+    unfinished_runs(&mut outputs.markdown, runs);
+    let _ = writeln!(outputs.markdown);
 
-    // Per run.
-    for cell in &cells {
+    learning_curves(outputs, name, runs, &cells, &varying)?;
+    if varying.iter().any(|v| v == "n_f") {
+        final_against_noise(outputs, name, runs, &cells, &varying)?;
+    }
+    connectivity(outputs, name, runs, &cells, &varying)?;
+    Ok(())
+}
+
+/// One `runs.csv` row per run.
+fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell], varying: &[String]) {
+    for cell in cells {
         for &i in &cell.runs {
             let run = &runs[i];
             let last = run.evals.last();
@@ -197,7 +210,7 @@ fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) ->
                 quoted(&run.dir.display().to_string()),
                 cell.get("algorithm"),
                 cell.get("task"),
-                cells::setting_label(cell, &varying, &[]).replace(',', ";"),
+                cells::setting_label(cell, varying, &[]).replace(',', ";"),
                 run.config.seed,
                 run.complete(),
                 last.map_or(String::new(), |e| e.train_step.to_string()),
@@ -206,31 +219,31 @@ fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) ->
             );
         }
     }
+}
 
-    // Per cell: the paper's table.
-    let rows: Vec<CellRow> = cells
-        .iter()
-        .map(|cell| {
-            let finished: Vec<f64> =
-                cell.runs.iter().filter(|&&i| runs[i].complete()).filter_map(|&i| runs[i].headline()).collect();
-            CellRow {
-                algorithm: cell.get("algorithm").to_owned(),
-                task: cell.get("task").to_owned(),
-                setting: cells::setting_label(cell, &varying, &[]),
-                seeds: cell.runs.len(),
-                complete: finished.len(),
-                headline: mean_ci(&finished),
-                paper: paper::paper_return(cell),
-                actor_params: actor_params(&runs[cell.runs[0]]),
-            }
-        })
-        .collect();
+/// The paper's table, one row per cell: in the summary and in `cells.csv`.
+fn cell_table(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell], varying: &[String]) {
+    let rows = cells.iter().map(|cell| {
+        let finished: Vec<f64> =
+            cell.runs.iter().filter(|&&i| runs[i].complete()).filter_map(|&i| runs[i].headline()).collect();
+        CellRow {
+            algorithm: cell.get("algorithm").to_owned(),
+            task: cell.get("task").to_owned(),
+            setting: cells::setting_label(cell, varying, &[]),
+            seeds: cell.runs.len(),
+            complete: finished.len(),
+            headline: mean_ci(&finished),
+            paper: paper::paper_return(cell),
+            actor_params: actor_params(&runs[cell.runs[0]]),
+        }
+    });
+    let md = &mut outputs.markdown;
     let _ = writeln!(
         md,
         "| algorithm | task | setting | return ± 95% CI | seeds complete | actor params | paper (1M steps, 5 seeds) |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
-    for row in &rows {
+    for row in rows {
         let (low, high) = row.headline.map_or((f64::NAN, f64::NAN), |c| c.bounds());
         let _ = writeln!(
             md,
@@ -259,9 +272,12 @@ fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) ->
             row.actor_params.map_or(String::new(), |p| p.to_string()),
         );
     }
-    // Which optimizer and sparsity split the sparse cells used (DS defaults differ from ANF's).
-    let mut sparse_notes: Vec<String> = Vec::new();
-    for cell in &cells {
+}
+
+/// Which optimizer and sparsity split the sparse cells used (DS defaults differ from ANF's).
+fn sparse_settings(md: &mut String, runs: &[RunData], cells: &[Cell]) {
+    let mut notes: Vec<String> = Vec::new();
+    for cell in cells {
         if runs[cell.runs[0]].config.agent.topology == agents::Topology::Dense {
             continue;
         }
@@ -276,37 +292,33 @@ fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) ->
             cell.get("agent.sparse_moments"),
             cell.get("agent.sparsity_distribution"),
         );
-        if !sparse_notes.contains(&note) {
-            sparse_notes.push(note);
+        if !notes.contains(&note) {
+            notes.push(note);
         }
     }
-    if !sparse_notes.is_empty() {
-        let _ = writeln!(md, "\nSparse layers: {}.", sparse_notes.join("; "));
+    if !notes.is_empty() {
+        let _ = writeln!(md, "\nSparse layers: {}.", notes.join("; "));
     }
-    let unfinished: Vec<&RunData> = runs.iter().filter(|r| !r.complete()).collect();
-    if !unfinished.is_empty() {
-        let _ =
-            writeln!(md, "\nNot finished (left out of the returns above; their curves are drawn as far as they go):\n");
-        for run in unfinished {
-            let last = run.evals.last();
-            let _ = writeln!(
-                md,
-                "- `{}`: last evaluation at training step {} of {} (return {})",
-                run.dir.display(),
-                last.map_or("none".to_owned(), |e| e.train_step.to_string()),
-                run.config.train_steps,
-                last.map_or(String::new(), |e| fmt_number(e.mean_return)),
-            );
-        }
-    }
-    let _ = writeln!(md);
+}
 
-    learning_curves(outputs, name, runs, &cells, &varying)?;
-    if varying.iter().any(|v| v == "n_f") {
-        final_against_noise(outputs, name, runs, &cells, &varying)?;
+/// The runs left out of the table because they did not finish, with how far each got.
+fn unfinished_runs(md: &mut String, runs: &[RunData]) {
+    let unfinished: Vec<&RunData> = runs.iter().filter(|r| !r.complete()).collect();
+    if unfinished.is_empty() {
+        return;
     }
-    connectivity(outputs, name, runs, &cells, &varying)?;
-    Ok(())
+    let _ = writeln!(md, "\nNot finished (left out of the returns above; their curves are drawn as far as they go):\n");
+    for run in unfinished {
+        let last = run.evals.last();
+        let _ = writeln!(
+            md,
+            "- `{}`: last evaluation at training step {} of {} (return {})",
+            run.dir.display(),
+            last.map_or("none".to_owned(), |e| e.train_step.to_string()),
+            run.config.train_steps,
+            last.map_or(String::new(), |e| fmt_number(e.mean_return)),
+        );
+    }
 }
 
 /// Mean curve of a cell: at every evaluation point, over the runs that reached it.
@@ -483,86 +495,97 @@ fn connectivity(
          The bars show each input neuron's connections in the first seed's actor, original features in red.\n"
     );
     for cell in sparse {
-        let algorithm = cell.get("algorithm");
-        let title = format!("{algorithm}, {}, {}", cell.get("task"), cells::setting_label(cell, varying, &[]));
-        let mut series = Vec::new();
-        let mut initial = None;
-        for (colour, network) in ["actor", "critic1"].into_iter().enumerate() {
-            let rows = cell_connectivity(runs, cell, network);
-            let Some(first) = rows.first().and_then(|r| r.1.first()) else { continue };
-            let level = first.per_input.iter().map(|&c| c as f64).sum::<f64>() / first.per_input.len().max(1) as f64;
-            initial.get_or_insert(level);
-            let mut original = Vec::new();
-            let mut noise = Vec::new();
-            for (env_step, members) in &rows {
-                let values = |f: fn(&Connectivity) -> f64| members.iter().map(|r| f(r)).collect::<Vec<f64>>();
-                let (Some(o), Some(n)) = (mean_ci(&values(|r| r.mean_original)), mean_ci(&values(|r| r.mean_noise)))
-                else {
-                    continue;
-                };
-                let _ = writeln!(
-                    outputs.connectivity_csv,
-                    "{name},{},{network},{env_step},{},{},{},{},{},{level}",
-                    title.replace(',', ";"),
-                    members[0].update,
-                    members[0].permutation,
-                    members.len(),
-                    o.mean,
-                    n.mean
-                );
-                original.push(point(*env_step as f64, &o));
-                if n.mean.is_finite() {
-                    noise.push(point(*env_step as f64, &n));
-                }
-            }
-            series.push(Series {
-                label: format!("{network}: original features"),
-                points: original,
-                colour,
-                dashed: false,
-            });
-            series.push(Series { label: format!("{network}: noise features"), points: noise, colour, dashed: true });
-        }
-        let first_run = &runs[cell.runs[0]];
-        let actor_rows: Vec<&Connectivity> = first_run.connectivity.iter().filter(|r| r.network == "actor").collect();
-        let marks: Vec<f64> = actor_rows
-            .windows(2)
-            .filter(|w| w[0].permutation != w[1].permutation)
-            .map(|w| w[1].env_step as f64)
-            .collect();
-        let file = format!("connectivity-{}-{}", slug(name), slug(&title));
-        let chart = LineChart {
-            title: title.clone(),
-            x_label: "env steps".to_owned(),
-            y_label: "connections per input neuron".to_owned(),
-            series,
-            reference: initial.map(|level| (level, format!("initial ({level:.1})"))),
-            marks,
-        };
-        outputs.chart(&file, &title, &chart)?;
-
-        if !actor_rows.is_empty() {
-            let picks = [0, actor_rows.len() / 2, actor_rows.len() - 1];
-            let mut panels = Vec::new();
-            for (k, &pick) in picks.iter().enumerate() {
-                if k > 0 && pick == picks[k - 1] {
-                    continue;
-                }
-                let row = actor_rows[pick];
-                panels.push((
-                    format!("env step {} (update {}, permutation {})", row.env_step, row.update, row.permutation),
-                    row.per_input.clone(),
-                    row.original_inputs.clone(),
-                ));
-            }
-            let bars_file = format!("inputs-{}-{}", slug(name), slug(&title));
-            let bars = InputBars {
-                title: format!("{title}: actor connections per input neuron, seed {}", first_run.config.seed),
-                panels,
-            };
-            plots::input_bars(&outputs.out.join("plots").join(&bars_file), &bars)?;
-            let _ = writeln!(outputs.markdown, "![{title}: per input](plots/{bars_file}.png)\n");
-        }
+        let title =
+            format!("{}, {}, {}", cell.get("algorithm"), cell.get("task"), cells::setting_label(cell, varying, &[]));
+        connectivity_chart(outputs, name, runs, cell, &title)?;
+        input_bars(outputs, name, &title, &runs[cell.runs[0]])?;
     }
+    Ok(())
+}
+
+/// Connections per input neuron of the original and the noise features over a cell's runs,
+/// against env steps, with PENE's permutations marked.
+fn connectivity_chart(
+    outputs: &mut Outputs,
+    name: &str,
+    runs: &[RunData],
+    cell: &Cell,
+    title: &str,
+) -> Result<(), ReportError> {
+    let mut series = Vec::new();
+    let mut initial = None;
+    for (colour, network) in ["actor", "critic1"].into_iter().enumerate() {
+        let rows = cell_connectivity(runs, cell, network);
+        let Some(first) = rows.first().and_then(|r| r.1.first()) else { continue };
+        let level = first.per_input.iter().map(|&c| c as f64).sum::<f64>() / first.per_input.len().max(1) as f64;
+        initial.get_or_insert(level);
+        let mut original = Vec::new();
+        let mut noise = Vec::new();
+        for (env_step, members) in &rows {
+            let values = |f: fn(&Connectivity) -> f64| members.iter().map(|r| f(r)).collect::<Vec<f64>>();
+            let (Some(o), Some(n)) = (mean_ci(&values(|r| r.mean_original)), mean_ci(&values(|r| r.mean_noise))) else {
+                continue;
+            };
+            let _ = writeln!(
+                outputs.connectivity_csv,
+                "{name},{},{network},{env_step},{},{},{},{},{},{level}",
+                title.replace(',', ";"),
+                members[0].update,
+                members[0].permutation,
+                members.len(),
+                o.mean,
+                n.mean
+            );
+            original.push(point(*env_step as f64, &o));
+            if n.mean.is_finite() {
+                noise.push(point(*env_step as f64, &n));
+            }
+        }
+        series.push(Series { label: format!("{network}: original features"), points: original, colour, dashed: false });
+        series.push(Series { label: format!("{network}: noise features"), points: noise, colour, dashed: true });
+    }
+    let first_run = &runs[cell.runs[0]];
+    let actor_rows: Vec<&Connectivity> = first_run.connectivity.iter().filter(|r| r.network == "actor").collect();
+    let marks: Vec<f64> =
+        actor_rows.windows(2).filter(|w| w[0].permutation != w[1].permutation).map(|w| w[1].env_step as f64).collect();
+    let file = format!("connectivity-{}-{}", slug(name), slug(title));
+    let chart = LineChart {
+        title: title.to_owned(),
+        x_label: "env steps".to_owned(),
+        y_label: "connections per input neuron".to_owned(),
+        series,
+        reference: initial.map(|level| (level, format!("initial ({level:.1})"))),
+        marks,
+    };
+    outputs.chart(&file, title, &chart)
+}
+
+/// Each input neuron's connections in the first seed's actor at the start, middle and end,
+/// original features marked.
+fn input_bars(outputs: &mut Outputs, name: &str, title: &str, first_run: &RunData) -> Result<(), ReportError> {
+    let actor_rows: Vec<&Connectivity> = first_run.connectivity.iter().filter(|r| r.network == "actor").collect();
+    if actor_rows.is_empty() {
+        return Ok(());
+    }
+    let picks = [0, actor_rows.len() / 2, actor_rows.len() - 1];
+    let mut panels = Vec::new();
+    for (k, &pick) in picks.iter().enumerate() {
+        if k > 0 && pick == picks[k - 1] {
+            continue;
+        }
+        let row = actor_rows[pick];
+        panels.push((
+            format!("env step {} (update {}, permutation {})", row.env_step, row.update, row.permutation),
+            row.per_input.clone(),
+            row.original_inputs.clone(),
+        ));
+    }
+    let bars_file = format!("inputs-{}-{}", slug(name), slug(title));
+    let bars = InputBars {
+        title: format!("{title}: actor connections per input neuron, seed {}", first_run.config.seed),
+        panels,
+    };
+    plots::input_bars(&outputs.out.join("plots").join(&bars_file), &bars)?;
+    let _ = writeln!(outputs.markdown, "![{title}: per input](plots/{bars_file}.png)\n");
     Ok(())
 }
