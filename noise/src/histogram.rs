@@ -49,6 +49,37 @@ pub enum HistogramError {
     },
 }
 
+/// What is wrong with one feature's histogram.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidHistogram {
+    /// Fewer than two bin edges.
+    #[error("needs at least 2 bin edges, has {0}")]
+    TooFewEdges(usize),
+    /// Not one mass per bin.
+    #[error("has {edges} edges but {masses} masses (need one mass per bin)")]
+    MassCount {
+        /// Bin edges.
+        edges: usize,
+        /// Masses.
+        masses: usize,
+    },
+    /// A bin edge is NaN or infinite.
+    #[error("has a non-finite bin edge {0}")]
+    NonFiniteEdge(f64),
+    /// A bin edge is beyond [`MAX_EDGE`].
+    #[error("has a bin edge {0:e} beyond ±{MAX_EDGE:e}, no feature's recorded range")]
+    EdgeTooLarge(f64),
+    /// The edges do not increase strictly (at this edge).
+    #[error("bin edges are not strictly increasing at edge {0}")]
+    NotIncreasing(usize),
+    /// A mass is negative or not finite.
+    #[error("has an invalid probability mass {0}")]
+    BadMass(f64),
+    /// The masses do not sum to 1.
+    #[error("probability masses sum to {0}, not 1")]
+    MassSum(f64),
+}
+
 /// One feature's histogram: `mass[b]` is the probability of
 /// `[edges[b], edges[b + 1])`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -64,38 +95,34 @@ pub struct FeatureHistogram {
 
 impl FeatureHistogram {
     /// A histogram from edges and masses, checked.
-    pub fn new(edges: Vec<f64>, mass: Vec<f64>) -> Result<FeatureHistogram, String> {
+    pub fn new(edges: Vec<f64>, mass: Vec<f64>) -> Result<FeatureHistogram, InvalidHistogram> {
         let mut histogram = FeatureHistogram { edges, mass, cumulative: Vec::new() };
         histogram.prepare()?;
         Ok(histogram)
     }
 
-    fn prepare(&mut self) -> Result<(), String> {
+    fn prepare(&mut self) -> Result<(), InvalidHistogram> {
         if self.edges.len() < 2 {
-            return Err(format!("needs at least 2 bin edges, has {}", self.edges.len()));
+            return Err(InvalidHistogram::TooFewEdges(self.edges.len()));
         }
         if self.mass.len() + 1 != self.edges.len() {
-            return Err(format!(
-                "has {} edges but {} masses (need one mass per bin)",
-                self.edges.len(),
-                self.mass.len()
-            ));
+            return Err(InvalidHistogram::MassCount { edges: self.edges.len(), masses: self.mass.len() });
         }
-        if let Some(bad) = self.edges.iter().find(|e| !e.is_finite()) {
-            return Err(format!("has a non-finite bin edge {bad}"));
+        if let Some(&bad) = self.edges.iter().find(|e| !e.is_finite()) {
+            return Err(InvalidHistogram::NonFiniteEdge(bad));
         }
-        if let Some(bad) = self.edges.iter().find(|e| e.abs() > MAX_EDGE) {
-            return Err(format!("has a bin edge {bad:e} beyond ±{MAX_EDGE:e}, no feature's recorded range"));
+        if let Some(&bad) = self.edges.iter().find(|e| e.abs() > MAX_EDGE) {
+            return Err(InvalidHistogram::EdgeTooLarge(bad));
         }
         if let Some(i) = self.edges.windows(2).position(|w| w[0] >= w[1]) {
-            return Err(format!("bin edges are not strictly increasing at edge {}", i + 1));
+            return Err(InvalidHistogram::NotIncreasing(i + 1));
         }
-        if let Some(bad) = self.mass.iter().find(|m| !(m.is_finite() && **m >= 0.0)) {
-            return Err(format!("has an invalid probability mass {bad}"));
+        if let Some(&bad) = self.mass.iter().find(|m| !(m.is_finite() && **m >= 0.0)) {
+            return Err(InvalidHistogram::BadMass(bad));
         }
         let total: f64 = self.mass.iter().sum();
         if (total - 1.0).abs() > 1e-6 {
-            return Err(format!("probability masses sum to {total}, not 1"));
+            return Err(InvalidHistogram::MassSum(total));
         }
         let mut running = 0.0;
         self.cumulative = self
@@ -325,6 +352,24 @@ mod tests {
         }
         let missing = FeatureHistograms::load(Path::new("/nonexistent/h.json")).unwrap_err();
         assert!(matches!(missing, HistogramError::Io { .. }));
+    }
+
+    #[test]
+    fn each_flaw_of_a_histogram_is_its_own_error() {
+        use InvalidHistogram::*;
+        let cases: [(Vec<f64>, Vec<f64>, InvalidHistogram); 7] = [
+            (vec![0.0], vec![], TooFewEdges(1)),
+            (vec![0.0, 1.0, 2.0], vec![1.0], MassCount { edges: 3, masses: 1 }),
+            (vec![0.0, f64::INFINITY], vec![1.0], NonFiniteEdge(f64::INFINITY)),
+            (vec![-2e9, 0.0], vec![1.0], EdgeTooLarge(-2e9)),
+            (vec![0.0, 1.0, 1.0], vec![0.5, 0.5], NotIncreasing(2)),
+            (vec![0.0, 1.0, 2.0], vec![1.5, -0.5], BadMass(-0.5)),
+            (vec![0.0, 1.0, 2.0], vec![0.25, 0.5], MassSum(0.75)),
+        ];
+        for (edges, mass, expected) in cases {
+            assert_eq!(FeatureHistogram::new(edges, mass).unwrap_err(), expected);
+        }
+        assert!(FeatureHistogram::new(vec![0.0, 1.0, 2.0], vec![0.25, 0.75]).is_ok());
     }
 
     /// A valid histogram: strictly increasing edges inside ±MAX_EDGE, masses summing to 1.

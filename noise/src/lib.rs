@@ -22,7 +22,9 @@ pub fn fill_standard_normal(seed: u64, out: &mut [f32]) {
     gaussian::fill_gaussian(seed, 0.0, 1.0, out);
 }
 
-pub use histogram::{FeatureHistogram, FeatureHistograms, HistogramError, HistogramRecorder, MAX_EDGE, file_sha256};
+pub use histogram::{
+    FeatureHistogram, FeatureHistograms, HistogramError, HistogramRecorder, InvalidHistogram, MAX_EDGE, file_sha256,
+};
 pub use permutation::{PermutationCache, permutation};
 pub use stream::{NoiseKey, actor_stream};
 
