@@ -278,8 +278,8 @@ impl<'c> Actor<'c> {
                 .collect();
             (action, 0)
         } else {
-            refresh_policy(&mut self.policy, link, self.config, spec, &self.flow, &self.progress)?;
-            let Some((version, policy)) = self.policy.as_mut() else {
+            let ready = refresh_policy(&mut self.policy, link, self.config, spec, &self.flow, &self.progress)?;
+            let Some((version, policy)) = self.policy.as_mut().filter(|_| ready) else {
                 // Lockstep: the params of this step are not published yet.
                 self.recheck = true;
                 return Ok(Step::Wait);
@@ -371,9 +371,9 @@ impl TopUp {
     }
 }
 
-/// Takes the newest params if they changed. In lockstep the policy must be exactly the one the
-/// learner has after the transitions it took in, so an older one is dropped and the caller
-/// waits.
+/// Takes the newest params if they changed (in place when their structure is the policy's) and
+/// says whether the policy may act. In lockstep it must be exactly the one the learner has after
+/// the transitions it took in: with an older one the caller waits.
 fn refresh_policy<L: ActorEnd + ?Sized>(
     policy: &mut Option<(u64, Policy)>,
     link: &mut L,
@@ -381,7 +381,7 @@ fn refresh_policy<L: ActorEnd + ?Sized>(
     spec: &TaskSpec,
     flow: &FlowControl,
     progress: &Progress,
-) -> Result<(), ActorError> {
+) -> Result<bool, ActorError> {
     let build = |snapshot: &ParamsSnapshot| {
         policy_of(snapshot, config.agent.exploration_noise(), &spec.action_low, &spec.action_high)
             .map(|p| (snapshot.policy_version, p))
@@ -392,12 +392,15 @@ fn refresh_policy<L: ActorEnd + ?Sized>(
     if let Some(snapshot) = link.latest_params()?
         && policy.as_ref().is_none_or(|(v, _)| snapshot.policy_version != *v)
     {
-        *policy = Some(build(&snapshot)?);
+        if let Some((version, current)) = policy.as_mut()
+            && params::install(current, &snapshot)
+        {
+            *version = snapshot.policy_version;
+        } else {
+            *policy = Some(build(&snapshot)?);
+        }
     }
-    if flow.is_lockstep() && policy.as_ref().is_some_and(|(v, _)| *v != progress.policy_version) {
-        *policy = None;
-    }
-    Ok(())
+    Ok(policy.as_ref().is_some_and(|(v, _)| !flow.is_lockstep() || *v == progress.policy_version))
 }
 
 #[cfg(test)]

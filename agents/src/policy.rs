@@ -81,6 +81,17 @@ impl Policy {
         &self.net
     }
 
+    /// How the network's output becomes an action.
+    pub fn head(&self) -> Head {
+        self.head
+    }
+
+    /// The stored weights (a sparse layer's values) and biases of layer `k`, to take new params
+    /// of the same structure in place, without rebuilding the network.
+    pub fn layer_params_mut(&mut self, k: usize) -> (&mut [f32], &mut [f32]) {
+        self.net.layer_mut(k).params_mut()
+    }
+
     /// Replaces the network (new params); it must keep the shape.
     pub fn set_net(&mut self, net: Mlp<f32>) -> Result<(), PolicyShapeError> {
         let replacement = Policy::new(net, self.head, &self.low, &self.high)?;

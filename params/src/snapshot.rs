@@ -127,6 +127,52 @@ pub fn policy_of(
     Ok(Policy::new(network_of(snapshot)?, head, low, high)?)
 }
 
+/// Takes `snapshot` into `policy` in place when its network has the policy's structure (the
+/// same head, layer shapes and, in sparse layers, the same connections): the weights are copied
+/// and nothing is rebuilt or validated again. Between two topology updates every snapshot has
+/// the structure of the one before, and rebuilding a network for each (fresh CSR arrays and
+/// block starts) cost some 3% of a lockstep run at n_f 0.98. Returns false, leaving `policy` as
+/// it was, when the structure differs: then [`policy_of`] builds a new one.
+pub fn install(policy: &mut Policy, snapshot: &ParamsSnapshot) -> bool {
+    let layers = policy.net().layers();
+    let same = wire_head(policy.head()) == snapshot.head
+        && layers.len() == snapshot.layers.len()
+        && layers.iter().zip(&snapshot.layers).all(|(layer, wire)| same_structure(layer, wire));
+    if !same {
+        return false;
+    }
+    for (k, layer) in snapshot.layers.iter().enumerate() {
+        let (weights, bias) = policy.layer_params_mut(k);
+        let (new_weights, new_bias) = match layer {
+            SnapshotLayer::Dense { weights, bias, .. } => (weights, bias),
+            SnapshotLayer::Sparse { values, bias, .. } => (values, bias),
+        };
+        weights.copy_from_slice(new_weights);
+        bias.copy_from_slice(new_bias);
+    }
+    true
+}
+
+/// Whether a snapshot layer has the shape (and a sparse one the connections) of `layer`, with
+/// as many weights and biases.
+fn same_structure(layer: &Layer<f32>, wire: &SnapshotLayer) -> bool {
+    let dims = |n_in: u32, n_out: u32| layer.n_in() == n_in as usize && layer.n_out() == n_out as usize;
+    match (layer, wire) {
+        (Layer::Dense(l), SnapshotLayer::Dense { n_in, n_out, weights, bias }) => {
+            dims(*n_in, *n_out) && weights.len() == l.weights().len() && bias.len() == l.n_out()
+        }
+        (Layer::Sparse(l), SnapshotLayer::Sparse { n_in, n_out, row_ptr, cols, values, bias }) => {
+            dims(*n_in, *n_out)
+                && l.col_indices() == cols.as_slice()
+                && values.len() == cols.len()
+                && bias.len() == l.n_out()
+                && row_ptr.len() == l.row_offsets().len()
+                && row_ptr.iter().zip(l.row_offsets()).all(|(&wire, &ours)| wire as usize == ours)
+        }
+        _ => false,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,5 +227,68 @@ mod tests {
                 assert!((a - b).abs() <= 1e-4 * (1.0 + b.abs()), "{name}: {a} vs {b}");
             }
         }
+    }
+
+    /// Actions of `policy` on a few observations, exploring with a fixed stream.
+    fn actions(policy: &mut Policy) -> Vec<Vec<f64>> {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        (0..4)
+            .map(|k| {
+                let obs: Vec<f32> = (0..50).map(|i| ((i + 7 * k) as f32 * 0.3).sin()).collect();
+                policy.act(&obs, Some(&mut rng))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn params_of_the_same_structure_go_in_place_and_others_are_refused() {
+        let (low, high) = (vec![-0.4; 3], vec![0.4; 3]);
+        for name in ["SAC", "ANF-SAC", "TD3", "ANF-TD3"] {
+            let agent = Agent::<f32>::new(AgentConfig::paper(name.parse().unwrap()), 50, &low, &high, 4).unwrap();
+            let first = snapshot_of(agent.actor(), agent.head(), 1, &low, &high);
+            // New weights on the same connections, as after updates without a topology update.
+            let mut second = first.clone();
+            second.policy_version = 2;
+            for layer in &mut second.layers {
+                let (SnapshotLayer::Dense { weights: w, bias, .. } | SnapshotLayer::Sparse { values: w, bias, .. }) =
+                    layer;
+                w.iter_mut().for_each(|v| *v = *v * 0.5 + 0.01);
+                bias.iter_mut().for_each(|b| *b += 0.1);
+            }
+            let mut policy = policy_of(&first, 0.1, &low, &high).unwrap();
+            let before = actions(&mut policy);
+            assert!(install(&mut policy, &second), "{name}: same structure");
+            let rebuilt = actions(&mut policy_of(&second, 0.1, &low, &high).unwrap());
+            assert_eq!(actions(&mut policy), rebuilt, "{name}: acts exactly as a policy built from the snapshot");
+            assert_ne!(rebuilt, before, "{name}: the new weights change the actions");
+
+            // A connection moved (as a topology update moves them): refused, the policy unchanged.
+            let mut moved = second.clone();
+            let mut changed = false;
+            for layer in &mut moved.layers {
+                if let SnapshotLayer::Sparse { n_in, row_ptr, cols, .. } = layer {
+                    let row = &mut cols[row_ptr[0] as usize..row_ptr[1] as usize];
+                    let last = row.last_mut().expect("row 0 has a connection");
+                    if *last + 1 < *n_in {
+                        *last += 1;
+                        changed = true;
+                    }
+                }
+            }
+            if let Some(SnapshotLayer::Dense { n_in, n_out, weights, .. }) =
+                moved.layers.first_mut().filter(|_| !changed)
+            {
+                // Dense networks: one input fewer is another structure.
+                *n_in -= 1;
+                weights.truncate((*n_in * *n_out) as usize);
+            }
+            assert!(!install(&mut policy, &moved), "{name}: other structure");
+            assert_eq!(actions(&mut policy), rebuilt, "{name}: left as it was");
+        }
+        // The other algorithm's head (and output width) is refused too.
+        let sac = Agent::<f32>::new(AgentConfig::paper("SAC".parse().unwrap()), 50, &low, &high, 4).unwrap();
+        let td3 = Agent::<f32>::new(AgentConfig::paper("TD3".parse().unwrap()), 50, &low, &high, 4).unwrap();
+        let mut policy = policy_of(&snapshot_of(td3.actor(), td3.head(), 1, &low, &high), 0.1, &low, &high).unwrap();
+        assert!(!install(&mut policy, &snapshot_of(sac.actor(), sac.head(), 2, &low, &high)));
     }
 }
