@@ -171,7 +171,7 @@ impl<'c> Actor<'c> {
         let mut actor = Actor {
             config,
             place,
-            flow: FlowControl::new(&config.system, config.random_steps + config.train_steps),
+            flow: FlowControl::new(config),
             action_rng: Xoshiro256PlusPlus::seed_from_u64(streams.random_actions),
             exploration_rng: Xoshiro256PlusPlus::seed_from_u64(streams.exploration),
             random: random_share(config.random_steps, actors, place.actor_id),
@@ -219,7 +219,7 @@ impl<'c> Actor<'c> {
     /// episode start (in lockstep exactly train-local's count). Every change is logged as a
     /// JSON line, for scripts and tests.
     fn start_episode<E: Environment>(&mut self, env: &mut NoisyTask<E>) {
-        let index = env.permutation_for(self.progress.updates);
+        let index = env.permutation_for(self.progress.train_steps());
         self.start_episode_with(env, index);
     }
 
@@ -227,7 +227,7 @@ impl<'c> Actor<'c> {
         if self.config.noise.permute_every.is_some() && self.permutation != Some(index) {
             let line = serde_json::json!({
                 "event": "permutation", "actor": self.place.actor_id, "permutation": index,
-                "train_step": self.progress.updates,
+                "train_step": self.progress.train_steps(),
             });
             eprintln!("{line}");
             self.permutation = Some(index);
@@ -304,7 +304,7 @@ impl<'c> Actor<'c> {
                 exploration_rng: self.exploration_rng.clone(),
                 permutation: self.permutation,
                 env: env.state(),
-                pending_reset: ended.then(|| env.permutation_for(self.progress.updates)),
+                pending_reset: ended.then(|| env.permutation_for(self.progress.train_steps())),
             })?;
         }
         let wire = |k: noise::NoiseKey| protocol::WireNoiseKey::new(k.stream, k.obs_index, k.permutation);

@@ -64,8 +64,7 @@ pub enum StateFileError {
 pub struct StateFiles {
     run_dir: PathBuf,
     actor_id: u32,
-    random_steps: u64,
-    checkpoint_every: u64,
+    schedule: runconfig::Schedule,
     last: VecDeque<ActorState>,
 }
 
@@ -75,23 +74,15 @@ impl StateFiles {
         StateFiles {
             run_dir: run_dir.to_owned(),
             actor_id,
-            random_steps: config.random_steps,
-            checkpoint_every: config.checkpoint_every,
+            schedule: config.schedule(),
             last: VecDeque::with_capacity(2),
         }
     }
 
-    /// Whether the learner checkpoints after taking in transition `steps` (one update per
-    /// transition after the random phase).
-    fn checkpoint_at(&self, steps: u64) -> bool {
-        self.checkpoint_every > 0
-            && (steps == self.random_steps
-                || (steps > self.random_steps && (steps - self.random_steps).is_multiple_of(self.checkpoint_every)))
-    }
-
     /// Takes the state after a step, before its transition is sent.
     pub fn before_send(&mut self, state: ActorState) -> Result<(), ActorError> {
-        if self.checkpoint_at(state.steps) {
+        // The learner checkpoints after taking in exactly these transition counts.
+        if self.schedule.checkpoint_after(state.steps) {
             self.write(&state)?;
         }
         if self.last.len() == 2 {
@@ -163,13 +154,19 @@ mod tests {
         );
         (config.random_steps, config.checkpoint_every) = (100, 50);
         let mut files = StateFiles::new(dir.path(), 0, &config);
+        let counts =
+            |files: &StateFiles| (1..=400).filter(|s| files.schedule.checkpoint_after(*s)).collect::<Vec<u64>>();
         assert_eq!(
-            (1..=400).filter(|s| files.checkpoint_at(*s)).collect::<Vec<u64>>(),
+            counts(&files),
             [100, 150, 200, 250, 300, 350, 400],
-            "the end of the random phase, then every 50 updates"
+            "the random phase's end, then every 50 updates"
         );
-        config.checkpoint_every = 0;
-        assert!(!StateFiles::new(dir.path(), 0, &config).checkpoint_at(100), "no checkpoints, no states");
+        let mut quarter = config.clone();
+        quarter.replay_ratio = "1/4".parse().unwrap();
+        assert_eq!(counts(&StateFiles::new(dir.path(), 0, &quarter)), [100, 300], "50 updates are 200 steps at R 1/4");
+        let mut none = config.clone();
+        none.checkpoint_every = 0;
+        assert!(counts(&StateFiles::new(dir.path(), 0, &none)).is_empty(), "no checkpoints, no states");
         let task =
             tasks::Task::new(tasks::TaskConfig::new(tasks::TaskName::Hopper), &tasks::Assets::locate(None)).unwrap();
         let mut env = tasks::NoisyTask::new(task, &noise::NoiseSpec::default(), 1, 0).unwrap();

@@ -44,9 +44,17 @@ pub struct TrainArgs {
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Training steps after the random phase (one update each).
+    /// Training env steps after the random phase: the run's clock for evaluation,
+    /// PENE's T_p and eval.csv (the learner makes R updates per step).
     #[arg(long, default_value_t = 1_000_000)]
     steps: u64,
+    /// Replay ratio R: gradient updates per training env step, exact (a decimal
+    /// or a fraction: 0.25, 1/3, 1, 4; at most 1000). After N training steps
+    /// the learner has made floor(N x R) updates (metrics.csv's update column).
+    /// The paper's "train every k steps" is R = 1/k; below 1, more actors add
+    /// env steps per second.
+    #[arg(long, value_name = "R", default_value = "1")]
+    replay_ratio: String,
     /// Env steps with uniformly random actions before training.
     #[arg(long, default_value_t = 25_000)]
     random_steps: u64,
@@ -190,10 +198,12 @@ impl TrainArgs {
                 ReplayPermutationArg::AsCollected => PermutationReplay::AsCollected,
             },
         };
+        let replay_ratio = self.replay_ratio.parse().map_err(|e| anyhow::anyhow!("--replay-ratio: {e}"))?;
         let config = TrainConfig {
             replay,
             random_steps: self.random_steps,
             train_steps: self.steps,
+            replay_ratio,
             eval_every: self.eval_every,
             eval_episodes: self.eval_episodes,
             ..TrainConfig::paper(self.task.config(), noise, agent, self.seed)
@@ -275,6 +285,28 @@ mod tests {
         assert!(err.contains("applies to DS and Sparser-ANF"), "{err}");
         let err = config("--algorithm SAC --optimizer adam").unwrap_err().to_string();
         assert!(err.contains("SAC has none"), "{err}");
+    }
+
+    #[test]
+    fn the_replay_ratio_is_exact_and_a_bad_one_is_refused_before_anything_starts() {
+        assert_eq!(config("").unwrap().replay_ratio, runconfig::ReplayRatio::ONE);
+        assert_eq!(config("--replay-ratio 0.25").unwrap().replay_ratio.fraction(), (1, 4));
+        assert_eq!(config("--replay-ratio 1/3").unwrap().replay_ratio.fraction(), (1, 3));
+        assert_eq!(config("--replay-ratio 4").unwrap().replay_ratio.fraction(), (4, 1));
+        for (value, expected) in [
+            ("0", "must be positive"),
+            ("-0.5", "must be positive"),
+            ("NaN", "is not a number"),
+            ("1/0", "divides by zero"),
+            ("1001", "above 1000"),
+        ] {
+            let err = format!("{:#}", config(&format!("--replay-ratio={value}")).unwrap_err());
+            assert!(err.contains("--replay-ratio") && err.contains(expected), "{value}: {err}");
+        }
+        // 1000 steps at R 1/2000 would make no update.
+        let err = config("--steps 1000 --replay-ratio 1/2000").unwrap_err().to_string();
+        assert!(err.contains("less than one update") && err.contains("raise --replay-ratio or --steps"), "{err}");
+        assert!(config("--steps 2000 --replay-ratio 1/2000").is_ok(), "one update is enough");
     }
 
     #[test]

@@ -24,7 +24,10 @@ pub struct SystemArgs {
     /// equals `anf train-local` bit for bit.
     #[arg(long)]
     lockstep: bool,
-    /// Env steps the actors together may run ahead of the learner.
+    /// The flow control's tolerance: env steps the actors together may run
+    /// ahead of the transitions the learner has taken in and trained on (at
+    /// replay ratio R the learner is then at most max_lead x R updates behind
+    /// the data; it never updates ahead of it).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
     max_lead: u64,
     /// Publish params every this many updates.

@@ -234,13 +234,15 @@ pub fn load(
     let agent = Agent::restore(config.agent.clone(), obs_dim, low, high, body.agent)?;
     let replay = ReplayBuffer::restore(config.replay, noise, low.len(), body.replay)?;
     let received = body.transitions_received;
-    let total = config.random_steps + config.train_steps;
-    let expected_updates = received.saturating_sub(config.random_steps);
-    if received > total || agent.updates() != expected_updates {
+    let schedule = config.schedule();
+    let total = schedule.total();
+    if received > total || agent.updates() != schedule.updates_after(received) {
         return Err(CheckpointError::Counters(format!(
-            "{received} transitions and {} updates do not fit a run of {total} env steps after {} random ones",
+            "{received} transitions and {} updates do not fit a run of {total} env steps after {} random ones at \
+             replay ratio {}",
             agent.updates(),
-            config.random_steps
+            config.random_steps,
+            config.replay_ratio
         )));
     }
     if replay.len() as u64 != received.min(replay.capacity() as u64) {

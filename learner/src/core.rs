@@ -1,6 +1,6 @@
 //! The learner core: the one training loop of anf. It takes in transitions
 //! from a [`LearnerEnd`] and does everything the learner does with them:
-//! replay, one update per training transition, topology updates, params
+//! replay, the updates the replay ratio owes, topology updates, params
 //! publication, evaluation points, connectivity and metrics logs, checkpoints
 //! and flow control. The learner process runs it over shared memory,
 //! `train-local` over the in-process transport.
@@ -122,6 +122,9 @@ pub struct LearnerCore {
     lag: (u64, u64),
     updates_per_second: f64,
     window: Option<(Instant, Instant)>,
+    /// The run's wall clock: when this process's core was made, and the seconds the run had
+    /// taken before (a resumed run's).
+    clock: (Instant, f64),
 }
 
 /// How a [`LearnerCore`] writes to its run folder.
@@ -147,7 +150,6 @@ impl LearnerCore {
         files: Option<CoreFiles>,
         resumed: bool,
     ) -> LearnerCore {
-        let total = config.random_steps + config.train_steps;
         let resumed_at =
             resumed.then_some(Counts { transitions: state.transitions_received, updates: state.agent.updates() });
         let mut progress = Progress::new(RunState::Running);
@@ -159,10 +161,11 @@ impl LearnerCore {
             Some(f) => (Some(f.run_dir), Some(f.logs), f.checkpoints),
             None => (None, None, false),
         };
+        let clock = (Instant::now(), logs.as_ref().map_or(0.0, |l| l.metrics.resumed_wall_seconds()));
         LearnerCore {
             batch: crate::update::new_batch(config.agent.batch_size, positions.noisy_dim(), action_box.0.len()),
             connectivity: ConnectivityRecorder::new(positions, resumed_at.map(|at| at.updates)),
-            flow: FlowControl::new(&config.system, total),
+            flow: FlowControl::new(config),
             config: config.clone(),
             low: action_box.0.to_vec(),
             high: action_box.1.to_vec(),
@@ -177,6 +180,7 @@ impl LearnerCore {
             lag: (0, 0),
             updates_per_second: 0.0,
             window: None,
+            clock,
         }
     }
 
@@ -287,14 +291,15 @@ impl LearnerCore {
     }
 
     /// Says loudly when actors act with params far older than the flow control allows (ten
-    /// times the lead plus the publishing interval): the run then trains on data of a stale
-    /// policy, which the paper's setting does not have.
+    /// times the lead in updates, lead x R, plus the publishing interval): the run then trains
+    /// on data of a stale policy, which the paper's setting does not have.
     fn warn_if_lagging(&self, policy_lag: f64, update: u64) {
         let lead = match self.config.system.sync {
             runconfig::SyncMode::Lockstep => 1,
             runconfig::SyncMode::Bounded { max_lead } => max_lead,
         };
-        let bound = 10.0 * (lead as f64 + self.config.system.params_every as f64);
+        let lead_updates = (lead as f64 * self.config.replay_ratio.as_f64()).max(1.0);
+        let bound = 10.0 * (lead_updates + self.config.system.params_every as f64);
         if policy_lag > bound {
             let line = serde_json::json!({
                 "event": "policy_lag_warning", "update": update, "policy_lag": policy_lag, "bound": bound,
@@ -304,8 +309,9 @@ impl LearnerCore {
         }
     }
 
-    /// Everything that follows the newest transition: an update (after the random phase) and
-    /// what falls due with it, then flow control.
+    /// Everything that follows the newest transition: the updates it is owed (after the random
+    /// phase, floor(training transitions x R) in all) and what falls due with them, then flow
+    /// control.
     fn train_on_newest<L: LearnerEnd + ?Sized>(
         &mut self,
         policy_version: u64,
@@ -315,15 +321,18 @@ impl LearnerCore {
     ) -> Result<(), LearnerError> {
         self.progress.transitions_received += 1;
         let received = self.progress.transitions_received;
-        let config = &self.config;
-        if received > config.random_steps {
-            self.lag.0 += self.state.agent.updates().saturating_sub(policy_version);
+        let schedule = self.config.schedule();
+        let before = self.state.agent.updates();
+        if received > schedule.random_steps {
+            self.lag.0 += before.saturating_sub(policy_version);
             self.lag.1 += 1;
-            let LearnerState { agent, replay, sample_rng, .. } = &mut self.state;
-            self.block.add(&crate::update::sample_and_update(agent, replay, sample_rng, &mut self.batch)?);
+            self.update_until(self.flow.updates_due(received), received)?;
             let updates = self.state.agent.updates();
-            let publish = updates.is_multiple_of(self.config.system.params_every);
-            let eval_point = updates.is_multiple_of(self.config.eval_every);
+            // Some multiple of `every` among the updates this transition brought.
+            let reached = |every: u64| updates / every > before / every;
+            let publish = reached(self.config.system.params_every);
+            let train_step = schedule.train_steps_after(received);
+            let eval_point = train_step.is_multiple_of(self.config.eval_every);
             if publish || eval_point {
                 let snapshot = self.snapshot();
                 if publish {
@@ -331,28 +340,17 @@ impl LearnerCore {
                     self.progress.policy_version = updates;
                 }
                 if eval_point {
-                    evaluations.evaluation_point(updates, &snapshot)?;
+                    evaluations.evaluation_point(train_step, &snapshot)?;
                 }
             }
             if eval_point || self.block.topology_updated {
                 self.record_connectivity(received)?;
                 self.block.topology_updated = false;
             }
-            if updates.is_multiple_of(self.config.log_every) {
-                let mut row = self.block.finish(received, updates);
-                row.policy_lag = self.lag.0 as f64 / self.lag.1.max(1) as f64;
-                self.lag = (0, 0);
-                self.warn_if_lagging(row.policy_lag, updates);
-                self.updates_per_second = row.updates_per_second;
-                if let Some(logs) = self.logs.as_mut() {
-                    logs.metrics.write(&row)?;
-                }
-            }
-            if self.config.checkpoint_every > 0 && updates.is_multiple_of(self.config.checkpoint_every) {
-                self.checkpoint()?;
-            }
-        } else if received == config.random_steps && config.checkpoint_every > 0 {
-            // A run killed during training resumes without redoing the random phase.
+        }
+        // After the random phase, and where the updates reach a multiple of checkpoint_every: a
+        // run killed during training resumes without redoing the random phase.
+        if schedule.checkpoint_after(received) {
             self.checkpoint()?;
         }
         self.progress.updates = self.state.agent.updates();
@@ -368,6 +366,28 @@ impl LearnerCore {
                 updates: self.progress.updates,
                 updates_per_second: self.updates_per_second,
             });
+        }
+        Ok(())
+    }
+
+    /// Updates until the agent has made `due` updates, writing a metrics row at every
+    /// `log_every`-th (its env step: `received`).
+    fn update_until(&mut self, due: u64, received: u64) -> Result<(), LearnerError> {
+        while self.state.agent.updates() < due {
+            let LearnerState { agent, replay, sample_rng, .. } = &mut self.state;
+            self.block.add(&crate::update::sample_and_update(agent, replay, sample_rng, &mut self.batch)?);
+            let updates = self.state.agent.updates();
+            if updates.is_multiple_of(self.config.log_every) {
+                let mut row = self.block.finish(received, updates);
+                row.wall_seconds = self.clock.1 + self.clock.0.elapsed().as_secs_f64();
+                row.policy_lag = self.lag.0 as f64 / self.lag.1.max(1) as f64;
+                self.lag = (0, 0);
+                self.warn_if_lagging(row.policy_lag, updates);
+                self.updates_per_second = row.updates_per_second;
+                if let Some(logs) = self.logs.as_mut() {
+                    logs.metrics.write(&row)?;
+                }
+            }
         }
         Ok(())
     }

@@ -1,5 +1,5 @@
 //! The learner side of anf: the learner core ([`LearnerCore`], the one
-//! training loop: transitions in, one update per training transition,
+//! training loop: transitions in, floor(training transitions x R) updates,
 //! params, evaluation points, logs and checkpoints out), the learner process
 //! that runs it over shared memory ([`run_learner`]), and checkpoints.
 //!

@@ -114,6 +114,7 @@ impl MetricsBlock {
             alpha: self.sums.alpha,
             log_prob: self.sums.log_prob_mean,
             updates_per_second: self.updates as f64 / self.started.elapsed().as_secs_f64(),
+            wall_seconds: 0.0,
             policy_lag: 0.0,
         };
         let topology_updated = self.topology_updated;

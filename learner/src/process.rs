@@ -13,7 +13,7 @@ use transport::shm::{PolicyFiles, RunDims, ShmLearner};
 
 /// Runs the learner of the run in `run_dir` until every env step of the run has been trained
 /// on, or the launcher stops it. With `resume`, it continues from the run's `checkpoint.bin`
-/// (counters, agent, replay, streams), cuts the logs back to the checkpoint's update and appends
+/// (counters, agent, replay, streams), cuts the logs back to the checkpoint's env step and appends
 /// to them; the launcher starts the other processes only after the first progress record, so
 /// nobody reads the logs or policy files before that.
 pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<LearnerReport, LearnerError> {
@@ -56,8 +56,9 @@ fn resume_state(
     let started = Instant::now();
     let d_ene = noise.noisy_dim();
     let state = checkpoint::load(run_dir, config, d_ene, action_box, noise)?;
-    remove_policies_after(&params::policies_dir(run_dir), state.agent.updates())?;
-    let cut = runconfig::truncate_logs_after(run_dir, state.agent.updates())?;
+    let train_step = config.schedule().train_steps_after(state.transitions_received);
+    remove_policies_after(&params::policies_dir(run_dir), train_step)?;
+    let cut = runconfig::truncate_logs_after(run_dir, state.transitions_received)?;
     eprintln!(
         "learner: resumed from {} at update {} ({} transitions) in {:.2} s; removed {cut} log rows written after it",
         checkpoint::CHECKPOINT_FILE,
@@ -68,17 +69,17 @@ fn resume_state(
     Ok(state)
 }
 
-/// Removes the policy files of evaluation points after update `updates`: a killed run wrote
-/// them after its last checkpoint, and the resumed run writes its own.
-fn remove_policies_after(policies: &Path, updates: u64) -> Result<(), LearnerError> {
+/// Removes the policy files of evaluation points after training step `train_step`: a killed
+/// run wrote them after its last checkpoint, and the resumed run writes its own.
+fn remove_policies_after(policies: &Path, train_step: u64) -> Result<(), LearnerError> {
     let io = |source| runconfig::RunDirError::Io { path: policies.to_owned(), source };
     let Ok(entries) = std::fs::read_dir(policies) else { return Ok(()) };
     for entry in entries {
         let path = entry.map_err(io)?.path();
         let name = path.file_name().and_then(|s| s.to_str()).unwrap_or_default();
-        let update =
+        let point =
             name.strip_prefix("policy-").and_then(|n| n.strip_suffix(".bin")).and_then(|n| n.parse::<u64>().ok());
-        if update.is_some_and(|u| u > updates) {
+        if point.is_some_and(|t| t > train_step) {
             std::fs::remove_file(&path).map_err(io)?;
         }
     }

@@ -301,6 +301,12 @@ impl Progress {
     pub const fn run_state(&self) -> Option<RunState> {
         RunState::from_code(self.state)
     }
+
+    /// The run's training steps: transitions taken in after the random phase (the clock of
+    /// evaluation and of PENE's permutations, whatever the replay ratio).
+    pub const fn train_steps(&self) -> u64 {
+        self.transitions_received.saturating_sub(self.random_steps)
+    }
 }
 
 /// A launcher command (launcher -> all; the newest value wins).

@@ -38,6 +38,28 @@ pub enum InvalidConfig {
         /// Training steps.
         train_steps: u64,
     },
+    /// More updates than a counter holds.
+    #[error(
+        "replay ratio {replay_ratio} x {train_steps} training steps is more updates than a run can count (at most {})",
+        u64::MAX
+    )]
+    UpdatesOverflow {
+        /// The ratio.
+        replay_ratio: crate::ReplayRatio,
+        /// Training steps.
+        train_steps: u64,
+    },
+    /// A replay ratio so small that the run would never update.
+    #[error(
+        "replay ratio {replay_ratio} x {train_steps} training steps is less than one update: the run would never \
+         train; raise --replay-ratio or --steps"
+    )]
+    NoUpdates {
+        /// The ratio.
+        replay_ratio: crate::ReplayRatio,
+        /// Training steps.
+        train_steps: u64,
+    },
     /// Nothing to do.
     #[error("a run needs at least one env step (random_steps + train_steps > 0)")]
     NoSteps,

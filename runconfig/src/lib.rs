@@ -1,16 +1,19 @@
 //! A run's configuration and folder: the typed config saved as `config.json`
 //! and read back by every process of the run (what is learned,
 //! [`TrainConfig`], and how it is spread over processes, [`SystemConfig`]),
-//! the run's random streams, and the writers of its logs ([`RunDir`]), CSV and
-//! TensorBoard.
+//! the run's random streams, its schedule of updates and checkpoints by
+//! transition count ([`ReplayRatio`], [`Schedule`]), and the
+//! writers of its logs ([`RunDir`]), CSV and TensorBoard.
 //!
 //! Only types, validation and files; no process or learning code.
 
 mod actor_states;
 mod invalid;
 mod lock;
+mod replay_ratio;
 mod run_dir;
 mod run_state;
+mod schedule;
 mod streams;
 mod system;
 pub mod tensorboard;
@@ -21,11 +24,13 @@ mod train;
 pub use actor_states::{actor_state_path, actor_states_dir, remove_actor_states_below, saved_actor_states};
 pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};
+pub use replay_ratio::{InvalidReplayRatio, ReplayRatio};
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
     evaluated_points, failed_start_note, start_over, truncate_logs_after,
 };
 pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};
+pub use schedule::Schedule;
 pub use streams::{ActorStreams, EVAL_ACTOR_ID, Streams, actor_stream_id};
 pub use system::{SyncMode, SystemConfig};
 pub use train::TrainConfig;

@@ -69,6 +69,9 @@ pub struct MetricsRow {
     pub log_prob: Option<f64>,
     /// Updates per second over the block (wall clock, env steps included).
     pub updates_per_second: f64,
+    /// The learner's wall-clock seconds since the run started, random phase included; a
+    /// resumed run goes on from its checkpoint's row, so time lost to a kill is not counted.
+    pub wall_seconds: f64,
     /// Mean policy lag of the block's transitions: updates done when a
     /// transition arrived minus the policy version that chose its action
     /// (0 in a single process).
@@ -179,6 +182,8 @@ impl CsvFile {
 pub struct MetricsLog {
     csv: CsvFile,
     events: EventFile,
+    /// `wall_seconds` of the last row when the log was opened (0 for a new log).
+    resumed_wall_seconds: f64,
 }
 
 /// `eval.csv`: one row per evaluation.
@@ -261,15 +266,32 @@ fn append_file(path: &Path) -> Result<File, RunDirError> {
 impl MetricsLog {
     /// Creates `metrics.csv` in `dir`.
     pub fn create(dir: &Path) -> Result<MetricsLog, RunDirError> {
-        Ok(MetricsLog { csv: CsvFile::create(&dir.join("metrics.csv"))?, events: create_events(dir, "learner")? })
+        Ok(MetricsLog {
+            csv: CsvFile::create(&dir.join("metrics.csv"))?,
+            events: create_events(dir, "learner")?,
+            resumed_wall_seconds: 0.0,
+        })
     }
 
     /// Opens the existing `metrics.csv` in `dir` (a resumed run) to add rows.
     pub fn append(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
-        let (csv, _) = CsvFile::append(&path)?;
+        let (csv, text) = CsvFile::append(&path)?;
         let events = rebuild_events(dir, "learner", &path, metrics_scalars)?;
-        Ok(MetricsLog { csv, events })
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+        // A log written before the column existed has none: its time starts again at 0.
+        let resumed_wall_seconds = lines
+            .next_back()
+            .and_then(|row| column(&header, &row.split(',').collect::<Vec<_>>(), "wall_seconds")?.parse().ok())
+            .unwrap_or(0.0);
+        Ok(MetricsLog { csv, events, resumed_wall_seconds })
+    }
+
+    /// The wall-clock seconds the run had taken at the last row kept (a resumed run's clock
+    /// goes on from here; 0 for a new log).
+    pub fn resumed_wall_seconds(&self) -> f64 {
+        self.resumed_wall_seconds
     }
 
     /// Appends a row.
@@ -382,18 +404,19 @@ impl ConnectivityLog {
     }
 }
 
-/// The logs whose rows carry the update count (their second or third
-/// column), cut back to a checkpoint when a run resumes.
-const UPDATE_LOGS: [(&str, usize); 3] = [("metrics.csv", 1), ("eval.csv", 2), ("connectivity.csv", 1)];
+/// The logs cut back to a checkpoint when a run resumes; every row carries the env step
+/// (transitions taken in) it was written at.
+const RESUMED_LOGS: [&str; 3] = ["metrics.csv", "eval.csv", "connectivity.csv"];
 
 /// Cuts `metrics.csv`, `eval.csv` and `connectivity.csv` in `dir` back to
-/// the rows of updates `0..=update` (and drops a half-written last line), so
-/// a run resumed from the checkpoint at `update` does not repeat the rows
-/// the killed run wrote after it. Each file is replaced atomically. Returns
-/// the rows removed.
-pub fn truncate_logs_after(dir: &Path, update: u64) -> Result<usize, RunDirError> {
+/// the rows of env steps `0..=env_step` (and drops a half-written last line), so
+/// a run resumed from the checkpoint after transition `env_step` does not repeat the rows
+/// the killed run wrote after it. By env step, not update: at a replay ratio below 1 several
+/// transitions share an update count. Each file is replaced atomically. Returns the rows
+/// removed.
+pub fn truncate_logs_after(dir: &Path, env_step: u64) -> Result<usize, RunDirError> {
     let mut removed = 0;
-    for (name, column) in UPDATE_LOGS {
+    for name in RESUMED_LOGS {
         let path = dir.join(name);
         let io = |source| RunDirError::Io { path: path.clone(), source };
         let text = match std::fs::read_to_string(&path) {
@@ -403,10 +426,12 @@ pub fn truncate_logs_after(dir: &Path, update: u64) -> Result<usize, RunDirError
         };
         let complete = &text[..text.rfind('\n').map_or(0, |end| end + 1)];
         let mut lines = complete.lines();
-        let mut kept: String = lines.next().map(|header| format!("{header}\n")).unwrap_or_default();
+        let header = lines.next().unwrap_or_default();
+        let column = header.split(',').position(|h| h == "env_step");
+        let mut kept: String = if header.is_empty() { String::new() } else { format!("{header}\n") };
         for line in lines {
-            let row_update = line.split(',').nth(column).and_then(|v| v.parse::<u64>().ok());
-            if row_update.is_some_and(|u| u <= update) {
+            let row_step = column.and_then(|c| line.split(',').nth(c)).and_then(|v| v.parse::<u64>().ok());
+            if row_step.is_some_and(|step| step <= env_step) {
                 kept.push_str(line);
                 kept.push('\n');
             } else {
@@ -586,10 +611,15 @@ mod tests {
             alpha: None,
             log_prob: None,
             updates_per_second: 0.0,
+            wall_seconds: update as f64 * 2.5,
             policy_lag: 0.0,
         };
-        MetricsLog::create(dir.path()).unwrap().write(&row(1)).unwrap();
-        MetricsLog::append(dir.path()).unwrap().write(&row(2)).unwrap();
+        let mut log = MetricsLog::create(dir.path()).unwrap();
+        assert_eq!(log.resumed_wall_seconds(), 0.0);
+        log.write(&row(1)).unwrap();
+        let mut log = MetricsLog::append(dir.path()).unwrap();
+        assert_eq!(log.resumed_wall_seconds(), 2.5, "the clock goes on from the last row");
+        log.write(&row(2)).unwrap();
         let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
         assert_eq!(metrics.lines().count(), 3, "{metrics}");
         assert_eq!(metrics.matches("env_step").count(), 1, "{metrics}");
@@ -628,6 +658,7 @@ mod tests {
             alpha: None,
             log_prob: None,
             updates_per_second: 0.0,
+            wall_seconds: 0.0,
             policy_lag: 0.0,
         }
     }
@@ -701,18 +732,26 @@ mod tests {
     }
 
     #[test]
-    fn resumed_logs_are_cut_back_to_the_checkpoint_update() {
+    fn resumed_logs_are_cut_back_to_the_checkpoint_env_step() {
         let dir = tempfile::tempdir().unwrap();
         let write = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
         write("metrics.csv", "env_step,update,x\n1010,10,0.5\n1020,20,0.5\n1030,30,0.5\n10");
         write("eval.csv", "train_step,env_step,update,mean_return\n0,1000,0,1.5\n20,1020,20,2.5\n");
         write("connectivity.csv", "env_step,update,network\n1000,0,actor\n1030,30,actor\n");
-        assert_eq!(truncate_logs_after(dir.path(), 20).unwrap(), 2);
+        assert_eq!(truncate_logs_after(dir.path(), 1020).unwrap(), 2);
         let read = |name: &str| std::fs::read_to_string(dir.path().join(name)).unwrap();
         assert_eq!(read("metrics.csv"), "env_step,update,x\n1010,10,0.5\n1020,20,0.5\n");
         assert_eq!(read("eval.csv"), "train_step,env_step,update,mean_return\n0,1000,0,1.5\n20,1020,20,2.5\n");
         assert_eq!(read("connectivity.csv"), "env_step,update,network\n1000,0,actor\n");
-        assert_eq!(truncate_logs_after(dir.path(), 0).unwrap(), 3);
+        assert_eq!(truncate_logs_after(dir.path(), 1000).unwrap(), 3);
         assert_eq!(read("metrics.csv"), "env_step,update,x\n");
+        assert_eq!(read("connectivity.csv"), "env_step,update,network\n1000,0,actor\n");
+        // A replay ratio of 1/4: transitions 1016..=1019 share update 4; a checkpoint after
+        // transition 1017 keeps what came with 1016 and 1017 and nothing after.
+        write("metrics.csv", "env_step,update,x\n1016,4,0.5\n1018,4,0.5\n");
+        write("eval.csv", "train_step,env_step,update,mean_return\n16,1016,4,1.5\n17,1017,4,2.5\n18,1018,4,3.5\n");
+        assert_eq!(truncate_logs_after(dir.path(), 1017).unwrap(), 2);
+        assert_eq!(read("metrics.csv"), "env_step,update,x\n1016,4,0.5\n");
+        assert_eq!(read("eval.csv"), "train_step,env_step,update,mean_return\n16,1016,4,1.5\n17,1017,4,2.5\n");
     }
 }

@@ -7,6 +7,8 @@ use serde::{Deserialize, Serialize};
 use taskspec::TaskConfig;
 
 use crate::InvalidConfig;
+use crate::replay_ratio::ReplayRatio;
+use crate::schedule::Schedule;
 use crate::system::SystemConfig;
 
 /// Everything that defines a run (with the code version, its results).
@@ -26,8 +28,12 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Env steps with uniformly random actions before training (25,000).
     pub random_steps: u64,
-    /// Training env steps after the random phase, one update each (1M).
+    /// Training env steps after the random phase (1M).
     pub train_steps: u64,
+    /// Updates per training env step, exact (the paper: 1). After N training transitions the
+    /// learner has made exactly floor(N * R) updates.
+    #[serde(default)]
+    pub replay_ratio: ReplayRatio,
     /// Evaluate every this many training steps, and at step 0 (5,000).
     pub eval_every: u64,
     /// Deterministic episodes per evaluation (10).
@@ -59,6 +65,7 @@ impl TrainConfig {
             seed,
             random_steps: 25_000,
             train_steps: 1_000_000,
+            replay_ratio: ReplayRatio::ONE,
             eval_every: 5_000,
             eval_episodes: 10,
             log_every: 1_000,
@@ -73,6 +80,16 @@ impl TrainConfig {
         let every = self.eval_every.max(1);
         let count = if self.train_steps == 0 { 0 } else { self.train_steps / every + 1 };
         (0..count).map(move |k| k * every)
+    }
+
+    /// The run's counts by transition: updates, checkpoints, the total.
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            random_steps: self.random_steps,
+            train_steps: self.train_steps,
+            replay_ratio: self.replay_ratio,
+            checkpoint_every: self.checkpoint_every,
+        }
     }
 
     /// Checks the values no other crate checks, and those of its parts.
@@ -92,10 +109,18 @@ impl TrainConfig {
         noise::check_noisy_dim(self.task.name.dims().0, self.noise.noise_fraction)?;
         let (random_steps, train_steps) = (self.random_steps, self.train_steps);
         match random_steps.checked_add(train_steps) {
-            None => Err(InvalidConfig::StepsOverflow { random_steps, train_steps }),
-            Some(0) => Err(InvalidConfig::NoSteps),
-            Some(_) => Ok(()),
+            None => return Err(InvalidConfig::StepsOverflow { random_steps, train_steps }),
+            Some(0) => return Err(InvalidConfig::NoSteps),
+            Some(_) => {}
         }
+        let replay_ratio = self.replay_ratio;
+        if !replay_ratio.fits(train_steps) {
+            return Err(InvalidConfig::UpdatesOverflow { replay_ratio, train_steps });
+        }
+        if train_steps > 0 && replay_ratio.updates_after(train_steps) == 0 {
+            return Err(InvalidConfig::NoUpdates { replay_ratio, train_steps });
+        }
+        Ok(())
     }
 }
 

@@ -114,6 +114,7 @@ fn metrics(update: u64, loss: f64) -> MetricsRow {
         alpha: Some(0.2),
         log_prob: None,
         updates_per_second: 100.0,
+        wall_seconds: 12.5,
         policy_lag: 3.0,
     }
 }
@@ -179,7 +180,7 @@ fn a_resumed_run_rebuilds_its_events_from_the_csv_logs() {
         log.write(&metrics(update, update as f64 / 1000.0)).unwrap();
     }
     drop(log);
-    runconfig::truncate_logs_after(dir.path(), 2000).unwrap();
+    runconfig::truncate_logs_after(dir.path(), 27_000).unwrap();
     let mut log = MetricsLog::append(dir.path()).unwrap();
     log.write(&metrics(3000, 9.0)).unwrap();
     let events = read_events(&dir.path().join("tensorboard/learner/events.out.tfevents.anf"));

@@ -161,6 +161,45 @@ fn lockstep_with_one_actor_equals_the_single_process_trainer_bit_for_bit() {
     }
 }
 
+/// Below 1 the learner updates only where floor(N x R) grows, above 1 several times per step;
+/// either way lockstep repeats train-local, and evaluation and PENE keep the training clock.
+#[test]
+fn lockstep_equals_the_single_process_trainer_at_replay_ratios_other_than_one() {
+    for (ratio, train, updates) in [("0.25", 2000u64, 500u64), ("2", 1000, 2000)] {
+        let dir = tempfile::tempdir().unwrap();
+        let (local, distributed) = (dir.path().join("local"), dir.path().join("distributed"));
+        let with = |mut args: Vec<String>, run: &Path| {
+            args.extend(train_args(run, 500, train, 7));
+            args.extend(["--permute-every", "700", "--replay-ratio", ratio].map(str::to_owned));
+            args
+        };
+        assert_success(&finish(spawn_anf(&with(vec!["train-local".to_owned()], &local)), "train-local"), "train-local");
+        let system_args = with(vec!["train".to_owned(), "--lockstep".to_owned()], &distributed);
+        assert_success(&finish(spawn_anf(&system_args), "anf train --lockstep"), "anf train --lockstep");
+        let eval = read(&local.join("eval.csv"));
+        assert_eq!(eval, read(&distributed.join("eval.csv")), "R {ratio}: evaluation returns differ");
+        assert!(
+            std::fs::read(local.join("final_policy.bin")).unwrap()
+                == std::fs::read(distributed.join("final_policy.bin")).unwrap(),
+            "R {ratio}: final params differ"
+        );
+        assert_eq!(learner_counts(&distributed), (500 + train, 0, updates), "R {ratio}");
+        // Evaluations at training steps 0, train/2, train, each with floor(step x R) updates.
+        let rows: Vec<(u64, u64, u64)> = eval
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<u64> = l.split(',').take(4).map(|v| v.parse().unwrap()).collect();
+                (f[0], f[2], f[3])
+            })
+            .collect();
+        let half = train / 2;
+        let permutation = |t: u64| t / 700;
+        let expected = [0, half, train].map(|t| (t, updates * t / train, permutation(t)));
+        assert_eq!(rows, expected, "R {ratio}: (train_step, update, permutation)");
+    }
+}
+
 /// `{"event":"permutation",...}` lines of an actor's log: (permutation, train_step).
 fn permutation_events(log: &str) -> Vec<(u64, u64)> {
     log.lines()
@@ -1006,18 +1045,20 @@ fn soak(run: &Path, args: &[String], kills: usize, victims: &[Victim], rng: &mut
     panic!("the soaked run did not complete after three more resumes");
 }
 
-/// Every log of a completed run of `train` training steps has each of its rows exactly once.
-fn assert_every_row_once(run: &Path, random: u64, train: u64) {
+/// Every log of a completed run of `train` training steps at replay ratio `ratio` has each of
+/// its rows exactly once.
+fn assert_every_row_once(run: &Path, random: u64, train: u64, ratio: &str) {
+    let updates = ratio.parse::<runconfig::ReplayRatio>().unwrap().updates_after(train);
     let learner_log = read(&run.join("logs/learner.log"));
-    assert_eq!(learner_counts(run), (random + train, 0, train), "the full count:\n{learner_log}");
+    assert_eq!(learner_counts(run), (random + train, 0, updates), "the full count:\n{learner_log}");
     let mut points = eval_rows(run);
     points.sort_unstable();
     let expected: Vec<u64> = (0..=train).step_by((train / 2) as usize).collect();
     assert_eq!(points, expected, "one row per evaluation point");
     let metrics = read(&run.join("metrics.csv"));
-    let updates: Vec<u64> = metrics.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
-    let expected: Vec<u64> = (1..=train / 1000).map(|k| k * 1000).collect();
-    assert_eq!(updates, expected, "one metrics row per block:\n{metrics}");
+    let logged: Vec<u64> = metrics.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let expected: Vec<u64> = (1..=updates / 1000).map(|k| k * 1000).collect();
+    assert_eq!(logged, expected, "one metrics row per block:\n{metrics}");
     let connectivity = read(&run.join("connectivity.csv"));
     let rows: Vec<(u64, String)> = connectivity
         .lines()
@@ -1034,9 +1075,10 @@ fn assert_every_row_once(run: &Path, random: u64, train: u64) {
     assert!(rows.windows(2).all(|w| w[0].0 <= w[1].0), "connectivity rows out of order:\n{connectivity}");
 }
 
-/// A lockstep soak: `kills` random kills (never of the training actor alone, whose replacement
-/// takes a new stream), then the run's params must equal an uninterrupted run's.
-fn lockstep_soak(kills: usize, train: u64) {
+/// A lockstep soak at replay ratio `ratio`: `kills` random kills (never of the training actor
+/// alone, whose replacement takes a new stream), then the run's params must equal an
+/// uninterrupted run's.
+fn lockstep_soak(kills: usize, train: u64, ratio: &str) {
     use rand::SeedableRng;
     let seed: u64 = rand::random();
     println!("soak seed {seed}");
@@ -1044,8 +1086,10 @@ fn lockstep_soak(kills: usize, train: u64) {
     let dir = tempfile::tempdir().unwrap();
     let (reference, run) = (dir.path().join("reference"), dir.path().join("run"));
     let args = |run: &Path| {
-        let mut args: Vec<String> =
-            "train --lockstep --checkpoint-every 250".split_whitespace().map(str::to_owned).collect();
+        let mut args: Vec<String> = format!("train --lockstep --checkpoint-every 250 --replay-ratio {ratio}")
+            .split_whitespace()
+            .map(str::to_owned)
+            .collect();
         args.extend(train_args(run, 500, train, 12));
         args
     };
@@ -1054,7 +1098,7 @@ fn lockstep_soak(kills: usize, train: u64) {
     let killed = soak(&run, &args(&run), kills, &victims, &mut rng);
     assert_success(&finish(uninterrupted, "the uninterrupted run"), "the uninterrupted run");
     assert_eq!(killed.len(), kills, "the run ended before every kill: {killed:?}");
-    assert_every_row_once(&run, 500, train);
+    assert_every_row_once(&run, 500, train, ratio);
     let actor_log = read(&run.join("logs/actor-0.log"));
     // A launch may be killed before its actor gets that far; none may start a new stream.
     assert!(
@@ -1072,15 +1116,17 @@ fn lockstep_soak(kills: usize, train: u64) {
     assert_eq!(runconfig::saved_actor_states(&run).unwrap(), [(0, end - 1), (0, end)]);
 }
 
+/// At a replay ratio of 1/4: checkpoints fall every 1000 training steps, several transitions
+/// share an update count, and the logs are cut back by env step.
 #[test]
 fn a_lockstep_run_killed_at_random_moments_resumes_to_the_params_of_an_uninterrupted_one() {
-    lockstep_soak(4, 3000);
+    lockstep_soak(4, 8000, "1/4");
 }
 
 #[test]
 #[ignore = "a long soak (about 15 minutes here): run by hand before a release"]
 fn long_soak_of_random_kills() {
-    lockstep_soak(15, 10_000);
+    lockstep_soak(15, 10_000, "1");
     use rand::SeedableRng;
     let seed: u64 = rand::random();
     println!("soak seed {seed}");
@@ -1100,5 +1146,5 @@ fn long_soak_of_random_kills() {
     ];
     let killed = soak(&run, &args, 15, &victims, &mut rng);
     println!("killed {killed:?}");
-    assert_every_row_once(&run, 1000, 10_000);
+    assert_every_row_once(&run, 1000, 10_000, "1");
 }

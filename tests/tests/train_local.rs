@@ -96,10 +96,14 @@ fn one_thread_and_two_train_the_same_agent() {
         let read = |name: &str| std::fs::read(run_dir.join(name)).unwrap();
         let metrics = String::from_utf8(read("metrics.csv")).unwrap();
         let header = metrics.lines().next().unwrap().split(',').collect::<Vec<_>>();
-        let speed = header.iter().position(|&c| c == "updates_per_second").unwrap();
+        // The wall clock's columns differ from run to run.
+        let clock: Vec<usize> = ["updates_per_second", "wall_seconds"]
+            .iter()
+            .map(|name| header.iter().position(|c| c == name).unwrap())
+            .collect();
         let without_speed: Vec<Vec<String>> = metrics
             .lines()
-            .map(|l| l.split(',').enumerate().filter(|&(i, _)| i != speed).map(|(_, v)| v.to_owned()).collect())
+            .map(|l| l.split(',').enumerate().filter(|(i, _)| !clock.contains(i)).map(|(_, v)| v.to_owned()).collect())
             .collect();
         (read("final_policy.bin"), read("eval.csv"), without_speed)
     };

@@ -1,23 +1,46 @@
-//! Flow control: how far actors may run ahead of the learner, and how often
-//! the learner tells them.
+//! Flow control: the one place that decides when the learner updates and when
+//! the actors may step, and how often the learner tells them.
 
 use protocol::Progress;
-use runconfig::{SyncMode, SystemConfig};
+use runconfig::{Schedule, SyncMode, TrainConfig};
 
-/// The flow control of one run. The learner publishes `env_steps_allowed` (transitions trained
-/// on plus the lead); actors step only below it and wait on a progress event otherwise. The
-/// update-to-data ratio stays one update per training transition however many actors run.
+/// The flow control of one run, Reverb's rate limiter in anf's terms (inserts are transitions,
+/// samples are updates, samples per insert is the replay ratio R):
+/// - **the learner** owes floor(training transitions x R) updates once it took a transition in
+///   ([`FlowControl::updates_due`]) and makes them before it takes the next one. It never
+///   updates ahead of the data nor leaves an update for later (no slack below), so the count
+///   is exact at every transition and a run is repeatable.
+/// - **the actors** together may run up to the lead (`max_lead`, in env steps) ahead of the
+///   transitions the learner has taken in and trained on (the slack above, Reverb's error
+///   buffer): the learner publishes `env_steps_allowed`, actors step only below it and wait on
+///   a progress event otherwise. The learner is then at most lead x R updates behind the data.
+///   In lockstep the lead is one step, and each step waits for the params it needs.
+///
+/// However many actors run, the update-to-data ratio stays R; with R < 1 more actors add env
+/// steps per second, with R > 1 each env step is trained on more.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FlowControl {
     sync: SyncMode,
     actors: u32,
     total_env_steps: u64,
+    schedule: Schedule,
 }
 
 impl FlowControl {
-    /// The flow control of a run of `total_env_steps` spread as `system` says.
-    pub fn new(system: &SystemConfig, total_env_steps: u64) -> FlowControl {
-        FlowControl { sync: system.sync, actors: system.actors, total_env_steps }
+    /// The flow control of the run `config` defines.
+    pub fn new(config: &TrainConfig) -> FlowControl {
+        FlowControl {
+            sync: config.system.sync,
+            actors: config.system.actors,
+            total_env_steps: config.schedule().total(),
+            schedule: config.schedule(),
+        }
+    }
+
+    /// The updates the learner must have made once it took in `received` transitions: none in
+    /// the random phase, then floor(training transitions x R) ([`Schedule::updates_after`]).
+    pub fn updates_due(&self, received: u64) -> u64 {
+        self.schedule.updates_after(received)
     }
 
     /// The global env-step count actors may reach once the learner took in `received`.
@@ -70,11 +93,20 @@ impl FlowControl {
 mod tests {
     use super::*;
     use protocol::RunState;
+    use runconfig::SystemConfig;
+
+    fn flow(sync: SyncMode, actors: u32, total: u64) -> FlowControl {
+        let task = taskspec::TaskConfig::new(taskspec::TaskName::Hopper);
+        let agent = agents::AgentConfig::paper("SAC".parse().unwrap());
+        let mut config = TrainConfig::paper(task, noise::NoiseSpec::default(), agent, 0);
+        (config.random_steps, config.train_steps) = (0, total);
+        config.system = SystemConfig { actors, sync, params_every: 1 };
+        FlowControl::new(&config)
+    }
 
     #[test]
     fn bounded_actors_share_the_lead_and_lockstep_waits_for_every_step() {
-        let system = |sync, actors| SystemConfig { actors, sync, params_every: 1 };
-        let bounded = FlowControl::new(&system(SyncMode::Bounded { max_lead: 64 }, 2), 1000);
+        let bounded = flow(SyncMode::Bounded { max_lead: 64 }, 2, 1000);
         let mut p = Progress::new(RunState::Running);
         p.env_steps_allowed = bounded.allowed(0);
         assert_eq!(p.env_steps_allowed, 64);
@@ -83,14 +115,14 @@ mod tests {
         assert!(!bounded.may_step(&p, 32));
         assert_eq!(bounded.allowed(990), 1000, "never past the run's last step");
         assert_eq!(bounded.announce_every(), 16);
-        let lockstep = FlowControl::new(&system(SyncMode::Lockstep, 1), 1000);
+        let lockstep = flow(SyncMode::Lockstep, 1, 1000);
         p.transitions_received = 5;
         p.env_steps_allowed = lockstep.allowed(5);
         assert_eq!(p.env_steps_allowed, 6);
         assert!(lockstep.may_step(&p, 5));
         assert!(!lockstep.may_step(&p, 6));
         assert_eq!(lockstep.announce_every(), 1);
-        let huge = FlowControl::new(&system(SyncMode::Bounded { max_lead: u64::MAX }, 1), u64::MAX);
+        let huge = flow(SyncMode::Bounded { max_lead: u64::MAX }, 1, u64::MAX);
         assert_eq!(huge.allowed(7), u64::MAX, "no overflow");
     }
 }
