@@ -80,6 +80,10 @@ pub struct ExperimentFile {
     /// Env steps with random actions first (the paper: 25,000).
     #[serde(default = "default_random_steps")]
     pub random_steps: u64,
+    /// The report also plots the learning curves against the learner's wall-clock time
+    /// (`anf report --wall-time`): for experiments whose runs differ in speed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub report_wall_time: bool,
     /// A single stage: its grid.
     pub grid: Option<Settings>,
     /// A single stage: its fixed options.
@@ -210,16 +214,9 @@ mod tests {
     fn files() -> impl Strategy<Value = ExperimentFile> {
         let single = (settings(true), settings(false)).prop_map(|(g, f)| (Some(g), Some(f), Vec::new()));
         let staged = prop::collection::vec(stages(), 1..4).prop_map(|stages| (None, None, stages));
-        ("[a-z_]{1,12}", ".{0,24}", any::<(u32, u64, u64)>(), prop_oneof![single, staged]).prop_map(
-            |(name, description, (seeds, steps, random_steps), (grid, fixed, stages))| ExperimentFile {
-                name,
-                description,
-                seeds,
-                steps,
-                random_steps,
-                grid,
-                fixed,
-                stages,
+        ("[a-z_]{1,12}", ".{0,24}", any::<(u32, u64, u64, bool)>(), prop_oneof![single, staged]).prop_map(
+            |(name, description, (seeds, steps, random_steps, report_wall_time), (grid, fixed, stages))| {
+                ExperimentFile { name, description, seeds, steps, random_steps, report_wall_time, grid, fixed, stages }
             },
         )
     }

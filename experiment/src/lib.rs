@@ -160,7 +160,16 @@ mod tests {
             .prop_map(|(seeds, steps)| Overrides { seeds, steps, only: vec![("algorithm".into(), "SAC".into())] });
         ("[a-z_]{1,8}", ".{0,16}", any::<(u32, u64, u64)>(), overrides, prop::collection::vec(stage, 0..3)).prop_map(
             |(name, description, (seeds, steps, random_steps), overrides, stages)| {
-                with_valid_names(Plan { name, description, seeds, steps, random_steps, overrides, stages })
+                with_valid_names(Plan {
+                    name,
+                    description,
+                    seeds,
+                    steps,
+                    random_steps,
+                    report_wall_time: false,
+                    overrides,
+                    stages,
+                })
             },
         )
     }

@@ -41,6 +41,9 @@ pub struct Plan {
     pub steps: u64,
     /// Random-action steps per run.
     pub random_steps: u64,
+    /// The report also plots learning curves against wall-clock time.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub report_wall_time: bool,
     /// What was overridden from the command line.
     pub overrides: Overrides,
     /// In the order they run.
@@ -205,6 +208,7 @@ impl Plan {
             seeds,
             steps,
             random_steps: file.random_steps,
+            report_wall_time: file.report_wall_time,
             overrides: overrides.clone(),
             stages,
         })

@@ -123,9 +123,10 @@ pub fn report_script(dir: &Path, plan: &Plan, anf: &Path) -> String {
         format!("#SBATCH --output={}/report-%j.out", dir.join("slurm").display()),
         "set -euo pipefail".to_owned(),
         format!(
-            "exec {} report {} --out {}",
+            "exec {} report {}{} --out {}",
             shell_quote(&anf.to_string_lossy()),
             shell_quote(&dir.to_string_lossy()),
+            if plan.report_wall_time { " --wall-time" } else { "" },
             shell_quote(&dir.join("report").to_string_lossy())
         ),
     ];

@@ -75,12 +75,19 @@ pub enum BenchCommand {
         float_mode: FloatMode,
     },
     /// The multi-process system: actor-only env steps/s with 1, 2 and 4
-    /// actors, params broadcast latency, and full training updates/s of
-    /// `anf train` against `anf train-local`.
+    /// actors, params broadcast latency, and full training at replay ratio R:
+    /// env steps/s, updates/s and policy lag of `anf train` with 1, 2 and 4
+    /// actors, against `anf train-local` and lockstep.
     System {
         /// Env steps of each actor-only run.
         #[arg(long, default_value_t = 200_000, value_parser = clap::value_parser!(u64).range(1000..))]
         steps: u64,
+        /// Replay ratio of the training runs (updates per training env step).
+        #[arg(long, value_name = "R", default_value = "1")]
+        replay_ratio: String,
+        /// Updates of each training run (its training steps are updates / R).
+        #[arg(long, default_value_t = 4000, value_parser = clap::value_parser!(u64).range(2000..))]
+        updates: u64,
     },
 }
 
@@ -96,7 +103,11 @@ impl BenchCommand {
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
-        BenchCommand::System { steps } => bench_system(steps),
+        BenchCommand::System { steps, replay_ratio, updates } => {
+            let ratio: runconfig::ReplayRatio =
+                replay_ratio.parse().map_err(|e| anyhow::anyhow!("--replay-ratio: {e}"))?;
+            bench_system(steps, ratio, updates)
+        }
         BenchCommand::Train { task, algorithms, noise_fractions, at, random_steps, seed, float_mode } => {
             let variants = algorithms
                 .iter()
@@ -496,13 +507,15 @@ fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
     (calls as f64 / start.elapsed().as_secs_f64(), calls)
 }
 
-/// The run's figures: (env steps/s from the learner's log, first to last
-/// transition taken in, mean updates/s of the metrics blocks after the first).
-/// The first block holds the start-up (thread pools, first page faults), so
-/// the block mean compares single-process and distributed training alike.
+/// A run's figures. `env_steps`: env steps/s from the learner's log (first to last transition
+/// taken in). The rest from `metrics.csv`, from the end of its first block (which holds the
+/// start-up: thread pools, first page faults) to its last row, on the learner's wall clock:
+/// env steps/s and updates/s of training, and the blocks' mean policy lag.
 struct RunRates {
     env_steps: f64,
-    block_updates: f64,
+    training_env_steps: f64,
+    training_updates: f64,
+    policy_lag: f64,
 }
 
 /// Runs `anf` with `args` (from this binary's folder) in a scratch run folder.
@@ -519,12 +532,31 @@ fn system_run(args: &[String]) -> anyhow::Result<RunRates> {
         .and_then(|l| l.split([' ', ',']).filter_map(|w| w.parse::<f64>().ok()).nth(1))
         .unwrap_or(0.0);
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
-    let blocks: Vec<f64> = metrics.lines().skip(2).filter_map(|l| l.split(',').nth(9)?.parse().ok()).collect();
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(RunRates { env_steps, block_updates: blocks.iter().sum::<f64>() / blocks.len().max(1) as f64 })
+    let mut lines = metrics.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(env), Some(update), Some(wall), Some(lag)) =
+        (column("env_step"), column("update"), column("wall_seconds"), column("policy_lag"))
+    else {
+        anyhow::bail!("the benchmark run's metrics.csv lacks a column anf writes:\n{metrics}");
+    };
+    let rows: Vec<Vec<f64>> =
+        lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap_or(f64::NAN)).collect()).collect();
+    anyhow::ensure!(rows.len() >= 2, "the benchmark run wrote fewer than two metrics blocks: give it more updates");
+    let (first, last) = (&rows[0], &rows[rows.len() - 1]);
+    let seconds = last[wall] - first[wall];
+    let after_first = &rows[1..];
+    let mean = |c: usize| after_first.iter().map(|r| r[c]).sum::<f64>() / after_first.len() as f64;
+    Ok(RunRates {
+        env_steps,
+        training_env_steps: (last[env] - first[env]) / seconds,
+        training_updates: (last[update] - first[update]) / seconds,
+        policy_lag: mean(lag),
+    })
 }
 
-pub fn bench_system(steps: u64) -> anyhow::Result<()> {
+pub fn bench_system(steps: u64, ratio: runconfig::ReplayRatio, updates: u64) -> anyhow::Result<()> {
     let words = |s: &str| s.split_whitespace().map(str::to_owned).collect::<Vec<_>>();
     println!(
         "actor-only throughput: HalfCheetah-v3, n_f 0.9, uniform random actions, learner taking in without training"
@@ -561,22 +593,35 @@ pub fn bench_system(steps: u64) -> anyhow::Result<()> {
         println!("  {label}: median {:.0} us, max {:.0} us over 200 publishes", latency.0, latency.1);
     }
     println!();
-    println!("full training throughput, HalfCheetah-v3 n_f 0.9 ANF-SAC, 1000 random + 4000 training steps");
-    let base = "--task HalfCheetah-v3 --noise-fraction 0.9 --algorithm ANF-SAC --random-steps 1000 --steps 4000 --eval-every 2000 --eval-episodes 1";
-    println!("  (mean updates/s of the metrics blocks after the first, wall clock; best of 2 runs each)");
-    let best = |command: &str| -> anyhow::Result<f64> {
+    let (p, q) = ratio.fraction();
+    let train_steps = (u128::from(updates) * u128::from(q)).div_ceil(u128::from(p));
+    println!(
+        "full training, HalfCheetah-v3 n_f 0.9 ANF-SAC, replay ratio {ratio}: 1000 random + {train_steps} training \
+         steps ({updates} updates)"
+    );
+    let base = format!(
+        "--task HalfCheetah-v3 --noise-fraction 0.9 --algorithm ANF-SAC --random-steps 1000 --steps {train_steps} \
+         --replay-ratio {ratio} --eval-every {} --eval-episodes 1",
+        train_steps.div_ceil(2)
+    );
+    println!(
+        "  (env steps/s and updates/s from the end of the first metrics block to the last, on the learner's wall \
+         clock; policy lag in updates, mean over those blocks; best of 2 runs by updates/s)"
+    );
+    let best = |command: &str| -> anyhow::Result<RunRates> {
         let runs = [system_run(&words(command))?, system_run(&words(command))?];
-        Ok(runs.iter().map(|r| r.block_updates).fold(0.0, f64::max))
+        Ok(runs.into_iter().max_by(|a, b| a.training_updates.total_cmp(&b.training_updates)).expect("two runs"))
+    };
+    println!("{:>30} {:>12} {:>11} {:>11}", "", "env steps/s", "updates/s", "policy lag");
+    let line = |label: &str, r: &RunRates| {
+        println!("{label:>30} {:>12.1} {:>11.1} {:>11.1}", r.training_env_steps, r.training_updates, r.policy_lag);
     };
     let local = best(&format!("train-local {base}"))?;
-    let distributed = best(&format!("train {base} --actors 1"))?;
-    let lockstep = best(&format!("train {base} --lockstep"))?;
-    println!("  train-local: {local:.1} updates/s");
-    println!(
-        "  train, 1 actor, max lead 64: {distributed:.1} updates/s ({:+.1}%)",
-        (distributed / local - 1.0) * 100.0
-    );
-    println!("  train, lockstep: {lockstep:.1} updates/s ({:+.1}%)", (lockstep / local - 1.0) * 100.0);
+    line("train-local", &local);
+    line("train, lockstep", &best(&format!("train {base} --lockstep"))?);
+    for actors in [1, 2, 4] {
+        line(&format!("train, {actors} actors, max lead 64"), &best(&format!("train {base} --actors {actors}"))?);
+    }
     Ok(())
 }
 

@@ -368,8 +368,10 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         bail!("{} of {} runs failed; run the same command again to retry them", failures.len(), plan.runs().count());
     }
     let report_dir = dir.join("report");
-    let command = format!("anf report {} --out {}", dir.display(), report_dir.display());
-    let summary = report::write_report(&[dir.to_owned()], &report_dir, &command)
+    let wall_time = if plan.report_wall_time { " --wall-time" } else { "" };
+    let command = format!("anf report {}{wall_time} --out {}", dir.display(), report_dir.display());
+    let options = report::ReportOptions { wall_time: plan.report_wall_time };
+    let summary = report::write_report(&[dir.to_owned()], &report_dir, &command, options)
         .with_context(|| format!("every run finished, but the report into {} failed", report_dir.display()))?;
     println!(
         "{}",

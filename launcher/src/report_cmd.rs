@@ -14,13 +14,19 @@ pub struct ReportArgs {
     /// Where to write report.md, the CSV files and plots/ [default: <first input>/report].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Also plot the learning curves against the learner's wall-clock hours (from each run's
+    /// metrics.csv): what an hour buys at each replay ratio or number of actors.
+    #[arg(long)]
+    wall_time: bool,
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let out = args.out.clone().unwrap_or_else(|| args.inputs[0].join("report"));
     let inputs: Vec<String> = args.inputs.iter().map(|p| p.display().to_string()).collect();
-    let command = format!("anf report {} --out {}", inputs.join(" "), out.display());
-    let summary = report::write_report(&args.inputs, &out, &command).context("cannot make the report")?;
+    let wall_time = if args.wall_time { " --wall-time" } else { "" };
+    let command = format!("anf report {}{wall_time} --out {}", inputs.join(" "), out.display());
+    let options = report::ReportOptions { wall_time: args.wall_time };
+    let summary = report::write_report(&args.inputs, &out, &command, options).context("cannot make the report")?;
     println!(
         "{} ({} runs, {} complete; CSV files and plots/ beside it)",
         summary.markdown.display(),

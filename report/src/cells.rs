@@ -26,6 +26,7 @@ pub fn settings(config: &TrainConfig) -> BTreeMap<String, String> {
             "noise.distribution.std" => "sigma",
             "noise.permute_every" => "T_p",
             "train_steps" => "steps",
+            "replay_ratio" => "R",
             "replay.noise_replay" => "replay_noise",
             "replay.permutation_replay" => "replay_permutation",
             other => other,
@@ -119,7 +120,7 @@ pub fn group(runs: &[RunData]) -> (Vec<Cell>, Vec<String>) {
 
 /// Where a setting goes in a label: the paper's own axes first.
 fn label_order(name: &str) -> (usize, String) {
-    const FIRST: [&str; 12] = [
+    const FIRST: [&str; 13] = [
         "algorithm",
         "task",
         "n_f",
@@ -130,6 +131,7 @@ fn label_order(name: &str) -> (usize, String) {
         "s_i",
         "s",
         "steps",
+        "R",
         "replay_noise",
         "replay_permutation",
     ];

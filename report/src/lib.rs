@@ -3,8 +3,9 @@
 //! number, learning curves, final return against n_f, and connectivity of original vs
 //! noise features; written as Markdown, CSV, PNG and SVG.
 //!
-//! Not for running anything: it only reads `config.json`, `eval.csv` and
-//! `connectivity.csv`, so it works on folders from any machine or cluster, finished or not.
+//! Not for running anything: it only reads `config.json`, `eval.csv`,
+//! `connectivity.csv` and the clock of `metrics.csv`, so it works on folders from any
+//! machine or cluster, finished or not.
 
 mod cells;
 pub mod load;
@@ -71,9 +72,18 @@ struct CellRow {
     actor_params: Option<usize>,
 }
 
+/// What a report draws beyond the paper's figures.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReportOptions {
+    /// Learning curves against the learner's wall-clock time too (from `metrics.csv`), for
+    /// runs whose speed differs (replay ratios, actors).
+    pub wall_time: bool,
+}
+
 /// Output files being written, and the text of the Markdown summary.
 struct Outputs {
     out: PathBuf,
+    options: ReportOptions,
     markdown: String,
     runs_csv: String,
     cells_csv: String,
@@ -86,7 +96,12 @@ struct Outputs {
 /// runs, or one run folder, and becomes one section) and writes into `out`:
 /// `report.md`, `runs.csv`, `cells.csv`, `curves.csv`, `final.csv`, `connectivity.csv`
 /// and `plots/*.png|svg`. `command` is printed in the report as how it was made.
-pub fn write_report(inputs: &[PathBuf], out: &Path, command: &str) -> Result<ReportSummary, ReportError> {
+pub fn write_report(
+    inputs: &[PathBuf],
+    out: &Path,
+    command: &str,
+    options: ReportOptions,
+) -> Result<ReportSummary, ReportError> {
     let write_error = |path: &Path| {
         let path = path.to_owned();
         move |source| ReportError::Write { path, source }
@@ -94,12 +109,14 @@ pub fn write_report(inputs: &[PathBuf], out: &Path, command: &str) -> Result<Rep
     std::fs::create_dir_all(out.join("plots")).map_err(write_error(&out.join("plots")))?;
     let mut outputs = Outputs {
         out: out.to_owned(),
+        options,
         markdown: String::new(),
         runs_csv: "section,run,algorithm,task,setting,seed,complete,train_step,last_return,return\n".to_owned(),
         cells_csv:
             "section,algorithm,task,setting,seeds,complete,return,ci95_low,ci95_high,paper_return,actor_params\n"
                 .to_owned(),
-        curves_csv: "section,panel,line,train_step,env_step,seeds,mean_return,ci95_low,ci95_high\n".to_owned(),
+        curves_csv: "section,panel,line,train_step,env_step,seeds,mean_return,ci95_low,ci95_high,wall_seconds\n"
+            .to_owned(),
         final_csv: "section,panel,line,n_f,seeds,return,ci95_low,ci95_high\n".to_owned(),
         connectivity_csv: "section,cell,network,env_step,update,permutation,seeds,mean_original,mean_noise,initial\n"
             .to_owned(),
@@ -321,16 +338,33 @@ fn unfinished_runs(md: &mut String, runs: &[RunData]) {
     }
 }
 
+/// One evaluation point of a cell's mean curve.
+struct CurvePoint {
+    train_step: u64,
+    env_step: u64,
+    ci: MeanCi,
+    /// The mean wall-clock seconds at which the cell's runs reached it (`None` unless every
+    /// one of them recorded its clock).
+    wall_seconds: Option<f64>,
+}
+
 /// Mean curve of a cell: at every evaluation point, over the runs that reached it.
-fn cell_curve(runs: &[RunData], cell: &Cell) -> Vec<(u64, u64, MeanCi)> {
-    let mut by_step: BTreeMap<u64, (u64, Vec<f64>)> = BTreeMap::new();
+fn cell_curve(runs: &[RunData], cell: &Cell) -> Vec<CurvePoint> {
+    let mut by_step: BTreeMap<u64, Vec<&Eval>> = BTreeMap::new();
     for &i in &cell.runs {
         for eval in &runs[i].evals {
-            let entry = by_step.entry(eval.train_step).or_insert((eval.env_step, Vec::new()));
-            entry.1.push(eval.mean_return);
+            by_step.entry(eval.train_step).or_default().push(eval);
         }
     }
-    by_step.into_iter().filter_map(|(step, (env, values))| mean_ci(&values).map(|ci| (step, env, ci))).collect()
+    by_step
+        .into_iter()
+        .filter_map(|(train_step, evals)| {
+            let values: Vec<f64> = evals.iter().map(|e| e.mean_return).collect();
+            let wall: Option<Vec<f64>> = evals.iter().map(|e| e.wall_seconds).collect();
+            let wall_seconds = wall.map(|t| t.iter().sum::<f64>() / t.len() as f64);
+            mean_ci(&values).map(|ci| CurvePoint { train_step, env_step: evals[0].env_step, ci, wall_seconds })
+        })
+        .collect()
 }
 
 fn point(x: f64, ci: &MeanCi) -> Point {
@@ -363,25 +397,33 @@ fn learning_curves(
     let _ = writeln!(outputs.markdown, "### Learning curves\n");
     for (title, members) in panels(cells, varying, &[]) {
         let mut series = Vec::new();
+        let mut timed = Vec::new();
         for (colour, cell) in members.iter().enumerate() {
             let curve = cell_curve(runs, cell);
-            for (step, env, ci) in &curve {
-                let (low, high) = ci.bounds();
+            for p in &curve {
+                let (low, high) = p.ci.bounds();
                 let _ = writeln!(
                     outputs.curves_csv,
-                    "{name},{},{},{step},{env},{},{},{low},{high}",
+                    "{name},{},{},{},{},{},{},{low},{high},{}",
                     title.replace(',', ";"),
                     cell.get("algorithm"),
-                    ci.n,
-                    ci.mean
+                    p.train_step,
+                    p.env_step,
+                    p.ci.n,
+                    p.ci.mean,
+                    p.wall_seconds.map_or(String::new(), |t| t.to_string()),
                 );
             }
+            let label = format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len());
             series.push(Series {
-                label: format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len()),
-                points: curve.iter().map(|(_, env, ci)| point(*env as f64, ci)).collect(),
+                label: label.clone(),
+                points: curve.iter().map(|p| point(p.env_step as f64, &p.ci)).collect(),
                 colour,
                 dashed: false,
             });
+            let points: Option<Vec<Point>> =
+                curve.iter().map(|p| p.wall_seconds.map(|t| point(t / 3600.0, &p.ci))).collect();
+            timed.push(points.map(|points| Series { label, points, colour, dashed: false }));
         }
         let file = format!("curves-{}-{}", slug(name), slug(&title));
         let chart = LineChart {
@@ -393,6 +435,11 @@ fn learning_curves(
             marks: Vec::new(),
         };
         outputs.chart(&file, &title, &chart)?;
+        // Against the wall clock, where asked for and every run of the panel has its clock.
+        if let Some(series) = timed.into_iter().collect::<Option<Vec<Series>>>().filter(|_| outputs.options.wall_time) {
+            let chart = LineChart { x_label: "wall-clock hours (learner)".to_owned(), series, ..chart };
+            outputs.chart(&format!("{file}-wall"), &format!("{title}, against wall-clock time"), &chart)?;
+        }
     }
     Ok(())
 }

@@ -40,6 +40,9 @@ pub struct Eval {
     pub permutation: u32,
     /// Mean return of the episodes.
     pub mean_return: f64,
+    /// The learner's wall-clock seconds when it reached this point (from `metrics.csv`'s
+    /// clock, interpolated between its rows; `None` without one).
+    pub wall_seconds: Option<f64>,
 }
 
 /// One connectivity row of an input layer.
@@ -142,9 +145,12 @@ pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
                 env_step: row.number("env_step")?,
                 permutation: row.number_or("permutation", 0)?,
                 mean_return: row.number("mean_return")?,
+                wall_seconds: None,
             })
         })
-        .collect::<Result<Vec<_>, LoadError>>()?;
+        .collect::<Result<Vec<Eval>, LoadError>>()?;
+    let clock = wall_clock(&dir.join("metrics.csv"))?;
+    let evals = evals.into_iter().map(|e| Eval { wall_seconds: at_env_step(&clock, e.env_step), ..e }).collect();
     let connectivity_path = dir.join("connectivity.csv");
     let connectivity = if connectivity_path.is_file() {
         read_table(&connectivity_path)?
@@ -167,6 +173,36 @@ pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
         Vec::new()
     };
     Ok(RunData { dir: dir.to_owned(), config, evals, connectivity })
+}
+
+/// `metrics.csv`'s clock: (env step, the learner's wall seconds) of every row, after (0, 0) for
+/// the learner's start. Empty without the file or its `wall_seconds` column (runs of older
+/// versions).
+fn wall_clock(path: &Path) -> Result<Vec<(u64, f64)>, LoadError> {
+    if !path.is_file() {
+        return Ok(Vec::new());
+    }
+    let table = read_table(path)?;
+    if !table.header.iter().any(|h| h == "wall_seconds") {
+        return Ok(Vec::new());
+    }
+    let rows = table
+        .rows()
+        .map(|row| Ok((row.number("env_step")?, row.number("wall_seconds")?)))
+        .collect::<Result<Vec<(u64, f64)>, LoadError>>()?;
+    Ok(std::iter::once((0, 0.0)).chain(rows).collect())
+}
+
+/// The wall seconds at `env_step`, linear between the two clock rows around it (`None` past
+/// the last row: no time is made up).
+fn at_env_step(clock: &[(u64, f64)], env_step: u64) -> Option<f64> {
+    let after = clock.iter().position(|&(step, _)| step >= env_step)?;
+    let (step1, t1) = clock[after];
+    if after == 0 || step1 == env_step {
+        return Some(t1);
+    }
+    let (step0, t0) = clock[after - 1];
+    Some(t0 + (t1 - t0) * (env_step - step0) as f64 / (step1 - step0) as f64)
 }
 
 /// One data row of a CSV file, with its header.

@@ -66,7 +66,8 @@ fn cells_curves_and_connectivity_hold_the_hand_computed_numbers() {
     run(&runs, "SAC", 1, 10.0, 100, 0.0);
     run(&runs, "SAC", 2, 20.0, 50, 0.0);
     let out = dir.path().join("report");
-    let summary = report::write_report(std::slice::from_ref(&runs), &out, "anf report fixture").unwrap();
+    let summary =
+        report::write_report(std::slice::from_ref(&runs), &out, "anf report fixture", Default::default()).unwrap();
     assert_eq!((summary.runs, summary.complete), (6, 5));
 
     let cells = rows(&out.join("cells.csv"));
@@ -129,6 +130,74 @@ fn cells_curves_and_connectivity_hold_the_hand_computed_numbers() {
 #[test]
 fn a_folder_without_runs_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
-    let err = report::write_report(&[dir.path().to_owned()], &dir.path().join("out"), "x").unwrap_err();
+    let err =
+        report::write_report(&[dir.path().to_owned()], &dir.path().join("out"), "x", Default::default()).unwrap_err();
     assert!(err.to_string().contains("no run folders"), "{err}");
+}
+
+/// A run at replay ratio `ratio` whose learner's clock (metrics.csv) ran `seconds_per_step`
+/// per env step after a random phase of 1000 steps that took 2 s; evaluations at training
+/// steps 0, 50, 100 returning `base + step`.
+fn timed_run(dir: &Path, ratio: &str, seed: u64, base: f64, seconds_per_step: f64) {
+    let mut config = runconfig::TrainConfig::paper(
+        taskspec::TaskConfig::new(taskspec::TaskName::Hopper),
+        noise::NoiseSpec::default(),
+        agents::AgentConfig::paper("SAC".parse().unwrap()),
+        seed,
+    );
+    (config.train_steps, config.eval_every, config.random_steps) = (100, 50, 1000);
+    config.replay_ratio = ratio.parse().unwrap();
+    let run = dir.join(format!("r{ratio}-{seed}").replace('/', "_"));
+    std::fs::create_dir_all(&run).unwrap();
+    runconfig::save(&config, &run.join("config.json")).unwrap();
+    let mut eval = "train_step,env_step,update,permutation,mean_return,return_0\n".to_owned();
+    for step in [0u64, 50, 100] {
+        let _ = writeln!(eval, "{step},{},0,0,{r},{r}", 1000 + step, r = base + step as f64);
+    }
+    std::fs::write(run.join("eval.csv"), eval).unwrap();
+    // Rows at env steps 1000 (2 s), 1040 and 1100.
+    let mut metrics = "env_step,update,updates_per_second,wall_seconds,policy_lag\n".to_owned();
+    for env_step in [1000u64, 1040, 1100] {
+        let _ = writeln!(metrics, "{env_step},0,1,{},0", 2.0 + (env_step - 1000) as f64 * seconds_per_step);
+    }
+    std::fs::write(run.join("metrics.csv"), metrics).unwrap();
+}
+
+#[test]
+fn cells_name_the_replay_ratio_and_curves_carry_the_learners_wall_clock() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("ratios");
+    timed_run(&runs, "1", 0, 0.0, 1.0);
+    timed_run(&runs, "1", 1, 10.0, 3.0);
+    timed_run(&runs, "1/4", 0, 5.0, 0.25);
+    let out = dir.path().join("report");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
+    let cells = rows(&out.join("cells.csv"));
+    let mut settings: Vec<&str> = cells.iter().map(|c| c["setting"].as_str()).collect();
+    settings.sort_unstable();
+    assert_eq!(settings, ["n_f 0; R 1", "n_f 0; R 1/4"]);
+    let curves = rows(&out.join("curves.csv"));
+    let at = |line_setting: &str, step: &str| {
+        curves.iter().find(|c| c["panel"].ends_with(line_setting) && c["train_step"] == step).unwrap().clone()
+    };
+    // R 1, step 50 (env step 1050): seed 0 at 2 + 40 + 10 = 52 s; seed 1 at 2 + 120 + 30 = 152 s.
+    assert!((number(&at("R 1", "50"), "wall_seconds") - 102.0).abs() < 1e-9);
+    // Step 0 (env step 1000) is the first row itself: 2 s; 1/4 at step 100: 2 + 25 = 27 s.
+    assert!((number(&at("R 1", "0"), "wall_seconds") - 2.0).abs() < 1e-9);
+    assert!((number(&at("R 1/4", "100"), "wall_seconds") - 27.0).abs() < 1e-9);
+    assert!(!out.join("plots/curves-ratios-hopper-v3-n-f-0-r-1-wall.png").exists(), "only when asked for");
+    let options = report::ReportOptions { wall_time: true };
+    report::write_report(std::slice::from_ref(&runs), &out, "x", options).unwrap();
+    for name in ["curves-ratios-hopper-v3-n-f-0-r-1-wall", "curves-ratios-hopper-v3-n-f-0-r-1-4-wall"] {
+        assert_eq!(image_size(&out.join(format!("plots/{name}.png"))), report::plots::SIZE, "{name}");
+    }
+    // A run without a clock (an older version's metrics.csv) gets no wall-time curve.
+    let old = runs.join("r1-0/metrics.csv");
+    std::fs::write(&old, "env_step,update,updates_per_second,policy_lag\n1100,0,1,0\n").unwrap();
+    let out = dir.path().join("again");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", options).unwrap();
+    assert!(!out.join("plots/curves-ratios-hopper-v3-n-f-0-r-1-wall.png").exists());
+    let curves = rows(&out.join("curves.csv"));
+    let at_50 = curves.iter().find(|c| c["panel"].ends_with("R 1") && c["train_step"] == "50").unwrap();
+    assert_eq!((at_50["seeds"].as_str(), at_50["wall_seconds"].as_str()), ("2", ""), "its returns still count");
 }
