@@ -397,7 +397,6 @@ fn learning_curves(
     let _ = writeln!(outputs.markdown, "### Learning curves\n");
     for (title, members) in panels(cells, varying, &[]) {
         let mut series = Vec::new();
-        let mut timed = Vec::new();
         for (colour, cell) in members.iter().enumerate() {
             let curve = cell_curve(runs, cell);
             for p in &curve {
@@ -414,16 +413,12 @@ fn learning_curves(
                     p.wall_seconds.map_or(String::new(), |t| t.to_string()),
                 );
             }
-            let label = format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len());
             series.push(Series {
-                label: label.clone(),
+                label: format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len()),
                 points: curve.iter().map(|p| point(p.env_step as f64, &p.ci)).collect(),
                 colour,
                 dashed: false,
             });
-            let points: Option<Vec<Point>> =
-                curve.iter().map(|p| p.wall_seconds.map(|t| point(t / 3600.0, &p.ci))).collect();
-            timed.push(points.map(|points| Series { label, points, colour, dashed: false }));
         }
         let file = format!("curves-{}-{}", slug(name), slug(&title));
         let chart = LineChart {
@@ -435,11 +430,62 @@ fn learning_curves(
             marks: Vec::new(),
         };
         outputs.chart(&file, &title, &chart)?;
-        // Against the wall clock, where asked for and every run of the panel has its clock.
-        if let Some(series) = timed.into_iter().collect::<Option<Vec<Series>>>().filter(|_| outputs.options.wall_time) {
-            let chart = LineChart { x_label: "wall-clock hours (learner)".to_owned(), series, ..chart };
-            outputs.chart(&format!("{file}-wall"), &format!("{title}, against wall-clock time"), &chart)?;
+    }
+    if outputs.options.wall_time {
+        wall_time_curves(outputs, name, runs, cells, varying)?;
+    }
+    Ok(())
+}
+
+/// What an hour buys: per algorithm and task, one line per setting (replay ratios, actors)
+/// against the learner's wall-clock hours, for the cells whose every run recorded its clock.
+fn wall_time_curves(
+    outputs: &mut Outputs,
+    name: &str,
+    runs: &[RunData],
+    cells: &[Cell],
+    varying: &[String],
+) -> Result<(), ReportError> {
+    let _ = writeln!(outputs.markdown, "### Learning curves against wall-clock time\n");
+    let mut groups: Vec<(String, Vec<&Cell>)> = Vec::new();
+    for cell in cells {
+        let title = format!("{}, {}", cell.get("algorithm"), cell.get("task"));
+        match groups.iter_mut().find(|g| g.0 == title) {
+            Some(group) => group.1.push(cell),
+            None => groups.push((title, vec![cell])),
         }
+    }
+    for (title, members) in groups {
+        let series: Vec<Series> = members
+            .iter()
+            .enumerate()
+            .filter_map(|(colour, cell)| {
+                let curve = cell_curve(runs, cell);
+                let points: Option<Vec<Point>> =
+                    curve.iter().map(|p| p.wall_seconds.map(|t| point(t / 3600.0, &p.ci))).collect();
+                let setting = cells::setting_label(cell, varying, &["algorithm"]);
+                points.map(|points| Series {
+                    label: format!("{setting} ({} seeds)", cell.runs.len()),
+                    points,
+                    colour,
+                    dashed: false,
+                })
+            })
+            .collect();
+        if series.is_empty() {
+            let _ = writeln!(outputs.markdown, "{title}: no run of it recorded the learner's clock.\n");
+            continue;
+        }
+        let chart = LineChart {
+            title: format!("{title}, against wall-clock time"),
+            x_label: "wall-clock hours (the learner's, from metrics.csv)".to_owned(),
+            y_label: "evaluation return".to_owned(),
+            series,
+            reference: None,
+            marks: Vec::new(),
+        };
+        let file = format!("wall-{}-{}", slug(name), slug(&title));
+        outputs.chart(&file, &chart.title.clone(), &chart)?;
     }
     Ok(())
 }

@@ -185,18 +185,20 @@ fn cells_name_the_replay_ratio_and_curves_carry_the_learners_wall_clock() {
     // Step 0 (env step 1000) is the first row itself: 2 s; 1/4 at step 100: 2 + 25 = 27 s.
     assert!((number(&at("R 1", "0"), "wall_seconds") - 2.0).abs() < 1e-9);
     assert!((number(&at("R 1/4", "100"), "wall_seconds") - 27.0).abs() < 1e-9);
-    assert!(!out.join("plots/curves-ratios-hopper-v3-n-f-0-r-1-wall.png").exists(), "only when asked for");
+    let wall = "plots/wall-ratios-sac-hopper-v3.png";
+    assert!(!out.join(wall).exists(), "only when asked for");
     let options = report::ReportOptions { wall_time: true };
     report::write_report(std::slice::from_ref(&runs), &out, "x", options).unwrap();
-    for name in ["curves-ratios-hopper-v3-n-f-0-r-1-wall", "curves-ratios-hopper-v3-n-f-0-r-1-4-wall"] {
-        assert_eq!(image_size(&out.join(format!("plots/{name}.png"))), report::plots::SIZE, "{name}");
-    }
+    assert_eq!(image_size(&out.join(wall)), report::plots::SIZE);
+    let svg = std::fs::read_to_string(out.join("plots/wall-ratios-sac-hopper-v3.svg")).unwrap();
+    assert!(svg.contains("n_f 0, R 1 (2 seeds)") && svg.contains("n_f 0, R 1/4 (1 seeds)"), "one line per ratio");
     // A run without a clock (an older version's metrics.csv) gets no wall-time curve.
     let old = runs.join("r1-0/metrics.csv");
     std::fs::write(&old, "env_step,update,updates_per_second,policy_lag\n1100,0,1,0\n").unwrap();
     let out = dir.path().join("again");
     report::write_report(std::slice::from_ref(&runs), &out, "x", options).unwrap();
-    assert!(!out.join("plots/curves-ratios-hopper-v3-n-f-0-r-1-wall.png").exists());
+    let svg = std::fs::read_to_string(out.join("plots/wall-ratios-sac-hopper-v3.svg")).unwrap();
+    assert!(!svg.contains("R 1 (") && svg.contains("R 1/4"), "R 1 lost its clock: no line");
     let curves = rows(&out.join("curves.csv"));
     let at_50 = curves.iter().find(|c| c["panel"].ends_with("R 1") && c["train_step"] == "50").unwrap();
     assert_eq!((at_50["seeds"].as_str(), at_50["wall_seconds"].as_str()), ("2", ""), "its returns still count");
