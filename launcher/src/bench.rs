@@ -507,19 +507,15 @@ fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
     (calls as f64 / start.elapsed().as_secs_f64(), calls)
 }
 
-/// A run's figures. `env_steps`: env steps/s from the learner's log (first to last transition
-/// taken in). The rest from `metrics.csv`, from the end of its first block (which holds the
-/// start-up: thread pools, first page faults) to its last row, on the learner's wall clock:
-/// env steps/s and updates/s of training, and the blocks' mean policy lag.
-struct RunRates {
+/// What a benchmark run left: env steps/s from the learner's log (first to last transition
+/// taken in) and its `metrics.csv`.
+struct RunOutput {
     env_steps: f64,
-    training_env_steps: f64,
-    training_updates: f64,
-    policy_lag: f64,
+    metrics: String,
 }
 
 /// Runs `anf` with `args` (from this binary's folder) in a scratch run folder.
-fn system_run(args: &[String]) -> anyhow::Result<RunRates> {
+fn system_run(args: &[String]) -> anyhow::Result<RunOutput> {
     let dir = std::env::temp_dir().join(format!("anf-bench-{}-{}", std::process::id(), rand::random::<u32>()));
     let mut all = args.to_vec();
     all.extend(["--run-dir".to_owned(), dir.to_string_lossy().into_owned()]);
@@ -533,6 +529,19 @@ fn system_run(args: &[String]) -> anyhow::Result<RunRates> {
         .unwrap_or(0.0);
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(RunOutput { env_steps, metrics })
+}
+
+/// A training run's figures from its `metrics.csv`, from the end of its first block (which
+/// holds the start-up: thread pools, first page faults) to its last row, on the learner's wall
+/// clock: env steps/s, updates/s and the blocks' mean policy lag.
+struct TrainingRates {
+    env_steps: f64,
+    updates: f64,
+    policy_lag: f64,
+}
+
+fn training_rates(metrics: &str) -> anyhow::Result<TrainingRates> {
     let mut lines = metrics.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let column = |name: &str| header.iter().position(|h| *h == name);
@@ -547,12 +556,10 @@ fn system_run(args: &[String]) -> anyhow::Result<RunRates> {
     let (first, last) = (&rows[0], &rows[rows.len() - 1]);
     let seconds = last[wall] - first[wall];
     let after_first = &rows[1..];
-    let mean = |c: usize| after_first.iter().map(|r| r[c]).sum::<f64>() / after_first.len() as f64;
-    Ok(RunRates {
-        env_steps,
-        training_env_steps: (last[env] - first[env]) / seconds,
-        training_updates: (last[update] - first[update]) / seconds,
-        policy_lag: mean(lag),
+    Ok(TrainingRates {
+        env_steps: (last[env] - first[env]) / seconds,
+        updates: (last[update] - first[update]) / seconds,
+        policy_lag: after_first.iter().map(|r| r[lag]).sum::<f64>() / after_first.len() as f64,
     })
 }
 
@@ -608,13 +615,16 @@ pub fn bench_system(steps: u64, ratio: runconfig::ReplayRatio, updates: u64) -> 
         "  (env steps/s and updates/s from the end of the first metrics block to the last, on the learner's wall \
          clock; policy lag in updates, mean over those blocks; best of 2 runs by updates/s)"
     );
-    let best = |command: &str| -> anyhow::Result<RunRates> {
-        let runs = [system_run(&words(command))?, system_run(&words(command))?];
-        Ok(runs.into_iter().max_by(|a, b| a.training_updates.total_cmp(&b.training_updates)).expect("two runs"))
+    let best = |command: &str| -> anyhow::Result<TrainingRates> {
+        let runs = [
+            training_rates(&system_run(&words(command))?.metrics)?,
+            training_rates(&system_run(&words(command))?.metrics)?,
+        ];
+        Ok(runs.into_iter().max_by(|a, b| a.updates.total_cmp(&b.updates)).expect("two runs"))
     };
     println!("{:>30} {:>12} {:>11} {:>11}", "", "env steps/s", "updates/s", "policy lag");
-    let line = |label: &str, r: &RunRates| {
-        println!("{label:>30} {:>12.1} {:>11.1} {:>11.1}", r.training_env_steps, r.training_updates, r.policy_lag);
+    let line = |label: &str, r: &TrainingRates| {
+        println!("{label:>30} {:>12.1} {:>11.1} {:>11.1}", r.env_steps, r.updates, r.policy_lag);
     };
     let local = best(&format!("train-local {base}"))?;
     line("train-local", &local);

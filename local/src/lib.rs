@@ -1,6 +1,6 @@
 //! The single-process trainer (`anf train-local`): the same learner core,
 //! actor steps and evaluation loop as a distributed run, in one process over
-//! the in-process transport, in lockstep (one update per env step, each step
+//! the in-process transport, in lockstep (the replay ratio's updates after each env step, each step
 //! acted with the newest params): the actor steps on the learner's thread,
 //! the evaluation loop has a thread of its own. It is the reference a
 //! distributed run with one actor in lockstep reproduces bit for bit.
