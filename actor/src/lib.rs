@@ -22,8 +22,7 @@ use protocol::RunId;
 use runconfig::{EVAL_ACTOR_ID, EvalLog};
 use std::path::{Path, PathBuf};
 use tasks::{Assets, NoisyTask, Task};
-use transport::ProgressSource;
-use transport::shm::{RunDims, ShmActor, ShmEvaluation};
+use transport::RunDims;
 
 /// Why an actor or the evaluation loop stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -109,7 +108,8 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         Ok(NoisyTask::new(Task::new(config.task, &Assets::locate(None))?, &config.noise, config.seed, stream_id)?)
     };
     let mut env = new_env(stream_id)?;
-    let mut link = ShmActor::open(&who.run_id, &config, who.actor_id, who.generation, dims_of(&env))?;
+    let link = links::Link::Shm { run_id: who.run_id.clone() };
+    let mut link = links::open_actor(&link, &config, who.actor_id, who.generation, dims_of(&env))?;
     let saving = if config.system.sync == runconfig::SyncMode::Lockstep {
         let restore = if who.start == Start::Joining {
             // In lockstep the learner's count waits for this actor, so it is the checkpoint's.
@@ -134,7 +134,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         None
     };
     let place = ActorPlace { actor_id: who.actor_id, stream_id, start: who.start };
-    actor_loop(&config, &mut env, &mut link, place, saving)
+    actor_loop(&config, &mut env, link.as_mut(), place, saving)
 }
 
 /// Runs the evaluation actor process until every evaluation point of the run is evaluated or
@@ -152,6 +152,6 @@ pub fn run_eval_actor(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<u6
     } else {
         (EvalLog::create(run_dir, config.eval_episodes)?, Vec::new())
     };
-    let mut source = ShmEvaluation::open(run_dir, run_id, &config)?;
-    evaluation_loop(&config, &mut env, &mut source, Some(&mut log), &evaluated, &mut |_| {})
+    let mut source = links::open_evaluation(run_dir, run_id, &config)?;
+    evaluation_loop(&config, &mut env, source.as_mut(), Some(&mut log), &evaluated, &mut |_| {})
 }

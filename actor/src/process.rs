@@ -15,7 +15,7 @@ use tasks::{Environment, NoisyTask, TaskSpec};
 use transport::{ActorEnd, FlowControl, Progress, RunState, Transition, TransportError};
 
 /// How long an actor waits for the learner at start before giving up.
-pub use transport::shm::STARTUP_TIMEOUT;
+pub use transport::STARTUP_TIMEOUT;
 /// How often a waiting actor looks again (progress events usually wake it sooner).
 const POLL: Duration = Duration::from_millis(100);
 /// How long the learner may go without a new transition in the run's final window before an

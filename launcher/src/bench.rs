@@ -656,10 +656,9 @@ fn plain_task_rate(budget: Duration) -> anyhow::Result<f64> {
 /// (spinning readers on a 2-core machine would measure the scheduler), then
 /// take the snapshot and build the policy; they report back on a channel.
 fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> {
-    use protocol::{
-        Capacity, ParamsPublisher, ParamsSubscriber, ProcessNode, ProgressListener, ProgressNotifier, Role,
-    };
+    use protocol::Role;
     use std::sync::{Barrier, mpsc};
+    use transport_shm::{Capacity, ParamsPublisher, ParamsSubscriber, ProcessNode, ProgressListener, ProgressNotifier};
     let run = protocol::RunId::new(&format!("bench{}", std::process::id()))?;
     let capacity = Capacity { max_actors: 2, max_eval_actors: 0 };
     let spec = NoiseSpec { noise_fraction: NoiseFraction::new(0.9)?, ..NoiseSpec::default() };
@@ -724,7 +723,7 @@ fn broadcast_latency(d_og: usize, actions: usize) -> anyhow::Result<(f64, f64)> 
         Ok(())
     })?;
     drop((publisher, notifier, learner));
-    let _ = protocol::remove_run_resources(&run);
+    let _ = transport_shm::remove_run_resources(&run);
     latencies.sort_by(f64::total_cmp);
     Ok((latencies[latencies.len() / 2], *latencies.last().expect("rounds > 0")))
 }

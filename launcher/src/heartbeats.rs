@@ -1,9 +1,10 @@
 //! The launcher's view of the heartbeats of the run's processes: which fell silent, which
 //! beat again, which are hung.
 
-use protocol::{HeartbeatSubscriber, ProcessNode, Role};
+use protocol::Role;
 use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
+use transport_shm::{HeartbeatSubscriber, ProcessNode};
 
 /// A process of the run, as heartbeats name it.
 pub type Who = (Role, u32);
@@ -60,7 +61,7 @@ pub struct HeartbeatWatch {
 impl HeartbeatWatch {
     /// Watches the run of `node`; a process silent for `hang_timeout` is hung (`None`: never,
     /// silence is only reported).
-    pub fn new(node: &ProcessNode, hang_timeout: Option<Duration>) -> Result<HeartbeatWatch, protocol::OpenError> {
+    pub fn new(node: &ProcessNode, hang_timeout: Option<Duration>) -> Result<HeartbeatWatch, transport_shm::OpenError> {
         let now = Instant::now();
         Ok(HeartbeatWatch {
             subscriber: HeartbeatSubscriber::open(node)?,
@@ -84,7 +85,7 @@ impl HeartbeatWatch {
     }
 
     /// Takes every queued beat and looks at the processes in `expected`.
-    pub fn check(&mut self, expected: &[Who]) -> Result<Vec<Liveness>, protocol::ReceiveError> {
+    pub fn check(&mut self, expected: &[Who]) -> Result<Vec<Liveness>, transport_shm::ReceiveError> {
         let mut found = Vec::new();
         let now = Instant::now();
         let gap = now - self.last_look;
@@ -99,7 +100,7 @@ impl HeartbeatWatch {
                 Ok(Some(beat)) => beat,
                 Ok(None) => break,
                 // A garbled beat (another version, a stray writer) is not a reason to end the run.
-                Err(error @ protocol::ReceiveError::Invalid { .. }) => {
+                Err(error @ transport_shm::ReceiveError::Invalid { .. }) => {
                     found.push(Liveness::Refused(error.to_string()));
                     continue;
                 }

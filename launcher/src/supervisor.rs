@@ -6,12 +6,13 @@
 use crate::heartbeats::{HeartbeatWatch, Liveness, Who};
 use crate::progress_view::ProgressView;
 use anyhow::{Context, bail};
-use protocol::{Command, Control, ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
+use protocol::{Command, Control, Role, RunId};
 use runconfig::{RunPhase, RunState, TrainConfig};
 use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use transport_shm::{ControlPublisher, ProcessNode, ProgressSubscriber};
 
 /// Restarts of the evaluation actor a run allows: one that fails again and again fails on
 /// something a restart cannot mend (a bad policy file, say), and the run then reports the
@@ -421,7 +422,7 @@ impl Supervisor {
         let interrupted = self.channels.node.termination_requested();
         drop(self.heartbeats);
         drop(self.channels);
-        match protocol::remove_run_resources(&self.spawner.run_id) {
+        match transport_shm::remove_run_resources(&self.spawner.run_id) {
             Ok(report) => self.log.note(&format!("removed shared memory: {report:?}")),
             Err(e) => self.log.note(&format!("could not remove shared memory: {e}")),
         }

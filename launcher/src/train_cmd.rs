@@ -7,10 +7,11 @@ use crate::run_args::{TrainArgs, run_dir};
 use crate::supervisor::{Channels, LauncherLog, Spawner, Supervisor};
 use anyhow::{Context, bail};
 use clap::Args;
-use protocol::{ControlPublisher, ProcessNode, ProgressSubscriber, Role, RunId};
+use protocol::{Role, RunId};
 use runconfig::{LockKind, RunLock, RunPhase, RunState, SyncMode, SystemConfig, TrainConfig};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use transport_shm::{ControlPublisher, ProcessNode, ProgressSubscriber};
 
 /// Options of a multi-process run.
 #[derive(Debug, Args)]
@@ -214,11 +215,12 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     }
     sweep_stale_runs(&mut log);
     log.save_state(&state, &run_dir);
-    protocol::check_shm_space(shm_needed(&config)?).context("shared memory (/dev/shm) is too small for this run")?;
+    transport_shm::check_shm_space(shm_needed(&config)?)
+        .context("shared memory (/dev/shm) is too small for this run")?;
     let sync = config.system.sync;
     let resumed = if resume { ", resumed from checkpoint.bin" } else { "" };
     log.note(&format!("run id {}, {} actors, {sync:?}{resumed}", run_id.as_str(), config.system.actors));
-    let node = ProcessNode::new(&run_id, Role::Launcher, 0, transport::shm::capacity(&config))
+    let node = ProcessNode::new(&run_id, Role::Launcher, 0, transport_shm::capacity(&config))
         .context("cannot join the run's shared memory")?;
     let channels =
         Channels { control: ControlPublisher::open(&node)?, progress: ProgressSubscriber::open(&node)?, node };
@@ -236,7 +238,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         Err(e) => {
             // Nothing of the run is left running (the learner exited or was killed): its shared
             // memory goes with it.
-            if let Err(cleanup) = protocol::remove_run_resources(&run_id) {
+            if let Err(cleanup) = transport_shm::remove_run_resources(&run_id) {
                 eprintln!("could not remove the run's shared memory: {cleanup}");
             }
             return Err(e);
@@ -268,7 +270,7 @@ fn already_complete(run_dir: &Path, config: &TrainConfig) -> bool {
 /// launch with a live process.
 fn remove_stale_resources(launches: &[runconfig::Launch], log: &mut LauncherLog) {
     for id in launches.iter().filter_map(|l| RunId::new(&l.run_id).ok()) {
-        match protocol::remove_run_resources(&id) {
+        match transport_shm::remove_run_resources(&id) {
             Ok(report) if report.files_removed > 0 => {
                 log.note(&format!("removed the shared memory left by launch {}: {report:?}", id.as_str()));
             }
@@ -284,7 +286,7 @@ fn remove_stale_resources(launches: &[runconfig::Launch], log: &mut LauncherLog)
 const STALE_RUN_AGE: Duration = Duration::from_secs(600);
 
 fn sweep_stale_runs(log: &mut LauncherLog) {
-    match protocol::remove_stale_runs(STALE_RUN_AGE) {
+    match transport_shm::remove_stale_runs(STALE_RUN_AGE) {
         Ok(report) if report.runs_removed > 0 => log.note(&format!(
             "removed the shared memory of {} earlier runs whose processes are gone ({} files)",
             report.runs_removed, report.files_removed
@@ -301,7 +303,7 @@ fn shm_needed(config: &TrainConfig) -> anyhow::Result<u64> {
     let noisy = noise::noisy_dim(original, config.noise.noise_fraction);
     let plan = agents::actor_plan(&config.agent, noisy, actions).context("the run's actor network")?;
     let dims = protocol::TransitionDims { original_dim: original as u32, action_dim: actions as u32 };
-    Ok(protocol::shm_bytes_needed(&transport::shm::capacity(config), dims, params::encoded_words(&plan)))
+    Ok(transport_shm::shm_bytes_needed(&transport_shm::capacity(config), dims, params::encoded_words(&plan)))
 }
 
 #[cfg(test)]

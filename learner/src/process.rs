@@ -9,7 +9,7 @@ use protocol::RunId;
 use runconfig::TrainConfig;
 use std::path::Path;
 use std::time::Instant;
-use transport::shm::{PolicyFiles, RunDims, ShmLearner};
+use transport::{PolicyFiles, RunDims};
 
 /// Runs the learner of the run in `run_dir` until every env step of the run has been trained
 /// on, or the launcher stops it. With `resume`, it continues from the run's `checkpoint.bin`
@@ -42,8 +42,8 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     let mut core = LearnerCore::new(&config, state, positions, action_box, Some(files), resume);
     let params_words =
         params::snapshot_of(core.agent().actor(), core.agent().head(), 0, action_box.0, action_box.1).encoded_len();
-    let mut link = ShmLearner::open(run_id, &config, dims, params_words)?;
-    core.run(&mut link, &mut evaluations, &mut |_| {})
+    let mut link = links::open_learner(run_id, &config, dims, params_words)?;
+    core.run(link.as_mut(), &mut evaluations, &mut |_| {})
 }
 
 /// The state of the run's checkpoint; the logs and policy files written after it are removed.

@@ -53,6 +53,11 @@ impl TransitionSource for Feeder {
         self.learner.receive()
     }
 
+    fn has_queued(&mut self) -> Result<bool, TransportError> {
+        // It makes one up whenever asked.
+        Ok(true)
+    }
+
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
         self.learner.wait(timeout)
     }

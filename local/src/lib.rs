@@ -218,6 +218,10 @@ impl<E: Environment> TransitionSource for ActorOnLearnerThread<'_, '_, E> {
         self.learner.receive()
     }
 
+    fn has_queued(&mut self) -> Result<bool, TransportError> {
+        self.learner.has_queued()
+    }
+
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
         self.learner.wait(timeout)
     }

@@ -175,24 +175,10 @@ impl EnvSpec {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
+    use crate::testing::halfcheetah;
     use proptest::prelude::*;
-
-    pub(crate) fn halfcheetah() -> EnvSpec {
-        EnvSpec {
-            task: "HalfCheetah-v3".into(),
-            original_dim: 17,
-            noisy_dim: 170,
-            action_dim: 6,
-            noise_fraction: 0.9,
-            noise_mean: 0.0,
-            noise_std: 1.0,
-            noise_kind: 0,
-            permute_every: 0,
-            run_seed: 7,
-        }
-    }
 
     #[test]
     fn wire_round_trip() {

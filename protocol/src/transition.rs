@@ -264,6 +264,15 @@ impl<'a> TransitionView<'a> {
     }
 }
 
+/// A received transition that failed the checks; it has been dropped.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rejection {
+    /// Actor id claimed by the header (unchecked).
+    pub actor_id: u32,
+    /// Why it was refused.
+    pub error: TransitionError,
+}
+
 /// Builds the header of `t` and checks it as the learner will, so that an
 /// actor learns about a bad transition where it was made.
 pub(crate) fn header_for(

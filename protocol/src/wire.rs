@@ -1,15 +1,18 @@
 //! The wire format: versioned `#[repr(C)]` payloads that live in shared memory.
 //!
-//! Every payload is plain old data (no pointers, no heap), derives iceoryx2's
-//! `ZeroCopySend` and carries [`PROTOCOL_VERSION`] as its first field, so a
-//! receiver can name both versions when they differ. Padding is spelled out as
-//! private `reserved` fields (always written as zero), which is why the
-//! structs with padding are built with constructors.
+//! Every payload is plain old data (`#[repr(C)]`, no pointers, no heap, no
+//! hidden padding, any bit pattern a value: [`bytemuck::Pod`], checked at
+//! compile time) and carries [`PROTOCOL_VERSION`] as its first field, so a
+//! receiver can name both versions when they differ. A transport moves the
+//! bytes as they are (shared memory maps them, a network sends them) and the
+//! receiver validates. Padding is spelled out as `reserved` fields (always
+//! written as zero), which is why the structs with padding are built with
+//! constructors.
 //!
 //! Numeric codes (roles, commands, states, heads, layer kinds) travel as `u32`;
 //! the enums here convert both ways and receivers reject unknown codes.
 
-use iceoryx2::prelude::ZeroCopySend;
+use bytemuck::{Pod, Zeroable};
 
 /// Version of this wire format. Bump it whenever the layout or the meaning of
 /// any payload changes; processes of different versions refuse each other.
@@ -52,7 +55,16 @@ pub enum PayloadError {
     },
 }
 
-pub(crate) fn check_version(what: &'static str, theirs: u32) -> Result<(), PayloadError> {
+/// A top-level record of the wire format: what a transport sends as one message or header.
+/// `TYPE_NAME` names its layout across processes (a transport refuses to pair records of
+/// different names).
+pub trait Record: Pod + core::fmt::Debug + Default + Send + Sync + 'static {
+    /// The name of the record's layout, e.g. `anf::Progress`.
+    const TYPE_NAME: &'static str;
+}
+
+/// Checks a received record's protocol version.
+pub fn check_version(what: &'static str, theirs: u32) -> Result<(), PayloadError> {
     if theirs == PROTOCOL_VERSION {
         Ok(())
     } else {
@@ -161,7 +173,7 @@ wire_code! {
 
 /// Identifies the noise of one observation, mirroring `noise::NoiseKey`
 /// without depending on that crate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct WireNoiseKey {
     /// The emitting actor's noise stream.
@@ -170,7 +182,8 @@ pub struct WireNoiseKey {
     pub obs_index: u64,
     /// Which PENE permutation was applied (0: none).
     pub permutation: u32,
-    pub(crate) reserved: u32,
+    /// Padding, always written as zero.
+    pub reserved: u32,
 }
 
 impl WireNoiseKey {
@@ -183,8 +196,7 @@ impl WireNoiseKey {
 /// User header of a transition sample (actor -> learner). The sample's
 /// `[f32]` payload holds, in order, obs original features (`original_dim`),
 /// next_obs original features (`original_dim`) and the action (`action_dim`).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("anf::TransitionHeader")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct TransitionHeader {
     /// [`PROTOCOL_VERSION`] of the sender.
@@ -211,11 +223,12 @@ pub struct TransitionHeader {
     pub terminated: u8,
     /// 1 if the episode hit the time limit (bootstrap with Q(next_obs)), else 0.
     pub truncated: u8,
-    pub(crate) reserved: [u8; 6],
+    /// Padding, always written as zero.
+    pub reserved: [u8; 6],
 }
 
 /// Describes one layer of a params snapshot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct LayerDesc {
     /// Input width.
@@ -231,8 +244,7 @@ pub struct LayerDesc {
 
 /// User header of a params sample (learner -> actors). The sample's `[u32]`
 /// payload holds every layer in order; see [`crate::ParamsSnapshot`] for the layout.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("anf::ParamsHeader")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct ParamsHeader {
     /// [`PROTOCOL_VERSION`] of the sender.
@@ -247,7 +259,8 @@ pub struct ParamsHeader {
     pub action_dim: u32,
     /// Number of used entries of `layers`.
     pub n_layers: u32,
-    pub(crate) reserved: u32,
+    /// Padding, always written as zero.
+    pub reserved: u32,
     /// The layers; entries past `n_layers` are zero.
     pub layers: [LayerDesc; MAX_LAYERS],
     /// `action = offset + scale * tanh(...)`; entries past `action_dim` are zero.
@@ -257,14 +270,14 @@ pub struct ParamsHeader {
 }
 
 impl ParamsHeader {
-    pub(crate) fn empty() -> Self {
+    /// A header of this protocol version with every other field zero.
+    pub fn empty() -> Self {
         Self { protocol_version: PROTOCOL_VERSION, ..Self::default() }
     }
 }
 
 /// Learner progress (learner -> actors and launcher; the newest value wins).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("anf::Progress")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct Progress {
     /// [`PROTOCOL_VERSION`] of the sender.
@@ -310,8 +323,7 @@ impl Progress {
 }
 
 /// A launcher command (launcher -> all; the newest value wins).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("anf::Control")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct Control {
     /// [`PROTOCOL_VERSION`] of the sender.
@@ -333,8 +345,7 @@ impl Control {
 }
 
 /// A liveness beat (every process -> launcher).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("anf::Heartbeat")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct Heartbeat {
     /// [`PROTOCOL_VERSION`] of the sender.
@@ -347,7 +358,8 @@ pub struct Heartbeat {
     pub generation: u32,
     /// Operating-system process id of the sender.
     pub pid: u32,
-    pub(crate) reserved: u32,
+    /// Padding, always written as zero.
+    pub reserved: u32,
     /// Incremented with every beat of this sender.
     pub counter: u64,
 }
@@ -378,8 +390,7 @@ impl Heartbeat {
 /// Its layout is frozen across protocol versions (fields may only ever be
 /// added in a new service), so that processes of any two versions meet on the
 /// handshake and the version mismatch is reported with both numbers.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("anf::EnvSpecWire")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable)]
 #[repr(C)]
 pub struct EnvSpecWire {
     /// [`PROTOCOL_VERSION`] of the sender.
@@ -404,7 +415,32 @@ pub struct EnvSpecWire {
     pub run_seed: u64,
     /// Noise kind code (defined by the noise configuration, compared verbatim).
     pub noise_kind: u32,
-    pub(crate) reserved: u32,
+    /// Padding, always written as zero.
+    pub reserved: u32,
+}
+
+impl Record for TransitionHeader {
+    const TYPE_NAME: &'static str = "anf::TransitionHeader";
+}
+
+impl Record for ParamsHeader {
+    const TYPE_NAME: &'static str = "anf::ParamsHeader";
+}
+
+impl Record for Progress {
+    const TYPE_NAME: &'static str = "anf::Progress";
+}
+
+impl Record for Control {
+    const TYPE_NAME: &'static str = "anf::Control";
+}
+
+impl Record for Heartbeat {
+    const TYPE_NAME: &'static str = "anf::Heartbeat";
+}
+
+impl Record for EnvSpecWire {
+    const TYPE_NAME: &'static str = "anf::EnvSpecWire";
 }
 
 #[cfg(test)]

@@ -573,7 +573,7 @@ fn bad_system_options_are_refused() {
 fn stop_and_clean(mut child: Child, run_id: &str) {
     let _ = child.kill();
     let _ = child.wait();
-    protocol::remove_run_resources(&protocol::RunId::new(run_id).unwrap()).unwrap();
+    transport_shm::remove_run_resources(&protocol::RunId::new(run_id).unwrap()).unwrap();
 }
 
 /// The run id `anf train` chose, from its run state.

@@ -139,6 +139,10 @@ impl TransitionSource for InProcessLearner {
         Ok(Some(Received::Transition(view)))
     }
 
+    fn has_queued(&mut self) -> Result<bool, TransportError> {
+        Ok(self.queued() > 0)
+    }
+
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
         self.hub.wait_until(Waiter::Learner, timeout, |s| !s.transitions.is_empty());
         Ok(())

@@ -1,45 +1,43 @@
 //! How the learner and its actors reach each other, in the spirit of Acme's
 //! Actor / Learner / VariableSource: small traits for each direction
 //! (transitions in, params out, progress and control, evaluation points),
-//! the flow control both sides apply ([`FlowControl`]), and two
-//! implementations: [`shm`] over `protocol`'s iceoryx2 endpoints (one process
-//! per actor, learner and evaluation actor) and [`inprocess`] (threads of one
-//! process, `anf train-local`).
+//! the flow control both sides apply ([`FlowControl`]), evaluation points as
+//! policy files ([`PolicyFiles`]), the in-process implementation
+//! ([`inprocess`], threads of one process: `anf train-local`) and
+//! [`Combined`], one learner end over two transports (local and remote
+//! actors at once).
 //!
 //! Not here: what is learned or acted (`learner`, `actor`), the wire format
-//! and iceoryx2 itself (`protocol`). A new transport (a network one, say)
-//! implements these traits; the learner core and the actor loop stay as
-//! they are.
+//! (`protocol`), and the transports between processes: `transport-shm`
+//! (iceoryx2, one host) and `transport-zenoh` (other hosts) implement these
+//! traits; the learner core and the actor loop stay as they are.
 
+mod combined;
 mod flow;
 pub mod inprocess;
-pub mod shm;
+mod policy_files;
+mod spec;
 
+pub use combined::Combined;
 pub use flow::FlowControl;
+pub use policy_files::PolicyFiles;
 pub use protocol::{Command, ParamsSnapshot, Progress, Rejection, RunState, Transition, TransitionView};
+pub use spec::{RunDims, STARTUP_TIMEOUT, env_spec};
 
 use std::sync::Arc;
 use std::time::Duration;
 
+/// The reason a transport's own error gives (its crate's error types, boxed).
+pub type LinkError = Box<dyn std::error::Error + Send + Sync>;
+
 /// A transport could not move a message.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
-    /// A channel could not be opened.
+    /// The link failed: opening, handshake, sending, receiving or waiting, as the transport
+    /// says.
     #[error(transparent)]
-    Open(#[from] protocol::OpenError),
-    /// The environments or protocol versions of the two sides differ.
-    #[error(transparent)]
-    Handshake(#[from] protocol::HandshakeError),
-    /// Sending failed.
-    #[error(transparent)]
-    Send(#[from] protocol::SendError),
-    /// Receiving failed.
-    #[error(transparent)]
-    Receive(#[from] protocol::ReceiveError),
-    /// Waiting failed or timed out.
-    #[error(transparent)]
-    Wait(#[from] protocol::WaitError),
-    /// A transition handed to an in-process transport is malformed.
+    Link(LinkError),
+    /// A transition handed to a transport is malformed.
     #[error(transparent)]
     Transition(#[from] protocol::TransitionError),
     /// A policy file could not be written or read.
@@ -58,6 +56,13 @@ pub enum TransportError {
     },
 }
 
+impl TransportError {
+    /// A transport's own error.
+    pub fn link(error: impl std::error::Error + Send + Sync + 'static) -> TransportError {
+        TransportError::Link(Box::new(error))
+    }
+}
+
 /// What a [`TransitionSource`] took off its queue.
 #[derive(Debug)]
 pub enum Received<'a> {
@@ -72,6 +77,8 @@ pub trait TransitionSource {
     /// The next queued transition, or `None` when nothing is queued. The view lives until the
     /// next call.
     fn receive(&mut self) -> Result<Option<Received<'_>>, TransportError>;
+    /// Whether a transition (or a malformed one) is queued, without taking it.
+    fn has_queued(&mut self) -> Result<bool, TransportError>;
     /// Sleeps until transitions may have arrived or `timeout` has passed.
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError>;
     /// Malformed transitions refused so far.

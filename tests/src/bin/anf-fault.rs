@@ -13,10 +13,10 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use protocol::{
-    Capacity, EnvSpecWire, LatestPublisher, PROTOCOL_VERSION, ProcessNode, Role, RunId, Transition, TransitionDims,
-    TransitionHeader, TransitionPublisher, WireNoiseKey,
+    EnvSpecWire, PROTOCOL_VERSION, Role, RunId, Transition, TransitionDims, TransitionHeader, WireNoiseKey,
 };
 use std::time::Duration;
+use transport_shm::{Capacity, LatestPublisher, ProcessNode, TransitionPublisher};
 
 #[derive(Debug, Parser)]
 struct Cli {
@@ -109,9 +109,7 @@ fn main() -> anyhow::Result<()> {
         Mode::Learner { protocol_version } => {
             let node = ProcessNode::new(&run, Role::Learner, 0, capacity).context("cannot join the run")?;
             let publisher = LatestPublisher::<EnvSpecWire>::open(&node)?;
-            let mut wire = EnvSpecWire::default();
-            wire.protocol_version = protocol_version;
-            publisher.publish(&wire)?;
+            publisher.publish(&EnvSpecWire { protocol_version, ..Default::default() })?;
             println!("claiming protocol version {protocol_version}");
             loop {
                 publisher.refresh()?;

@@ -6,13 +6,13 @@ use std::time::Duration;
 
 use super::transitions::{DIMS, parts, transition};
 use super::{PATIENCE, TestRun, watchdog};
-use crate::env_spec::tests::halfcheetah;
 use crate::{
     Command, Control, ControlPublisher, ControlSubscriber, EnvSpec, EnvSpecPublisher, EnvSpecSubscriber, EnvSpecWire,
     HandshakeError, Heartbeat, HeartbeatPublisher, HeartbeatSubscriber, Incoming, LatestPublisher, OpenError,
     PROTOCOL_VERSION, PayloadError, Progress, ProgressListener, ProgressNotifier, ProgressPublisher,
     ProgressSubscriber, ReceiveError, Role, RunState, TransitionPublisher, TransitionSubscriber, WaitError,
 };
+use protocol::testing::halfcheetah;
 
 fn progress(updates: u64) -> Progress {
     Progress {

@@ -9,12 +9,12 @@ use std::time::Duration;
 use super::cleanup::files_of;
 use super::transitions::{DIMS, assert_is, parts, transition};
 use super::{CAPACITY, PATIENCE, TestRun, watchdog};
-use crate::env_spec::tests::halfcheetah;
 use crate::{
     EnvSpecPublisher, EnvSpecSubscriber, HeartbeatPublisher, Incoming, ProcessNode, Progress, ProgressPublisher,
     ProgressSubscriber, Role, RunId, RunState, TransitionListener, TransitionNotifier, TransitionPublisher,
     TransitionSubscriber, cleanup_dead_nodes, remove_run_resources,
 };
+use protocol::testing::halfcheetah;
 
 const CHILD_ENV: &str = "ANF_PROTOCOL_TEST_CHILD";
 const TRANSITIONS: u64 = 2000;

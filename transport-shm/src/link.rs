@@ -1,24 +1,22 @@
-//! The shared-memory transport: every process of a run opens its endpoints
-//! over iceoryx2 (through `protocol`), namespaced by the run id; the
-//! learner's evaluation points are policy files the evaluation actor reads.
+//! `transport`'s traits over the endpoints: every process of a run opens its endpoints over
+//! iceoryx2, namespaced by the run id; the evaluation actor reads the learner's evaluation
+//! points from policy files (`transport::PolicyFiles`) and the run's end from progress.
 
 use crate::{
-    EvaluationSink, EvaluationSource, ParamsSink, ParamsSource, ProgressSink, ProgressSource, Received, TransitionSink,
-    TransitionSource, TransportError,
+    Capacity, ControlSubscriber, EnvSpecPublisher, EnvSpecSubscriber, HeartbeatPublisher, Incoming, ParamsPublisher,
+    ParamsSubscriber, ProcessNode, ProgressListener, ProgressNotifier, ProgressPublisher, ProgressSubscriber,
+    TransitionListener, TransitionNotifier, TransitionPublisher, TransitionSample, TransitionSubscriber,
 };
-use protocol::{
-    Capacity, Command, ControlSubscriber, EnvSpec, EnvSpecPublisher, EnvSpecSubscriber, HeartbeatPublisher, Incoming,
-    ParamsPublisher, ParamsSnapshot, ParamsSubscriber, ProcessNode, Progress, ProgressListener, ProgressNotifier,
-    ProgressPublisher, ProgressSubscriber, Role, RunId, Transition, TransitionDims, TransitionListener,
-    TransitionNotifier, TransitionPublisher, TransitionSample, TransitionSubscriber,
-};
+use protocol::{Command, ParamsSnapshot, Progress, Role, RunId, Transition};
 use runconfig::TrainConfig;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use transport::{
+    EvaluationSource, ParamsSink, ParamsSource, PolicyFiles, ProgressSink, ProgressSource, Received, RunDims,
+    STARTUP_TIMEOUT, TransitionSink, TransitionSource, TransportError, env_spec,
+};
 
-/// How long an actor waits for the learner at start before giving up.
-pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
 /// Transitions an actor sends per wake-up of the learner. A wake-up is a syscall that costs
 /// about a fifth of a HalfCheetah step; the learner polls while it trains, and an actor flushes
 /// before every wait, so nobody sleeps on unannounced transitions.
@@ -27,43 +25,6 @@ const NOTIFY_EVERY: u64 = 32;
 const KEEP_ALIVE_EVERY: Duration = Duration::from_secs(1);
 /// Heartbeats of the learner while it takes in transitions, in transitions.
 const BEAT_EVERY: u64 = 1000;
-
-/// The sizes of a run's transitions and observations.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RunDims {
-    /// Original features `d_og`.
-    pub original: usize,
-    /// Features with noise, `d_ene`.
-    pub noisy: usize,
-    /// Action dimension.
-    pub action: usize,
-}
-
-impl RunDims {
-    fn transitions(self) -> TransitionDims {
-        TransitionDims { original_dim: self.original as u32, action_dim: self.action as u32 }
-    }
-}
-
-/// The env-spec record of a run, as every process of it must agree on.
-pub fn env_spec(config: &TrainConfig, dims: RunDims) -> EnvSpec {
-    let (noise_kind, noise_mean, noise_std) = match &config.noise.distribution {
-        noise::NoiseDistribution::Gaussian { mean, std } => (0, *mean, *std),
-        noise::NoiseDistribution::Imitated { .. } => (1, 0.0, 0.0),
-    };
-    EnvSpec {
-        task: config.task.name.id().to_owned(),
-        original_dim: dims.original as u32,
-        noisy_dim: dims.noisy as u32,
-        action_dim: dims.action as u32,
-        noise_fraction: config.noise.noise_fraction.get(),
-        noise_mean,
-        noise_std,
-        noise_kind,
-        permute_every: config.noise.permute_every.unwrap_or(0),
-        run_seed: config.seed,
-    }
-}
 
 /// The processes a run's channels are sized for.
 pub fn capacity(config: &TrainConfig) -> Capacity {
@@ -128,6 +89,10 @@ impl TransitionSource for ShmLearner {
                 Ok(Some(Received::Transition(self.current.insert(sample).view())))
             }
         }
+    }
+
+    fn has_queued(&mut self) -> Result<bool, TransportError> {
+        Ok(self.transitions.has_queued()?)
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
@@ -233,7 +198,7 @@ impl TransitionSink for ShmActor {
         loop {
             match self.transitions.send(transition) {
                 Ok(()) => break,
-                Err(protocol::SendError::Backpressure { .. }) => {
+                Err(crate::SendError::Backpressure { .. }) => {
                     if self.stop_requested()? {
                         return Err(TransportError::Stopped);
                     }
@@ -292,32 +257,11 @@ impl ProgressSource for ShmActor {
     }
 }
 
-/// The learner's evaluation points as policy files (`policies/policy-<train_step>.bin`), which
-/// the evaluation actor reads and which stay as the run's record.
-pub struct PolicyFiles {
-    dir: PathBuf,
-}
-
-impl PolicyFiles {
-    /// The policy files of the run in `run_dir` (the folder is created).
-    pub fn create(run_dir: &Path) -> Result<PolicyFiles, TransportError> {
-        let dir = params::policies_dir(run_dir);
-        std::fs::create_dir_all(&dir).map_err(|source| params::PolicyFileError::Io { path: dir.clone(), source })?;
-        Ok(PolicyFiles { dir })
-    }
-}
-
-impl EvaluationSink for PolicyFiles {
-    fn evaluation_point(&mut self, train_step: u64, params: &Arc<ParamsSnapshot>) -> Result<(), TransportError> {
-        Ok(params::save_policy(params, &params::policy_path(&self.dir, train_step))?)
-    }
-}
-
 /// The evaluation actor's side: policy files, and the learner's progress to know when the run
 /// ends. No handshake with the learner: policies come from files, and the learner may already
 /// have exited when the last ones are evaluated.
 pub struct ShmEvaluation {
-    dir: PathBuf,
+    files: PolicyFiles,
     node: ProcessNode,
     progress: ProgressSubscriber,
     listener: ProgressListener,
@@ -331,7 +275,7 @@ impl ShmEvaluation {
     pub fn open(run_dir: &Path, run_id: &RunId, config: &TrainConfig) -> Result<ShmEvaluation, TransportError> {
         let node = ProcessNode::new(run_id, Role::EvalActor, 0, capacity(config))?;
         Ok(ShmEvaluation {
-            dir: params::policies_dir(run_dir),
+            files: PolicyFiles::open(run_dir),
             progress: ProgressSubscriber::open(&node)?,
             listener: ProgressListener::open(&node)?,
             control: ControlSubscriber::open(&node)?,
@@ -344,12 +288,7 @@ impl ShmEvaluation {
 
 impl EvaluationSource for ShmEvaluation {
     fn policy_at(&mut self, train_step: u64) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
-        let path = params::policy_path(&self.dir, train_step);
-        // Policy files are renamed into place whole, so one that exists is complete.
-        if !path.exists() {
-            return Ok(None);
-        }
-        Ok(Some(Arc::new(params::load_policy(&path)?)))
+        self.files.at(train_step)
     }
 
     fn run_ending(&mut self) -> Result<bool, TransportError> {

@@ -5,10 +5,10 @@
 use core::time::Duration;
 
 use super::latest::{LatestPublisher, LatestSubscriber};
-use crate::env_spec::{EnvSpec, SpecDifference, SpecError};
 use crate::error::{OpenError, SendError, WaitError};
 use crate::run::ProcessNode;
-use crate::wire::{EnvSpecWire, PROTOCOL_VERSION, Role};
+use protocol::wire::{EnvSpecWire, PROTOCOL_VERSION, Role};
+use protocol::{EnvSpec, SpecDifference, SpecError};
 
 /// The handshake failed: this process must not run.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -16,99 +16,31 @@ use iceoryx2::prelude::{
 };
 
 use crate::error::OpenError;
-use crate::wire::Role;
+use protocol::wire::Role;
+use protocol::{MAX_ACTORS, RunId};
 
 /// The iceoryx2 service flavour used everywhere: inter-process, with ports
 /// that may be moved between threads.
 pub(crate) type Ipc = ipc_threadsafe::Service;
 
-/// Longest run id.
-pub const MAX_RUN_ID_LEN: usize = 32;
-
-/// Largest `max_actors` (and `max_eval_actors`) accepted.
-pub const MAX_ACTORS: u32 = 1024;
-
-/// Name of one run: 1..=32 characters of `[A-Za-z0-9_-]`.
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
-pub struct RunId(String);
-
-/// A string that is not a valid [`RunId`].
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum RunIdError {
-    /// The id is empty.
-    #[error("run id is empty; use 1..=32 characters of A-Z a-z 0-9 _ -")]
-    Empty,
-    /// The id is too long.
-    #[error("run id {id:?} has {len} characters; at most {MAX_RUN_ID_LEN} are allowed")]
-    TooLong {
-        /// The id.
-        id: String,
-        /// Its length.
-        len: usize,
-    },
-    /// The id contains a character outside `[A-Za-z0-9_-]`.
-    #[error("run id {id:?} contains {ch:?}; only A-Z a-z 0-9 _ - are allowed")]
-    Character {
-        /// The id.
-        id: String,
-        /// The first bad character.
-        ch: char,
-    },
+/// Prefix of every iceoryx2 file of `run`. The final `.` cannot occur in a run id, so no
+/// run's prefix is a prefix of another's.
+pub(crate) fn file_prefix(run: &RunId) -> String {
+    format!("anf.{}.", run.as_str())
 }
 
-impl RunId {
-    /// Validates `id`.
-    pub fn new(id: &str) -> Result<Self, RunIdError> {
-        if id.is_empty() {
-            return Err(RunIdError::Empty);
-        }
-        if let Some(ch) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-')) {
-            return Err(RunIdError::Character { id: id.to_owned(), ch });
-        }
-        if id.len() > MAX_RUN_ID_LEN {
-            return Err(RunIdError::TooLong { id: id.to_owned(), len: id.len() });
-        }
-        Ok(Self(id.to_owned()))
-    }
-
-    /// The id as text.
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-
-    /// Prefix of every iceoryx2 file of the run. The final `.` cannot occur in
-    /// a run id, so no run's prefix is a prefix of another's.
-    pub(crate) fn file_prefix(&self) -> String {
-        format!("anf.{}.", self.0)
-    }
-
-    /// Full service name of a channel of this run.
-    pub(crate) fn service_name(&self, channel: &str) -> String {
-        format!("anf/{}/{channel}", self.0)
-    }
-
-    /// The iceoryx2 configuration of this run: defaults (no config file is
-    /// read, so every process agrees) with the run's file prefix.
-    pub(crate) fn config(&self) -> Config {
-        let mut config = Config::default();
-        config.global.prefix =
-            FileName::new(self.file_prefix().as_bytes()).expect("a validated run id makes a valid file name");
-        config
-    }
+/// Full service name of a channel of `run`.
+pub(crate) fn service_name(run: &RunId, channel: &str) -> String {
+    format!("anf/{}/{channel}", run.as_str())
 }
 
-impl core::fmt::Display for RunId {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl core::str::FromStr for RunId {
-    type Err = RunIdError;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::new(s)
-    }
+/// The iceoryx2 configuration of `run`: defaults (no config file is read, so every process
+/// agrees) with the run's file prefix.
+pub(crate) fn run_config(run: &RunId) -> Config {
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(file_prefix(run).as_bytes()).expect("a validated run id makes a valid file name");
+    config
 }
 
 /// How many processes a run is sized for. Every service's limits are derived
@@ -189,7 +121,7 @@ pub enum CleanupError {
 /// were killed). Safe while other processes of the run are alive.
 pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, CleanupError> {
     let mut report = CleanupReport::default();
-    Node::<Ipc>::list(&run.config(), |state| {
+    Node::<Ipc>::list(&run_config(run), |state| {
         if let NodeState::Dead(dead) = state {
             match dead.try_remove_stale_resources() {
                 Ok(()) => report.cleaned += 1,
@@ -223,7 +155,7 @@ const SHM_DIR: &str = "/dev/shm";
 /// deletes what is left with the run's prefix (after a clean shutdown that is
 /// one small management file in `/dev/shm`).
 pub fn remove_run_resources(run: &RunId) -> Result<RemovalReport, CleanupError> {
-    let config = run.config();
+    let config = run_config(run);
     let mut pids = Vec::new();
     let mut alive = 0;
     Node::<Ipc>::list(&config, |state| {
@@ -240,7 +172,7 @@ pub fn remove_run_resources(run: &RunId) -> Result<RemovalReport, CleanupError> 
         return Err(CleanupError::StillRunning { run: run.to_string(), alive, pids });
     }
     let dead_nodes = cleanup_dead_nodes(run)?;
-    let prefix = run.file_prefix();
+    let prefix = file_prefix(run);
     let mut files_removed = remove_prefixed(Path::new(SHM_DIR), &prefix, false)?;
     files_removed += remove_prefixed(Path::new(config.global.root_path().as_str()), &prefix, true)?;
     Ok(RemovalReport { dead_nodes, files_removed })
@@ -273,7 +205,7 @@ pub fn remove_stale_runs(min_age: Duration) -> Result<StaleRunsReport, CleanupEr
     for (name, young) in runs {
         let Ok(run) = RunId::new(&name) else { continue };
         let mut settled = true;
-        Node::<Ipc>::list(&run.config(), |state| {
+        Node::<Ipc>::list(&run_config(&run), |state| {
             settled &= matches!(state, NodeState::Dead(_));
             CallbackProgression::Continue
         })
@@ -441,7 +373,7 @@ impl ProcessNode {
         let node_name = NodeName::new(&name).map_err(|e| node_error(format!("{e:?}")))?;
         let node = NodeBuilder::new()
             .name(&node_name)
-            .config(&run.config())
+            .config(&run_config(run))
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Ipc>()
             .map_err(|e| node_error(format!("{e:?}")))?;
@@ -492,7 +424,7 @@ impl ProcessNode {
     }
 
     pub(crate) fn service_name(&self, channel: &str) -> String {
-        self.run.service_name(channel)
+        service_name(&self.run, channel)
     }
 }
 
@@ -514,20 +446,9 @@ mod tests {
     }
 
     #[test]
-    fn run_ids_are_validated() {
-        assert!(RunId::new("run_1-a").is_ok());
-        assert_eq!(RunId::new(""), Err(RunIdError::Empty));
-        assert_eq!(RunId::new("a.b"), Err(RunIdError::Character { id: "a.b".into(), ch: '.' }));
-        assert_eq!(RunId::new("a/b"), Err(RunIdError::Character { id: "a/b".into(), ch: '/' }));
-        let long = "x".repeat(33);
-        assert_eq!(RunId::new(&long), Err(RunIdError::TooLong { id: long.clone(), len: 33 }));
-        assert!(RunId::new(&long[..32]).is_ok());
-    }
-
-    #[test]
     fn prefixes_of_different_runs_never_nest() {
-        let a = RunId::new("a").unwrap().file_prefix();
-        let b = RunId::new("a-b").unwrap().file_prefix();
+        let a = file_prefix(&RunId::new("a").unwrap());
+        let b = file_prefix(&RunId::new("a-b").unwrap());
         assert!(!b.starts_with(&a) && !a.starts_with(&b));
     }
 

@@ -23,7 +23,7 @@ pub(crate) fn files_of(run: &RunId) -> Vec<String> {
         }
     }
     let mut out = Vec::new();
-    let prefix = run.file_prefix();
+    let prefix = crate::run::file_prefix(run);
     walk(Path::new("/dev/shm"), &prefix, &mut out);
     walk(Path::new("/tmp/iceoryx2"), &prefix, &mut out);
     out

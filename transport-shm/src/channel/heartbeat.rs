@@ -7,14 +7,15 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use super::{PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
 use crate::error::{OpenError, ReceiveError, SendError};
+use crate::record::Shm;
 use crate::run::{Ipc, ProcessNode};
-use crate::wire::{Heartbeat, PayloadError, Role, check_version};
+use protocol::wire::{Heartbeat, PayloadError, Role, check_version};
 
-type Factory = PortFactory<Ipc, Heartbeat, ()>;
+type Factory = PortFactory<Ipc, Shm<Heartbeat>, ()>;
 
 fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
     let (service, builder) =
-        pubsub_builder::<Heartbeat>(node, names::HEARTBEAT, PubSubQos::heartbeats(&node.capacity()))?;
+        pubsub_builder::<Shm<Heartbeat>>(node, names::HEARTBEAT, PubSubQos::heartbeats(&node.capacity()))?;
     let factory = builder.open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
     Ok((service, factory))
 }
@@ -23,7 +24,7 @@ fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
 #[derive(Debug)]
 pub struct HeartbeatPublisher {
     service: String,
-    publisher: Publisher<Ipc, Heartbeat, ()>,
+    publisher: Publisher<Ipc, Shm<Heartbeat>, ()>,
     role: Role,
     id: u32,
     generation: u32,
@@ -48,7 +49,7 @@ impl HeartbeatPublisher {
         self.counter += 1;
         let beat = Heartbeat::new(self.role, self.id, self.generation, self.counter);
         self.publisher
-            .send_copy(beat)
+            .send_copy(Shm(beat))
             .map(|_| beat)
             .map_err(|e| SendError::Ipc { service: self.service.clone(), detail: format!("{e:?}") })
     }
@@ -58,7 +59,7 @@ impl HeartbeatPublisher {
 #[derive(Debug)]
 pub struct HeartbeatSubscriber {
     service: String,
-    subscriber: Subscriber<Ipc, Heartbeat, ()>,
+    subscriber: Subscriber<Ipc, Shm<Heartbeat>, ()>,
 }
 
 impl HeartbeatSubscriber {
@@ -74,7 +75,7 @@ impl HeartbeatSubscriber {
         let Some(sample) = self.subscriber.receive().map_err(|e| receive_error(&self.service, e))? else {
             return Ok(None);
         };
-        checked(*sample.payload())
+        checked(sample.payload().0)
             .map(Some)
             .map_err(|error| ReceiveError::Invalid { service: self.service.clone(), error })
     }
@@ -92,8 +93,8 @@ fn checked(beat: Heartbeat) -> Result<Heartbeat, PayloadError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::PROTOCOL_VERSION;
     use proptest::prelude::*;
+    use protocol::wire::PROTOCOL_VERSION;
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(256))]

@@ -11,22 +11,22 @@ use std::time::Instant;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::ZeroCopySend;
 
 use super::{POLL_INTERVAL, PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
 use crate::error::{OpenError, ReceiveError, SendError, WaitError};
+use crate::record::Shm;
 use crate::run::{Ipc, ProcessNode};
-use crate::wire::{Control, EnvSpecWire, PayloadError, Progress, Role, check_version};
+use protocol::wire::{Control, EnvSpecWire, PayloadError, Progress, Role, check_version};
 
 mod sealed {
     pub trait Sealed {}
-    impl Sealed for crate::wire::Progress {}
-    impl Sealed for crate::wire::Control {}
-    impl Sealed for crate::wire::EnvSpecWire {}
+    impl Sealed for protocol::wire::Progress {}
+    impl Sealed for protocol::wire::Control {}
+    impl Sealed for protocol::wire::EnvSpecWire {}
 }
 
 /// A record carried on a newest-value-wins channel.
-pub trait LatestValue: sealed::Sealed + Copy + Debug + Default + ZeroCopySend + 'static {
+pub trait LatestValue: sealed::Sealed + protocol::Record + Copy + Debug + Default + 'static {
     /// Channel name.
     #[doc(hidden)]
     const CHANNEL: &'static str;
@@ -83,7 +83,7 @@ impl LatestValue for EnvSpecWire {
 #[derive(Debug)]
 pub struct LatestPublisher<T: LatestValue> {
     service: String,
-    publisher: Publisher<Ipc, T, ()>,
+    publisher: Publisher<Ipc, Shm<T>, ()>,
 }
 
 /// The learner's progress publisher.
@@ -102,7 +102,7 @@ impl<T: LatestValue> LatestPublisher<T> {
                 reason: format!("only the {} publishes {}", T::PUBLISHER, T::WHAT),
             });
         }
-        let (service, builder) = pubsub_builder::<T>(node, T::CHANNEL, PubSubQos::latest(&node.capacity()))?;
+        let (service, builder) = pubsub_builder::<Shm<T>>(node, T::CHANNEL, PubSubQos::latest(&node.capacity()))?;
         let factory = builder.open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
         let publisher = factory
             .publisher_builder()
@@ -116,7 +116,7 @@ impl<T: LatestValue> LatestPublisher<T> {
     /// Succeeds with no subscriber too: late joiners get it from the history.
     pub fn publish(&self, value: &T) -> Result<(), SendError> {
         self.publisher
-            .send_copy(*value)
+            .send_copy(Shm(*value))
             .map(|_| ())
             .map_err(|e| SendError::Ipc { service: self.service.clone(), detail: format!("{e:?}") })
     }
@@ -135,7 +135,7 @@ impl<T: LatestValue> LatestPublisher<T> {
 #[derive(Debug)]
 pub struct LatestSubscriber<T: LatestValue> {
     service: String,
-    subscriber: Subscriber<Ipc, T, ()>,
+    subscriber: Subscriber<Ipc, Shm<T>, ()>,
     newest: Option<T>,
 }
 
@@ -147,7 +147,7 @@ pub type ControlSubscriber = LatestSubscriber<Control>;
 impl<T: LatestValue> LatestSubscriber<T> {
     /// Opens the channel.
     pub fn open(node: &ProcessNode) -> Result<Self, OpenError> {
-        let (service, builder) = pubsub_builder::<T>(node, T::CHANNEL, PubSubQos::latest(&node.capacity()))?;
+        let (service, builder) = pubsub_builder::<Shm<T>>(node, T::CHANNEL, PubSubQos::latest(&node.capacity()))?;
         let factory = builder.open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
         let subscriber = factory.subscriber_builder().create().map_err(|e| port_error(&service, "subscriber", e))?;
         Ok(Self { service, subscriber, newest: None })
@@ -158,7 +158,7 @@ impl<T: LatestValue> LatestSubscriber<T> {
     pub(crate) fn drain_unchecked(&mut self) -> Result<bool, ReceiveError> {
         let mut arrived = false;
         while let Some(sample) = self.subscriber.receive().map_err(|e| receive_error(&self.service, e))? {
-            self.newest = Some(*sample.payload());
+            self.newest = Some(sample.payload().0);
             arrived = true;
         }
         Ok(arrived)
@@ -211,8 +211,8 @@ impl<T: LatestValue> LatestSubscriber<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::{Command, PROTOCOL_VERSION, RunState};
     use proptest::prelude::*;
+    use protocol::wire::{Command, PROTOCOL_VERSION, RunState};
 
     fn version() -> impl Strategy<Value = u32> {
         prop_oneof![Just(PROTOCOL_VERSION), any::<u32>()]

@@ -3,8 +3,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::{PATIENCE, TestRun, watchdog};
-use crate::params::tests::anf_policy;
 use crate::{Head, ParamsPublisher, ParamsSnapshot, ParamsSubscriber, Role, SendError, SnapshotLayer};
+use protocol::testing::anf_policy;
 
 fn versioned(version: u64) -> ParamsSnapshot {
     ParamsSnapshot { policy_version: version, ..anf_policy(170, 64, 6, Head::TanhGaussian, version) }
@@ -114,7 +114,7 @@ fn humanoid_sized_params_travel_and_fit_the_estimate() {
         publisher.publish(&snapshot).unwrap();
         assert_eq!(subscriber.wait_for_params(PATIENCE).unwrap(), snapshot);
 
-        let dims = crate::TransitionDims { original_dim: 376, action_dim: 17 };
+        let dims = protocol::TransitionDims { original_dim: 376, action_dim: 17 };
         let capacity = crate::Capacity { max_actors: 16, max_eval_actors: 1 };
         let needed = crate::shm_bytes_needed(&capacity, dims, snapshot.encoded_len());
         let payloads = 16 * crate::TRANSITION_BUFFER as u64 * 4 * dims.slice_len() as u64 + 4 * 455_698;

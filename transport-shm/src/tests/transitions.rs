@@ -2,12 +2,12 @@
 //! accounting and backpressure.
 
 use super::{PATIENCE, TestRun, watchdog};
-use crate::wire::TransitionHeader;
 use crate::{
     Incoming, OpenError, PROTOCOL_VERSION, Role, SendError, TRANSITION_BUFFER, Transition, TransitionDims,
     TransitionError, TransitionListener, TransitionNotifier, TransitionPublisher, TransitionSubscriber, TransitionView,
     WireNoiseKey,
 };
+use protocol::wire::TransitionHeader;
 
 pub(crate) const DIMS: TransitionDims = TransitionDims { original_dim: 17, action_dim: 6 };
 
@@ -118,7 +118,7 @@ fn transitions_round_trip_between_threads() {
 
 fn valid_header(k: u64) -> TransitionHeader {
     let p = parts(k);
-    crate::transition::header_for(&transition(k, &p), 0, 0, DIMS, 4).unwrap()
+    transition(k, &p).header(0, 0, DIMS, 4).unwrap()
 }
 
 #[test]

@@ -24,8 +24,8 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 
 use crate::error::{OpenError, ReceiveError};
 use crate::run::{Capacity, Ipc, ProcessNode};
-use crate::transition::TransitionDims;
-use crate::wire::{ParamsHeader, TransitionHeader};
+use protocol::TransitionDims;
+use protocol::wire::{ParamsHeader, TransitionHeader};
 
 /// Channel names (the part after `anf/<run_id>/`).
 pub(crate) mod names {

@@ -16,17 +16,20 @@ use super::{
     receive_error,
 };
 use crate::error::{OpenError, ReceiveError, SendError, WaitError};
+use crate::record::Shm;
 use crate::run::{Ipc, ProcessNode};
-use crate::transition::{Transition, TransitionDims, TransitionError, TransitionView, header_for};
-use crate::wire::{Role, TransitionHeader};
+#[cfg(feature = "fault-injection")]
+use protocol::TransitionError;
+use protocol::wire::{Role, TransitionHeader};
+use protocol::{Rejection, Transition, TransitionDims, TransitionView};
 
-type Factory = PortFactory<Ipc, [f32], TransitionHeader>;
+type Factory = PortFactory<Ipc, [f32], Shm<TransitionHeader>>;
 
 fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
     let (service, builder) =
         pubsub_builder::<[f32]>(node, names::TRANSITIONS, PubSubQos::transitions(&node.capacity()))?;
     let factory =
-        builder.user_header::<TransitionHeader>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
+        builder.user_header::<Shm<TransitionHeader>>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
     Ok((service, factory))
 }
 
@@ -42,7 +45,7 @@ fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
 pub struct TransitionPublisher {
     service: String,
     factory: Factory,
-    publisher: Publisher<Ipc, [f32], TransitionHeader>,
+    publisher: Publisher<Ipc, [f32], Shm<TransitionHeader>>,
     actor_id: u32,
     generation: u32,
     max_actors: u32,
@@ -121,7 +124,7 @@ impl TransitionPublisher {
     /// samples, after which iceoryx2 drops them; this send then retries for
     /// up to [`ATTACH_BOUND`] before reporting `NotDelivered`.
     pub fn send(&self, t: &Transition<'_>) -> Result<(), SendError> {
-        let header = header_for(t, self.actor_id, self.generation, self.dims, self.max_actors)?;
+        let header = t.header(self.actor_id, self.generation, self.dims, self.max_actors)?;
         let (obs, next_obs, action) = (t.obs, t.next_obs, t.action);
         let d = obs.len();
         let start = Instant::now();
@@ -149,7 +152,7 @@ impl TransitionPublisher {
     /// send with [`Self::send_unchecked`].
     #[cfg(feature = "fault-injection")]
     pub fn header_of(&self, t: &Transition<'_>) -> Result<TransitionHeader, TransitionError> {
-        header_for(t, self.actor_id, self.generation, self.dims, self.max_actors)
+        t.header(self.actor_id, self.generation, self.dims, self.max_actors)
     }
 
     /// Sends `header` and a payload of `len` values without any checks, so
@@ -174,7 +177,7 @@ impl TransitionPublisher {
     ) -> Result<(), SendError> {
         let ipc = |e: &dyn core::fmt::Debug| SendError::Ipc { service: self.service.clone(), detail: format!("{e:?}") };
         let mut sample = self.publisher.loan_slice_uninit(len).map_err(|e| ipc(&e))?;
-        *sample.user_header_mut() = header;
+        *sample.user_header_mut() = Shm(header);
         match sample.write_from_fn(value).send() {
             Ok(0) => Err(SendError::NotDelivered { service: self.service.clone() }),
             Ok(_) => Ok(()),
@@ -190,24 +193,15 @@ impl TransitionPublisher {
 /// sample until dropped.
 #[derive(Debug)]
 pub struct TransitionSample {
-    sample: Sample<Ipc, [f32], TransitionHeader>,
+    sample: Sample<Ipc, [f32], Shm<TransitionHeader>>,
 }
 
 impl TransitionSample {
     /// Typed access.
     pub fn view(&self) -> TransitionView<'_> {
-        TransitionView::new(self.sample.user_header(), self.sample.payload())
+        TransitionView::new(&self.sample.user_header().0, self.sample.payload())
             .expect("the shape was checked when the sample was received")
     }
-}
-
-/// A received sample that failed the checks; it has been dropped.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Rejection {
-    /// Actor id claimed by the header (unchecked).
-    pub actor_id: u32,
-    /// Why it was refused.
-    pub error: TransitionError,
 }
 
 /// What [`TransitionSubscriber::receive`] took off the channel.
@@ -223,7 +217,7 @@ pub enum Incoming {
 #[derive(Debug)]
 pub struct TransitionSubscriber {
     service: String,
-    subscriber: Subscriber<Ipc, [f32], TransitionHeader>,
+    subscriber: Subscriber<Ipc, [f32], Shm<TransitionHeader>>,
     dims: TransitionDims,
     max_actors: u32,
     accepted: u64,
@@ -251,8 +245,8 @@ impl TransitionSubscriber {
         let Some(sample) = self.subscriber.receive().map_err(|e| receive_error(&self.service, e))? else {
             return Ok(None);
         };
-        let actor_id = sample.user_header().actor_id;
-        let checked = TransitionView::new(sample.user_header(), sample.payload())
+        let actor_id = sample.user_header().0.actor_id;
+        let checked = TransitionView::new(&sample.user_header().0, sample.payload())
             .and_then(|view| view.validate(self.dims, self.max_actors));
         Ok(Some(match checked {
             Ok(()) => {
@@ -264,6 +258,13 @@ impl TransitionSubscriber {
                 Incoming::Rejected(Rejection { actor_id, error })
             }
         }))
+    }
+
+    /// Whether a sample is queued.
+    pub fn has_queued(&self) -> Result<bool, ReceiveError> {
+        self.subscriber
+            .has_samples()
+            .map_err(|e| ReceiveError::Ipc { service: self.service.clone(), detail: format!("{e:?}") })
     }
 
     /// Valid transitions received so far.

@@ -9,15 +9,17 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use super::{PubSubQos, names, port_error, pubsub_builder, pubsub_open_error, receive_error};
 use crate::error::{OpenError, ReceiveError, SendError, WaitError};
-use crate::params::ParamsSnapshot;
+use crate::record::Shm;
 use crate::run::{Ipc, ProcessNode};
-use crate::wire::{ParamsHeader, Role};
+use protocol::ParamsSnapshot;
+use protocol::wire::{ParamsHeader, Role};
 
-type Factory = PortFactory<Ipc, [u32], ParamsHeader>;
+type Factory = PortFactory<Ipc, [u32], Shm<ParamsHeader>>;
 
 fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
     let (service, builder) = pubsub_builder::<[u32]>(node, names::PARAMS, PubSubQos::params(&node.capacity()))?;
-    let factory = builder.user_header::<ParamsHeader>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
+    let factory =
+        builder.user_header::<Shm<ParamsHeader>>().open_or_create().map_err(|e| pubsub_open_error(&service, e))?;
     Ok((service, factory))
 }
 
@@ -25,7 +27,7 @@ fn open_service(node: &ProcessNode) -> Result<(String, Factory), OpenError> {
 #[derive(Debug)]
 pub struct ParamsPublisher {
     service: String,
-    publisher: Publisher<Ipc, [u32], ParamsHeader>,
+    publisher: Publisher<Ipc, [u32], Shm<ParamsHeader>>,
     max_words: usize,
 }
 
@@ -62,7 +64,7 @@ impl ParamsPublisher {
         }
         let ipc = |e: &dyn core::fmt::Debug| SendError::Ipc { service: self.service.clone(), detail: format!("{e:?}") };
         let mut sample = self.publisher.loan_slice(words).map_err(|e| ipc(&e))?;
-        *sample.user_header_mut() = header;
+        *sample.user_header_mut() = Shm(header);
         snapshot.encode_into(sample.payload_mut())?;
         sample.send().map(|_| ()).map_err(|e| ipc(&e))
     }
@@ -80,7 +82,7 @@ impl ParamsPublisher {
 #[derive(Debug)]
 pub struct ParamsSubscriber {
     service: String,
-    subscriber: Subscriber<Ipc, [u32], ParamsHeader>,
+    subscriber: Subscriber<Ipc, [u32], Shm<ParamsHeader>>,
 }
 
 impl ParamsSubscriber {
@@ -102,7 +104,7 @@ impl ParamsSubscriber {
             if self.subscriber.has_samples().map_err(|e| receive_error(e.into()))? {
                 continue;
             }
-            return ParamsSnapshot::decode(sample.user_header(), sample.payload())
+            return ParamsSnapshot::decode(&sample.user_header().0, sample.payload())
                 .map(Some)
                 .map_err(|error| ReceiveError::Params { service: self.service.clone(), error });
         }

@@ -2,9 +2,9 @@
 
 use core::time::Duration;
 
-use crate::params::DecodeError;
-use crate::transition::TransitionError;
-use crate::wire::{PROTOCOL_VERSION, PayloadError, Role};
+use protocol::DecodeError;
+use protocol::TransitionError;
+use protocol::wire::{PROTOCOL_VERSION, PayloadError, Role};
 
 /// A node or endpoint could not be opened.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
