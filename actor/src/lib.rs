@@ -81,8 +81,8 @@ pub enum ActorError {
 pub struct ActorIdentity {
     /// The run folder (holds `config.json`).
     pub run_dir: PathBuf,
-    /// The run's shared-memory namespace.
-    pub run_id: RunId,
+    /// How it reaches the learner (shared memory on the learner's host, or the network).
+    pub link: links::Link,
     /// `0..actors`.
     pub actor_id: u32,
     /// Restarts of this actor so far (0 for the first start).
@@ -108,8 +108,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
         Ok(NoisyTask::new(Task::new(config.task, &Assets::locate(None))?, &config.noise, config.seed, stream_id)?)
     };
     let mut env = new_env(stream_id)?;
-    let link = links::Link::Shm { run_id: who.run_id.clone() };
-    let mut link = links::open_actor(&link, &config, who.actor_id, who.generation, dims_of(&env))?;
+    let mut link = links::open_actor(&who.link, &config, who.actor_id, who.generation, dims_of(&env))?;
     let saving = if config.system.sync == runconfig::SyncMode::Lockstep {
         let restore = if who.start == Start::Joining {
             // In lockstep the learner's count waits for this actor, so it is the checkpoint's.

@@ -56,6 +56,8 @@ pub struct HeartbeatWatch {
     last_look: Instant,
     report_after: Duration,
     hang_timeout: Option<Duration>,
+    /// Processes reported silent that beat again since the last look.
+    beats_again: Vec<Liveness>,
 }
 
 impl HeartbeatWatch {
@@ -73,7 +75,17 @@ impl HeartbeatWatch {
             last_look: now,
             report_after: hang_timeout.map_or(SILENCE, |t| t / 2),
             hang_timeout,
+            beats_again: Vec::new(),
         })
+    }
+
+    /// A beat of `who` that came another way (a remote process's, over the network).
+    pub fn beat(&mut self, who: Who) {
+        if self.silent.remove(&who) {
+            self.beats_again.push(Liveness::BeatsAgain(who));
+        }
+        self.last.insert(who, Instant::now());
+        self.seen.insert(who);
     }
 
     /// A new process took `who`'s place: its clock starts now.
@@ -107,13 +119,9 @@ impl HeartbeatWatch {
                 Err(error) => return Err(error),
             };
             let Some(role) = beat.sender_role() else { continue };
-            let who = (role, beat.id);
-            if self.silent.remove(&who) {
-                found.push(Liveness::BeatsAgain(who));
-            }
-            self.last.insert(who, now);
-            self.seen.insert(who);
+            self.beat((role, beat.id));
         }
+        found.append(&mut self.beats_again);
         for &who in expected {
             let since = now - self.last.get(&who).copied().unwrap_or(self.started);
             let secs = since.as_secs();

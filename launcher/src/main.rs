@@ -2,12 +2,14 @@
 //! the (noisy) tasks, recording feature histograms, training in one
 //! process, and benchmarks.
 
+mod agent_cmd;
 mod bench;
 mod env_cmd;
 mod experiment_cmd;
 mod heartbeats;
 mod options;
 mod progress_view;
+mod remote;
 mod report_cmd;
 mod run_args;
 mod supervisor;
@@ -38,7 +40,7 @@ enum Command {
     /// (defaults: ANF-SAC on HalfCheetah-v3 at n_f 0.9, the paper's settings).
     // Negative numbers are values (refused by each option's own check), not unknown flags.
     #[command(allow_negative_numbers = true)]
-    Train(train_cmd::SystemArgs),
+    Train(Box<train_cmd::SystemArgs>),
     /// Train an agent in one process (the task is stepped in the learner).
     #[command(allow_negative_numbers = true)]
     TrainLocal(run_args::TrainArgs),
@@ -52,6 +54,10 @@ enum Command {
     /// weights, biases not counted); takes train-local's options.
     #[command(allow_negative_numbers = true)]
     Params(run_args::TrainArgs),
+    /// One remote host's agent of a run: started by `anf train --remote` through ssh, srun or
+    /// the site's launch command, with the run's bundle on stdin; starts and stops that
+    /// host's actors.
+    Agent(agent_cmd::AgentArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -65,17 +71,21 @@ fn main() -> std::process::ExitCode {
         .and_then(|threads| {
             // The long-running commands say how their threads compute (tests read this line);
             // the `env` tools keep stderr for errors.
-            if !matches!(command, Command::Env(_) | Command::Experiment(_) | Command::Report(_) | Command::Params(_)) {
+            if !matches!(
+                command,
+                Command::Env(_) | Command::Experiment(_) | Command::Report(_) | Command::Params(_) | Command::Agent(_)
+            ) {
                 eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}));
             }
             match command {
                 Command::Env(command) => env_cmd::run(command),
                 Command::Bench(command) => bench::run(command),
-                Command::Train(args) => train_cmd::run(args),
+                Command::Train(args) => train_cmd::run(*args),
                 Command::TrainLocal(args) => train_local_cmd::run(args),
                 Command::Experiment(command) => experiment_cmd::run(command),
                 Command::Report(args) => report_cmd::run(args),
                 Command::Params(args) => report_cmd::params(&args),
+                Command::Agent(args) => agent_cmd::run(args),
             }
         });
     match result {

@@ -5,6 +5,7 @@
 
 use crate::heartbeats::{HeartbeatWatch, Liveness, Who};
 use crate::progress_view::ProgressView;
+use crate::remote::{HostEvent, RemoteHosts};
 use anyhow::{Context, bail};
 use protocol::{Command, Control, Role, RunId};
 use runconfig::{RunPhase, RunState, TrainConfig};
@@ -13,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 use transport_shm::{ControlPublisher, ProcessNode, ProgressSubscriber};
+use transport_zenoh::control::StartKind;
 
 /// Restarts of the evaluation actor a run allows: one that fails again and again fails on
 /// something a restart cannot mend (a bad policy file, say), and the run then reports the
@@ -70,12 +72,35 @@ impl Proc {
     }
 }
 
-/// A training actor process with its generation and whether it finished (exit code 0).
+/// Where a training actor runs.
+enum Place {
+    /// A process of this host.
+    Local(Proc),
+    /// On a remote host, through its agent: not started yet (the agent has not joined), or
+    /// started and, once it ended, how.
+    Remote { host: String, started: bool, ended: Option<(bool, String)> },
+}
+
+/// A training actor with its generation and whether it finished (exit code 0).
 struct ActorProc {
     id: u32,
-    proc_: Proc,
+    place: Place,
     generation: u32,
     finished: bool,
+    /// The remote host it belongs on (`None`: this host); it runs here while that host is lost.
+    home: Option<String>,
+    /// Stopped here to move back to its home host, which joined again.
+    moving: bool,
+    log: PathBuf,
+}
+
+impl ActorProc {
+    fn name(&self) -> String {
+        match &self.place {
+            Place::Remote { host, .. } => format!("actor {} (on {host})", self.id),
+            Place::Local(_) => format!("actor {}", self.id),
+        }
+    }
 }
 
 /// How the run's processes are started: binaries, the arguments every process gets, assets.
@@ -181,6 +206,7 @@ pub struct Supervisor {
     actors: Vec<ActorProc>,
     heartbeats: HeartbeatWatch,
     hang_timeout: Option<Duration>,
+    remote: Option<RemoteHosts>,
 }
 
 impl Supervisor {
@@ -196,6 +222,11 @@ impl Supervisor {
         hang_timeout: Option<Duration>,
     ) -> anyhow::Result<Supervisor> {
         let logs = spawner.run_dir.join("logs");
+        // The learner reads its certificate at start: they are made first.
+        let tls_dir = match &config.system.remote {
+            Some(remote) => Some(crate::remote::certificates(&spawner.run_dir, &spawner.run_id, remote)?),
+            None => None,
+        };
         channels.control.publish(&Control::new(Command::Start))?;
         let mut learner = spawner.learner(&logs.join("learner.log"))?;
         // A learner that exits at once, successfully, resumed a run trained to its end (whose
@@ -223,16 +254,45 @@ impl Supervisor {
         };
         state.phase = RunPhase::Running;
         log.save_state(&state, &spawner.run_dir);
-        let eval = Some(spawner.eval_actor(false, &logs.join("eval-actor.log"))?);
+        let mut eval = Some(spawner.eval_actor(false, &logs.join("eval-actor.log"))?);
         let mut actors = Vec::new();
+        let remote_config = config.system.remote.clone();
         for id in (0..config.system.actors).filter(|_| !trained_already) {
             // A resumed actor gets a generation (and so a noise and seed stream) that no
             // earlier launch of the run used.
             let generation = state.actor_generations[id as usize];
-            log.note(&format!("actor {id} starts as generation {generation}"));
-            let proc_ = spawner.actor(id, generation, false, &logs.join(format!("actor-{id}.log")))?;
-            actors.push(ActorProc { id, proc_, generation, finished: false });
+            let log_path = logs.join(format!("actor-{id}.log"));
+            let home = remote_config.as_ref().and_then(|r| r.host_of(id, config.system.actors)).map(|h| h.name.clone());
+            let place = match &home {
+                // Started when its host's agent joins.
+                Some(host) => Place::Remote { host: host.clone(), started: false, ended: None },
+                None => {
+                    log.note(&format!("actor {id} starts as generation {generation}"));
+                    Place::Local(spawner.actor(id, generation, false, &log_path)?)
+                }
+            };
+            actors.push(ActorProc { id, place, generation, finished: false, home, moving: false, log: log_path });
         }
+        let remote = match (&tls_dir, trained_already) {
+            (Some(tls_dir), false) => match RemoteHosts::start(&config, &spawner.run_id, tls_dir, &logs, &mut log) {
+                Ok(remote) => Some(remote),
+                Err(e) => {
+                    // Nothing of this launch may outlive the failed start.
+                    let mut started: Vec<&mut Proc> = actors
+                        .iter_mut()
+                        .filter_map(|a| match &mut a.place {
+                            Place::Local(proc_) => Some(proc_),
+                            Place::Remote { .. } => None,
+                        })
+                        .collect();
+                    started.push(&mut learner);
+                    started.extend(eval.as_mut());
+                    started.iter_mut().for_each(|p| p.kill());
+                    return Err(e);
+                }
+            },
+            _ => None,
+        };
         let heartbeats = HeartbeatWatch::new(&channels.node, hang_timeout)?;
         Ok(Supervisor {
             heartbeats,
@@ -247,6 +307,7 @@ impl Supervisor {
             eval,
             actors,
             hang_timeout,
+            remote,
         })
     }
 
@@ -266,6 +327,9 @@ impl Supervisor {
             if let Some(status) = self.learner.child.try_wait()? {
                 return self.learner_outcome(status);
             }
+            for line in self.watch_remote()? {
+                view.println(&line);
+            }
             for line in self.supervise_actors()? {
                 view.println(&line);
             }
@@ -277,7 +341,12 @@ impl Supervisor {
 
     /// The processes that should be beating now.
     fn expected_beats(&self) -> Vec<Who> {
-        let mut expected: Vec<Who> = self.actors.iter().filter(|a| !a.finished).map(|a| (Role::Actor, a.id)).collect();
+        let mut expected: Vec<Who> = self
+            .actors
+            .iter()
+            .filter(|a| !a.finished && !matches!(a.place, Place::Remote { started: false, .. }))
+            .map(|a| (Role::Actor, a.id))
+            .collect();
         expected.push((Role::Learner, 0));
         if self.eval.is_some() {
             expected.push((Role::EvalActor, 0));
@@ -304,11 +373,18 @@ impl Supervisor {
 
     fn kill_hung(&mut self, who: Who, secs: u64) {
         match who.0 {
-            Role::Actor => {
-                if let Some(actor) = self.actors.iter_mut().find(|a| a.id == who.1) {
-                    actor.proc_.kill();
+            Role::Actor => match self.actors.iter_mut().find(|a| a.id == who.1).map(|a| &mut a.place) {
+                Some(Place::Local(proc_)) => proc_.kill(),
+                Some(Place::Remote { host, .. }) => {
+                    // Its agent terminates it, then kills it; the exit it reports restarts it.
+                    if let Some(remote) = &self.remote
+                        && let Err(e) = remote.stop_actor(host, who.1)
+                    {
+                        self.log.note(&format!("could not ask {host} to stop hung actor {}: {e}", who.1));
+                    }
                 }
-            }
+                None => {}
+            },
             Role::EvalActor => {
                 if let Some(eval) = self.eval.as_mut() {
                     eval.kill();
@@ -343,32 +419,143 @@ impl Supervisor {
         )
     }
 
-    /// Restarts the actors that crashed (or were killed as hung); one that exits 0 saw the
-    /// run end and is finished, not crashed.
+    /// Starts remote actors whose agent joined, restarts the actors that crashed (or were killed
+    /// as hung) where they belong, and moves back those that ran here while their host was lost;
+    /// one that exits 0 saw the run end and is finished, not crashed.
     fn supervise_actors(&mut self) -> anyhow::Result<Vec<String>> {
         let mut lines = Vec::new();
-        for actor in self.actors.iter_mut().filter(|a| !a.finished) {
-            let Some(status) = actor.proc_.child.try_wait()? else { continue };
-            if status.success() {
-                self.log.note(&format!("{} finished", actor.proc_.name));
+        for i in 0..self.actors.len() {
+            let actor = &mut self.actors[i];
+            if actor.finished {
+                continue;
+            }
+            let ended = match &mut actor.place {
+                Place::Local(proc_) => proc_.child.try_wait()?.map(|status| (status.success(), describe(status))),
+                Place::Remote { host, started: false, .. } => {
+                    if self.remote.as_ref().is_some_and(|r| r.is_ready(host)) {
+                        let host = host.clone();
+                        self.start_remote(i, &host, false)?;
+                    }
+                    continue;
+                }
+                Place::Remote { ended, .. } => ended.take(),
+            };
+            let Some((success, how)) = ended else { continue };
+            let actor = &mut self.actors[i];
+            if actor.moving {
+                actor.moving = false;
+                let host = actor.home.clone().expect("only an actor with a home moves");
+                self.log.note(&format!("{} stopped here ({how}) to move back to {host}", actor.name()));
+                self.start_remote(i, &host, true)?;
+                continue;
+            }
+            if success {
+                self.log.note(&format!("{} finished", actor.name()));
                 actor.finished = true;
                 continue;
             }
-            actor.generation += 1;
-            let line = format!(
-                "{} stopped with {}; restarting it as generation {}",
-                actor.proc_.name,
-                describe(status),
-                actor.generation
-            );
+            let line =
+                format!("{} stopped with {how}; restarting it as generation {}", actor.name(), actor.generation + 1);
             self.log.note(&line);
-            self.log.note(&format!("actor {} starts as generation {}", actor.id, actor.generation));
             lines.push(line);
-            self.state.actor_generations[actor.id as usize] = actor.generation;
             self.state.actor_restarts += 1;
-            self.log.save_state(&self.state, &self.spawner.run_dir);
-            actor.proc_ = self.spawner.actor(actor.id, actor.generation, true, &actor.proc_.log)?;
-            self.heartbeats.replaced((Role::Actor, actor.id));
+            match actor.place {
+                Place::Remote { ref host, .. } if self.remote.as_ref().is_some_and(|r| r.is_ready(host)) => {
+                    let host = host.clone();
+                    self.start_remote(i, &host, true)?;
+                }
+                _ => self.start_local(i, true)?,
+            }
+        }
+        Ok(lines)
+    }
+
+    /// Starts actor `i` on this host as its next generation (`replaces`: one that ran), or as
+    /// the generation it has if it never ran.
+    fn start_local(&mut self, i: usize, replaces: bool) -> anyhow::Result<()> {
+        let actor = &mut self.actors[i];
+        if replaces {
+            actor.generation += 1;
+        }
+        self.state.actor_generations[actor.id as usize] = actor.generation;
+        self.log.save_state(&self.state, &self.spawner.run_dir);
+        self.log.note(&format!("actor {} starts as generation {}", actor.id, actor.generation));
+        actor.place = Place::Local(self.spawner.actor(actor.id, actor.generation, replaces, &actor.log)?);
+        self.heartbeats.replaced((Role::Actor, actor.id));
+        Ok(())
+    }
+
+    /// Asks `host`'s agent to start actor `i` (`replaces`: as the next generation of one that
+    /// ran).
+    fn start_remote(&mut self, i: usize, host: &str, replaces: bool) -> anyhow::Result<()> {
+        let remote = self.remote.as_ref().expect("remote actors come with remote hosts");
+        let actor = &mut self.actors[i];
+        if replaces {
+            actor.generation += 1;
+        }
+        let start = if replaces {
+            StartKind::Replacing
+        } else if self.spawner.resume {
+            StartKind::Joining
+        } else {
+            StartKind::Fresh
+        };
+        self.state.actor_generations[actor.id as usize] = actor.generation;
+        self.log.save_state(&self.state, &self.spawner.run_dir);
+        self.log.note(&format!("actor {} starts on {host} as generation {}", actor.id, actor.generation));
+        remote.start_actor(host, actor.id, actor.generation, start)?;
+        actor.place = Place::Remote { host: host.to_owned(), started: true, ended: None };
+        self.heartbeats.replaced((Role::Actor, actor.id));
+        Ok(())
+    }
+
+    /// What the remote hosts reported: an actor's end, a host lost (its actors come here) or
+    /// back (its actors go home).
+    fn watch_remote(&mut self) -> anyhow::Result<Vec<String>> {
+        let Some(remote) = self.remote.as_mut() else { return Ok(Vec::new()) };
+        let events = remote.poll(&mut self.heartbeats, &mut self.log)?;
+        let mut lines = Vec::new();
+        for event in events {
+            match event {
+                HostEvent::Exited { actor_id, generation, success, how } => {
+                    if let Some(actor) = self.actors.iter_mut().find(|a| a.id == actor_id && a.generation == generation)
+                        && let Place::Remote { ended, .. } = &mut actor.place
+                    {
+                        *ended = Some((success, how));
+                    }
+                }
+                HostEvent::Lost(host) => {
+                    let line = format!("{host} is lost: its actors run on this host from now on");
+                    self.log.note(&line);
+                    lines.push(line);
+                    for i in 0..self.actors.len() {
+                        let actor = &self.actors[i];
+                        let Place::Remote { host: h, started, .. } = &actor.place else { continue };
+                        if *h != host || actor.finished {
+                            continue;
+                        }
+                        let ran = *started;
+                        self.state.actor_restarts += u32::from(ran);
+                        self.start_local(i, ran)?;
+                    }
+                }
+                HostEvent::Ready(host) => {
+                    for actor in self.actors.iter_mut() {
+                        if actor.home.as_deref() == Some(host.as_str())
+                            && !actor.finished
+                            && let Place::Local(proc_) = &actor.place
+                        {
+                            // It stops cleanly (its transitions sent); its exit starts it at home.
+                            actor.moving = true;
+                            let _ = rustix::process::kill_process(
+                                rustix::process::Pid::from_child(&proc_.child),
+                                rustix::process::Signal::TERM,
+                            );
+                            lines.push(format!("{host} joined again: actor {} moves back to it", actor.id));
+                        }
+                    }
+                }
+            }
         }
         Ok(lines)
     }
@@ -415,7 +602,17 @@ impl Supervisor {
             outcome = self.finish_evaluations();
         }
         self.channels.control.publish(&Control::new(Command::Stop))?;
-        let mut everyone: Vec<&mut Proc> = self.actors.iter_mut().map(|a| &mut a.proc_).collect();
+        if let Some(remote) = self.remote.as_mut() {
+            remote.stop(Duration::from_secs(12), &mut self.log);
+        }
+        let mut everyone: Vec<&mut Proc> = self
+            .actors
+            .iter_mut()
+            .filter_map(|a| match &mut a.place {
+                Place::Local(proc_) => Some(proc_),
+                Place::Remote { .. } => None,
+            })
+            .collect();
         everyone.push(&mut self.learner);
         everyone.extend(self.eval.as_mut());
         stop_all(&mut everyone, &mut self.log);

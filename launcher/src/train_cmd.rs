@@ -18,9 +18,37 @@ use transport_shm::{ControlPublisher, ProcessNode, ProgressSubscriber};
 pub struct SystemArgs {
     #[command(flatten)]
     train: TrainArgs,
-    /// Training actor processes.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    /// Training actor processes on this host (with --remote, 0 puts every actor on the
+    /// remote hosts).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=1024))]
     actors: u32,
+    /// Actors on another host, HOST:N (repeat for more hosts): N actors there, through one agent
+    /// started by --launch; they take the actor ids after this host's, in the order given.
+    #[arg(long = "remote", value_name = "HOST:N")]
+    remote: Vec<String>,
+    /// With --remote: the one address the learner listens on and the hosts connect to
+    /// (IP:PORT; never every interface).
+    #[arg(long, value_name = "IP:PORT")]
+    listen: Option<String>,
+    /// With --remote: how an agent is started on a host: ssh, srun (inside a Slurm allocation,
+    /// one node per host) or a command with {command} (and usually {host}) in it, run by sh.
+    #[arg(long, default_value = "ssh")]
+    launch: String,
+    /// With --remote: the anf binary on the remote hosts [default: this binary's path].
+    #[arg(long, value_name = "PATH")]
+    remote_anf: Option<String>,
+    /// With --remote: the most params messages a second to remote actors (lockstep: every
+    /// version).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..=10_000))]
+    remote_params_hz: u32,
+    /// With --remote: a host whose agent is gone this many seconds has its actors placed on this
+    /// host (they move back when it joins again).
+    #[arg(long, value_name = "SECS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
+    host_timeout: u64,
+    /// With --remote: the run's certificates (ca.pem, anf-learner.pem/.key, anf-launcher.pem/.key,
+    /// anf-agent-HOST.pem/.key) instead of the ones each launch makes.
+    #[arg(long, value_name = "DIR")]
+    tls_dir: Option<PathBuf>,
     /// Each actor step waits for the learner (one actor only): the run then
     /// equals `anf train-local` bit for bit.
     #[arg(long)]
@@ -59,14 +87,66 @@ impl SystemArgs {
     /// The run's config, validated (nothing is written).
     pub fn config(&self) -> anyhow::Result<TrainConfig> {
         let mut config = self.train.config()?;
+        let remote = self.remote_config()?;
+        let remote_actors = remote.as_ref().map_or(0, |r| r.actors());
+        if self.actors + remote_actors == 0 {
+            bail!("--actors 0 needs actors elsewhere: give --remote HOST:N");
+        }
         config.system = SystemConfig {
-            actors: self.actors,
+            actors: self.actors + remote_actors,
             sync: if self.lockstep { SyncMode::Lockstep } else { SyncMode::Bounded { max_lead: self.max_lead } },
             params_every: self.params_every,
+            remote,
         };
         config.checkpoint_every = self.checkpoint_every;
         config.validate().map_err(|e| anyhow::anyhow!("invalid run configuration: {e}"))?;
         Ok(config)
+    }
+
+    /// The remote hosts and how they are reached (`None` without --remote).
+    fn remote_config(&self) -> anyhow::Result<Option<runconfig::RemoteConfig>> {
+        if self.remote.is_empty() {
+            if self.listen.is_some() || self.tls_dir.is_some() {
+                bail!("--listen and --tls-dir are for runs with --remote HOST:N");
+            }
+            return Ok(None);
+        }
+        let listen =
+            self.listen.clone().context("--remote needs --listen IP:PORT: the address the hosts connect to")?;
+        crate::remote::check_launch(&self.launch)?;
+        let hosts = self
+            .remote
+            .iter()
+            .map(|given| {
+                let (name, actors) =
+                    given.rsplit_once(':').with_context(|| format!("--remote {given:?} is not HOST:N"))?;
+                let actors =
+                    actors.parse::<u32>().with_context(|| format!("--remote {given:?}: {actors:?} is not a count"))?;
+                Ok(runconfig::RemoteHost { name: name.to_owned(), actors })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let remote_anf = match &self.remote_anf {
+            Some(path) => path.clone(),
+            None => std::env::current_exe().context("cannot locate the anf binary")?.to_string_lossy().into_owned(),
+        };
+        let tls_dir = match &self.tls_dir {
+            Some(dir) => Some(
+                dir.canonicalize()
+                    .with_context(|| format!("--tls-dir {}", dir.display()))?
+                    .to_string_lossy()
+                    .into_owned(),
+            ),
+            None => None,
+        };
+        Ok(Some(runconfig::RemoteConfig {
+            listen,
+            hosts,
+            launch: self.launch.clone(),
+            remote_anf,
+            params_hz: self.remote_params_hz,
+            host_timeout_secs: self.host_timeout,
+            tls_dir,
+        }))
     }
 
     /// Checks the options as a launch would, without writing anything.

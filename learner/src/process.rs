@@ -42,7 +42,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     let mut core = LearnerCore::new(&config, state, positions, action_box, Some(files), resume);
     let params_words =
         params::snapshot_of(core.agent().actor(), core.agent().head(), 0, action_box.0, action_box.1).encoded_len();
-    let mut link = links::open_learner(run_id, &config, dims, params_words)?;
+    let mut link = links::open_learner(run_dir, run_id, &config, dims, params_words)?;
     core.run(link.as_mut(), &mut evaluations, &mut |_| {})
 }
 

@@ -126,7 +126,7 @@ fn after_every_transition_the_learner_has_made_floor_of_training_steps_times_r_u
         let mut config = TrainConfig::paper(TaskConfig::new(TaskName::Hopper), NoiseSpec::default(), agent, seed);
         (config.random_steps, config.train_steps, config.eval_every) = (random, train, 9);
         config.replay_ratio = text.parse::<ReplayRatio>().unwrap();
-        config.system = SystemConfig { actors: 1, sync: SyncMode::Lockstep, params_every: 1 };
+        config.system = SystemConfig { actors: 1, sync: SyncMode::Lockstep, params_every: 1, remote: None };
         config.validate().unwrap();
         let (d_og, actions) = TaskName::Hopper.dims();
         let (low, high) = TaskName::Hopper.action_box();

@@ -14,17 +14,23 @@
 use protocol::RunId;
 use runconfig::TrainConfig;
 use std::path::Path;
-use transport::{ActorEnd, EvaluationSource, LearnerEnd, RunDims, TransportError};
+use std::time::Duration;
+use transport::{ActorEnd, Combined, EvaluationSource, LearnerEnd, RunDims, TransportError};
 use transport_shm::{ShmActor, ShmEvaluation, ShmLearner};
+use transport_zenoh::{RemoteLearner, ZenohActor, ZenohLearner};
+
+pub use transport_zenoh::{RemoteActor, TlsFiles, certificate_name};
 
 /// How a training actor reaches the learner.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone)]
 pub enum Link {
     /// Shared memory on the learner's host (iceoryx2), namespaced by the run id.
     Shm {
         /// The run's id.
         run_id: RunId,
     },
+    /// The network, from another host (zenoh, mutual TLS).
+    Zenoh(RemoteActor),
 }
 
 impl Link {
@@ -32,8 +38,18 @@ impl Link {
     pub fn run_id(&self) -> &RunId {
         match self {
             Link::Shm { run_id } => run_id,
+            Link::Zenoh(remote) => &remote.run_id,
         }
     }
+}
+
+/// The learner's TLS files and the certificate names it admits, for a run with remote hosts:
+/// the run folder's `tls/` (made by the launcher) or the user's folder.
+pub fn learner_tls(run_dir: &Path, remote: &runconfig::RemoteConfig) -> (TlsFiles, Vec<String>) {
+    let dir = remote.tls_dir.as_ref().map_or_else(|| transport_zenoh::tls_dir(run_dir), Into::into);
+    let mut admitted = vec![certificate_name("launcher", None)];
+    admitted.extend(remote.hosts.iter().map(|h| certificate_name("agent", Some(&h.name))));
+    (TlsFiles::in_dir(&dir, &certificate_name("learner", None)), admitted)
 }
 
 /// Opens training actor `actor_id`'s end (its `generation`-th start) over `link`: checks its
@@ -47,18 +63,36 @@ pub fn open_actor(
 ) -> Result<Box<dyn ActorEnd>, TransportError> {
     Ok(match link {
         Link::Shm { run_id } => Box::new(ShmActor::open(run_id, config, actor_id, generation, dims)?),
+        Link::Zenoh(remote) => {
+            transport_zenoh::signals::install();
+            let remote = RemoteActor { actor_id, generation, ..remote.clone() };
+            Box::new(ZenohActor::open(&remote, config, dims)?)
+        }
     })
 }
 
-/// Opens the learner's end of run `run_id`: its local actors over shared memory. Params up to
+/// Opens the learner's end of run `run_id` (in `run_dir`): its local actors over shared memory,
+/// and, when the run has remote hosts, theirs over the network at once. Params up to
 /// `params_words` words fit.
 pub fn open_learner(
+    run_dir: &Path,
     run_id: &RunId,
     config: &TrainConfig,
     dims: RunDims,
     params_words: usize,
 ) -> Result<Box<dyn LearnerEnd>, TransportError> {
-    Ok(Box::new(ShmLearner::open(run_id, config, dims, params_words)?))
+    let local = ShmLearner::open(run_id, config, dims, params_words)?;
+    let Some(remote) = &config.system.remote else { return Ok(Box::new(local)) };
+    let (tls, admitted) = learner_tls(run_dir, remote);
+    let settings = RemoteLearner {
+        run_id: run_id.clone(),
+        listen: remote.listen_address().map_err(TransportError::link)?,
+        tls,
+        admitted,
+        every_version: config.system.sync == runconfig::SyncMode::Lockstep,
+        params_interval: Duration::from_secs(1) / remote.params_hz.max(1),
+    };
+    Ok(Box::new(Combined::new(local, ZenohLearner::open(&settings, config, dims)?)))
 }
 
 /// Opens the evaluation actor's end of the run in `run_dir`: the learner's policy files, and

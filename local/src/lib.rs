@@ -88,8 +88,10 @@ pub fn train_local(
 ) -> Result<RunSummary, TrainError> {
     config.validate()?;
     // The loops run in lockstep with one actor whatever the saved config says about processes.
-    let looped =
-        TrainConfig { system: SystemConfig { actors: 1, sync: SyncMode::Lockstep, params_every: 1 }, ..config.clone() };
+    let looped = TrainConfig {
+        system: SystemConfig { actors: 1, sync: SyncMode::Lockstep, params_every: 1, remote: None },
+        ..config.clone()
+    };
     let mut env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, 0)?;
     let mut eval_env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, EVAL_ACTOR_ID)?;
     let spec = env.task_spec().clone();

@@ -60,6 +60,9 @@ pub enum InvalidConfig {
         /// Training steps.
         train_steps: u64,
     },
+    /// A remote setting that cannot work.
+    #[error("remote actors: {0}")]
+    Remote(String),
     /// Nothing to do.
     #[error("a run needs at least one env step (random_steps + train_steps > 0)")]
     NoSteps,

@@ -32,7 +32,7 @@ pub use run_dir::{
 pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};
 pub use schedule::Schedule;
 pub use streams::{ActorStreams, EVAL_ACTOR_ID, Streams, actor_stream_id};
-pub use system::{SyncMode, SystemConfig};
+pub use system::{RemoteConfig, RemoteHost, SyncMode, SystemConfig};
 pub use train::TrainConfig;
 
 use std::path::{Path, PathBuf};

@@ -100,7 +100,7 @@ mod tests {
         let agent = agents::AgentConfig::paper("SAC".parse().unwrap());
         let mut config = TrainConfig::paper(task, noise::NoiseSpec::default(), agent, 0);
         (config.random_steps, config.train_steps) = (0, total);
-        config.system = SystemConfig { actors, sync, params_every: 1 };
+        config.system = SystemConfig { actors, sync, params_every: 1, remote: None };
         FlowControl::new(&config)
     }
 

@@ -14,9 +14,19 @@ struct Args {
     /// The run folder (holds config.json).
     #[arg(long)]
     run_dir: PathBuf,
-    /// The run's id (its shared-memory namespace).
+    /// The run's id (its shared-memory namespace, and the name remote peers check).
     #[arg(long, value_parser = |s: &str| RunId::new(s).map_err(|e| e.to_string()))]
     run_id: RunId,
+    /// Reach the learner over the network at this address (an actor on another host) instead
+    /// of shared memory.
+    #[arg(long, value_name = "IP:PORT", conflicts_with = "eval", requires_all = ["tls_dir", "tls_name"])]
+    connect: Option<std::net::SocketAddr>,
+    /// With --connect: the folder of the run's certificates (ca.pem, NAME.pem, NAME.key).
+    #[arg(long, value_name = "DIR", requires = "connect")]
+    tls_dir: Option<PathBuf>,
+    /// With --connect: the certificate this host shows (anf-agent-HOST).
+    #[arg(long, value_name = "NAME", requires = "connect")]
+    tls_name: Option<String>,
     /// This actor's id, 0..actors.
     #[arg(long, conflicts_with = "eval")]
     actor_id: Option<u32>,
@@ -57,9 +67,13 @@ fn main() -> std::process::ExitCode {
             })
             .context("evaluation actor failed")
     } else {
+        let link = match (args.connect, &args.tls_dir) {
+            (Some(endpoint), Some(dir)) => links::Link::Zenoh(remote_link(&args, endpoint, dir)),
+            _ => links::Link::Shm { run_id: args.run_id.clone() },
+        };
         let who = actor::ActorIdentity {
             run_dir: args.run_dir.clone(),
-            run_id: args.run_id.clone(),
+            link,
             actor_id: args.actor_id.unwrap_or(0),
             generation: args.generation,
             start: if args.replaces {
@@ -87,5 +101,16 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {err:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// How this actor reaches the learner over the network.
+fn remote_link(args: &Args, endpoint: std::net::SocketAddr, dir: &std::path::Path) -> links::RemoteActor {
+    links::RemoteActor {
+        run_id: args.run_id.clone(),
+        endpoint,
+        tls: links::TlsFiles::in_dir(dir, args.tls_name.as_deref().unwrap_or_default()),
+        actor_id: args.actor_id.unwrap_or(0),
+        generation: args.generation,
     }
 }

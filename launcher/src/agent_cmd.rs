@@ -1,0 +1,235 @@
+//! `anf agent`: one per remote host, started by the launcher through its launch command (ssh,
+//! srun or the site's own). It reads what the run gives it on stdin (one JSON line: the run's
+//! id, config and certificates, so nothing has to be copied to the host first), joins the run,
+//! and starts, restarts and stops its actors as the launcher asks, reporting every start and
+//! exit. Its stdin stays open as its lifeline: when the launcher or its connection goes, the
+//! agent stops its actors and exits, so a lost launcher leaves nothing running.
+
+use anyhow::{Context, bail};
+use clap::Args;
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use transport_zenoh::control::{AgentCommand, AgentControl, AgentEvent, Incoming, StartKind};
+
+/// The longest first line the agent reads: a run config and three PEM files.
+const BUNDLE_LIMIT: u64 = 16 << 20;
+/// How long a stopped actor may take to flush before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(10);
+
+/// Options of `anf agent`.
+#[derive(Debug, Args)]
+pub struct AgentArgs {
+    /// This host's name in the run (its certificate is `anf-agent-HOST`).
+    #[arg(long)]
+    host: String,
+    /// Where the run's files go on this host [default: a fresh folder under the temp dir,
+    /// removed at exit].
+    #[arg(long, value_name = "DIR")]
+    work_dir: Option<PathBuf>,
+    /// The actor binary [default: anf-actor next to anf].
+    #[arg(long, value_name = "PATH")]
+    actor_bin: Option<PathBuf>,
+}
+
+/// What the launcher hands an agent on stdin.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bundle {
+    /// The run's id.
+    pub run_id: String,
+    /// The learner's address.
+    pub endpoint: std::net::SocketAddr,
+    /// The run's `config.json`.
+    pub config: runconfig::TrainConfig,
+    /// PEM text of the run's CA certificate.
+    pub ca: String,
+    /// PEM text of this host's certificate.
+    pub certificate: String,
+    /// PEM text of its key.
+    pub key: String,
+}
+
+/// One of the agent's actor processes.
+struct Running {
+    actor_id: u32,
+    generation: u32,
+    child: Child,
+    stop_sent: Option<Instant>,
+}
+
+/// Reads the bundle (its first line) and watches stdin for its end on a thread of its own.
+fn read_bundle() -> anyhow::Result<(Bundle, Arc<AtomicBool>)> {
+    let stdin = std::io::stdin();
+    let mut line = String::new();
+    stdin.lock().take(BUNDLE_LIMIT).read_line(&mut line).context("cannot read the run's bundle from stdin")?;
+    if line.trim().is_empty() {
+        bail!(
+            "no bundle on stdin: `anf agent` is started by `anf train --remote`, which writes the run's bundle to it"
+        );
+    }
+    let bundle: Bundle = serde_json::from_str(&line).context("the bundle on stdin is not an anf agent bundle")?;
+    bundle.config.validate().map_err(|e| anyhow::anyhow!("the bundle's run config is invalid: {e}"))?;
+    let closed = Arc::new(AtomicBool::new(false));
+    let flag = closed.clone();
+    std::thread::spawn(move || {
+        // Whatever follows is ignored; the end of stdin is the launcher's end.
+        let _ = std::io::copy(&mut std::io::stdin().lock(), &mut std::io::sink());
+        flag.store(true, Ordering::Relaxed);
+    });
+    Ok((bundle, closed))
+}
+
+fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The host's run folder: config.json and tls/.
+fn set_up(work: &Path, bundle: &Bundle, name: &str) -> anyhow::Result<transport_zenoh::TlsFiles> {
+    let tls_dir = work.join("tls");
+    std::fs::create_dir_all(&tls_dir).with_context(|| format!("cannot create {}", tls_dir.display()))?;
+    runconfig::save(&bundle.config, &work.join("config.json"))?;
+    let files = transport_zenoh::TlsFiles::in_dir(&tls_dir, name);
+    write_private(&files.ca, &bundle.ca)?;
+    write_private(&files.certificate, &bundle.certificate)?;
+    write_private(&files.key, &bundle.key)?;
+    Ok(files)
+}
+
+pub fn run(args: AgentArgs) -> anyhow::Result<()> {
+    transport_zenoh::signals::install();
+    let (bundle, lifeline_closed) = read_bundle()?;
+    let run_id = protocol::RunId::new(&bundle.run_id).context("the bundle's run id")?;
+    let name = transport_zenoh::certificate_name("agent", Some(&args.host));
+    let (work, temporary) = match &args.work_dir {
+        Some(dir) => (dir.clone(), false),
+        None => (std::env::temp_dir().join(format!("anf-agent-{}-{}", run_id.as_str(), args.host)), true),
+    };
+    let tls = set_up(&work, &bundle, &name)?;
+    let actor_bin = match &args.actor_bin {
+        Some(path) => path.clone(),
+        None => std::env::current_exe().context("cannot locate the anf binary")?.with_file_name("anf-actor"),
+    };
+    let mut control = AgentControl::open(&run_id, bundle.endpoint, &tls, &args.host)
+        .with_context(|| format!("agent {} cannot join run {} at {}", args.host, run_id.as_str(), bundle.endpoint))?;
+    control.report(&AgentEvent::Ready { host: args.host.clone() })?;
+    eprintln!("agent {}: joined run {} at {}", args.host, run_id.as_str(), bundle.endpoint);
+    let outcome = supervise(&args.host, &mut control, &lifeline_closed, |actor_id, generation, start| {
+        let mut command = Command::new(&actor_bin);
+        command
+            .args(["--run-dir".as_ref(), work.as_os_str()])
+            .args(["--run-id", run_id.as_str(), "--connect", &bundle.endpoint.to_string()])
+            .args(["--tls-dir".as_ref(), tls.ca.parent().unwrap_or(&work).as_os_str()])
+            .args(["--tls-name", &name, "--actor-id", &actor_id.to_string(), "--generation", &generation.to_string()])
+            .stdin(Stdio::null());
+        match start {
+            StartKind::Fresh => {}
+            StartKind::Joining => {
+                command.arg("--resume");
+            }
+            StartKind::Replacing => {
+                command.arg("--replaces");
+            }
+        }
+        experiment::end_with_parent(&mut command);
+        command.spawn().with_context(|| format!("cannot start {}", actor_bin.display()))
+    });
+    if temporary {
+        // Only this agent's own folder; a failed removal leaves files of a finished run.
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    outcome
+}
+
+/// Runs the launcher's commands until it stops the run or goes away.
+fn supervise(
+    host: &str,
+    control: &mut AgentControl,
+    lifeline_closed: &AtomicBool,
+    spawn: impl Fn(u32, u32, StartKind) -> anyhow::Result<Child>,
+) -> anyhow::Result<()> {
+    let mut running: Vec<Running> = Vec::new();
+    let mut stopping: Option<Instant> = None;
+    let mut last_beat = Instant::now() - Duration::from_secs(1);
+    loop {
+        for message in control.receive(Duration::from_millis(100)) {
+            match message {
+                Incoming::Command(AgentCommand::Start { actor_id, generation, start }) if stopping.is_none() => {
+                    let child = spawn(actor_id, generation, start)?;
+                    let pid = child.id();
+                    eprintln!("agent {host}: actor {actor_id} starts as generation {generation} (pid {pid})");
+                    control.report(&AgentEvent::Started { host: host.to_owned(), actor_id, generation, pid })?;
+                    running.push(Running { actor_id, generation, child, stop_sent: None });
+                }
+                Incoming::Command(AgentCommand::StopActor { actor_id }) => {
+                    for actor in running.iter_mut().filter(|a| a.actor_id == actor_id && a.stop_sent.is_none()) {
+                        terminate(&actor.child);
+                        actor.stop_sent = Some(Instant::now());
+                    }
+                }
+                Incoming::Command(AgentCommand::Stop) | Incoming::Stop => {
+                    stopping.get_or_insert_with(Instant::now);
+                }
+                Incoming::Refused(why) => eprintln!("agent {host}: refused a message: {why}"),
+                _ => {}
+            }
+        }
+        if lifeline_closed.load(Ordering::Relaxed) || transport_zenoh::signals::termination_requested() {
+            stopping.get_or_insert_with(Instant::now);
+        }
+        if stopping.is_some() {
+            for actor in running.iter_mut().filter(|a| a.stop_sent.is_none()) {
+                terminate(&actor.child);
+                actor.stop_sent = Some(Instant::now());
+            }
+        }
+        let mut exited = Vec::new();
+        for (i, actor) in running.iter_mut().enumerate() {
+            if let Some(status) = actor.child.try_wait()? {
+                exited.push((i, status));
+            } else if actor.stop_sent.is_some_and(|t| t.elapsed() > STOP_GRACE) {
+                let _ = actor.child.kill();
+            }
+        }
+        for (i, status) in exited.into_iter().rev() {
+            use std::os::unix::process::ExitStatusExt;
+            let actor = running.remove(i);
+            eprintln!("agent {host}: actor {} (generation {}) ended: {status}", actor.actor_id, actor.generation);
+            // The launcher may be gone already when the run stops.
+            let _ = control.report(&AgentEvent::Exited {
+                host: host.to_owned(),
+                actor_id: actor.actor_id,
+                generation: actor.generation,
+                code: status.code(),
+                signal: status.signal(),
+            });
+        }
+        if stopping.is_some() && running.is_empty() {
+            eprintln!("agent {host}: stopped");
+            return Ok(());
+        }
+        if last_beat.elapsed() >= Duration::from_secs(1) {
+            // A beat that cannot be sent (a link down) is repeated at the next.
+            let _ = control.beat();
+            last_beat = Instant::now();
+        }
+    }
+}
+
+fn terminate(child: &Child) {
+    // An actor that exited already has nothing to terminate.
+    let _ = rustix::process::kill_process(rustix::process::Pid::from_child(child), rustix::process::Signal::TERM);
+}

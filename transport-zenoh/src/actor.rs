@@ -1,0 +1,588 @@
+//! A remote training actor's end (`transport`'s `ActorEnd` over zenoh).
+//!
+//! Delivery is made exact here, end to end, because zenoh is reliable only hop to hop (a link
+//! that closes loses what was in flight, and the learner's queue may refuse a batch): every
+//! transition keeps its place in the actor's stream (its env step), the actor keeps what the
+//! learner has not acknowledged (bounded by the flow control's lead) and, when the
+//! acknowledgements stop advancing, sends it again from the oldest (go-back-N). The learner
+//! takes each env step once, in order, and counts what it drops.
+//!
+//! Callbacks only copy what arrived into the inbox under a short lock and wake the actor; they
+//! never wait.
+
+use crate::keys::Keys;
+use crate::net::{self, NetError, TlsFiles};
+use crate::records::{self, Ack, BatchHeader, Hello};
+use protocol::wire::{Control, EnvSpecWire, Heartbeat, PROTOCOL_VERSION, Role, check_version};
+use protocol::{Command, EnvSpec, ParamsHeader, ParamsSnapshot, Progress, RunId, Transition, TransitionDims};
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use transport::{ParamsSource, ProgressSource, RunDims, STARTUP_TIMEOUT, TransitionSink, TransportError, env_spec};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+/// Transitions per batch: one network message carries this many (a HalfCheetah transition is
+/// about 260 bytes, a Humanoid one 3 KB).
+pub const BATCH: usize = 32;
+/// The acknowledgements have not advanced for this long while transitions wait for one: they
+/// are sent again.
+const RESEND_AFTER: Duration = Duration::from_millis(500);
+/// The most unacknowledged transitions an actor holds before it waits: far above what the flow
+/// control lets it send ahead (the lead), so it only binds if the learner vanished.
+const MAX_UNACKED: usize = 1 << 16;
+/// Heartbeats to the launcher.
+const BEAT_EVERY: Duration = Duration::from_secs(1);
+/// How long a pull of params or the hello waits for the learner's answer.
+const QUERY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// A remote actor could not join.
+#[derive(Debug, thiserror::Error)]
+pub enum JoinError {
+    /// The network could not be set up.
+    #[error(transparent)]
+    Net(#[from] NetError),
+    /// No learner answered.
+    #[error(
+        "no learner of run {run_id} answered at {endpoint} within {waited:?}: is the run up, the address right and \
+         this host's certificate one of the run's?"
+    )]
+    NoLearner {
+        /// This actor's run.
+        run_id: String,
+        /// Where it looked.
+        endpoint: SocketAddr,
+        /// How long.
+        waited: Duration,
+    },
+    /// The learner belongs to another run.
+    #[error(
+        "the learner at {endpoint} runs {theirs}, this actor belongs to run {ours}; start it with the run's own id"
+    )]
+    OtherRun {
+        /// The learner's address.
+        endpoint: SocketAddr,
+        /// The learner's run id.
+        theirs: String,
+        /// This actor's run id.
+        ours: String,
+    },
+    /// The learner speaks another protocol version.
+    #[error(
+        "the learner speaks protocol version {theirs}, this actor version {PROTOCOL_VERSION}; rebuild every \
+         binary of the run from one commit"
+    )]
+    Protocol {
+        /// The learner's version.
+        theirs: u32,
+    },
+    /// The learner's environment differs.
+    #[error("the learner's environment differs from this actor's: {0}")]
+    Environment(String),
+}
+
+impl From<JoinError> for TransportError {
+    fn from(error: JoinError) -> Self {
+        TransportError::link(error)
+    }
+}
+
+impl From<NetError> for TransportError {
+    fn from(error: NetError) -> Self {
+        TransportError::link(error)
+    }
+}
+
+/// What arrived from the learner and the launcher.
+#[derive(Default)]
+struct Inbox {
+    progress: Option<Progress>,
+    progress_seq: u64,
+    /// The newest params, as their bytes.
+    params: Option<(u64, Arc<Vec<u8>>)>,
+    params_seq: u64,
+    /// Every env step of this generation below this is in.
+    acked: u64,
+    stop: bool,
+}
+
+#[derive(Default)]
+struct Shared {
+    inbox: Mutex<Inbox>,
+    changed: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Inbox> {
+        // A callback that panicked left whole values: the fields are assigned one at a time.
+        self.inbox.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    fn update(&self, f: impl FnOnce(&mut Inbox)) {
+        f(&mut self.lock());
+        self.changed.notify_all();
+    }
+}
+
+/// How actor `actor_id` (its `generation`-th start) of run `run_id` reaches the learner.
+#[derive(Debug, Clone)]
+pub struct RemoteActor {
+    /// The run.
+    pub run_id: RunId,
+    /// The learner's address.
+    pub endpoint: SocketAddr,
+    /// This host's certificate.
+    pub tls: TlsFiles,
+    /// `0..actors`.
+    pub actor_id: u32,
+    /// Restarts so far.
+    pub generation: u32,
+}
+
+/// Delivery counts of one actor generation, printed when it ends.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DeliveryCounts {
+    /// Transitions sent (each once, whatever the resends).
+    pub sent: u64,
+    /// Of which the learner acknowledged.
+    pub acked: u64,
+    /// Batches sent again.
+    pub resent_batches: u64,
+}
+
+/// A remote actor's end.
+pub struct ZenohActor {
+    session: zenoh::Session,
+    who: RemoteActor,
+    keys: Keys,
+    dims: TransitionDims,
+    max_actors: u32,
+    shared: Arc<Shared>,
+    transitions: zenoh::pubsub::Publisher<'static>,
+    heartbeats: zenoh::pubsub::Publisher<'static>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _token: zenoh::liveliness::LivelinessToken,
+    /// Sent, not yet acknowledged: (env step, bytes), oldest first.
+    unacked: VecDeque<(u64, Vec<u8>)>,
+    /// The batch being filled: its first env step and its transitions' bytes.
+    batch: Option<(u64, Vec<u8>, u32)>,
+    generation_start: Option<u64>,
+    acked: u64,
+    last_ack_move: Instant,
+    last_beat: Instant,
+    beats: u64,
+    counts: DeliveryCounts,
+    params_seen: u64,
+    progress_seen: u64,
+}
+
+fn wire_error(what: &str, e: impl std::fmt::Display) -> TransportError {
+    TransportError::link(NetError::zenoh(what, e))
+}
+
+impl ZenohActor {
+    /// Joins the run as `who`: opens the session, checks the learner's hello (run id,
+    /// protocol version, environment: a difference is refused naming both sides) and waits until
+    /// the learner takes transitions.
+    pub fn open(
+        who: &RemoteActor,
+        config: &runconfig::TrainConfig,
+        dims: RunDims,
+    ) -> Result<ZenohActor, TransportError> {
+        let session = net::open(net::client_config(who.endpoint, &who.tls)?, "actor")?;
+        let keys = Keys::new(&who.run_id);
+        check_hello(&session, &keys, who, &env_spec(config, dims))?;
+        let shared = Arc::new(Shared::default());
+        let mut subscribers = Vec::new();
+        let callback = |f: fn(&Shared, &[u8], &RemoteActor), shared: &Arc<Shared>| {
+            let (shared, who) = (shared.clone(), who.clone());
+            move |sample: zenoh::sample::Sample| f(&shared, &sample.payload().to_bytes(), &who)
+        };
+        for (key, f) in [
+            (keys.progress(), on_progress as fn(&Shared, &[u8], &RemoteActor)),
+            (keys.params(), on_params),
+            (keys.acks(who.actor_id), on_ack),
+            (keys.control(), on_control),
+        ] {
+            let subscriber = session
+                .declare_subscriber(key)
+                .callback(callback(f, &shared))
+                .wait()
+                .map_err(|e| wire_error("cannot subscribe", e))?;
+            subscribers.push(subscriber);
+        }
+        let transitions = session
+            .declare_publisher(keys.transitions(who.actor_id))
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::Data)
+            .wait()
+            .map_err(|e| wire_error("cannot publish transitions", e))?;
+        let heartbeats = session
+            .declare_publisher(keys.heartbeat(&format!("actor/{}", who.actor_id)))
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::InteractiveHigh)
+            .wait()
+            .map_err(|e| wire_error("cannot publish heartbeats", e))?;
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive(&format!("actor/{}/{}", who.actor_id, who.generation)))
+            .wait()
+            .map_err(|e| wire_error("cannot declare liveliness", e))?;
+        let actor = ZenohActor {
+            session,
+            who: who.clone(),
+            keys,
+            dims: dims.transitions(),
+            max_actors: config.system.actors,
+            shared,
+            transitions,
+            heartbeats,
+            _subscribers: subscribers,
+            _token: token,
+            unacked: VecDeque::new(),
+            batch: None,
+            generation_start: None,
+            acked: 0,
+            last_ack_move: Instant::now(),
+            last_beat: Instant::now() - BEAT_EVERY,
+            beats: 0,
+            counts: DeliveryCounts::default(),
+            params_seen: 0,
+            progress_seen: 0,
+        };
+        actor.wait_for_learner_subscriber()?;
+        Ok(actor)
+    }
+
+    /// What this generation delivered so far.
+    pub fn counts(&self) -> DeliveryCounts {
+        self.counts
+    }
+
+    /// Transitions published before the learner's subscriber is known to this session would be
+    /// lost until the first resend: wait for it (as the shm actor waits for the learner).
+    fn wait_for_learner_subscriber(&self) -> Result<(), TransportError> {
+        let start = Instant::now();
+        loop {
+            let status = self.transitions.matching_status().wait().map_err(|e| wire_error("matching status", e))?;
+            if status.matching() {
+                return Ok(());
+            }
+            if start.elapsed() > STARTUP_TIMEOUT {
+                return Err(TransportError::Timeout {
+                    peer: "learner's transition subscriber",
+                    waited: STARTUP_TIMEOUT,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn beat_if_due(&mut self) -> Result<(), TransportError> {
+        if self.last_beat.elapsed() >= BEAT_EVERY {
+            self.beats += 1;
+            let beat = Heartbeat::new(Role::Actor, self.who.actor_id, self.who.generation, self.beats);
+            self.heartbeats.put(records::bytes_of(&beat).to_vec()).wait().map_err(|e| wire_error("heartbeat", e))?;
+            self.last_beat = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Drops what the learner acknowledged; resends the rest when the acknowledgements stall.
+    fn settle(&mut self) -> Result<(), TransportError> {
+        let acked = self.shared.lock().acked;
+        if acked > self.acked {
+            self.acked = acked;
+            self.last_ack_move = Instant::now();
+            while self.unacked.front().is_some_and(|(step, _)| *step < acked) {
+                self.unacked.pop_front();
+                self.counts.acked += 1;
+            }
+        }
+        if self.unacked.is_empty() {
+            self.last_ack_move = Instant::now();
+        } else if self.last_ack_move.elapsed() >= RESEND_AFTER {
+            self.resend()?;
+            self.last_ack_move = Instant::now();
+        }
+        self.beat_if_due()
+    }
+
+    /// Sends every unacknowledged transition again, oldest first, in batches.
+    fn resend(&mut self) -> Result<(), TransportError> {
+        let pending: Vec<(u64, Vec<u8>)> = self.unacked.iter().cloned().collect();
+        for chunk in pending.chunks(BATCH) {
+            let mut bytes = Vec::with_capacity(chunk.iter().map(|(_, b)| b.len()).sum());
+            for (_, transition) in chunk {
+                bytes.extend_from_slice(transition);
+            }
+            self.publish(chunk[0].0, chunk.len() as u32, bytes)?;
+            self.counts.resent_batches += 1;
+        }
+        Ok(())
+    }
+
+    fn publish(&self, first_env_step: u64, count: u32, transitions: Vec<u8>) -> Result<(), TransportError> {
+        let header = BatchHeader {
+            protocol_version: PROTOCOL_VERSION,
+            actor_id: self.who.actor_id,
+            generation: self.who.generation,
+            count,
+            first_env_step,
+            generation_start: self.generation_start.unwrap_or(first_env_step),
+        };
+        let mut message = Vec::with_capacity(size_of::<BatchHeader>() + transitions.len());
+        message.extend_from_slice(records::bytes_of(&header));
+        message.extend_from_slice(&transitions);
+        self.transitions.put(message).wait().map_err(|e| wire_error("cannot send transitions", e))
+    }
+
+    fn send_batch(&mut self) -> Result<(), TransportError> {
+        if let Some((first, bytes, count)) = self.batch.take() {
+            self.publish(first, count, bytes)?;
+        }
+        Ok(())
+    }
+
+    /// Params of at least `version`, pulled from the learner's queryable (a late joiner, or a
+    /// lockstep actor whose pushed params are older than the step needs).
+    fn pull_params(&mut self) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
+        let replies = self
+            .session
+            .get(self.keys.params())
+            .timeout(QUERY_TIMEOUT)
+            .wait()
+            .map_err(|e| wire_error("cannot ask for params", e))?;
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                let bytes = sample.payload().to_bytes().into_owned();
+                let snapshot = decode_params(&bytes)?;
+                return Ok(Some(Arc::new(snapshot)));
+            }
+        }
+        Ok(None)
+    }
+}
+
+impl Drop for ZenohActor {
+    fn drop(&mut self) {
+        let c = self.counts;
+        let line = serde_json::json!({
+            "event": "delivery_summary", "actor": self.who.actor_id, "generation": self.who.generation,
+            "sent": c.sent, "acked": c.acked, "unacked_at_exit": c.sent - c.acked, "resent_batches": c.resent_batches,
+        });
+        eprintln!("{line}");
+    }
+}
+
+/// Asks the learner's hello and compares it with this actor's run and environment.
+fn check_hello(session: &zenoh::Session, keys: &Keys, who: &RemoteActor, ours: &EnvSpec) -> Result<(), JoinError> {
+    let start = Instant::now();
+    while start.elapsed() < net::CONNECT_TIMEOUT {
+        let replies =
+            session.get(keys.hello()).timeout(QUERY_TIMEOUT).wait().map_err(|e| NetError::zenoh("hello", e))?;
+        while let Ok(reply) = replies.recv() {
+            let Ok(sample) = reply.result() else { continue };
+            let bytes = sample.payload().to_bytes();
+            let Some(hello) = records::read::<Hello>(&bytes) else { continue };
+            if hello.run_id() != who.run_id.as_str() {
+                return Err(JoinError::OtherRun {
+                    endpoint: who.endpoint,
+                    theirs: hello.run_id(),
+                    ours: who.run_id.to_string(),
+                });
+            }
+            return compare(&hello.spec, ours);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Err(JoinError::NoLearner { run_id: who.run_id.to_string(), endpoint: who.endpoint, waited: net::CONNECT_TIMEOUT })
+}
+
+fn compare(theirs: &EnvSpecWire, ours: &EnvSpec) -> Result<(), JoinError> {
+    if theirs.protocol_version != PROTOCOL_VERSION {
+        return Err(JoinError::Protocol { theirs: theirs.protocol_version });
+    }
+    let theirs = EnvSpec::from_wire(theirs).map_err(|e| JoinError::Environment(e.to_string()))?;
+    let differences: Vec<String> = ours.differences(&theirs).iter().map(|d| d.describe(Role::Actor)).collect();
+    if differences.is_empty() { Ok(()) } else { Err(JoinError::Environment(differences.join("; "))) }
+}
+
+fn on_progress(shared: &Shared, bytes: &[u8], _: &RemoteActor) {
+    if let Some(progress) = records::read::<Progress>(bytes)
+        && check_version("progress", progress.protocol_version).is_ok()
+        && progress.run_state().is_some()
+    {
+        shared.update(|inbox| {
+            inbox.progress = Some(progress);
+            inbox.progress_seq += 1;
+        });
+    }
+}
+
+fn on_params(shared: &Shared, bytes: &[u8], _: &RemoteActor) {
+    let Some(header) = records::read::<ParamsHeader>(bytes) else { return };
+    let bytes = Arc::new(bytes.to_vec());
+    shared.update(|inbox| {
+        if inbox.params.as_ref().is_none_or(|(version, _)| header.policy_version >= *version) {
+            inbox.params = Some((header.policy_version, bytes));
+            inbox.params_seq += 1;
+        }
+    });
+}
+
+fn on_ack(shared: &Shared, bytes: &[u8], who: &RemoteActor) {
+    if let Some(ack) = records::read::<Ack>(bytes)
+        && ack.protocol_version == PROTOCOL_VERSION
+        && ack.actor_id == who.actor_id
+        && ack.generation == who.generation
+    {
+        shared.update(|inbox| inbox.acked = inbox.acked.max(ack.next_env_step));
+    }
+}
+
+fn on_control(shared: &Shared, bytes: &[u8], _: &RemoteActor) {
+    if let Some(control) = records::read::<Control>(bytes)
+        && control.protocol_version == PROTOCOL_VERSION
+        && control.command() == Some(Command::Stop)
+    {
+        shared.update(|inbox| inbox.stop = true);
+    }
+}
+
+/// A params message (a [`ParamsHeader`] and its `u32` words) decoded and checked.
+pub fn decode_params(bytes: &[u8]) -> Result<ParamsSnapshot, TransportError> {
+    let header: ParamsHeader =
+        records::read(bytes).ok_or_else(|| wire_error("params", "a params message shorter than its header"))?;
+    let words: Vec<u32> = bytes[size_of::<ParamsHeader>()..]
+        .chunks_exact(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    ParamsSnapshot::decode(&header, &words).map_err(TransportError::link)
+}
+
+/// The bytes of a params message.
+pub fn encode_params(snapshot: &ParamsSnapshot) -> Result<Vec<u8>, TransportError> {
+    let header = snapshot.header().map_err(TransportError::link)?;
+    let mut words = vec![0u32; snapshot.encoded_len()];
+    snapshot.encode_into(&mut words).map_err(TransportError::link)?;
+    let mut bytes = Vec::with_capacity(size_of::<ParamsHeader>() + 4 * words.len());
+    bytes.extend_from_slice(records::bytes_of(&header));
+    for w in words {
+        bytes.extend_from_slice(&w.to_le_bytes());
+    }
+    Ok(bytes)
+}
+
+impl TransitionSink for ZenohActor {
+    fn send(&mut self, transition: &Transition<'_>) -> Result<(), TransportError> {
+        let header = transition.header(self.who.actor_id, self.who.generation, self.dims, self.max_actors)?;
+        self.generation_start.get_or_insert(transition.env_step);
+        while self.unacked.len() >= MAX_UNACKED {
+            if self.stop_requested()? {
+                return Err(TransportError::Stopped);
+            }
+            self.send_batch()?;
+            self.settle()?;
+            let inbox = self.shared.lock();
+            drop(self.shared.changed.wait_timeout(inbox, Duration::from_millis(100)));
+        }
+        let mut bytes = Vec::with_capacity(records::transition_len(self.dims));
+        bytes.extend_from_slice(records::bytes_of(&header));
+        for part in [transition.obs, transition.next_obs, transition.action] {
+            bytes.extend_from_slice(bytemuck::cast_slice(part));
+        }
+        let batch = self.batch.get_or_insert_with(|| (transition.env_step, Vec::new(), 0));
+        batch.1.extend_from_slice(&bytes);
+        batch.2 += 1;
+        self.unacked.push_back((transition.env_step, bytes));
+        self.counts.sent += 1;
+        if self.batch.as_ref().is_some_and(|b| b.2 as usize >= BATCH) {
+            self.send_batch()?;
+            self.settle()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), TransportError> {
+        self.send_batch()?;
+        self.settle()
+    }
+}
+
+impl ParamsSource for ZenohActor {
+    fn latest_params(&mut self) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
+        let (params, needed) = {
+            let inbox = self.shared.lock();
+            let fresh = (inbox.params_seq != self.params_seen).then(|| inbox.params.clone()).flatten();
+            self.params_seen = inbox.params_seq;
+            (fresh, inbox.progress.map(|p| p.policy_version))
+        };
+        if let Some((version, bytes)) = params {
+            if needed.is_some_and(|n| version < n) {
+                // Older than the learner has announced (params are pushed at a bounded rate):
+                // the newest is pulled, as a lockstep step needs exactly it.
+                return self.pull_params();
+            }
+            return Ok(Some(Arc::new(decode_params(&bytes)?)));
+        }
+        Ok(None)
+    }
+
+    fn wait_for_params(&mut self, timeout: Duration) -> Result<Arc<ParamsSnapshot>, TransportError> {
+        let start = Instant::now();
+        loop {
+            if let Some(snapshot) = self.latest_params()? {
+                return Ok(snapshot);
+            }
+            // A late joiner: the newest params are not pushed again until they change.
+            if let Some(snapshot) = self.pull_params()? {
+                return Ok(snapshot);
+            }
+            if start.elapsed() >= timeout {
+                return Err(TransportError::Timeout { peer: "learner's params", waited: timeout });
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl ProgressSource for ZenohActor {
+    fn latest_progress(&mut self) -> Result<Option<Progress>, TransportError> {
+        self.settle()?;
+        let inbox = self.shared.lock();
+        self.progress_seen = inbox.progress_seq;
+        Ok(inbox.progress)
+    }
+
+    fn wait_for_progress(&mut self, timeout: Duration) -> Result<Progress, TransportError> {
+        let start = Instant::now();
+        loop {
+            if let Some(progress) = self.latest_progress()? {
+                return Ok(progress);
+            }
+            if start.elapsed() >= timeout {
+                return Err(TransportError::Timeout { peer: "learner's progress", waited: timeout });
+            }
+            let inbox = self.shared.lock();
+            drop(self.shared.changed.wait_timeout(inbox, Duration::from_millis(50)));
+        }
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        self.settle()?;
+        let seen = self.progress_seen;
+        let inbox = self.shared.lock();
+        if inbox.progress_seq == seen && !inbox.stop {
+            // Woken by progress, an acknowledgement or a stop; resends are due at RESEND_AFTER.
+            let wait = timeout.min(RESEND_AFTER);
+            drop(self.shared.changed.wait_timeout(inbox, wait));
+        }
+        Ok(())
+    }
+
+    fn stop_requested(&mut self) -> Result<bool, TransportError> {
+        Ok(self.shared.lock().stop || crate::signals::termination_requested())
+    }
+}

@@ -1,0 +1,29 @@
+//! anf's transport between hosts: `protocol`'s records over zenoh, for actors
+//! on other machines ([`ZenohActor`]) and the learner that serves them
+//! ([`ZenohLearner`], the run's router), with the launcher's and the agents'
+//! control channels ([`control`]).
+//!
+//! **For**: delivery made exact end to end (batches keyed by actor,
+//! generation and env step; acknowledgements; resends; duplicates and gaps
+//! counted, never silent), newest-only params at a bounded rate with pulls by
+//! late joiners and lockstep actors, progress, heartbeats and liveliness,
+//! mutual TLS with per-run certificates ([`make_run_certificates`]) and an
+//! ACL by certificate name. The only crate that talks to zenoh.
+//! **Not for**: the records themselves (`protocol`), actors on the learner's
+//! own host (`transport-shm`), or what the processes do.
+
+mod actor;
+pub mod control;
+mod keys;
+mod learner;
+mod net;
+mod records;
+pub mod signals;
+mod tls;
+
+pub use actor::{BATCH, DeliveryCounts, JoinError, RemoteActor, ZenohActor, decode_params, encode_params};
+pub use keys::Keys;
+pub use learner::{RemoteLearner, StreamCounts, ZenohLearner};
+pub use net::{CONNECT_TIMEOUT, NetError, TlsFiles, certificate_name, client_config, router_config};
+pub use records::{Ack, BatchHeader, Hello};
+pub use tls::{make_run_certificates, tls_dir};
