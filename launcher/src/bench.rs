@@ -88,6 +88,11 @@ pub enum BenchCommand {
         /// Updates of each training run (its training steps are updates / R).
         #[arg(long, default_value_t = 4000, value_parser = clap::value_parser!(u64).range(2000..))]
         updates: u64,
+        /// Instead: remote actors (zenoh on loopback, mutual TLS) against shm actors in
+        /// interleaved rounds (1 and 2 actors actor-only, training with 2 actors at R 1), and
+        /// the params path of remote actors (1 MB publish to installed, a late joiner).
+        #[arg(long)]
+        remote: bool,
     },
 }
 
@@ -103,7 +108,8 @@ impl BenchCommand {
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
-        BenchCommand::System { steps, replay_ratio, updates } => {
+        BenchCommand::System { steps, remote: true, updates, .. } => crate::bench_remote::bench_remote(steps, updates),
+        BenchCommand::System { steps, replay_ratio, updates, remote: false } => {
             let ratio: runconfig::ReplayRatio =
                 replay_ratio.parse().map_err(|e| anyhow::anyhow!("--replay-ratio: {e}"))?;
             bench_system(steps, ratio, updates)
@@ -357,7 +363,7 @@ impl LearnerCase {
 }
 
 /// The median of `values` (not empty).
-fn median(values: &[f64]) -> f64 {
+pub(crate) fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -509,13 +515,13 @@ fn timed(budget: Duration, mut f: impl FnMut()) -> (f64, usize) {
 
 /// What a benchmark run left: env steps/s from the learner's log (first to last transition
 /// taken in) and its `metrics.csv`.
-struct RunOutput {
-    env_steps: f64,
-    metrics: String,
+pub(crate) struct RunOutput {
+    pub(crate) env_steps: f64,
+    pub(crate) metrics: String,
 }
 
 /// Runs `anf` with `args` (from this binary's folder) in a scratch run folder.
-fn system_run(args: &[String]) -> anyhow::Result<RunOutput> {
+pub(crate) fn system_run(args: &[String]) -> anyhow::Result<RunOutput> {
     let dir = std::env::temp_dir().join(format!("anf-bench-{}-{}", std::process::id(), rand::random::<u32>()));
     let mut all = args.to_vec();
     all.extend(["--run-dir".to_owned(), dir.to_string_lossy().into_owned()]);
@@ -535,13 +541,13 @@ fn system_run(args: &[String]) -> anyhow::Result<RunOutput> {
 /// A training run's figures from its `metrics.csv`, from the end of its first block (which
 /// holds the start-up: thread pools, first page faults) to its last row, on the learner's wall
 /// clock: env steps/s, updates/s and the blocks' mean policy lag.
-struct TrainingRates {
+pub(crate) struct TrainingRates {
     env_steps: f64,
-    updates: f64,
+    pub(crate) updates: f64,
     policy_lag: f64,
 }
 
-fn training_rates(metrics: &str) -> anyhow::Result<TrainingRates> {
+pub(crate) fn training_rates(metrics: &str) -> anyhow::Result<TrainingRates> {
     let mut lines = metrics.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let column = |name: &str| header.iter().position(|h| *h == name);

@@ -4,6 +4,7 @@
 
 mod agent_cmd;
 mod bench;
+mod bench_remote;
 mod env_cmd;
 mod experiment_cmd;
 mod heartbeats;

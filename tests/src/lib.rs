@@ -2,6 +2,9 @@
 //! `fixtures/gym/` and the path of the built `anf` binary. The tests
 //! themselves are in `tests/`, one file per concern.
 
+pub mod netns;
+pub mod process;
+
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 

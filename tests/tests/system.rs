@@ -4,12 +4,13 @@
 //! no test asserts a duration.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use tests::anf_bin;
-
-/// Generous: a stuck run fails after this instead of hanging CI.
-const WATCHDOG: Duration = Duration::from_secs(300);
+use tests::process::{
+    WATCHDOG, assert_success, eval_rows, finish, learner_counts, read, read_or_empty, signal, summary,
+    wait_for_metrics_rows,
+};
 
 fn bin(name: &str) -> PathBuf {
     anf_bin().with_file_name(name)
@@ -25,53 +26,8 @@ fn train_args(run_dir: &Path, random: u64, train: u64, seed: u64) -> Vec<String>
     args.split_whitespace().map(str::to_owned).chain([run_dir.to_string_lossy().into_owned()]).collect()
 }
 
-/// Waits for `child` under the watchdog and returns its output.
-fn finish(mut child: Child, what: &str) -> Output {
-    let deadline = Instant::now() + WATCHDOG;
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("{what} hung: killed by the watchdog after {WATCHDOG:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    child.wait_with_output().unwrap()
-}
-
 fn spawn_anf(args: &[String]) -> Child {
     Command::new(anf_bin()).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
-}
-
-fn assert_success(output: &Output, what: &str) {
-    assert!(
-        output.status.success(),
-        "{what} failed: {}\n{}",
-        String::from_utf8_lossy(&output.stderr),
-        String::from_utf8_lossy(&output.stdout)
-    );
-}
-
-fn read(path: &Path) -> String {
-    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-/// The newest JSON line `{"event": event, ...}` of a process log (logs are appended to by
-/// every launch of a run).
-fn summary(log_path: &Path, event: &str) -> serde_json::Value {
-    let log = read(log_path);
-    log.lines()
-        .rev()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .find(|v| v["event"] == event)
-        .unwrap_or_else(|| panic!("no {event} line in {}:\n{log}", log_path.display()))
-}
-
-/// (transitions, rejected, updates) of a learner that completed its run.
-fn learner_counts(run_dir: &Path) -> (u64, u64, u64) {
-    let s = summary(&run_dir.join("logs/learner.log"), "learner_summary");
-    assert_eq!(s["completed"], true, "{s}");
-    let count = |field: &str| s[field].as_u64().unwrap_or_else(|| panic!("{field} in {s}"));
-    (count("transitions"), count("rejected"), count("updates"))
 }
 
 /// The launcher's record of the run.
@@ -327,38 +283,12 @@ fn every_compute_thread_of_every_process_flushes_subnormals() {
 /// Pids of running processes of `program` for `run_dir` whose arguments include `with` (e.g.
 /// `["--actor-id", "1"]`; empty: any).
 fn pids_of(run_dir: &Path, program: &str, with: &[&str]) -> Vec<u32> {
-    let needle = run_dir.to_string_lossy().into_owned();
-    std::fs::read_dir("/proc")
-        .unwrap()
-        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
-        .filter(|pid| {
-            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            let args: Vec<String> =
-                cmdline.split(|&b| b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-            args.first().is_some_and(|a| a.ends_with(program))
-                && args.iter().any(|a| a == &needle)
-                && (with.is_empty() || args.windows(with.len()).any(|w| w.iter().zip(with).all(|(a, b)| a == b)))
-        })
-        .collect()
+    tests::process::pids_with(program, &run_dir.to_string_lossy(), with)
 }
 
 /// Pids of running `anf-actor` processes of `run_dir` with `--actor-id id`.
 fn actor_pids(run_dir: &Path, id: u32) -> Vec<u32> {
     pids_of(run_dir, "anf-actor", &["--actor-id", &id.to_string()])
-}
-
-fn signal(pid: u32, name: &str) {
-    let status = Command::new("kill").args([&format!("-{name}"), &pid.to_string()]).status().unwrap();
-    assert!(status.success(), "kill -{name} {pid}");
-}
-
-/// Waits (under the watchdog) until `metrics.csv` of `run` has `rows` rows.
-fn wait_for_metrics_rows(run: &Path, rows: usize) {
-    let deadline = Instant::now() + WATCHDOG;
-    while read_or_empty(&run.join("metrics.csv")).lines().count() < rows + 1 {
-        assert!(Instant::now() < deadline, "the run never got to {rows} metrics rows");
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 #[test]
@@ -392,10 +322,6 @@ fn a_killed_actor_is_restarted_and_no_transition_is_counted_twice() {
     assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![0, 1], 1), "{state:?}");
     assert!(!actor_pids(&run, 1).contains(&killed));
     assert_eq!(learner_counts(&run), (5000, 0, 4000), "each transition counted once, one update per training step");
-}
-
-fn read_or_empty(path: &Path) -> String {
-    std::fs::read_to_string(path).unwrap_or_default()
 }
 
 /// Whether a process of process group `group` still runs (zombies aside).
@@ -806,11 +732,6 @@ fn actors_that_finish_at_the_end_of_a_run_are_not_restarted() {
     assert!(!launcher.contains("restarting"), "{launcher}");
     assert!(!launcher.contains("did not stop in time"), "{launcher}");
     assert_eq!(learner_counts(&run), (1200, 0, 600));
-}
-
-/// The training steps of `eval.csv`'s rows, in file order.
-fn eval_rows(run: &Path) -> Vec<u64> {
-    read(&run.join("eval.csv")).lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
 }
 
 #[test]

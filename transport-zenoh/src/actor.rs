@@ -36,6 +36,8 @@ const MAX_UNACKED: usize = 1 << 16;
 const BEAT_EVERY: Duration = Duration::from_secs(1);
 /// How long a pull of params or the hello waits for the learner's answer.
 const QUERY_TIMEOUT: Duration = Duration::from_secs(5);
+/// The shortest time between two pulls of params that were announced but not pushed.
+const PULL_EVERY: Duration = Duration::from_millis(20);
 
 /// A remote actor could not join.
 #[derive(Debug, thiserror::Error)]
@@ -175,6 +177,12 @@ pub struct ZenohActor {
     counts: DeliveryCounts,
     params_seen: u64,
     progress_seen: u64,
+    /// When the session opened; the first params' arrival is logged against it.
+    opened: Instant,
+    first_params_logged: bool,
+    /// The version of the newest params handed to the actor, and when they were last pulled.
+    held: Option<u64>,
+    last_pull: Instant,
 }
 
 fn wire_error(what: &str, e: impl std::fmt::Display) -> TransportError {
@@ -190,9 +198,10 @@ impl ZenohActor {
         config: &runconfig::TrainConfig,
         dims: RunDims,
     ) -> Result<ZenohActor, TransportError> {
-        let session = net::open(net::client_config(who.endpoint, &who.tls)?, "actor")?;
+        let opened = Instant::now();
+        let session = net::connect(who.endpoint, &who.tls, "actor")?;
         let keys = Keys::new(&who.run_id);
-        check_hello(&session, &keys, who, &env_spec(config, dims))?;
+        check_hello(&session, who, &env_spec(config, dims))?;
         let shared = Arc::new(Shared::default());
         let mut subscribers = Vec::new();
         let callback = |f: fn(&Shared, &[u8], &RemoteActor), shared: &Arc<Shared>| {
@@ -250,6 +259,10 @@ impl ZenohActor {
             counts: DeliveryCounts::default(),
             params_seen: 0,
             progress_seen: 0,
+            opened,
+            first_params_logged: false,
+            held: None,
+            last_pull: Instant::now(),
         };
         actor.wait_for_learner_subscriber()?;
         Ok(actor)
@@ -348,6 +361,7 @@ impl ZenohActor {
     /// Params of at least `version`, pulled from the learner's queryable (a late joiner, or a
     /// lockstep actor whose pushed params are older than the step needs).
     fn pull_params(&mut self) -> Result<Option<Arc<ParamsSnapshot>>, TransportError> {
+        self.last_pull = Instant::now();
         let replies = self
             .session
             .get(self.keys.params())
@@ -377,11 +391,11 @@ impl Drop for ZenohActor {
 }
 
 /// Asks the learner's hello and compares it with this actor's run and environment.
-fn check_hello(session: &zenoh::Session, keys: &Keys, who: &RemoteActor, ours: &EnvSpec) -> Result<(), JoinError> {
+fn check_hello(session: &zenoh::Session, who: &RemoteActor, ours: &EnvSpec) -> Result<(), JoinError> {
     let start = Instant::now();
     while start.elapsed() < net::CONNECT_TIMEOUT {
         let replies =
-            session.get(keys.hello()).timeout(QUERY_TIMEOUT).wait().map_err(|e| NetError::zenoh("hello", e))?;
+            session.get(Keys::hello()).timeout(QUERY_TIMEOUT).wait().map_err(|e| NetError::zenoh("hello", e))?;
         while let Ok(reply) = replies.recv() {
             let Ok(sample) = reply.result() else { continue };
             let bytes = sample.payload().to_bytes();
@@ -519,25 +533,46 @@ impl ParamsSource for ZenohActor {
             self.params_seen = inbox.params_seq;
             (fresh, inbox.progress.map(|p| p.policy_version))
         };
-        if let Some((version, bytes)) = params {
-            if needed.is_some_and(|n| version < n) {
-                // Older than the learner has announced (params are pushed at a bounded rate):
-                // the newest is pulled, as a lockstep step needs exactly it.
-                return self.pull_params();
+        let snapshot = match params {
+            // Older than the learner has announced (params are pushed at a bounded rate): the
+            // newest is pulled, as a lockstep step needs exactly it.
+            Some((version, _)) if needed.is_some_and(|n| version < n) => self.pull_params()?,
+            Some((_, bytes)) => Some(Arc::new(decode_params(&bytes)?)),
+            // Nothing pushed since: params published before this actor subscribed (a joiner's
+            // first), or a push dropped on a congested link, are pulled, at a bounded rate.
+            None if needed.is_some_and(|n| self.held.is_none_or(|h| h < n))
+                && (self.held.is_none() || self.last_pull.elapsed() >= PULL_EVERY) =>
+            {
+                self.pull_params()?
             }
-            return Ok(Some(Arc::new(decode_params(&bytes)?)));
+            None => None,
+        };
+        if let Some(s) = &snapshot {
+            self.held = Some(s.policy_version);
         }
-        Ok(None)
+        Ok(snapshot)
     }
 
     fn wait_for_params(&mut self, timeout: Duration) -> Result<Arc<ParamsSnapshot>, TransportError> {
         let start = Instant::now();
         loop {
-            if let Some(snapshot) = self.latest_params()? {
-                return Ok(snapshot);
-            }
             // A late joiner: the newest params are not pushed again until they change.
-            if let Some(snapshot) = self.pull_params()? {
+            let snapshot = match self.latest_params()? {
+                Some(snapshot) => Some(snapshot),
+                None => self.pull_params()?,
+            };
+            if let Some(snapshot) = snapshot {
+                self.held = Some(snapshot.policy_version);
+                if !self.first_params_logged {
+                    self.first_params_logged = true;
+                    // How long a joiner waits for its first params (a late joiner's promise).
+                    let line = serde_json::json!({
+                        "event": "params_installed", "actor": self.who.actor_id, "generation": self.who.generation,
+                        "policy_version": snapshot.policy_version,
+                        "since_open_ms": self.opened.elapsed().as_secs_f64() * 1e3,
+                    });
+                    eprintln!("{line}");
+                }
                 return Ok(snapshot);
             }
             if start.elapsed() >= timeout {

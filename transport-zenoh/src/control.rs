@@ -145,7 +145,7 @@ pub struct LauncherControl {
 impl LauncherControl {
     /// Joins run `run_id` at the learner's router `endpoint` with the launcher's certificate.
     pub fn open(run_id: &RunId, endpoint: SocketAddr, tls: &TlsFiles) -> Result<LauncherControl, NetError> {
-        let session = net::open(net::client_config(endpoint, tls)?, "launcher")?;
+        let session = net::connect(endpoint, tls, "launcher")?;
         let keys = Keys::new(run_id);
         let (sender, incoming) = queue();
         let mut subscribers = Vec::new();
@@ -257,7 +257,7 @@ pub struct AgentControl {
 impl AgentControl {
     /// Joins run `run_id` at `endpoint` as the agent of `host`.
     pub fn open(run_id: &RunId, endpoint: SocketAddr, tls: &TlsFiles, host: &str) -> Result<AgentControl, NetError> {
-        let session = net::open(net::client_config(endpoint, tls)?, "agent")?;
+        let session = net::connect(endpoint, tls, "agent")?;
         let keys = Keys::new(run_id);
         let (sender, incoming) = queue();
         let mut subscribers = Vec::new();

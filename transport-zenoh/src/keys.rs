@@ -1,5 +1,5 @@
 //! The key expressions of a run: everything lives under `anf/<run_id>/`, so the ACL admits a
-//! run's members to their run's keys only.
+//! run's members to their run's keys only (and to the learner's hello).
 
 use protocol::RunId;
 
@@ -50,9 +50,11 @@ impl Keys {
         format!("{}/control", self.prefix)
     }
 
-    /// The learner's hello (queryable): its env spec and run id.
-    pub fn hello(&self) -> String {
-        format!("{}/hello", self.prefix)
+    /// The learner's hello (queryable): its env spec and run id. The one key outside the
+    /// run's prefix, so that a peer of another run (with certificates the run admits) learns
+    /// which run it reached instead of meeting silence.
+    pub fn hello() -> &'static str {
+        "anf/hello"
     }
 
     /// Heartbeats of remote process `who` (`actor/3`, `agent/host-b`).

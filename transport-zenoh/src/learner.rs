@@ -135,12 +135,12 @@ impl ZenohLearner {
         };
         let hello = Hello::new(env_spec(config, dims).to_wire().map_err(TransportError::link)?, &settings.run_id);
         let hello_bytes = records::bytes_of(&hello).to_vec();
-        let hello_key = keys.hello();
+        let hello_key = Keys::hello();
         let hello_queryable = session
-            .declare_queryable(keys.hello())
+            .declare_queryable(Keys::hello())
             .callback(move |query| {
                 // A reply that cannot be sent (the asker left) concerns only the asker.
-                let _ = query.reply(hello_key.clone(), hello_bytes.clone()).wait();
+                let _ = query.reply(hello_key, hello_bytes.clone()).wait();
             })
             .wait()
             .map_err(|e| wire_error("cannot serve the hello", e))?;

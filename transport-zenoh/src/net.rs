@@ -32,6 +32,22 @@ pub enum NetError {
         /// The operating system's error.
         source: std::io::Error,
     },
+    /// No learner's router took this process's connection.
+    #[error(
+        "the {what} cannot reach the learner at {endpoint} within {waited:?} ({detail}): check that the run is up and \
+         the address is the learner's --listen, and that this host's certificates are the run's (a certificate of \
+         another run's CA, or a name the run does not admit, is refused in the TLS handshake)"
+    )]
+    Unreachable {
+        /// The joining process.
+        what: String,
+        /// The learner's address.
+        endpoint: SocketAddr,
+        /// How long it tried.
+        waited: Duration,
+        /// zenoh's message.
+        detail: String,
+    },
     /// A certificate could not be made.
     #[error("cannot make the run's certificates: {0}")]
     Certificate(String),
@@ -134,7 +150,7 @@ pub fn router_config(
                          "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
             "flows": ["egress", "ingress"],
             "permission": "allow",
-            "key_exprs": [keys.everything()],
+            "key_exprs": [keys.everything(), Keys::hello()],
         }],
         "subjects": [{ "id": "members", "cert_common_names": admitted }],
         "policies": [{ "rules": ["run"], "subjects": ["members"] }],
@@ -154,6 +170,18 @@ pub fn client_config(endpoint: SocketAddr, tls: &TlsFiles) -> Result<zenoh::Conf
     insert(&mut config, "transport/link/tls/connect_certificate", path_text(&tls.certificate).into())?;
     insert(&mut config, "transport/link/tls/connect_private_key", path_text(&tls.key).into())?;
     Ok(config)
+}
+
+/// Joins the learner's router at `endpoint` as a client (`what` names the process in errors),
+/// trying for [`CONNECT_TIMEOUT`].
+pub fn connect(endpoint: SocketAddr, tls: &TlsFiles, what: &str) -> Result<zenoh::Session, NetError> {
+    use zenoh::Wait;
+    zenoh::open(client_config(endpoint, tls)?).wait().map_err(|e| NetError::Unreachable {
+        what: what.to_owned(),
+        endpoint,
+        waited: CONNECT_TIMEOUT,
+        detail: e.to_string().split(" at /").next().unwrap_or_default().to_owned(),
+    })
 }
 
 /// Opens a zenoh session with `config`; `what` names it in errors.

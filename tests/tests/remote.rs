@@ -1,0 +1,479 @@
+//! Actors on another host: `anf train --remote` with the learner and launcher on host A and
+//! the agent with its actors on host B (network namespaces with their own `/dev/shm` and
+//! `/tmp`, or loopback where namespaces are unavailable; see `tests::netns`). Real zenoh
+//! sessions with mutual TLS, real processes, real faults: links cut, processes killed and
+//! stopped. Every wait has a watchdog; no test asserts a duration beyond the bounds the
+//! product promises (Ctrl-C ends every remote process within 15 s).
+//!
+//! The long fault runs are `#[ignore]`d (each is a minute or more here); run them with
+//! `cargo test --release -p tests --test remote -- --ignored`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use tests::netns::TwoHosts;
+use tests::process::{
+    WATCHDOG, assert_success, eval_rows, events, finish, learner_counts, pids_with, read, read_or_empty, signal,
+    wait_for_metrics_rows,
+};
+
+fn bin(name: &str) -> PathBuf {
+    tests::anf_bin().with_file_name(name)
+}
+
+/// A short Hopper run of `random` random and `train` training steps with `local` actors on
+/// host A and `remote` on host B.
+fn remote_args(hosts: &TwoHosts, run: &Path, local: u32, remote: u32, random: u64, train: u64) -> Vec<String> {
+    let args = format!(
+        "train --actors {local} --remote hostb:{remote} --host-timeout 5 --task Hopper-v3 --noise-fraction 0.9 \
+         --algorithm ANF-SAC --random-steps {random} --steps {train} --eval-every {} --eval-episodes 2 --seed 3 \
+         --replay-capacity 20000",
+        train / 2
+    );
+    let mut args: Vec<String> = args.split_whitespace().map(str::to_owned).collect();
+    args.extend(["--listen".to_owned(), hosts.listen(), "--launch".to_owned(), hosts.launch()]);
+    args.extend(["--run-dir".to_owned(), run.to_string_lossy().into_owned()]);
+    args
+}
+
+/// `anf` with `args` on host A.
+fn spawn_on_a(hosts: &TwoHosts, args: &[String]) -> Child {
+    hosts.on_a(&tests::anf_bin()).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn run_state(run: &Path) -> runconfig::RunState {
+    runconfig::RunState::load(run).unwrap().unwrap_or_else(|| panic!("no run_state.json in {}", run.display()))
+}
+
+/// What the learner counted for one (actor, generation) and what that actor said it sent.
+#[derive(Debug, Default, Clone, Copy)]
+struct Stream {
+    accepted: u64,
+    rejected: u64,
+    /// `next - start`: the contiguous env steps the learner holds of it.
+    contiguous: u64,
+    /// The actor's own counts (`None` for an actor killed before it could say).
+    sent: Option<u64>,
+    acked: Option<u64>,
+    unacked_at_exit: Option<u64>,
+    resent_batches: Option<u64>,
+}
+
+/// Every remote (actor, generation) of the run's newest launch, from the learner's log and
+/// host B's agent log.
+fn streams(run: &Path) -> BTreeMap<(u64, u64), Stream> {
+    let key = |v: &serde_json::Value| (v["actor"].as_u64().unwrap(), v["generation"].as_u64().unwrap());
+    let count = |v: &serde_json::Value, field: &str| v[field].as_u64().unwrap_or_else(|| panic!("{field} in {v}"));
+    let mut streams = BTreeMap::new();
+    for v in events(&run.join("logs/learner.log"), "remote_delivery") {
+        // Duplicates and out-of-order copies are the learner's to count, not to check here.
+        eprintln!("learner: {v}");
+        streams.insert(
+            key(&v),
+            Stream {
+                accepted: count(&v, "accepted"),
+                rejected: count(&v, "rejected"),
+                contiguous: count(&v, "next") - count(&v, "start"),
+                ..Stream::default()
+            },
+        );
+    }
+    for v in events(&run.join("logs/agent-hostb.log"), "delivery_summary") {
+        let stream = streams.entry(key(&v)).or_default();
+        stream.sent = Some(count(&v, "sent"));
+        stream.acked = Some(count(&v, "acked"));
+        stream.unacked_at_exit = Some(count(&v, "unacked_at_exit"));
+        stream.resent_batches = Some(count(&v, "resent_batches"));
+    }
+    eprintln!("streams of {}: {streams:#?}", run.display());
+    streams
+}
+
+/// The exact accounting of every remote stream: no gap and no rejection, the learner holds
+/// at most what was sent and at least what it acknowledged, and what it never took is at
+/// most what the actor still held unacknowledged at its exit (the surplus at the run's end).
+/// Returns the transitions accepted over all remote streams.
+fn assert_exact_delivery(streams: &BTreeMap<(u64, u64), Stream>) -> u64 {
+    let mut total = 0;
+    for (&(actor, generation), s) in streams {
+        let what = format!("actor {actor} generation {generation}: {s:?}");
+        assert_eq!(s.rejected, 0, "{what}");
+        assert_eq!(s.contiguous, s.accepted, "a gap: {what}");
+        if let (Some(sent), Some(acked), Some(unacked)) = (s.sent, s.acked, s.unacked_at_exit) {
+            assert!(s.accepted <= sent, "accepted more than was sent: {what}");
+            assert!(acked <= s.accepted, "acknowledged what it did not accept: {what}");
+            let surplus = sent - s.accepted;
+            assert!(surplus <= unacked, "lost transitions the actor believed delivered: {what}");
+            assert_eq!(s.accepted + surplus, sent, "{what}");
+        }
+        total += s.accepted;
+    }
+    total
+}
+
+/// Neither host holds a process of the run any more, and host B left no files.
+fn assert_nothing_left(hosts: &TwoHosts, run_id: &str, within: Duration) {
+    let [a, b] = hosts.wait_empty(within);
+    let describe =
+        |pids: &[u32]| pids.iter().map(|&p| format!("{p} {:?}", tests::process::cmdline(p))).collect::<Vec<_>>();
+    assert!(a.is_empty() && b.is_empty(), "left running: host A {:?}, host B {:?}", describe(&a), describe(&b));
+    if !hosts.isolated() {
+        let deadline = Instant::now() + within;
+        while !pids_with("anf-actor", run_id, &[]).is_empty() {
+            assert!(Instant::now() < deadline, "remote actors of {run_id} still run");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    assert_eq!(hosts.host_b_leftovers(), Vec::<String>::new(), "host B's /dev/shm and /tmp");
+}
+
+fn newest_run_id(run: &Path) -> String {
+    run_state(run).launches.last().expect("a launch").run_id.clone()
+}
+
+/// Waits until `pred` holds (under the watchdog).
+fn wait_until(what: &str, mut pred: impl FnMut() -> bool) {
+    let deadline = Instant::now() + WATCHDOG;
+    while !pred() {
+        assert!(Instant::now() < deadline, "{what} never happened");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Pids of host B's actor `id` (found by its arguments: host B's processes are visible here).
+fn remote_actor_pids(run_id: &str, id: u32) -> Vec<u32> {
+    pids_with("anf-actor", run_id, &["--actor-id", &id.to_string()])
+        .into_iter()
+        .filter(|&pid| tests::process::cmdline(pid).iter().any(|a| a == "--connect"))
+        .collect()
+}
+
+#[test]
+fn remote_actors_deliver_every_transition_exactly_once_across_a_cut_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 0, 2, 1000, 3000));
+    wait_for_metrics_rows(&run, 1);
+    // The link goes for 3 s while the actors send.
+    let cut = hosts.set_link_down(true);
+    std::thread::sleep(Duration::from_secs(3));
+    hosts.set_link_down(false);
+    let output = finish(child, "anf train --remote");
+    assert_success(&output, "anf train --remote with a cut link");
+    assert_eq!(learner_counts(&run), (4000, 0, 3000));
+    let streams = streams(&run);
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(0, 0), (1, 0)], "one generation per actor");
+    assert_eq!(assert_exact_delivery(&streams), 4000, "the remote streams carried the whole run");
+    if cut {
+        let resent: u64 = streams.values().map(|s| s.resent_batches.unwrap()).sum();
+        assert!(resent > 0, "a 3 s cut stalls the acknowledgements, so batches are sent again: {streams:?}");
+    }
+    let state = run_state(&run);
+    assert_eq!(state.actor_restarts, 0, "a cut link restarts nothing: {state:?}");
+    assert_eq!(eval_rows(&run), [0, 1500, 3000]);
+    assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
+
+#[test]
+fn remote_lockstep_equals_the_single_process_trainer_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let (local, distributed) = (dir.path().join("local"), dir.path().join("distributed"));
+    let local_args: Vec<String> = format!(
+        "train-local --task Hopper-v3 --noise-fraction 0.9 --algorithm ANF-SAC --random-steps 500 --steps 1500 \
+         --eval-every 750 --eval-episodes 2 --seed 3 --replay-capacity 20000 --permute-every 700 --run-dir {}",
+        local.display()
+    )
+    .split_whitespace()
+    .map(str::to_owned)
+    .collect();
+    let local_run = Command::new(tests::anf_bin()).args(&local_args).output().unwrap();
+    assert_success(&local_run, "anf train-local");
+    let mut args = remote_args(&hosts, &distributed, 0, 1, 500, 1500);
+    args.extend(["--lockstep", "--permute-every", "700"].map(str::to_owned));
+    assert_success(&finish(spawn_on_a(&hosts, &args), "anf train --remote --lockstep"), "remote lockstep");
+    assert_eq!(read(&local.join("eval.csv")), read(&distributed.join("eval.csv")), "evaluation returns differ");
+    assert!(
+        std::fs::read(local.join("final_policy.bin")).unwrap()
+            == std::fs::read(distributed.join("final_policy.bin")).unwrap(),
+        "final params differ"
+    );
+    assert_eq!(assert_exact_delivery(&streams(&distributed)), 2000);
+    assert_nothing_left(&hosts, &newest_run_id(&distributed), Duration::from_secs(15));
+}
+
+/// Starts `anf-actor` on host A as a remote actor of the run at `hosts.listen()`, with the
+/// given run id, config folder and certificates, and returns its stderr.
+fn foreign_actor(hosts: &TwoHosts, run_dir: &Path, run_id: &str, tls_dir: &Path) -> String {
+    let output = hosts
+        .on_a(&bin("anf-actor"))
+        .args(["--run-dir".as_ref(), run_dir.as_os_str(), "--run-id".as_ref(), run_id.as_ref()])
+        .args(["--connect", &hosts.listen(), "--tls-dir"])
+        .arg(tls_dir)
+        .args(["--tls-name", "anf-agent-hostb", "--actor-id", "1", "--generation", "7"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!output.status.success(), "a foreign actor was let in:\n{}", String::from_utf8_lossy(&output.stderr));
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+#[test]
+fn peers_of_another_run_environment_or_certificate_authority_are_refused_naming_both_sides() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    // One local actor keeps the run going while the foreign ones knock; the remote host
+    // holds actor 1.
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 6000));
+    wait_for_metrics_rows(&run, 1);
+    let run_id = newest_run_id(&run);
+    let tls = run.join("tls");
+
+    let other_run = foreign_actor(&hosts, &run, "r-some-other-run", &tls);
+    assert!(other_run.contains(&format!("runs {run_id}")) && other_run.contains("r-some-other-run"), "{other_run}");
+
+    let walker = dir.path().join("walker");
+    std::fs::create_dir_all(&walker).unwrap();
+    let mut config: serde_json::Value = serde_json::from_str(&read(&run.join("config.json"))).unwrap();
+    config["task"]["name"] = "Walker2d-v3".into();
+    std::fs::write(walker.join("config.json"), config.to_string()).unwrap();
+    let other_env = foreign_actor(&hosts, &walker, &run_id, &tls);
+    assert!(
+        other_env.contains("environment differs") && other_env.contains("Walker2d") && other_env.contains("Hopper"),
+        "{other_env}"
+    );
+
+    let strangers = dir.path().join("strangers");
+    transport_zenoh::make_run_certificates(
+        &strangers,
+        &run_id,
+        &[hosts.listen().split(':').next().unwrap().to_owned()],
+        &["hostb".to_owned()],
+    )
+    .unwrap();
+    let other_ca = foreign_actor(&hosts, &run, &run_id, &strangers);
+    assert!(other_ca.contains("cannot reach the learner") && other_ca.contains("certificate"), "{other_ca}");
+
+    assert_success(&finish(child, "anf train --remote"), "the run the strangers knocked on");
+    assert_eq!(learner_counts(&run).1, 0, "nothing of theirs reached the learner");
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+}
+
+#[test]
+#[ignore = "multi-host fault (about a minute here): run with --ignored"]
+fn a_killed_remote_actor_is_restarted_once_on_its_host() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 4000));
+    wait_for_metrics_rows(&run, 2);
+    let run_id = newest_run_id(&run);
+    let victim = *remote_actor_pids(&run_id, 1).first().expect("the remote actor runs");
+    signal(victim, "9");
+    assert_success(&finish(child, "anf train --remote"), "anf train after killing a remote actor");
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(
+        launcher.contains("actor 1 (on hostb) stopped with signal 9 on hostb; restarting it as generation 1"),
+        "{launcher}"
+    );
+    assert!(launcher.contains("actor 1 starts on hostb as generation 1"), "{launcher}");
+    let state = run_state(&run);
+    assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![0, 1], 1), "{state:?}");
+    let streams = streams(&run);
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 0), (1, 1)]);
+    assert!(streams[&(1, 0)].sent.is_none(), "the killed generation said nothing");
+    assert_exact_delivery(&streams);
+    assert_eq!(learner_counts(&run).0, 5000);
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+}
+
+#[test]
+#[ignore = "multi-host fault (about a minute here): run with --ignored"]
+fn a_killed_agent_stops_its_actors_and_its_host_is_re_placed() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 0, 2, 1000, 4000));
+    wait_for_metrics_rows(&run, 2);
+    let run_id = newest_run_id(&run);
+    let agents: Vec<u32> =
+        pids_with("anf", "agent", &["--host", "hostb"]).into_iter().filter(|&pid| hosts.on_host_b(pid)).collect();
+    assert_eq!(agents.len(), 1, "one agent: {agents:?}");
+    signal(agents[0], "9");
+    // Its actors end with it (parent-death signal), then the host is lost after 5 s.
+    wait_until("the agent's actors ending", || {
+        remote_actor_pids(&run_id, 0).is_empty() && remote_actor_pids(&run_id, 1).is_empty()
+    });
+    assert_success(&finish(child, "anf train --remote"), "anf train after its agent was killed");
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(launcher.contains("hostb is lost: its actors run on this host from now on"), "{launcher}");
+    let state = run_state(&run);
+    assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![1, 1], 2), "{state:?}");
+    assert_exact_delivery(&streams(&run));
+    assert_eq!(learner_counts(&run).0, 5000);
+    assert_eq!(eval_rows(&run), [0, 2000, 4000]);
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+}
+
+#[test]
+#[ignore = "multi-host fault (about a minute here): run with --ignored"]
+fn ctrl_c_ends_every_remote_process_within_15_seconds() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 2, 1000, 100_000));
+    wait_for_metrics_rows(&run, 2);
+    let run_id = newest_run_id(&run);
+    assert_eq!(remote_actor_pids(&run_id, 1).len() + remote_actor_pids(&run_id, 2).len(), 2);
+    signal(child.id(), "INT");
+    let output = finish(child, "anf train after Ctrl-C");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(read_or_empty(&run.join("logs/launcher.log")).contains("remote hosts stopped"), "{stderr}");
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+    assert_eq!(run_state(&run).phase, runconfig::RunPhase::Interrupted, "{stderr}");
+}
+
+/// A link down for `secs` s (resend, duplicates counted, no restart), or the learner stopped
+/// for `secs` s.
+fn outage(secs: u64, learner_stopped: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 4000);
+    // Longer than the outage: the host is not lost.
+    args.extend([
+        "--host-timeout".to_owned(),
+        (secs + 30).to_string(),
+        "--hang-timeout".to_owned(),
+        (secs + 60).to_string(),
+    ]);
+    let child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&run, 2);
+    let learner = pids_with("anf-learner", &run.to_string_lossy(), &[]);
+    if learner_stopped {
+        signal(learner[0], "STOP");
+    } else if !hosts.set_link_down(true) {
+        eprintln!("on loopback: no link to cut");
+    }
+    std::thread::sleep(Duration::from_secs(secs));
+    if learner_stopped {
+        signal(learner[0], "CONT");
+    } else {
+        hosts.set_link_down(false);
+    }
+    assert_success(&finish(child, "anf train --remote"), "anf train through an outage");
+    assert_eq!(learner_counts(&run), (5000, 0, 4000));
+    let streams = streams(&run);
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(0, 0), (1, 0)], "no restart");
+    assert_eq!(assert_exact_delivery(&streams), 5000);
+    assert_eq!(run_state(&run).actor_restarts, 0);
+    assert_eq!(eval_rows(&run), [0, 2000, 4000]);
+    assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
+
+#[test]
+#[ignore = "multi-host fault (about two minutes here): run with --ignored"]
+fn a_link_down_for_30_seconds_is_survived_with_every_count_exact() {
+    outage(30, false);
+}
+
+#[test]
+#[ignore = "multi-host fault (about a minute here): run with --ignored"]
+fn a_learner_stopped_for_20_seconds_is_survived_with_every_count_exact() {
+    outage(20, true);
+}
+
+#[test]
+#[ignore = "multi-host fault (about two minutes here): run with --ignored"]
+fn a_killed_learner_resumes_and_the_remote_actors_rejoin_the_new_run_id() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 6000);
+    args.extend(["--checkpoint-every".to_owned(), "1000".to_owned()]);
+    let child = spawn_on_a(&hosts, &args);
+    wait_until("a checkpoint", || {
+        run.join("checkpoint.bin").exists() && read_or_empty(&run.join("metrics.csv")).lines().count() > 3
+    });
+    let first_id = newest_run_id(&run);
+    // The whole launch dies at once, as when its host reboots.
+    let launcher = child.id();
+    for pid in pids_with("anf-learner", &run.to_string_lossy(), &[]) {
+        signal(pid, "9");
+    }
+    signal(launcher, "9");
+    let _ = finish(child, "the killed launcher");
+    let [a, b] = hosts.wait_empty(Duration::from_secs(30));
+    assert!(a.is_empty() && b.is_empty(), "a killed launch leaves nothing running: {a:?} {b:?}");
+    let resume: Vec<String> =
+        ["train", "--resume"].map(str::to_owned).into_iter().chain([run.to_string_lossy().into_owned()]).collect();
+    assert_success(&finish(spawn_on_a(&hosts, &resume), "anf train --resume"), "anf train --resume");
+    let second_id = newest_run_id(&run);
+    assert_ne!(first_id, second_id);
+    let agent_log = read(&run.join("logs/agent-hostb.log"));
+    assert!(agent_log.contains(&format!("joined run {second_id}")), "{agent_log}");
+    let state = run_state(&run);
+    assert_eq!(state.launches.len(), 2);
+    assert_eq!(state.phase, runconfig::RunPhase::Finished);
+    assert_eq!(learner_counts(&run).0, 7000);
+    assert_eq!(eval_rows(&run), [0, 3000, 6000]);
+    assert_nothing_left(&hosts, &second_id, Duration::from_secs(15));
+}
+
+#[test]
+#[ignore = "multi-host fault (about two minutes here): run with --ignored"]
+fn a_host_that_joins_after_1000_updates_gets_params_and_delivers_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    // The launch template waits until the learner has made 1000 updates.
+    let gate = dir.path().join("late.sh");
+    let metrics = run.join("metrics.csv");
+    std::fs::write(
+        &gate,
+        format!(
+            "#!/bin/sh\nwhile [ \"$(awk -F, 'NR>1 {{u=$2}} END {{print u+0}}' {} 2>/dev/null)\" -lt 1000 ]; do sleep 0.2; done\nexec {} \"$@\"\n",
+            metrics.display(),
+            dir.path().join("hostb/launch.sh").display()
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&gate, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let mut args = remote_args(&hosts, &run, 1, 1, 1000, 4000);
+    let i = args.iter().position(|a| a == "--launch").unwrap();
+    args[i + 1] = format!("{} {{command}}", gate.display());
+    args.extend(["--host-timeout".to_owned(), "600".to_owned()]);
+    assert_success(&finish(spawn_on_a(&hosts, &args), "anf train with a late host"), "a late host");
+    let streams = streams(&run);
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 0)]);
+    assert!(streams[&(1, 0)].accepted > 0, "the late host contributed");
+    assert_exact_delivery(&streams);
+    let agent_log = read(&run.join("logs/agent-hostb.log"));
+    let installed = events(&run.join("logs/agent-hostb.log"), "params_installed");
+    let first = installed.first().unwrap_or_else(|| panic!("no params_installed in {agent_log}"));
+    assert!(first["policy_version"].as_u64().unwrap() >= 1000, "the late joiner got the current params: {first}");
+    assert_eq!(learner_counts(&run).0, 5000);
+    assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
+
+#[test]
+#[ignore = "multi-host fault (about a minute here): run with --ignored"]
+fn a_100_mbit_link_carries_the_run_with_every_count_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    if !hosts.limit_rate(100) {
+        eprintln!("on loopback: no rate limit");
+    }
+    assert_success(
+        &finish(spawn_on_a(&hosts, &remote_args(&hosts, &run, 0, 2, 1000, 3000)), "anf train"),
+        "100 Mbit/s",
+    );
+    assert_eq!(assert_exact_delivery(&streams(&run)), 4000);
+    assert_eq!(learner_counts(&run), (4000, 0, 3000));
+    assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
