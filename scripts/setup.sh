@@ -4,8 +4,9 @@
 #   2. Gym's MJCF model files from the gymnasium==1.4.0 wheel on PyPI, checked
 #      against assets.sha256, into the assets folder,
 #   3. a release build of every binary,
-#   4. with --slurm, a single-node Slurm on localhost (scripts/slurm-local.sh), which the
-#      tests of `anf experiment run --slurm` submit to.
+#   4. with --slurm (the test setup), a single-node Slurm on localhost (scripts/slurm-local.sh),
+#      which the tests of `anf experiment run --slurm` submit to, and iproute2 (ip, tc), with
+#      which the multi-host tests make their network namespaces.
 # Usage: scripts/setup.sh [--assets DIR] [--no-build] [--slurm]
 # The assets folder defaults to $ANF_ASSETS, else <repo>/assets.
 set -euo pipefail
@@ -81,8 +82,14 @@ if [ "$build" -eq 1 ]; then
   (cd "$repo" && cargo build --release --workspace --bins --quiet)
 fi
 
-# 4. Slurm
+# 4. Slurm, and the network namespaces of the multi-host tests
 if [ "$slurm" -eq 1 ]; then
   bash "$repo/scripts/slurm-local.sh"
+  if command -v ip >/dev/null 2>&1 && command -v tc >/dev/null 2>&1; then
+    say "iproute2 present"
+  else
+    say "installing iproute2 (ip netns, tc) for the multi-host tests"
+    apt_install iproute2
+  fi
 fi
 say "done"

@@ -54,6 +54,28 @@ pub struct Bundle {
     pub key: String,
 }
 
+/// The prefix of an agent's folder under the temp dir, and the file naming its owner.
+const AGENT_FOLDER: &str = "anf-agent-";
+const PID_FILE: &str = "agent.pid";
+
+/// Removes the temporary folders of agents that died without cleaning up (kill -9): those
+/// whose `agent.pid` names no running `anf agent`. Returns what it removed.
+fn remove_dead_agents_folders(temp: &Path) -> Vec<PathBuf> {
+    let alive = |pid: &str| {
+        std::fs::read(format!("/proc/{}/cmdline", pid.trim()))
+            .is_ok_and(|cmdline| cmdline.split(|&b| b == 0).any(|arg| arg == b"agent"))
+    };
+    let Ok(entries) = std::fs::read_dir(temp) else { return Vec::new() };
+    entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|path| path.file_name().is_some_and(|n| n.to_string_lossy().starts_with(AGENT_FOLDER)))
+        .filter(|path| std::fs::read_to_string(path.join(PID_FILE)).is_ok_and(|pid| !alive(&pid)))
+        // One that cannot be removed (another user's) is left alone.
+        .filter(|path| std::fs::remove_dir_all(path).is_ok())
+        .collect()
+}
+
 /// One of the agent's actor processes.
 struct Running {
     actor_id: u32,
@@ -116,9 +138,18 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
     let name = transport_zenoh::certificate_name("agent", Some(&args.host));
     let (work, temporary) = match &args.work_dir {
         Some(dir) => (dir.clone(), false),
-        None => (std::env::temp_dir().join(format!("anf-agent-{}-{}", run_id.as_str(), args.host)), true),
+        None => {
+            for removed in remove_dead_agents_folders(&std::env::temp_dir()) {
+                eprintln!("agent {}: removed {} (its agent was killed)", args.host, removed.display());
+            }
+            (std::env::temp_dir().join(format!("{AGENT_FOLDER}{}-{}", run_id.as_str(), args.host)), true)
+        }
     };
     let tls = set_up(&work, &bundle, &name)?;
+    if temporary {
+        std::fs::write(work.join(PID_FILE), std::process::id().to_string())
+            .with_context(|| format!("cannot write {}", work.join(PID_FILE).display()))?;
+    }
     let actor_bin = match &args.actor_bin {
         Some(path) => path.clone(),
         None => std::env::current_exe().context("cannot locate the anf binary")?.with_file_name("anf-actor"),
@@ -168,6 +199,12 @@ fn supervise(
         for message in control.receive(Duration::from_millis(100)) {
             match message {
                 Incoming::Command(AgentCommand::Start { actor_id, generation, start }) if stopping.is_none() => {
+                    // An older generation of it still runs here (its host was taken for lost
+                    // while it ran): it stops, so one generation of an actor steps at a time.
+                    for old in running.iter_mut().filter(|a| a.actor_id == actor_id && a.stop_sent.is_none()) {
+                        terminate(&old.child);
+                        old.stop_sent = Some(Instant::now());
+                    }
                     let child = spawn(actor_id, generation, start)?;
                     let pid = child.id();
                     eprintln!("agent {host}: actor {actor_id} starts as generation {generation} (pid {pid})");
@@ -232,4 +269,37 @@ fn supervise(
 fn terminate(child: &Child) {
     // An actor that exited already has nothing to terminate.
     let _ = rustix::process::kill_process(rustix::process::Pid::from_child(child), rustix::process::Signal::TERM);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_folders_of_dead_agents_are_removed() {
+        let temp = tempfile::tempdir().unwrap();
+        let folder = |name: &str, pid: Option<String>| {
+            let path = temp.path().join(name);
+            std::fs::create_dir_all(path.join("tls")).unwrap();
+            std::fs::write(path.join("tls/anf-agent-b.key"), "key").unwrap();
+            if let Some(pid) = pid {
+                std::fs::write(path.join(PID_FILE), pid).unwrap();
+            }
+            path
+        };
+        let mut ended = std::process::Command::new("true").spawn().unwrap();
+        let dead = ended.id().to_string();
+        ended.wait().unwrap();
+        // A running process whose arguments hold `agent`, as `anf agent --host b` does.
+        let mut agent = std::process::Command::new("sh").args(["-c", "sleep 30", "agent"]).spawn().unwrap();
+        let gone = folder("anf-agent-r1-b", Some(dead));
+        let running = folder("anf-agent-r2-b", Some(agent.id().to_string()));
+        let no_pid_file = folder("anf-agent-r3-b", None);
+        let other = folder("something-else", Some("999999999".to_owned()));
+        let removed = remove_dead_agents_folders(temp.path());
+        agent.kill().unwrap();
+        agent.wait().unwrap();
+        assert_eq!(removed, vec![gone.clone()]);
+        assert!(!gone.exists() && running.exists() && no_pid_file.exists() && other.exists());
+    }
 }

@@ -42,7 +42,8 @@ struct Host {
     /// Its lifeline: kept open while the run goes on.
     stdin: Option<ChildStdin>,
     ready: bool,
-    /// Since when its agent is gone (its token vanished or its launch command ended).
+    /// Since when its agent is missing: not joined yet, its token vanished or its launch
+    /// command ended.
     gone_since: Option<Instant>,
     lost: bool,
 }
@@ -148,7 +149,9 @@ impl RemoteHosts {
                 launch,
                 stdin: Some(stdin),
                 ready: false,
-                gone_since: None,
+                // A host that does not join within the timeout (a slow ssh, a Slurm step
+                // still queued) is lost until it does: the run goes on meanwhile.
+                gone_since: Some(Instant::now()),
                 lost: false,
             });
         }
@@ -192,7 +195,13 @@ impl RemoteHosts {
                     if let Some(name) = liveness.who.strip_prefix("agent/")
                         && let Some(host) = self.hosts.iter_mut().find(|h| h.name == name)
                     {
-                        if liveness.alive {
+                        if liveness.alive && host.lost && host.ready {
+                            // Back after it was lost (a partition healed): its actors move home.
+                            host.lost = false;
+                            host.gone_since = None;
+                            log.note(&format!("the agent of {name} is back"));
+                            events.push(HostEvent::Ready(name.to_owned()));
+                        } else if liveness.alive {
                             host.gone_since = None;
                         } else if host.gone_since.is_none() {
                             log.note(&format!("the agent of {name} is gone (its liveliness token vanished)"));
@@ -203,6 +212,8 @@ impl RemoteHosts {
                 Incoming::Agent(AgentEvent::Ready { host: name }) => {
                     if let Some(host) = self.hosts.iter_mut().find(|h| h.name == name && !h.ready) {
                         host.ready = true;
+                        host.lost = false;
+                        host.gone_since = None;
                         log.note(&format!("the agent of {name} joined"));
                         events.push(HostEvent::Ready(name));
                     }

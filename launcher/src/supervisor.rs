@@ -525,7 +525,7 @@ impl Supervisor {
                     }
                 }
                 HostEvent::Lost(host) => {
-                    let line = format!("{host} is lost: its actors run on this host from now on");
+                    let line = format!("{host} is lost: its actors run on this host until it joins again");
                     self.log.note(&line);
                     lines.push(line);
                     for i in 0..self.actors.len() {
@@ -551,7 +551,9 @@ impl Supervisor {
                                 rustix::process::Pid::from_child(&proc_.child),
                                 rustix::process::Signal::TERM,
                             );
-                            lines.push(format!("{host} joined again: actor {} moves back to it", actor.id));
+                            let line = format!("{host} joined again: actor {} moves back to it", actor.id);
+                            self.log.note(&line);
+                            lines.push(line);
                         }
                     }
                 }

@@ -37,6 +37,12 @@ fn remote_args(hosts: &TwoHosts, run: &Path, local: u32, remote: u32, random: u6
     args
 }
 
+/// Sets option `name` of `args` to `value`.
+fn set_option(args: &mut [String], name: &str, value: &str) {
+    let i = args.iter().position(|a| a == name).unwrap_or_else(|| panic!("no {name} in {args:?}"));
+    args[i + 1] = value.to_owned();
+}
+
 /// `anf` with `args` on host A.
 fn spawn_on_a(hosts: &TwoHosts, args: &[String]) -> Child {
     hosts.on_a(&tests::anf_bin()).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
@@ -126,6 +132,16 @@ fn assert_nothing_left(hosts: &TwoHosts, run_id: &str, within: Duration) {
         }
     }
     assert_eq!(hosts.host_b_leftovers(), Vec::<String>::new(), "host B's /dev/shm and /tmp");
+}
+
+/// As [`assert_nothing_left`], for a run whose agent was killed with SIGKILL: its folder in
+/// host B's `/tmp` (the run's config and its certificate, of a CA that dies with the run) is
+/// left for the host's next agent to remove; nothing else is.
+fn assert_nothing_left_but_a_killed_agents_folder(hosts: &TwoHosts, run_id: &str) {
+    let [a, b] = hosts.wait_empty(Duration::from_secs(15));
+    assert!(a.is_empty() && b.is_empty(), "left running: host A {a:?}, host B {b:?}");
+    let left = hosts.host_b_leftovers();
+    assert!(left.len() <= 1 && left.iter().all(|l| l.ends_with(&format!("anf-agent-{run_id}-hostb"))), "{left:?}");
 }
 
 fn newest_run_id(run: &Path) -> String {
@@ -309,13 +325,13 @@ fn a_killed_agent_stops_its_actors_and_its_host_is_re_placed() {
     });
     assert_success(&finish(child, "anf train --remote"), "anf train after its agent was killed");
     let launcher = read(&run.join("logs/launcher.log"));
-    assert!(launcher.contains("hostb is lost: its actors run on this host from now on"), "{launcher}");
+    assert!(launcher.contains("hostb is lost: its actors run on this host until it joins again"), "{launcher}");
     let state = run_state(&run);
     assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![1, 1], 2), "{state:?}");
     assert_exact_delivery(&streams(&run));
     assert_eq!(learner_counts(&run).0, 5000);
     assert_eq!(eval_rows(&run), [0, 2000, 4000]);
-    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+    assert_nothing_left_but_a_killed_agents_folder(&hosts, &run_id);
 }
 
 #[test]
@@ -344,12 +360,8 @@ fn outage(secs: u64, learner_stopped: bool) {
     let run = dir.path().join("run");
     let mut args = remote_args(&hosts, &run, 0, 2, 1000, 4000);
     // Longer than the outage: the host is not lost.
-    args.extend([
-        "--host-timeout".to_owned(),
-        (secs + 30).to_string(),
-        "--hang-timeout".to_owned(),
-        (secs + 60).to_string(),
-    ]);
+    set_option(&mut args, "--host-timeout", &(secs + 30).to_string());
+    args.extend(["--hang-timeout".to_owned(), (secs + 60).to_string()]);
     let child = spawn_on_a(&hosts, &args);
     wait_for_metrics_rows(&run, 2);
     let learner = pids_with("anf-learner", &run.to_string_lossy(), &[]);
@@ -444,13 +456,16 @@ fn a_host_that_joins_after_1000_updates_gets_params_and_delivers_exactly() {
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&gate, std::fs::Permissions::from_mode(0o755)).unwrap();
     let mut args = remote_args(&hosts, &run, 1, 1, 1000, 4000);
-    let i = args.iter().position(|a| a == "--launch").unwrap();
-    args[i + 1] = format!("{} {{command}}", gate.display());
-    args.extend(["--host-timeout".to_owned(), "600".to_owned()]);
+    set_option(&mut args, "--launch", &format!("{} {{command}}", gate.display()));
     assert_success(&finish(spawn_on_a(&hosts, &args), "anf train with a late host"), "a late host");
+    // Not joined within the host timeout (5 s), the host's actor runs here (generation 0),
+    // and moves to the host as generation 1 when it joins.
+    let launcher = read(&run.join("logs/launcher.log"));
+    assert!(launcher.contains("hostb is lost: its actors run on this host until it joins again"), "{launcher}");
+    assert!(launcher.contains("hostb joined again: actor 1 moves back to it"), "{launcher}");
     let streams = streams(&run);
-    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 0)]);
-    assert!(streams[&(1, 0)].accepted > 0, "the late host contributed");
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 1)]);
+    assert!(streams[&(1, 1)].accepted > 0, "the late host contributed");
     assert_exact_delivery(&streams);
     let agent_log = read(&run.join("logs/agent-hostb.log"));
     let installed = events(&run.join("logs/agent-hostb.log"), "params_installed");
