@@ -290,8 +290,9 @@ mod tests {
         let mut ended = std::process::Command::new("true").spawn().unwrap();
         let dead = ended.id().to_string();
         ended.wait().unwrap();
-        // A running process whose arguments hold `agent`, as `anf agent --host b` does.
-        let mut agent = std::process::Command::new("sh").args(["-c", "sleep 30", "agent"]).spawn().unwrap();
+        // A running process whose arguments hold `agent`, as `anf agent --host b` does (a
+        // compound command, so that sh does not exec sleep in its place).
+        let mut agent = std::process::Command::new("sh").args(["-c", "sleep 30; true", "agent"]).spawn().unwrap();
         let gone = folder("anf-agent-r1-b", Some(dead));
         let running = folder("anf-agent-r2-b", Some(agent.id().to_string()));
         let no_pid_file = folder("anf-agent-r3-b", None);
