@@ -293,6 +293,13 @@ mod tests {
         // A running process whose arguments hold `agent`, as `anf agent --host b` does (a
         // compound command, so that sh does not exec sleep in its place).
         let mut agent = std::process::Command::new("sh").args(["-c", "sleep 30; true", "agent"]).spawn().unwrap();
+        // spawn may return before the child's exec shows in /proc (bounded wait).
+        for _ in 0..500 {
+            if std::fs::read(format!("/proc/{}/cmdline", agent.id())).is_ok_and(|c| c.ends_with(b"agent\0")) {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         let gone = folder("anf-agent-r1-b", Some(dead));
         let running = folder("anf-agent-r2-b", Some(agent.id().to_string()));
         let no_pid_file = folder("anf-agent-r3-b", None);

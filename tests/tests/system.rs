@@ -483,7 +483,7 @@ fn bad_system_options_are_refused() {
     let cases: [(&[&str], &str); 4] = [
         (&["train", "--lockstep", "--actors", "2"], "lockstep needs exactly 1 actor"),
         (&["train", "--learner-bin", "/nonexistent/learner"], "/nonexistent/learner does not exist"),
-        (&["train", "--actors", "0"], "0 is not in 1..=1024"),
+        (&["train", "--actors", "0"], "--actors 0 needs actors elsewhere: give --remote HOST:N"),
         (&["train", "--resume", "/nonexistent/run"], "cannot resume /nonexistent/run: no such run folder"),
     ];
     for (args, expected) in cases {
