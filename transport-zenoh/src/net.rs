@@ -1,7 +1,7 @@
 //! How a process joins a run's network: the learner's endpoint, mutual TLS with the run's
 //! certificates, and zenoh's configuration (built here, once, for every role).
 //!
-//! Secure by default: only TLS links, both sides show a certificate of the run's CA, the
+//! Secure by default: only QUIC links (TLS 1.3), both sides show a certificate of the run's CA, the
 //! learner binds only the address it is given, the learner's router admits only the
 //! certificate names of the run (an ACL, deny by default) on the run's keys, and there is no
 //! multicast or gossip scouting.
@@ -100,8 +100,12 @@ pub fn certificate_name(role: &str, host: Option<&str>) -> String {
 /// How long a joining process keeps trying to reach the learner before it gives up.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(15);
 
-fn tls_endpoint(address: SocketAddr) -> String {
-    format!("tls/{address}")
+/// QUIC (TLS 1.3 inside, mutual authentication with the same certificates), not zenoh's TLS
+/// link: in zenoh 1.10 that link reads and writes one rustls stream from two threads at once,
+/// which is unsound (eclipse-zenoh/zenoh#2557), and here it crashed learners and actors in
+/// the `tx-0` thread (a corrupted `rustls::Error`, SIGSEGV and SIGILL) under load.
+fn quic_endpoint(address: SocketAddr) -> String {
+    format!("quic/{address}")
 }
 
 fn insert(config: &mut zenoh::Config, key: &str, value: serde_json::Value) -> Result<(), NetError> {
@@ -119,7 +123,7 @@ fn base(mode: &str, tls: &TlsFiles) -> Result<zenoh::Config, NetError> {
     insert(&mut config, "mode", mode.into())?;
     insert(&mut config, "scouting/multicast/enabled", false.into())?;
     insert(&mut config, "scouting/gossip/enabled", false.into())?;
-    insert(&mut config, "transport/link/protocols", serde_json::json!(["tls"]))?;
+    insert(&mut config, "transport/link/protocols", serde_json::json!(["quic"]))?;
     insert(&mut config, "transport/link/tls/root_ca_certificate", path_text(&tls.ca).into())?;
     insert(&mut config, "transport/link/tls/enable_mtls", true.into())?;
     // A stalled peer (the learner in a debugger, a link down) is noticed after this lease and
@@ -137,7 +141,7 @@ pub fn router_config(
     admitted: &[String],
 ) -> Result<zenoh::Config, NetError> {
     let mut config = base("router", tls)?;
-    insert(&mut config, "listen/endpoints", serde_json::json!([tls_endpoint(listen)]))?;
+    insert(&mut config, "listen/endpoints", serde_json::json!([quic_endpoint(listen)]))?;
     insert(&mut config, "connect/endpoints", serde_json::json!([]))?;
     insert(&mut config, "transport/link/tls/listen_certificate", path_text(&tls.certificate).into())?;
     insert(&mut config, "transport/link/tls/listen_private_key", path_text(&tls.key).into())?;
@@ -162,7 +166,7 @@ pub fn router_config(
 /// A process that joins: a client of the learner's router at `endpoint`.
 pub fn client_config(endpoint: SocketAddr, tls: &TlsFiles) -> Result<zenoh::Config, NetError> {
     let mut config = base("client", tls)?;
-    insert(&mut config, "connect/endpoints", serde_json::json!([tls_endpoint(endpoint)]))?;
+    insert(&mut config, "connect/endpoints", serde_json::json!([quic_endpoint(endpoint)]))?;
     insert(&mut config, "listen/endpoints", serde_json::json!([]))?;
     insert(&mut config, "connect/timeout_ms", (CONNECT_TIMEOUT.as_millis() as i64).into())?;
     insert(&mut config, "connect/exit_on_failure", true.into())?;
