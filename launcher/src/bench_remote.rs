@@ -1,4 +1,4 @@
-//! `anf bench system --remote`: actors over zenoh (loopback, mutual TLS) against actors over
+//! `anf bench system --remote`: actors over zenoh (loopback, QUIC with mutual TLS 1.3) against actors over
 //! shared memory, interleaved round by round on this machine, and the params path of remote
 //! actors (publish to installed, a late joiner's first params). Printed, never asserted.
 
@@ -29,7 +29,7 @@ fn run(command: &str) -> anyhow::Result<RunOutput> {
 }
 
 pub fn bench_remote(steps: u64, updates: u64) -> anyhow::Result<()> {
-    println!("remote actors (zenoh, mutual TLS, loopback) against shm actors, interleaved rounds on this machine");
+    println!("remote actors (zenoh on QUIC, mutual TLS 1.3, loopback) against shm actors, interleaved rounds on this machine");
     println!(
         "actor-only: HalfCheetah-v3 n_f 0.9, {steps} uniform random steps, the learner taking in without training \
          (env steps/s from the learner's first to last transition)"
