@@ -29,7 +29,9 @@ fn run(command: &str) -> anyhow::Result<RunOutput> {
 }
 
 pub fn bench_remote(steps: u64, updates: u64) -> anyhow::Result<()> {
-    println!("remote actors (zenoh on QUIC, mutual TLS 1.3, loopback) against shm actors, interleaved rounds on this machine");
+    println!(
+        "remote actors (zenoh on QUIC, mutual TLS 1.3, loopback) against shm actors, interleaved rounds on this machine"
+    );
     println!(
         "actor-only: HalfCheetah-v3 n_f 0.9, {steps} uniform random steps, the learner taking in without training \
          (env steps/s from the learner's first to last transition)"

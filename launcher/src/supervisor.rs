@@ -207,6 +207,8 @@ pub struct Supervisor {
     heartbeats: HeartbeatWatch,
     hang_timeout: Option<Duration>,
     remote: Option<RemoteHosts>,
+    /// A termination request was seen (iceoryx2 reports one only once).
+    interrupted: bool,
 }
 
 impl Supervisor {
@@ -308,6 +310,7 @@ impl Supervisor {
             actors,
             hang_timeout,
             remote,
+            interrupted: false,
         })
     }
 
@@ -316,6 +319,7 @@ impl Supervisor {
         loop {
             std::thread::sleep(LOOK_EVERY);
             if self.channels.node.termination_requested() {
+                self.interrupted = true;
                 bail!("interrupted: the run was stopped before its end (logs in {})", self.logs.display());
             }
             if let Some(p) = self.channels.progress.latest()? {
@@ -618,7 +622,7 @@ impl Supervisor {
         everyone.push(&mut self.learner);
         everyone.extend(self.eval.as_mut());
         stop_all(&mut everyone, &mut self.log);
-        let interrupted = self.channels.node.termination_requested();
+        let interrupted = self.interrupted || self.channels.node.termination_requested();
         drop(self.heartbeats);
         drop(self.channels);
         match transport_shm::remove_run_resources(&self.spawner.run_id) {

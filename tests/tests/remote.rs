@@ -193,8 +193,6 @@ fn remote_actors_deliver_every_transition_exactly_once_across_a_cut_link() {
 }
 
 #[test]
-#[ignore = "diverges intermittently when the machine is loaded (2 of 6 runs here on 2026-12-21, from the \
-            first evaluation after step 0): remote lockstep is not yet bit-identical under load, issue 25"]
 fn remote_lockstep_equals_the_single_process_trainer_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
