@@ -128,6 +128,28 @@ fn hand_over(sender: &SyncSender<Incoming>, message: Incoming) {
     }
 }
 
+/// Subscribes to `key`, whose messages are JSON of `T`: each becomes `wrap(T)`, or a refusal
+/// naming `what` when it does not parse.
+fn json_subscriber<T: serde::de::DeserializeOwned + 'static>(
+    session: &zenoh::Session,
+    key: String,
+    sender: SyncSender<Incoming>,
+    wrap: fn(T) -> Incoming,
+    what: &'static str,
+) -> Result<zenoh::pubsub::Subscriber<()>, NetError> {
+    session
+        .declare_subscriber(key.clone())
+        .callback(move |sample| {
+            let message = match serde_json::from_slice::<T>(&sample.payload().to_bytes()) {
+                Ok(value) => wrap(value),
+                Err(e) => Incoming::Refused(format!("{what} that does not parse: {e}")),
+            };
+            hand_over(&sender, message);
+        })
+        .wait()
+        .map_err(|e| zenoh_error(&format!("cannot subscribe to {key}"), e))
+}
+
 fn zenoh_error(what: &str, e: impl std::fmt::Display) -> NetError {
     NetError::zenoh(what, e)
 }
@@ -168,22 +190,13 @@ impl LauncherControl {
                 .map_err(|e| zenoh_error("cannot subscribe to heartbeats", e))?
         };
         subscribers.push(heartbeats);
-        let events = {
-            let sender = sender.clone();
-            session
-                .declare_subscriber(keys.all_agent_events())
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let message = match serde_json::from_slice::<AgentEvent>(&bytes) {
-                        Ok(event) => Incoming::Agent(event),
-                        Err(e) => Incoming::Refused(format!("an agent report that does not parse: {e}")),
-                    };
-                    hand_over(&sender, message);
-                })
-                .wait()
-                .map_err(|e| zenoh_error("cannot subscribe to agent reports", e))?
-        };
-        subscribers.push(events);
+        subscribers.push(json_subscriber(
+            &session,
+            keys.all_agent_events(),
+            sender.clone(),
+            Incoming::Agent,
+            "an agent report",
+        )?);
         let liveliness = {
             let (sender, prefix) = (sender.clone(), format!("{}/", keys.alive("").trim_end_matches('/')));
             session
@@ -261,22 +274,13 @@ impl AgentControl {
         let keys = Keys::new(run_id);
         let (sender, incoming) = queue();
         let mut subscribers = Vec::new();
-        let commands = {
-            let sender = sender.clone();
-            session
-                .declare_subscriber(keys.agent_commands(host))
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let message = match serde_json::from_slice::<AgentCommand>(&bytes) {
-                        Ok(command) => Incoming::Command(command),
-                        Err(e) => Incoming::Refused(format!("a command that does not parse: {e}")),
-                    };
-                    hand_over(&sender, message);
-                })
-                .wait()
-                .map_err(|e| zenoh_error("cannot subscribe to commands", e))?
-        };
-        subscribers.push(commands);
+        subscribers.push(json_subscriber(
+            &session,
+            keys.agent_commands(host),
+            sender.clone(),
+            Incoming::Command,
+            "a command",
+        )?);
         let control = session
             .declare_subscriber(keys.control())
             .callback(move |sample| {
