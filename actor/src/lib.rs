@@ -118,7 +118,7 @@ pub fn run_actor(who: &ActorIdentity) -> Result<ActorReport, ActorError> {
             let line = serde_json::json!({
                 "event": "actor_state", "count": count, "restored": state.is_some(), "saved": saved,
             });
-            eprintln!("{line}");
+            runconfig::log_event(&line);
             state
         } else {
             None

@@ -229,7 +229,7 @@ impl<'c> Actor<'c> {
                 "event": "permutation", "actor": self.place.actor_id, "permutation": index,
                 "train_step": self.progress.train_steps(),
             });
-            eprintln!("{line}");
+            runconfig::log_event(&line);
             self.permutation = Some(index);
         }
         env.reset(index);

@@ -351,10 +351,9 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         // The bar draws only on a terminal; a log (nohup, a Slurm job) gets a line a minute.
         if bar.is_hidden() && last_line.elapsed() >= LOG_EVERY {
             last_line = std::time::Instant::now();
-            eprintln!(
-                "{}",
-                serde_json::json!({ "event": "experiment_progress", "elapsed_s": started.elapsed().as_secs(),
-                    "env_steps": position, "total_env_steps": total, "eta_s": eta_s, "state": message })
+            runconfig::log_event(
+                &serde_json::json!({ "event": "experiment_progress", "elapsed_s": started.elapsed().as_secs(),
+                    "env_steps": position, "total_env_steps": total, "eta_s": eta_s, "state": message }),
             );
         }
         bar.set_message(message);

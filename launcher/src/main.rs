@@ -76,7 +76,9 @@ fn main() -> std::process::ExitCode {
                 command,
                 Command::Env(_) | Command::Experiment(_) | Command::Report(_) | Command::Params(_) | Command::Agent(_)
             ) {
-                eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}));
+                runconfig::log_event(
+                    &serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}),
+                );
             }
             match command {
                 Command::Env(command) => env_cmd::run(command),

@@ -253,7 +253,7 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
                 learner::CHECKPOINT_FILE,
                 removed.join(", ")
             );
-            eprintln!("{}", serde_json::json!({"event": "note", "message": message}));
+            runconfig::log_event(&serde_json::json!({"event": "note", "message": message}));
             return Ok((config, dir.clone(), lock, false));
         }
         return Ok((config, dir.clone(), lock, true));
@@ -263,7 +263,7 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
     let lock = RunLock::acquire(&run_dir, LockKind::Run, "anf train")?;
     let removed = runconfig::create_run_dir(&run_dir, &config)?;
     if !removed.is_empty() {
-        eprintln!("{}", runconfig::failed_start_note(&run_dir, &removed));
+        runconfig::log_event(&runconfig::failed_start_note(&run_dir, &removed));
     }
     Ok((config, run_dir, lock, false))
 }

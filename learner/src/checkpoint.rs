@@ -188,13 +188,10 @@ pub fn load(
     if partial.exists() {
         // Left by a write that was killed: checkpoint.bin is the newest whole checkpoint.
         std::fs::remove_file(&partial).map_err(io(&partial))?;
-        eprintln!(
-            "{}",
-            serde_json::json!({"event": "note", "message": format!(
-                "removed {}, left by a checkpoint write that did not finish; resuming from {CHECKPOINT_FILE}",
-                partial.display()
-            )})
-        );
+        runconfig::log_event(&serde_json::json!({"event": "note", "message": format!(
+            "removed {}, left by a checkpoint write that did not finish; resuming from {CHECKPOINT_FILE}",
+            partial.display()
+        )}));
     }
     let path = run_dir.join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&path).map_err(io(&path))?;

@@ -305,7 +305,7 @@ impl LearnerCore {
                 "event": "policy_lag_warning", "update": update, "policy_lag": policy_lag, "bound": bound,
                 "message": "actors act with params far older than the lead allows: are they receiving params?",
             });
-            eprintln!("{line}");
+            runconfig::log_event(&line);
         }
     }
 
@@ -423,7 +423,7 @@ impl LearnerCore {
         // the lockstep actor states no resume can need any more.
         if let Err(e) = runconfig::remove_actor_states_below(run_dir, self.state.transitions_received) {
             let message = format!("cannot remove old actor states in {}: {e}", run_dir.display());
-            eprintln!("{}", serde_json::json!({"event": "warning", "message": message}));
+            runconfig::log_event(&serde_json::json!({"event": "warning", "message": message}));
         }
         Ok(())
     }

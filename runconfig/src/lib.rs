@@ -3,11 +3,13 @@
 //! [`TrainConfig`], and how it is spread over processes, [`SystemConfig`]),
 //! the run's random streams, its schedule of updates and checkpoints by
 //! transition count ([`ReplayRatio`], [`Schedule`]), and the
-//! writers of its logs ([`RunDir`]), CSV and TensorBoard.
+//! writers of its logs ([`RunDir`]), CSV, TensorBoard and the JSON event lines on stderr
+//! ([`log_event`]).
 //!
 //! Only types, validation and files; no process or learning code.
 
 mod actor_states;
+mod events;
 mod invalid;
 mod lock;
 mod replay_ratio;
@@ -22,6 +24,7 @@ pub mod test_support;
 mod train;
 
 pub use actor_states::{actor_state_path, actor_states_dir, remove_actor_states_below, saved_actor_states};
+pub use events::log_event;
 pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};
 pub use replay_ratio::{InvalidReplayRatio, ReplayRatio};

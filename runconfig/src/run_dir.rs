@@ -521,8 +521,8 @@ pub fn start_over(dir: &Path, config: &TrainConfig) -> Result<Vec<String>, RunDi
     Ok(removed)
 }
 
-/// The note that a new run replaced what a failed start left in `dir` (a JSON line).
-pub fn failed_start_note(dir: &Path, removed: &[String]) -> String {
+/// The note that a new run replaced what a failed start left in `dir` (an event line).
+pub fn failed_start_note(dir: &Path, removed: &[String]) -> serde_json::Value {
     serde_json::json!({
         "event": "note",
         "message": format!(
@@ -531,7 +531,6 @@ pub fn failed_start_note(dir: &Path, removed: &[String]) -> String {
             removed.join(", ")
         ),
     })
-    .to_string()
 }
 
 /// A run folder with all its logs, as one process (the single-process
@@ -551,7 +550,7 @@ impl RunDir {
     pub fn create(dir: &Path, config: &TrainConfig) -> Result<RunDir, RunDirError> {
         let removed = create_run_dir(dir, config)?;
         if !removed.is_empty() {
-            eprintln!("{}", failed_start_note(dir, &removed));
+            crate::log_event(&failed_start_note(dir, &removed));
         }
         Ok(RunDir {
             dir: dir.to_owned(),

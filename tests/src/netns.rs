@@ -149,19 +149,31 @@ impl TwoHosts {
         true
     }
 
-    /// Limits both directions of the link to `mbit` Mbit/s with token buckets; false on
+    /// Limits both directions of the link to `kbit` kbit/s with token buckets; false on
     /// loopback.
-    pub fn limit_rate(&self, mbit: u32) -> bool {
+    pub fn limit_rate(&self, kbit: u32) -> bool {
         let Some((a, b)) = &self.names else { return false };
         for (ns, dev) in [(a, &self.veth_a), (b, &self.veth_b)] {
             let status = Command::new("ip")
                 .args(["netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf"])
-                .args(["rate", &format!("{mbit}mbit"), "burst", "256kbit", "latency", "50ms"])
+                .args(["rate", &format!("{kbit}kbit"), "burst", "256kbit", "latency", "50ms"])
                 .status()
                 .unwrap();
             assert!(status.success(), "tc qdisc tbf on {dev}");
         }
         true
+    }
+
+    /// Lifts [`TwoHosts::limit_rate`]'s limits.
+    pub fn clear_rate(&self) {
+        let Some((a, b)) = &self.names else { return };
+        for (ns, dev) in [(a, &self.veth_a), (b, &self.veth_b)] {
+            let status = Command::new("ip")
+                .args(["netns", "exec", ns, "tc", "qdisc", "del", "dev", dev, "root"])
+                .status()
+                .unwrap();
+            assert!(status.success(), "tc qdisc del on {dev}");
+        }
     }
 
     /// Pids still running in host A and host B (empty on loopback: see the callers' own checks).

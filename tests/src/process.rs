@@ -41,11 +41,17 @@ pub fn read_or_empty(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_default()
 }
 
-/// Every JSON line `{"event": event, ...}` of a process log, oldest first.
+/// Every JSON line `{"event": event, ...}` of a process log, oldest first. A line that starts
+/// like an event but does not parse (two writers' lines mixed) fails the test: it would hide
+/// the very counts a test checks.
 pub fn events(log_path: &Path, event: &str) -> Vec<serde_json::Value> {
     read_or_empty(log_path)
         .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|l| l.starts_with("{\""))
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .unwrap_or_else(|e| panic!("a broken event line in {} ({e}): {l}", log_path.display()))
+        })
         .filter(|v| v["event"] == event)
         .collect()
 }

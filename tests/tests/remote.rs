@@ -170,12 +170,20 @@ fn remote_actors_deliver_every_transition_exactly_once_across_a_cut_link() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 0, 2, 1000, 3000));
+    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 3000);
+    // Six seconds of trouble must not make the host count as lost (that is another test's).
+    set_option(&mut args, "--host-timeout", "30");
+    let child = spawn_on_a(&hosts, &args);
     wait_for_metrics_rows(&run, 1);
-    // The link goes for 3 s while the actors send.
+    // The link goes for 3 s while the actors send, then crawls at 100 kbit/s for 3 s: a batch
+    // of about 30 KB then takes seconds, so its acknowledgement comes after the resend timer
+    // and some batches are certainly sent twice (the cut alone may catch nothing in flight).
     let cut = hosts.set_link_down(true);
     std::thread::sleep(Duration::from_secs(3));
     hosts.set_link_down(false);
+    hosts.limit_rate(100);
+    std::thread::sleep(Duration::from_secs(3));
+    hosts.clear_rate();
     let output = finish(child, "anf train --remote");
     assert_success(&output, "anf train --remote with a cut link");
     assert_eq!(learner_counts(&run), (4000, 0, 3000));
@@ -184,7 +192,7 @@ fn remote_actors_deliver_every_transition_exactly_once_across_a_cut_link() {
     assert_eq!(assert_exact_delivery(&streams), 4000, "the remote streams carried the whole run");
     if cut {
         let resent: u64 = streams.values().map(|s| s.resent_batches.unwrap()).sum();
-        assert!(resent > 0, "a 3 s cut stalls the acknowledgements, so batches are sent again: {streams:?}");
+        assert!(resent > 0, "a crawling link delays the acknowledgements, so batches are sent again: {streams:?}");
     }
     let state = run_state(&run);
     assert_eq!(state.actor_restarts, 0, "a cut link restarts nothing: {state:?}");
@@ -481,7 +489,7 @@ fn a_100_mbit_link_carries_the_run_with_every_count_exact() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    if !hosts.limit_rate(100) {
+    if !hosts.limit_rate(100_000) {
         eprintln!("on loopback: no rate limit");
     }
     assert_success(

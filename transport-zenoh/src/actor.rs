@@ -386,7 +386,7 @@ impl Drop for ZenohActor {
             "event": "delivery_summary", "actor": self.who.actor_id, "generation": self.who.generation,
             "sent": c.sent, "acked": c.acked, "unacked_at_exit": c.sent - c.acked, "resent_batches": c.resent_batches,
         });
-        eprintln!("{line}");
+        runconfig::log_event(&line);
     }
 }
 
@@ -571,7 +571,7 @@ impl ParamsSource for ZenohActor {
                         "policy_version": snapshot.policy_version,
                         "since_open_ms": self.opened.elapsed().as_secs_f64() * 1e3,
                     });
-                    eprintln!("{line}");
+                    runconfig::log_event(&line);
                 }
                 return Ok(snapshot);
             }

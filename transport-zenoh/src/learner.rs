@@ -295,12 +295,12 @@ impl Drop for ZenohLearner {
                 "accepted": c.accepted, "duplicates": c.duplicates, "out_of_order": c.out_of_order,
                 "rejected": c.rejected,
             });
-            eprintln!("{line}");
+            runconfig::log_event(&line);
         }
         let line = serde_json::json!({
             "event": "remote_queue", "queue_full": self.queue_full(), "malformed_batches": self.malformed_batches,
         });
-        eprintln!("{line}");
+        runconfig::log_event(&line);
     }
 }
 

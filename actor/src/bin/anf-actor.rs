@@ -58,12 +58,12 @@ fn main() -> std::process::ExitCode {
     };
     let process =
         if args.eval { "evaluation actor".to_owned() } else { format!("actor {}", args.actor_id.unwrap_or(0)) };
-    eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": process, "threads": threads}));
+    runconfig::log_event(&serde_json::json!({"event": "compute_threads", "process": process, "threads": threads}));
     let result = if args.eval {
         actor::run_eval_actor(&args.run_dir, &args.run_id, args.resume)
             .map(|n| {
                 eprintln!("evaluation actor: {n} evaluations");
-                eprintln!("{}", serde_json::json!({"event": "evaluation_summary", "evaluations": n}));
+                runconfig::log_event(&serde_json::json!({"event": "evaluation_summary", "evaluations": n}));
             })
             .context("evaluation actor failed")
     } else {
@@ -91,7 +91,7 @@ fn main() -> std::process::ExitCode {
                     "event": "actor_summary", "actor": who.actor_id, "generation": who.generation,
                     "steps": r.steps, "episodes": r.episodes,
                 });
-                eprintln!("{summary}");
+                runconfig::log_event(&summary);
             })
             .with_context(|| format!("actor {} (generation {}) failed", who.actor_id, who.generation))
     };

@@ -28,7 +28,9 @@ fn main() -> std::process::ExitCode {
     let result = nn::compute::init(FloatMode::Flush, PoolThreads::FromEnvironment)
         .context("cannot set up the compute threads")
         .and_then(|threads| {
-            eprintln!("{}", serde_json::json!({"event": "compute_threads", "process": "learner", "threads": threads}));
+            runconfig::log_event(
+                &serde_json::json!({"event": "compute_threads", "process": "learner", "threads": threads}),
+            );
             learner::run_learner(&args.run_dir, &args.run_id, args.resume).context("learner failed")
         });
     match result {
@@ -56,7 +58,7 @@ fn main() -> std::process::ExitCode {
                 "this_process": {"transitions": report.this_process.transitions, "updates": report.this_process.updates},
                 "seconds": report.seconds,
             });
-            eprintln!("{summary}");
+            runconfig::log_event(&summary);
             std::process::ExitCode::SUCCESS
         }
         Err(err) => {
