@@ -93,6 +93,9 @@ pub enum BenchCommand {
         /// the params path of remote actors (1 MB publish to installed, a late joiner).
         #[arg(long)]
         remote: bool,
+        /// With --remote: only this part of the benchmark.
+        #[arg(long, value_enum, requires = "remote")]
+        only: Option<crate::bench_remote::Part>,
     },
 }
 
@@ -108,8 +111,10 @@ impl BenchCommand {
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
-        BenchCommand::System { steps, remote: true, updates, .. } => crate::bench_remote::bench_remote(steps, updates),
-        BenchCommand::System { steps, replay_ratio, updates, remote: false } => {
+        BenchCommand::System { steps, remote: true, updates, only, .. } => {
+            crate::bench_remote::bench_remote(steps, updates, only)
+        }
+        BenchCommand::System { steps, replay_ratio, updates, remote: false, .. } => {
             let ratio: runconfig::ReplayRatio =
                 replay_ratio.parse().map_err(|e| anyhow::anyhow!("--replay-ratio: {e}"))?;
             bench_system(steps, ratio, updates)

@@ -28,10 +28,35 @@ fn run(command: &str) -> anyhow::Result<RunOutput> {
     system_run(&words(command))
 }
 
-pub fn bench_remote(steps: u64, updates: u64) -> anyhow::Result<()> {
+/// A part of the benchmark, to run alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    /// Actor-only env steps/s, 1 and 2 actors.
+    Actors,
+    /// Updates/s of training with 2 actors.
+    Training,
+    /// 1 MB params publish to installed, and a late joiner.
+    Params,
+}
+
+pub fn bench_remote(steps: u64, updates: u64, only: Option<Part>) -> anyhow::Result<()> {
     println!(
         "remote actors (zenoh on QUIC, mutual TLS 1.3, loopback) against shm actors, interleaved rounds on this machine"
     );
+    let runs = |part: Part| only.is_none_or(|o| o == part);
+    if runs(Part::Actors) {
+        actor_only(steps)?;
+    }
+    if runs(Part::Training) {
+        training(updates)?;
+    }
+    if runs(Part::Params) {
+        params_path()?;
+    }
+    Ok(())
+}
+
+fn actor_only(steps: u64) -> anyhow::Result<()> {
     println!(
         "actor-only: HalfCheetah-v3 n_f 0.9, {steps} uniform random steps, the learner taking in without training \
          (env steps/s from the learner's first to last transition)"
@@ -51,6 +76,10 @@ pub fn bench_remote(steps: u64, updates: u64) -> anyhow::Result<()> {
         println!("{actors:>7} {:>6} {:>14} {:>14} {:>7.1}%", "median", "", "", median(&ratios) * 100.0);
     }
     println!();
+    Ok(())
+}
+
+fn training(updates: u64) -> anyhow::Result<()> {
     let train_steps = updates;
     println!(
         "training: HalfCheetah-v3 n_f 0.9 ANF-SAC, R 1, 1000 random + {train_steps} training steps, 2 actors \
@@ -71,7 +100,7 @@ pub fn bench_remote(steps: u64, updates: u64) -> anyhow::Result<()> {
     }
     println!("{:>6} {:>14} {:>14} {:>7.1}%", "median", "", "", median(&ratios) * 100.0);
     println!();
-    params_path()
+    Ok(())
 }
 
 /// A dense SAC policy on Humanoid at n_f 0.5: about 1 MB of params.
