@@ -135,7 +135,7 @@ fn params_path() -> anyhow::Result<()> {
         &["bench".to_owned()],
     )?;
     let (mut snapshot, dims, config) = megabyte_policy()?;
-    let bytes = transport_zenoh::encode_params(&snapshot)?.len();
+    let bytes = snapshot.encode_message()?.len();
     let settings = RemoteLearner {
         run_id: run_id.clone(),
         listen,

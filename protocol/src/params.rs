@@ -3,7 +3,8 @@
 //!
 //! # Wire layout
 //!
-//! A snapshot travels as a [`ParamsHeader`] plus a `[u32]` slice of words.
+//! A snapshot travels as a [`ParamsHeader`] plus a `[u32]` slice of words
+//! (in shared memory), or as one message of both ([`ParamsSnapshot::encode_message`]).
 //! For each layer in order:
 //! - dense: `n_out * n_in` weight bits (`f32::to_bits`), column-major as
 //!   nalgebra stores an `(n_out, n_in)` matrix (element `(j, i)` at
@@ -201,6 +202,14 @@ pub enum DecodeError {
         /// Words required.
         expected: u64,
     },
+    /// A params message is not a header followed by whole words.
+    #[error("a params message of {found} bytes is not a {header}-byte header followed by whole 4-byte words")]
+    MessageLength {
+        /// Bytes found.
+        found: usize,
+        /// Bytes of the header.
+        header: usize,
+    },
     /// An encode target has the wrong length.
     #[error("encode target has {found} words but the snapshot needs {expected}; size it with encoded_len()")]
     TargetLength {
@@ -220,6 +229,11 @@ fn check_len(layer: usize, part: &'static str, found: usize, expected: u64) -> R
 }
 
 fn check_finite(layer: usize, part: &'static str, values: &[f32]) -> Result<(), DecodeError> {
+    // Every value is read (no early exit), so that this vectorises: it runs over each params
+    // message of a megabyte at both ends.
+    if values.iter().fold(true, |all, v| all & v.is_finite()) {
+        return Ok(());
+    }
     match values.iter().position(|v| !v.is_finite()) {
         Some(index) => Err(DecodeError::NonFinite { layer, part, index }),
         None => Ok(()),
@@ -332,6 +346,10 @@ impl ParamsSnapshot {
     /// The wire header (validates the snapshot).
     pub fn header(&self) -> Result<ParamsHeader, DecodeError> {
         self.validate()?;
+        Ok(self.header_of_valid())
+    }
+
+    fn header_of_valid(&self) -> ParamsHeader {
         let mut header = ParamsHeader::empty();
         header.head = self.head.code();
         header.policy_version = self.policy_version;
@@ -349,7 +367,7 @@ impl ParamsSnapshot {
         let n = self.action_dim as usize;
         header.action_scale[..n].copy_from_slice(&self.action_scale);
         header.action_offset[..n].copy_from_slice(&self.action_offset);
-        Ok(header)
+        header
     }
 
     /// Writes the payload words into `out`, which must be exactly
@@ -361,27 +379,60 @@ impl ParamsSnapshot {
             return Err(DecodeError::TargetLength { found: out.len(), expected });
         }
         let mut at = 0;
-        let mut put = |words: &mut dyn Iterator<Item = u32>| {
-            for w in words {
-                out[at] = w;
-                at += 1;
+        self.for_each_part(|part| {
+            out[at..at + part.len()].copy_from_slice(part);
+            at += part.len();
+        });
+        Ok(())
+    }
+
+    /// The snapshot as one message: the header's bytes, then the payload words' (in the
+    /// machine's order, little-endian on every target anf builds for, as every record).
+    /// Validates the snapshot once.
+    pub fn encode_message(&self) -> Result<Vec<u8>, DecodeError> {
+        self.validate()?;
+        let header = self.header_of_valid();
+        let mut bytes = Vec::with_capacity(size_of::<ParamsHeader>() + 4 * self.encoded_len());
+        bytes.extend_from_slice(bytemuck::bytes_of(&header));
+        self.for_each_part(|part| bytes.extend_from_slice(bytemuck::cast_slice(part)));
+        Ok(bytes)
+    }
+
+    /// Decodes and validates a message of [`Self::encode_message`].
+    pub fn decode_message(bytes: &[u8]) -> Result<Self, DecodeError> {
+        let bad_length = DecodeError::MessageLength { found: bytes.len(), header: size_of::<ParamsHeader>() };
+        let Some((head, payload)) = bytes.split_at_checked(size_of::<ParamsHeader>()) else { return Err(bad_length) };
+        if payload.len() % 4 != 0 {
+            return Err(bad_length);
+        }
+        let header: ParamsHeader = bytemuck::pod_read_unaligned(head);
+        // The words are read in place where the buffer allows (it usually does), else copied.
+        match bytemuck::try_cast_slice::<u8, u32>(payload) {
+            Ok(words) => Self::decode(&header, words),
+            Err(_) => {
+                let words: Vec<u32> =
+                    payload.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect();
+                Self::decode(&header, &words)
             }
-        };
+        }
+    }
+
+    /// Each part of the payload, in wire order, as words.
+    fn for_each_part(&self, mut part: impl FnMut(&[u32])) {
         for layer in &self.layers {
             match layer {
                 SnapshotLayer::Dense { weights, bias, .. } => {
-                    put(&mut weights.iter().map(|v| v.to_bits()));
-                    put(&mut bias.iter().map(|v| v.to_bits()));
+                    part(bytemuck::cast_slice(weights));
+                    part(bytemuck::cast_slice(bias));
                 }
                 SnapshotLayer::Sparse { row_ptr, cols, values, bias, .. } => {
-                    put(&mut row_ptr.iter().copied());
-                    put(&mut cols.iter().copied());
-                    put(&mut values.iter().map(|v| v.to_bits()));
-                    put(&mut bias.iter().map(|v| v.to_bits()));
+                    part(row_ptr);
+                    part(cols);
+                    part(bytemuck::cast_slice(values));
+                    part(bytemuck::cast_slice(bias));
                 }
             }
         }
-        Ok(())
     }
 
     /// Decodes and validates a received snapshot.
@@ -465,7 +516,7 @@ impl<'a> Words<'a> {
     }
 
     fn floats(&mut self, n: u64) -> Vec<f32> {
-        self.take(n).iter().map(|&bits| f32::from_bits(bits)).collect()
+        bytemuck::cast_slice(self.take(n)).to_vec()
     }
 }
 
@@ -492,6 +543,80 @@ mod tests {
         let snapshot = anf_policy(10, 8, 2, Head::DeterministicTanh, 1);
         let nnz = snapshot.layers[0].connections() as usize;
         assert_eq!(snapshot.encoded_len(), (8 + 1) + 2 * nnz + 8 + (8 * 8 + 8) + (8 * 2 + 2));
+    }
+
+    /// The words of the module doc's layout, written out by hand for a dense and a sparse
+    /// layer, and the message: the header's bytes, then those words little-endian.
+    #[test]
+    fn the_payload_and_the_message_follow_the_documented_layout() {
+        let snapshot = ParamsSnapshot {
+            policy_version: 7,
+            head: Head::DeterministicTanh,
+            obs_dim: 3,
+            action_dim: 1,
+            action_scale: vec![2.0],
+            action_offset: vec![0.5],
+            layers: vec![
+                SnapshotLayer::Sparse {
+                    n_in: 3,
+                    n_out: 2,
+                    row_ptr: vec![0, 2, 3],
+                    cols: vec![0, 2, 1],
+                    values: vec![1.5, -2.0, 0.25],
+                    bias: vec![0.1, 0.2],
+                },
+                SnapshotLayer::Dense { n_in: 2, n_out: 1, weights: vec![3.0, -4.0], bias: vec![0.3] },
+            ],
+        };
+        let b = f32::to_bits;
+        let expected = vec![
+            0,
+            2,
+            3,
+            0,
+            2,
+            1,
+            b(1.5),
+            b(-2.0),
+            b(0.25),
+            b(0.1),
+            b(0.2), // the sparse layer
+            b(3.0),
+            b(-4.0),
+            b(0.3), // the dense layer
+        ];
+        let mut words = vec![0; snapshot.encoded_len()];
+        snapshot.encode_into(&mut words).unwrap();
+        assert_eq!(words, expected);
+        let message = snapshot.encode_message().unwrap();
+        let header = snapshot.header().unwrap();
+        let mut expected_message = bytemuck::bytes_of(&header).to_vec();
+        expected_message.extend(expected.iter().flat_map(|w| w.to_le_bytes()));
+        assert_eq!(message, expected_message);
+        assert_eq!(ParamsSnapshot::decode_message(&message).unwrap(), snapshot);
+    }
+
+    /// A message read from an address that is not 4-byte aligned (the words are copied), and
+    /// messages cut short or with a torn last word, which are refused naming the length.
+    #[test]
+    fn messages_decode_from_any_alignment_and_bad_lengths_are_refused() {
+        let snapshot = anf_policy(12, 8, 2, Head::TanhGaussian, 5);
+        let message = snapshot.encode_message().unwrap();
+        let mut shifted = vec![0u8; message.len() + 1];
+        shifted[1..].copy_from_slice(&message);
+        assert_eq!(ParamsSnapshot::decode_message(&shifted[1..]).unwrap(), snapshot);
+        let header = size_of::<ParamsHeader>();
+        for len in [0, header - 1, message.len() - 1] {
+            assert_eq!(
+                ParamsSnapshot::decode_message(&message[..len]),
+                Err(DecodeError::MessageLength { found: len, header }),
+                "{len} bytes"
+            );
+        }
+        assert!(matches!(
+            ParamsSnapshot::decode_message(&message[..message.len() - 4]),
+            Err(DecodeError::PayloadLength { .. })
+        ));
     }
 
     fn encoded(snapshot: &ParamsSnapshot) -> (ParamsHeader, Vec<u32>) {
@@ -668,7 +793,8 @@ mod tests {
         fn valid_snapshots_round_trip(snapshot in snapshots()) {
             let (header, words) = encoded(&snapshot);
             prop_assert_eq!(words.len(), snapshot.encoded_len());
-            prop_assert_eq!(ParamsSnapshot::decode(&header, &words).unwrap(), snapshot);
+            prop_assert_eq!(&ParamsSnapshot::decode(&header, &words).unwrap(), &snapshot);
+            prop_assert_eq!(ParamsSnapshot::decode_message(&snapshot.encode_message().unwrap()).unwrap(), snapshot);
         }
 
         /// The header fixes every length, so a payload word can only break the CSR structure

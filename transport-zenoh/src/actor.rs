@@ -21,6 +21,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use transport::{ParamsSource, ProgressSource, RunDims, STARTUP_TIMEOUT, TransitionSink, TransportError, env_spec};
 use zenoh::Wait;
+use zenoh::bytes::ZBytes;
 use zenoh::qos::{CongestionControl, Priority};
 
 /// Transitions per batch: one network message carries this many (a HalfCheetah transition is
@@ -101,8 +102,8 @@ impl From<NetError> for TransportError {
 struct Inbox {
     progress: Option<Progress>,
     progress_seq: u64,
-    /// The newest params, as their bytes.
-    params: Option<(u64, Arc<Vec<u8>>)>,
+    /// The newest params, as zenoh's buffer (decoded only when the actor asks).
+    params: Option<(u64, ZBytes)>,
     params_seq: u64,
     /// Every env step of this generation below this is in.
     acked: u64,
@@ -210,7 +211,6 @@ impl ZenohActor {
         };
         for (key, f) in [
             (keys.progress(), on_progress as fn(&Shared, &[u8], &RemoteActor)),
-            (keys.params(), on_params),
             (keys.acks(who.actor_id), on_ack),
             (keys.control(), on_control),
         ] {
@@ -221,6 +221,15 @@ impl ZenohActor {
                 .map_err(|e| wire_error("cannot subscribe", e))?;
             subscribers.push(subscriber);
         }
+        // Params keep zenoh's buffer until the actor decodes them: no copy of a megabyte in
+        // the callback.
+        let params_shared = shared.clone();
+        let subscriber = session
+            .declare_subscriber(keys.params())
+            .callback(move |sample| on_params(&params_shared, sample.payload().clone()))
+            .wait()
+            .map_err(|e| wire_error("cannot subscribe", e))?;
+        subscribers.push(subscriber);
         let transitions = session
             .declare_publisher(keys.transitions(who.actor_id))
             .congestion_control(CongestionControl::Block)
@@ -370,8 +379,7 @@ impl ZenohActor {
             .map_err(|e| wire_error("cannot ask for params", e))?;
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
-                let bytes = sample.payload().to_bytes().into_owned();
-                let snapshot = decode_params(&bytes)?;
+                let snapshot = decode_params(&sample.payload().to_bytes())?;
                 return Ok(Some(Arc::new(snapshot)));
             }
         }
@@ -435,12 +443,15 @@ fn on_progress(shared: &Shared, bytes: &[u8], _: &RemoteActor) {
     }
 }
 
-fn on_params(shared: &Shared, bytes: &[u8], _: &RemoteActor) {
-    let Some(header) = records::read::<ParamsHeader>(bytes) else { return };
-    let bytes = Arc::new(bytes.to_vec());
+fn on_params(shared: &Shared, payload: ZBytes) {
+    let mut head = [0u8; size_of::<ParamsHeader>()];
+    if std::io::Read::read_exact(&mut payload.reader(), &mut head).is_err() {
+        return;
+    }
+    let Some(header) = records::read::<ParamsHeader>(&head) else { return };
     shared.update(|inbox| {
         if inbox.params.as_ref().is_none_or(|(version, _)| header.policy_version >= *version) {
-            inbox.params = Some((header.policy_version, bytes));
+            inbox.params = Some((header.policy_version, payload));
             inbox.params_seq += 1;
         }
     });
@@ -465,28 +476,8 @@ fn on_control(shared: &Shared, bytes: &[u8], _: &RemoteActor) {
     }
 }
 
-/// A params message (a [`ParamsHeader`] and its `u32` words) decoded and checked.
-pub fn decode_params(bytes: &[u8]) -> Result<ParamsSnapshot, TransportError> {
-    let header: ParamsHeader =
-        records::read(bytes).ok_or_else(|| wire_error("params", "a params message shorter than its header"))?;
-    let words: Vec<u32> = bytes[size_of::<ParamsHeader>()..]
-        .chunks_exact(4)
-        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    ParamsSnapshot::decode(&header, &words).map_err(TransportError::link)
-}
-
-/// The bytes of a params message.
-pub fn encode_params(snapshot: &ParamsSnapshot) -> Result<Vec<u8>, TransportError> {
-    let header = snapshot.header().map_err(TransportError::link)?;
-    let mut words = vec![0u32; snapshot.encoded_len()];
-    snapshot.encode_into(&mut words).map_err(TransportError::link)?;
-    let mut bytes = Vec::with_capacity(size_of::<ParamsHeader>() + 4 * words.len());
-    bytes.extend_from_slice(records::bytes_of(&header));
-    for w in words {
-        bytes.extend_from_slice(&w.to_le_bytes());
-    }
-    Ok(bytes)
+fn decode_params(bytes: &[u8]) -> Result<ParamsSnapshot, TransportError> {
+    ParamsSnapshot::decode_message(bytes).map_err(TransportError::link)
 }
 
 impl TransitionSink for ZenohActor {
@@ -537,7 +528,7 @@ impl ParamsSource for ZenohActor {
             // Older than the learner has announced (params are pushed at a bounded rate): the
             // newest is pulled, as a lockstep step needs exactly it.
             Some((version, _)) if needed.is_some_and(|n| version < n) => self.pull_params()?,
-            Some((_, bytes)) => Some(Arc::new(decode_params(&bytes)?)),
+            Some((_, payload)) => Some(Arc::new(decode_params(&payload.to_bytes())?)),
             // Nothing pushed since: params published before this actor subscribed (a joiner's
             // first), or a push dropped on a congested link, are pulled, at a bounded rate.
             None if needed.is_some_and(|n| self.held.is_none_or(|h| h < n))

@@ -21,6 +21,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use transport::{ParamsSink, ProgressSink, Received, RunDims, TransitionSource, TransportError, env_spec};
 use zenoh::Wait;
+use zenoh::bytes::ZBytes;
 use zenoh::qos::{CongestionControl, Priority};
 
 /// Batches the queue holds: far more than the flow control lets actors have in flight.
@@ -91,7 +92,7 @@ pub struct ZenohLearner {
     acks_due: BTreeSet<(u32, u32)>,
     last_acks: Instant,
     params: zenoh::pubsub::Publisher<'static>,
-    newest_params: Arc<Mutex<Option<Arc<Vec<u8>>>>>,
+    newest_params: Arc<Mutex<Option<ZBytes>>>,
     pending_params: Option<Arc<ParamsSnapshot>>,
     last_params: Option<Instant>,
     progress: zenoh::pubsub::Publisher<'static>,
@@ -144,7 +145,7 @@ impl ZenohLearner {
             })
             .wait()
             .map_err(|e| wire_error("cannot serve the hello", e))?;
-        let newest_params: Arc<Mutex<Option<Arc<Vec<u8>>>>> = Arc::default();
+        let newest_params: Arc<Mutex<Option<ZBytes>>> = Arc::default();
         let params_queryable = {
             let (newest, key) = (newest_params.clone(), keys.params());
             session
@@ -152,7 +153,7 @@ impl ZenohLearner {
                 .callback(move |query| {
                     let bytes = newest.lock().unwrap_or_else(|p| p.into_inner()).clone();
                     if let Some(bytes) = bytes {
-                        let _ = query.reply(key.clone(), bytes.as_slice().to_vec()).wait();
+                        let _ = query.reply(key.clone(), bytes).wait();
                     }
                 })
                 .wait()
@@ -269,9 +270,10 @@ impl ZenohLearner {
     }
 
     fn put_params(&mut self, snapshot: &ParamsSnapshot) -> Result<(), TransportError> {
-        let bytes = Arc::new(crate::actor::encode_params(snapshot)?);
+        // One buffer for the push and the queryable (a ZBytes clone shares it).
+        let bytes = ZBytes::from(snapshot.encode_message().map_err(TransportError::link)?);
         *self.newest_params.lock().unwrap_or_else(|p| p.into_inner()) = Some(bytes.clone());
-        self.params.put(bytes.as_slice().to_vec()).wait().map_err(|e| wire_error("cannot send params", e))?;
+        self.params.put(bytes).wait().map_err(|e| wire_error("cannot send params", e))?;
         self.last_params = Some(Instant::now());
         Ok(())
     }

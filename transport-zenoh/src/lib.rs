@@ -21,7 +21,7 @@ mod records;
 pub mod signals;
 mod tls;
 
-pub use actor::{BATCH, DeliveryCounts, JoinError, RemoteActor, ZenohActor, decode_params, encode_params};
+pub use actor::{BATCH, DeliveryCounts, JoinError, RemoteActor, ZenohActor};
 pub use keys::Keys;
 pub use learner::{RemoteLearner, StreamCounts, ZenohLearner};
 pub use net::{CONNECT_TIMEOUT, NetError, TlsFiles, certificate_name, client_config, router_config};
