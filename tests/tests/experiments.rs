@@ -275,3 +275,47 @@ fn every_shipped_plan_reads_back_and_an_escaping_run_id_is_refused() {
     let named = format!(r#"run id "{stage}/../../x" is not {stage}/<a name without '/'>"#);
     assert!(stderr.contains(&named) && stderr.contains("plan.json"), "{stderr}");
 }
+
+/// Every shipped experiment cites the paper where it comes from by the paper's own numbers.
+/// The expected citations were read off the paper's source (sections 1-10 and appendices A-E,
+/// figures and tables numbered in the order they appear, figure* sharing the figure counter):
+/// a number the paper does not have, or one that moved, fails here.
+#[test]
+fn shipped_experiments_cite_the_papers_sections_figures_and_tables() {
+    let expected: &[(&str, &[&str])] = &[
+        ("evidence-hc098", &["Figure 5"]),
+        ("humanoid-nf09", &["Section 4", "Figure 6", "Table 2"]),
+        ("imitated-noise", &["Section 7", "Figure 11", "Figure 24", "Appendix E", "Figures 27-30"]),
+        ("learning-curves-nf098", &["Section 4", "Figure 5"]),
+        ("louder-noise", &["Section 6", "Figure 10", "Figure 23"]),
+        ("matching-sparsity", &["Appendix D.8", "Table 8"]),
+        ("noise-sweep", &["Section 4", "Figure 4", "Figure 15"]),
+        ("nonzero-mean", &["Appendix D.7", "Table 7"]),
+        ("pene-transfer", &["Section 5", "Figure 8", "Figures 18-20"]),
+        ("sparser-anf", &["Section 9", "Figure 13", "Figure 26", "Table 2"]),
+        ("static-vs-dynamic", &["Section 8", "Figure 12", "Figure 25"]),
+    ];
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
+    let number_after = |text: &str, word: &str| -> Vec<u32> {
+        text.match_indices(word)
+            .filter_map(|(at, _)| {
+                let digits: String = text[at + word.len()..].chars().take_while(char::is_ascii_digit).collect();
+                digits.parse().ok()
+            })
+            .collect()
+    };
+    for (name, citations) in expected {
+        let path = shipped.join(format!("{name}.toml"));
+        // The description as TOML reads it: a backslash at a line's end joins the lines.
+        let text = std::fs::read_to_string(&path).unwrap().replace("\\\n", "");
+        for citation in *citations {
+            assert!(text.contains(citation), "{} does not cite {citation}:\n{text}", path.display());
+        }
+        // Nothing beyond what the paper has: 10 sections, 30 figures, 8 tables.
+        for (word, last) in [("Section ", 10), ("Figure ", 30), ("Figures ", 30), ("Table ", 8)] {
+            for n in number_after(&text, word) {
+                assert!((1..=last).contains(&n), "{} cites {word}{n}; the paper has {last}", path.display());
+            }
+        }
+    }
+}
