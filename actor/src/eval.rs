@@ -53,8 +53,12 @@ pub fn evaluation_loop(
         }
         let mut policy = policy_of(&snapshot, config.agent.exploration_noise(), &spec.action_low, &spec.action_high)?;
         let mut returns = Vec::with_capacity(config.eval_episodes as usize);
-        // The permutation the run had at this evaluation point's training step.
-        let permutation = env.permutation_for(next);
+        // The permutation the agent has just been trained on: the one of the training step
+        // before this point. At a multiple of T_p the actors switch only at their next episode
+        // end, so the new permutation is not what this policy has learned yet (the authors
+        // evaluate before their switch); at the run's last step it is one the run never
+        // trains on.
+        let permutation = env.permutation_for(next.saturating_sub(1));
         for _ in 0..config.eval_episodes {
             env.reset(permutation);
             let mut episode_return = 0.0;

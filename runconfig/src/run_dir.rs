@@ -87,8 +87,8 @@ pub struct EvalRow {
     pub env_step: u64,
     /// Updates so far.
     pub update: u64,
-    /// The PENE permutation index the episodes ran with (the run's at
-    /// `train_step`; 0 without PENE).
+    /// The PENE permutation index the episodes ran with (the run's at the
+    /// training step before `train_step`, the one just trained on; 0 without PENE).
     pub permutation: u32,
     /// Episode returns.
     pub returns: Vec<f64>,

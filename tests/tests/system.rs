@@ -111,7 +111,8 @@ fn lockstep_with_one_actor_equals_the_single_process_trainer_bit_for_bit() {
             std::fs::read(distributed.join("final_policy.bin")).unwrap(),
         );
         assert!(a == b, "{mode}: final params differ");
-        // Evaluations at training steps 0, 1000, 2000: permutations 0, 1 and 2 (T_p 700).
+        // Evaluations at training steps 0, 1000, 2000: permutations 0, 1 and 2 (T_p 700, the
+        // permutation of the step before each).
         let permutations: Vec<&str> = eval.lines().skip(1).map(|l| l.split(',').nth(3).unwrap()).collect();
         assert_eq!(permutations, ["0", "1", "2"], "{mode}");
     }
@@ -150,7 +151,7 @@ fn lockstep_equals_the_single_process_trainer_at_replay_ratios_other_than_one() 
             })
             .collect();
         let half = train / 2;
-        let permutation = |t: u64| t / 700;
+        let permutation = |t: u64| t.saturating_sub(1) / 700;
         let expected = [0, half, train].map(|t| (t, updates * t / train, permutation(t)));
         assert_eq!(rows, expected, "R {ratio}: (train_step, update, permutation)");
     }
@@ -167,7 +168,7 @@ fn permutation_events(log: &str) -> Vec<(u64, u64)> {
 
 /// PENE on the run's clock: both actors switch after T_p training steps of the run (not each
 /// after T_p of its own steps, random ones included), a killed actor comes back on the
-/// current permutation, and every evaluation uses the permutation of its training step.
+/// current permutation, and every evaluation uses the permutation trained on before its step.
 #[test]
 fn pene_switches_on_the_runs_training_clock_for_every_actor_and_the_evaluation() {
     const T_P: u64 = 1000;
@@ -215,7 +216,8 @@ fn pene_switches_on_the_runs_training_clock_for_every_actor_and_the_evaluation()
     let eval = read(&run.join("eval.csv"));
     for line in eval.lines().skip(1) {
         let fields: Vec<u64> = line.split(',').take(4).map(|v| v.parse().unwrap()).collect();
-        assert_eq!(fields[3], fields[0] / T_P, "evaluation row {line}: permutation of its training step");
+        let trained_on = fields[0].saturating_sub(1) / T_P;
+        assert_eq!(fields[3], trained_on, "evaluation row {line}: the permutation of the training step before it");
     }
     // The learner saw permutation 2 by the end: both actors switched after 2 * T_p of the
     // run's training steps (each actor's own 1,500 steps would have reached only 1).

@@ -134,3 +134,21 @@ fn anf_sac_prefers_the_original_features_of_half_cheetah_at_nf_0_9() {
     eprintln!("evaluation returns: {returns:?}");
     assert!(returns.last().unwrap() > &1000.0, "HalfCheetah should run forward after 100k steps");
 }
+
+/// PENE's evaluations use the permutation the agent was trained on just before each point:
+/// with T_p 500 and evaluations at training steps 0, 500 and 1000 (the run's last step), that
+/// is permutation 0, 0 and 1, not 0, 1 and 2 (the permutation that starts at the point).
+#[test]
+fn pene_evaluates_on_the_permutation_trained_on_before_each_point() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut config = short_run("SAC", TaskName::Hopper, 0.9, 200, 1_000);
+    config.noise.permute_every = Some(500);
+    config.eval_episodes = 1;
+    let summary = train_local(&config, &Assets::locate(None), Some(&run), &mut |_| {}).unwrap();
+    let rows: Vec<(u64, u32)> = summary.evals.iter().map(|e| (e.train_step, e.permutation)).collect();
+    assert_eq!(rows, [(0, 0), (500, 0), (1000, 1)]);
+    let eval_rows = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    let permutations: Vec<&str> = eval_rows.lines().skip(1).map(|l| l.split(',').nth(3).unwrap()).collect();
+    assert_eq!(permutations, ["0", "0", "1"], "eval.csv says which permutation each row used");
+}
