@@ -569,22 +569,9 @@ mod tests {
             ],
         };
         let b = f32::to_bits;
-        let expected = vec![
-            0,
-            2,
-            3,
-            0,
-            2,
-            1,
-            b(1.5),
-            b(-2.0),
-            b(0.25),
-            b(0.1),
-            b(0.2), // the sparse layer
-            b(3.0),
-            b(-4.0),
-            b(0.3), // the dense layer
-        ];
+        let sparse = [0, 2, 3, 0, 2, 1, b(1.5), b(-2.0), b(0.25), b(0.1), b(0.2)];
+        let dense = [b(3.0), b(-4.0), b(0.3)];
+        let expected: Vec<u32> = sparse.into_iter().chain(dense).collect();
         let mut words = vec![0; snapshot.encoded_len()];
         snapshot.encode_into(&mut words).unwrap();
         assert_eq!(words, expected);
