@@ -8,7 +8,8 @@ use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct ReportArgs {
-    /// Experiment folders, folders of runs, or run folders; each becomes a section.
+    /// Experiment folders, folders of runs, or run folders; each experiment is a section,
+    /// and the other folders form one together (their runs in one table).
     #[arg(required = true, value_name = "DIR")]
     inputs: Vec<PathBuf>,
     /// Where to write report.md, the CSV files and plots/ [default: <first input>/report].

@@ -1,7 +1,7 @@
 //! Grouping runs into cells (every setting equal but the seed) and naming what differs.
 
 use crate::load::RunData;
-use runconfig::TrainConfig;
+use runconfig::{SyncMode, TrainConfig};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -17,6 +17,8 @@ pub fn settings(config: &TrainConfig) -> BTreeMap<String, String> {
         let name = match path.as_str() {
             "seed" | "noise.distribution.histograms" | "noise.distribution.sha256" => continue,
             "agent.variant.algorithm" | "agent.variant.topology.kind" => continue,
+            // Said as one setting, `loop`, below.
+            "system.sync.kind" | "system.sync.max_lead" => continue,
             "task.name" => "task",
             "agent.variant.topology.input_sparsity" => "s_i",
             "agent.variant.topology.global_sparsity" => "s",
@@ -34,7 +36,16 @@ pub fn settings(config: &TrainConfig) -> BTreeMap<String, String> {
         named.insert(name.to_owned(), text);
     }
     named.insert("algorithm".to_owned(), config.agent.variant().to_string());
+    named.insert("loop".to_owned(), loop_label(config.system.sync));
     named
+}
+
+/// How actors and learner took turns: `lockstep` (the paper's sequential loop) or the lead.
+fn loop_label(sync: SyncMode) -> String {
+    match sync {
+        SyncMode::Lockstep => "lockstep".to_owned(),
+        SyncMode::Bounded { max_lead } => format!("lead {max_lead}"),
+    }
 }
 
 fn flatten(prefix: &str, value: &Value, out: &mut BTreeMap<String, String>) {
@@ -120,7 +131,7 @@ pub fn group(runs: &[RunData]) -> (Vec<Cell>, Vec<String>) {
 
 /// Where a setting goes in a label: the paper's own axes first.
 fn label_order(name: &str) -> (usize, String) {
-    const FIRST: [&str; 13] = [
+    const FIRST: [&str; 14] = [
         "algorithm",
         "task",
         "n_f",
@@ -132,6 +143,7 @@ fn label_order(name: &str) -> (usize, String) {
         "s",
         "steps",
         "R",
+        "loop",
         "replay_noise",
         "replay_permutation",
     ];
@@ -177,8 +189,12 @@ mod tests {
         assert_eq!(first["mu"], "-2");
         assert_eq!(first["s_i"], "0.8");
         assert_eq!(first["T_p"], "none");
+        assert_eq!(first["loop"], "lead 64");
+        assert!(!first.keys().any(|k| k.starts_with("system.sync")), "{first:?}");
         assert!(!first.contains_key("seed"));
         config.seed = 8;
         assert_eq!(settings(&config), first, "the seed is not a setting");
+        config.system.sync = SyncMode::Lockstep;
+        assert_eq!(settings(&config)["loop"], "lockstep");
     }
 }

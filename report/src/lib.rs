@@ -60,6 +60,9 @@ interval mean +- t(0.975, n-1) s / sqrt(n), s the standard deviation over seeds 
 seed). Learning curves: the same mean and interval at every evaluation point, over the runs that reached it. \
 Actor parameters: existing weights of the actor, biases not counted, as the paper's tables count them.";
 
+/// The x axis of learning curves and connectivity, as the paper's figures count it.
+const TRAINING_STEPS: &str = "training steps (env steps after the random phase)";
+
 /// One cell's numbers.
 struct CellRow {
     algorithm: String,
@@ -68,8 +71,10 @@ struct CellRow {
     seeds: usize,
     complete: usize,
     headline: Option<MeanCi>,
-    paper: Option<f64>,
+    paper: Option<paper::PaperNumber>,
     actor_params: Option<usize>,
+    /// How its actors and learner took turns (`lockstep` or `lead 64`).
+    loop_label: String,
 }
 
 /// What a report draws beyond the paper's figures.
@@ -92,8 +97,9 @@ struct Outputs {
     connectivity_csv: String,
 }
 
-/// Reads every run under `inputs` (each input is an experiment folder, a folder of
-/// runs, or one run folder, and becomes one section) and writes into `out`:
+/// Reads every run under `inputs` (each input is an experiment folder, a folder of runs, or
+/// one run folder; each experiment becomes a section, the other inputs one section together)
+/// and writes into `out`:
 /// `report.md`, `runs.csv`, `cells.csv`, `curves.csv`, `final.csv`, `connectivity.csv`
 /// and `plots/*.png|svg`. `command` is printed in the report as how it was made.
 pub fn write_report(
@@ -113,7 +119,7 @@ pub fn write_report(
         markdown: String::new(),
         runs_csv: "section,run,algorithm,task,setting,seed,complete,train_step,last_return,return\n".to_owned(),
         cells_csv:
-            "section,algorithm,task,setting,seeds,complete,return,ci95_low,ci95_high,paper_return,actor_params\n"
+            "section,algorithm,task,setting,loop,seeds,complete,return,ci95_low,ci95_high,paper_return,paper_source,actor_params\n"
                 .to_owned(),
         curves_csv: "section,panel,line,train_step,env_step,seeds,mean_return,ci95_low,ci95_high,wall_seconds\n"
             .to_owned(),
@@ -121,25 +127,18 @@ pub fn write_report(
         connectivity_csv: "section,cell,network,env_step,update,permutation,seeds,mean_original,mean_noise,initial\n"
             .to_owned(),
     };
-    let mut total = 0;
-    let mut complete = 0;
-    let mut sections = Vec::new();
-    for input in inputs {
-        let runs =
-            find_runs(std::slice::from_ref(input))?.iter().map(|dir| load_run(dir)).collect::<Result<Vec<_>, _>>()?;
-        total += runs.len();
-        complete += runs.iter().filter(|r| r.complete()).count();
-        sections.push((section_name(input), input.clone(), runs));
-    }
+    let sections = sections(inputs)?;
+    let total: usize = sections.iter().map(|s| s.runs.len()).sum();
+    let complete = sections.iter().flat_map(|s| &s.runs).filter(|r| r.complete()).count();
     let _ = writeln!(
         outputs.markdown,
         "# Report: {}\n",
-        sections.iter().map(|s| s.0.as_str()).collect::<Vec<_>>().join(", ")
+        sections.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
     );
     let _ = writeln!(outputs.markdown, "Made by `{command}` from {total} runs ({complete} complete).\n");
     let _ = writeln!(outputs.markdown, "{METHOD}\n");
-    for (name, input, runs) in &sections {
-        section(&mut outputs, name, input, runs)?;
+    for part in &sections {
+        section(&mut outputs, part)?;
     }
     let files = [
         ("report.md", &outputs.markdown),
@@ -154,6 +153,53 @@ pub fn write_report(
         std::fs::write(&path, text).map_err(write_error(&path))?;
     }
     Ok(ReportSummary { runs: total, complete, markdown: out.join("report.md") })
+}
+
+/// The runs of one section of the report: one experiment, or every other folder given.
+struct Section {
+    /// Its title: the folders' names.
+    name: String,
+    /// The folders, as given.
+    from: Vec<PathBuf>,
+    runs: Vec<RunData>,
+}
+
+/// An experiment folder (`anf experiment run` writes its plan there) is a section of its own;
+/// every other input (run folders, folders of runs) goes into one section, so that runs
+/// given side by side form one table. A run given twice counts once.
+fn sections(inputs: &[PathBuf]) -> Result<Vec<Section>, ReportError> {
+    let mut sections: Vec<Section> = Vec::new();
+    let mut pooled: Option<usize> = None;
+    let mut pooled_dirs = std::collections::BTreeSet::new();
+    for input in inputs {
+        let runs =
+            find_runs(std::slice::from_ref(input))?.iter().map(|dir| load_run(dir)).collect::<Result<Vec<_>, _>>()?;
+        if input.join("plan.json").is_file() {
+            sections.push(Section { name: section_name(input), from: vec![input.clone()], runs });
+            continue;
+        }
+        let index = *pooled.get_or_insert_with(|| {
+            sections.push(Section { name: String::new(), from: Vec::new(), runs: Vec::new() });
+            sections.len() - 1
+        });
+        let section = &mut sections[index];
+        let canonical = |p: &Path| p.canonicalize().unwrap_or_else(|_| p.to_owned());
+        if !section.from.iter().any(|f| canonical(f) == canonical(input)) {
+            section.from.push(input.clone());
+        }
+        let names: Vec<String> = section.from.iter().map(|p| section_name(p)).collect();
+        section.name = if names.len() > 4 {
+            format!("{}, {}, {} and {} more", names[0], names[1], names[2], names.len() - 3)
+        } else {
+            names.join(", ")
+        };
+        for run in runs {
+            if pooled_dirs.insert(run.dir.canonicalize().unwrap_or_else(|_| run.dir.clone())) {
+                section.runs.push(run);
+            }
+        }
+    }
+    Ok(sections)
 }
 
 /// A section's title: the experiment's folder name (or the run folder's).
@@ -197,10 +243,12 @@ fn actor_params(run: &RunData) -> Option<usize> {
     agents::actor_weight_count(&run.config.agent, noisy, actions).ok()
 }
 
-fn section(outputs: &mut Outputs, name: &str, input: &Path, runs: &[RunData]) -> Result<(), ReportError> {
+fn section(outputs: &mut Outputs, part: &Section) -> Result<(), ReportError> {
+    let (name, runs) = (part.name.as_str(), &part.runs[..]);
     let (cells, varying) = cells::group(runs);
+    let from: Vec<String> = part.from.iter().map(|p| format!("`{}`", p.display())).collect();
     let _ = writeln!(outputs.markdown, "## {name}\n");
-    let _ = writeln!(outputs.markdown, "From `{}`: {} runs in {} cells.\n", input.display(), runs.len(), cells.len());
+    let _ = writeln!(outputs.markdown, "From {}: {} runs in {} cells.\n", from.join(", "), runs.len(), cells.len());
     run_rows(outputs, name, runs, &cells, &varying);
     cell_table(outputs, name, runs, &cells, &varying);
     sparse_settings(&mut outputs.markdown, runs, &cells);
@@ -223,7 +271,8 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
             let last = run.evals.last();
             let _ = writeln!(
                 outputs.runs_csv,
-                "{name},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{}",
+                quoted(name),
                 quoted(&run.dir.display().to_string()),
                 cell.get("algorithm"),
                 cell.get("task"),
@@ -240,6 +289,12 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
 
 /// The paper's table, one row per cell: in the summary and in `cells.csv`.
 fn cell_table(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell], varying: &[String]) {
+    let paper_replay = cells::settings(&runconfig::TrainConfig::paper(
+        taskspec::TaskConfig::new(taskspec::TaskName::HalfCheetah),
+        noise::NoiseSpec::default(),
+        agents::AgentConfig::paper("SAC".parse().expect("SAC is a variant")),
+        0,
+    ));
     let rows = cells.iter().map(|cell| {
         let finished: Vec<f64> =
             cell.runs.iter().filter(|&&i| runs[i].complete()).filter_map(|&i| runs[i].headline()).collect();
@@ -250,42 +305,53 @@ fn cell_table(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell
             seeds: cell.runs.len(),
             complete: finished.len(),
             headline: mean_ci(&finished),
-            paper: paper::paper_return(cell),
+            paper: paper::paper_number(cell, (&paper_replay["replay_noise"], &paper_replay["replay_permutation"])),
             actor_params: actor_params(&runs[cell.runs[0]]),
+            loop_label: cell.get("loop").to_owned(),
         }
     });
     let md = &mut outputs.markdown;
     let _ = writeln!(
         md,
-        "| algorithm | task | setting | return ± 95% CI | seeds complete | actor params | paper (1M steps, 5 seeds) |"
+        "| algorithm | task | setting | loop | return ± 95% CI | seeds complete | actor params | paper (1M steps, 5 seeds) |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     for row in rows {
         let (low, high) = row.headline.map_or((f64::NAN, f64::NAN), |c| c.bounds());
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} of {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} of {} | {} | {} |",
             row.algorithm,
             row.task,
             row.setting,
+            row.loop_label,
             row.headline.as_ref().map_or("not finished".to_owned(), fmt_ci),
             row.complete,
             row.seeds,
             row.actor_params.map_or(String::new(), |p| p.to_string()),
-            row.paper.map_or(String::new(), fmt_number),
+            row.paper.map_or(String::new(), |p| p.to_string()),
         );
         let _ = writeln!(
             outputs.cells_csv,
-            "{name},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            quoted(name),
             row.algorithm,
             row.task,
             row.setting.replace(',', ";"),
+            row.loop_label,
             row.seeds,
             row.complete,
             row.headline.map_or(String::new(), |c| c.mean.to_string()),
             if row.headline.is_some() { low.to_string() } else { String::new() },
             if row.headline.is_some() { high.to_string() } else { String::new() },
-            row.paper.map_or(String::new(), |p| p.to_string()),
+            match row.paper {
+                Some(paper::PaperNumber::Table { value, .. }) => value.to_string(),
+                _ => String::new(),
+            },
+            row.paper.map_or(String::new(), |p| match p {
+                paper::PaperNumber::Table { table, .. } => format!("Table {table}"),
+                paper::PaperNumber::FigureOnly => "figure only".to_owned(),
+            }),
             row.actor_params.map_or(String::new(), |p| p.to_string()),
         );
     }
@@ -403,7 +469,8 @@ fn learning_curves(
                 let (low, high) = p.ci.bounds();
                 let _ = writeln!(
                     outputs.curves_csv,
-                    "{name},{},{},{},{},{},{},{low},{high},{}",
+                    "{},{},{},{},{},{},{},{low},{high},{}",
+                    quoted(name),
                     title.replace(',', ";"),
                     cell.get("algorithm"),
                     p.train_step,
@@ -415,7 +482,7 @@ fn learning_curves(
             }
             series.push(Series {
                 label: format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len()),
-                points: curve.iter().map(|p| point(p.env_step as f64, &p.ci)).collect(),
+                points: curve.iter().map(|p| point(p.train_step as f64, &p.ci)).collect(),
                 colour,
                 dashed: false,
             });
@@ -423,7 +490,7 @@ fn learning_curves(
         let file = format!("curves-{}-{}", slug(name), slug(&title));
         let chart = LineChart {
             title: title.clone(),
-            x_label: "env steps".to_owned(),
+            x_label: TRAINING_STEPS.to_owned(),
             y_label: "evaluation return".to_owned(),
             series,
             reference: None,
@@ -508,7 +575,8 @@ fn final_against_noise(
             let algorithm = cell.get("algorithm").to_owned();
             let _ = writeln!(
                 outputs.final_csv,
-                "{name},{},{algorithm},{n_f},{},{},{low},{high}",
+                "{},{},{algorithm},{n_f},{},{},{low},{high}",
+                quoted(name),
                 title.replace(',', ";"),
                 ci.n,
                 ci.mean
@@ -607,6 +675,8 @@ fn connectivity_chart(
 ) -> Result<(), ReportError> {
     let mut series = Vec::new();
     let mut initial = None;
+    let first_run = &runs[cell.runs[0]];
+    let training_step = |env_step: u64| env_step.saturating_sub(first_run.config.random_steps) as f64;
     for (colour, network) in ["actor", "critic1"].into_iter().enumerate() {
         let rows = cell_connectivity(runs, cell, network);
         let Some(first) = rows.first().and_then(|r| r.1.first()) else { continue };
@@ -621,7 +691,8 @@ fn connectivity_chart(
             };
             let _ = writeln!(
                 outputs.connectivity_csv,
-                "{name},{},{network},{env_step},{},{},{},{},{},{level}",
+                "{},{},{network},{env_step},{},{},{},{},{},{level}",
+                quoted(name),
                 title.replace(',', ";"),
                 members[0].update,
                 members[0].permutation,
@@ -629,22 +700,24 @@ fn connectivity_chart(
                 o.mean,
                 n.mean
             );
-            original.push(point(*env_step as f64, &o));
+            original.push(point(training_step(*env_step), &o));
             if n.mean.is_finite() {
-                noise.push(point(*env_step as f64, &n));
+                noise.push(point(training_step(*env_step), &n));
             }
         }
         series.push(Series { label: format!("{network}: original features"), points: original, colour, dashed: false });
         series.push(Series { label: format!("{network}: noise features"), points: noise, colour, dashed: true });
     }
-    let first_run = &runs[cell.runs[0]];
     let actor_rows: Vec<&Connectivity> = first_run.connectivity.iter().filter(|r| r.network == "actor").collect();
-    let marks: Vec<f64> =
-        actor_rows.windows(2).filter(|w| w[0].permutation != w[1].permutation).map(|w| w[1].env_step as f64).collect();
+    let marks: Vec<f64> = actor_rows
+        .windows(2)
+        .filter(|w| w[0].permutation != w[1].permutation)
+        .map(|w| training_step(w[1].env_step))
+        .collect();
     let file = format!("connectivity-{}-{}", slug(name), slug(title));
     let chart = LineChart {
         title: title.to_owned(),
-        x_label: "env steps".to_owned(),
+        x_label: TRAINING_STEPS.to_owned(),
         y_label: "connections per input neuron".to_owned(),
         series,
         reference: initial.map(|level| (level, format!("initial ({level:.1})"))),
@@ -668,7 +741,12 @@ fn input_bars(outputs: &mut Outputs, name: &str, title: &str, first_run: &RunDat
         }
         let row = actor_rows[pick];
         panels.push((
-            format!("env step {} (update {}, permutation {})", row.env_step, row.update, row.permutation),
+            format!(
+                "training step {} (update {}, permutation {})",
+                row.env_step.saturating_sub(first_run.config.random_steps),
+                row.update,
+                row.permutation
+            ),
             row.per_input.clone(),
             row.original_inputs.clone(),
         ));

@@ -1,48 +1,66 @@
-//! The returns the paper reports (SPEC §5: 1M steps, 5 seeds), to print beside ours.
+//! The returns the paper's result tables report (1M steps, 5 seeds), to print beside ours.
 
 use crate::cells::Cell;
+use std::fmt;
 
-/// One reported return.
+/// One reported return and the table it is in.
 struct PaperReturn {
+    table: u8,
     algorithm: &'static str,
     task: &'static str,
     n_f: &'static str,
     /// Noise mean (sigma 1 for all of them).
     mu: &'static str,
+    /// ANF's input-layer sparsity where the table changes it (otherwise the paper's 0.8).
+    s_i: Option<&'static str>,
     /// Sparser-ANF's global sparsity.
     s: Option<&'static str>,
     value: f64,
 }
 
-const fn row(algorithm: &'static str, task: &'static str, n_f: &'static str, value: f64) -> PaperReturn {
-    PaperReturn { algorithm, task, n_f, mu: "0", s: None, value }
+/// Table 2 (Humanoid, HalfCheetah) and Table 6 (Walker2d, Hopper): TD3's family at n_f 0.9.
+const fn td3(
+    table: u8,
+    algorithm: &'static str,
+    task: &'static str,
+    s: Option<&'static str>,
+    value: f64,
+) -> PaperReturn {
+    PaperReturn { table, algorithm, task, n_f: "0.9", mu: "0", s_i: None, s, value }
 }
 
+/// Table 7: ANF-SAC and SAC on HalfCheetah at n_f 0.98 with noise N(mu, 1).
 const fn with_mu(algorithm: &'static str, mu: &'static str, value: f64) -> PaperReturn {
-    PaperReturn { algorithm, task: "HalfCheetah-v3", n_f: "0.98", mu, s: None, value }
+    PaperReturn { table: 7, algorithm, task: "HalfCheetah-v3", n_f: "0.98", mu, s_i: None, s: None, value }
 }
 
-const PAPER: [PaperReturn; 20] = [
-    row("ANF-TD3", "Humanoid-v3", "0.9", 4968.3),
-    row("TD3", "Humanoid-v3", "0.9", 817.3),
-    PaperReturn {
-        algorithm: "Sparser-ANF-TD3",
-        task: "Humanoid-v3",
-        n_f: "0.9",
-        mu: "0",
-        s: Some("0.95"),
-        value: 4806.4,
-    },
-    row("ANF-TD3", "HalfCheetah-v3", "0.9", 11086.4),
-    row("TD3", "HalfCheetah-v3", "0.9", 9452.6),
-    row("ANF-TD3", "Walker2d-v3", "0.9", 4622.0),
-    row("TD3", "Walker2d-v3", "0.9", 3554.8),
-    row("ANF-TD3", "Hopper-v3", "0.9", 3329.7),
-    row("TD3", "Hopper-v3", "0.9", 2941.8),
-    row("ANF-SAC", "HalfCheetah-v3", "0.9", 11913.8),
-    row("ANF-SAC", "HalfCheetah-v3", "0.95", 9920.5),
-    row("ANF-SAC", "HalfCheetah-v3", "0.98", 9250.4),
-    row("ANF-SAC", "HalfCheetah-v3", "0.99", 10007.2),
+/// Table 8: ANF-SAC on HalfCheetah, input-layer sparsity `s_i` (0.8 or matched to n_f).
+const fn matching(n_f: &'static str, s_i: Option<&'static str>, value: f64) -> PaperReturn {
+    PaperReturn { table: 8, algorithm: "ANF-SAC", task: "HalfCheetah-v3", n_f, mu: "0", s_i, s: None, value }
+}
+
+const SPARSER: &str = "Sparser-ANF-TD3";
+
+/// Every return of the paper's result tables. Tables 2 and 6 repeat none of Table 7's or 8's
+/// settings; Table 7's mu 0 row and Table 8's 80% row repeat each other (9250.4 both).
+const PAPER: [PaperReturn; 31] = [
+    td3(2, "ANF-TD3", "Humanoid-v3", None, 4968.3),
+    td3(2, "TD3", "Humanoid-v3", None, 817.3),
+    td3(2, SPARSER, "Humanoid-v3", Some("0.8"), 4963.1),
+    td3(2, SPARSER, "Humanoid-v3", Some("0.95"), 4806.4),
+    td3(2, "ANF-TD3", "HalfCheetah-v3", None, 11086.4),
+    td3(2, "TD3", "HalfCheetah-v3", None, 9452.6),
+    td3(2, SPARSER, "HalfCheetah-v3", Some("0.8"), 10640.3),
+    td3(2, SPARSER, "HalfCheetah-v3", Some("0.95"), 8357.9),
+    td3(6, "ANF-TD3", "Walker2d-v3", None, 4622.0),
+    td3(6, "TD3", "Walker2d-v3", None, 3554.8),
+    td3(6, SPARSER, "Walker2d-v3", Some("0.8"), 4060.7),
+    td3(6, SPARSER, "Walker2d-v3", Some("0.95"), 2677.4),
+    td3(6, "ANF-TD3", "Hopper-v3", None, 3329.7),
+    td3(6, "TD3", "Hopper-v3", None, 2941.8),
+    td3(6, SPARSER, "Hopper-v3", Some("0.8"), 3309.1),
+    td3(6, SPARSER, "Hopper-v3", Some("0.95"), 2807.2),
+    with_mu("ANF-SAC", "0", 9250.4),
     with_mu("ANF-SAC", "1", 5642.2),
     with_mu("ANF-SAC", "-2", 5047.8),
     with_mu("ANF-SAC", "4", 636.9),
@@ -50,25 +68,77 @@ const PAPER: [PaperReturn; 20] = [
     with_mu("SAC", "1", 3744.4),
     with_mu("SAC", "-2", 419.1),
     with_mu("SAC", "4", -35.3),
+    matching("0.9", Some("0.9"), 11041.1),
+    matching("0.95", Some("0.95"), 10259.0),
+    matching("0.98", Some("0.98"), 10090.3),
+    matching("0.99", Some("0.99"), 8641.2),
+    matching("0.9", None, 11913.8),
+    matching("0.95", None, 9920.5),
+    matching("0.99", None, 10007.2),
 ];
 
-/// The paper's return for the cell's setting, if SPEC §5 has one: same algorithm, task,
-/// n_f, Gaussian noise with sigma 1 and the cell's mean, no PENE, the paper's s_i (0.8)
-/// for ANF and its s for Sparser-ANF.
-pub fn paper_return(cell: &Cell) -> Option<f64> {
-    let gaussian = cell.get("noise") == "gaussian" && cell.get("sigma") == "1" && cell.get("T_p") == "none";
-    let s_i_ok = cell.get("s_i").is_empty() || cell.get("s_i") == "0.8";
-    if !gaussian || !s_i_ok {
+/// What the paper says of a cell's setting.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PaperNumber {
+    /// A return in one of its result tables.
+    Table {
+        /// The return.
+        value: f64,
+        /// The table's number.
+        table: u8,
+    },
+    /// A setting the paper ran but shows only in a figure.
+    FigureOnly,
+}
+
+impl fmt::Display for PaperNumber {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PaperNumber::Table { value, table } => write!(f, "{value:.1} (Table {table})"),
+            PaperNumber::FigureOnly => f.write_str("figure only"),
+        }
+    }
+}
+
+/// The paper's algorithms, tasks and noise fractions (Figures 4 and 15 span n_f 0.8 to 0.99).
+const ALGORITHMS: [&str; 10] = [
+    "SAC",
+    "TD3",
+    "ANF-SAC",
+    "ANF-TD3",
+    "DS-SAC",
+    "DS-TD3",
+    "Static-ANF-SAC",
+    "Static-ANF-TD3",
+    "Sparser-ANF-SAC",
+    "Sparser-ANF-TD3",
+];
+const TASKS: [&str; 4] = ["Humanoid-v3", "HalfCheetah-v3", "Walker2d-v3", "Hopper-v3"];
+const NOISE_FRACTIONS: [&str; 5] = ["0.8", "0.9", "0.95", "0.98", "0.99"];
+
+/// The paper's number for the cell's setting: same algorithm, task, n_f, Gaussian noise with
+/// sigma 1 and the cell's mean, no PENE, the cell's s_i and s. A setting of the paper's
+/// (its algorithms, tasks and noise fractions, its loop of one update per step and its replay)
+/// that no table holds is "figure only"; anything else has no paper number. `paper_replay`
+/// is the paper's `(replay_noise, replay_permutation)`.
+pub fn paper_number(cell: &Cell, paper_replay: (&str, &str)) -> Option<PaperNumber> {
+    let papers_loop = cell.get("R") == "1"
+        && (cell.get("replay_noise"), cell.get("replay_permutation")) == paper_replay
+        && ALGORITHMS.contains(&cell.get("algorithm"))
+        && TASKS.contains(&cell.get("task"))
+        && NOISE_FRACTIONS.contains(&cell.get("n_f"));
+    if !papers_loop {
         return None;
     }
-    PAPER
-        .iter()
-        .find(|p| {
-            p.algorithm == cell.get("algorithm")
-                && p.task == cell.get("task")
-                && p.n_f == cell.get("n_f")
-                && p.mu == cell.get("mu")
-                && p.s.is_none_or(|s| s == cell.get("s"))
-        })
-        .map(|p| p.value)
+    let gaussian = cell.get("noise") == "gaussian" && cell.get("sigma") == "1" && cell.get("T_p") == "none";
+    let found = PAPER.iter().find(|p| {
+        gaussian
+            && p.algorithm == cell.get("algorithm")
+            && p.task == cell.get("task")
+            && p.n_f == cell.get("n_f")
+            && p.mu == cell.get("mu")
+            && p.s_i.map_or(cell.get("s_i").is_empty() || cell.get("s_i") == "0.8", |s_i| s_i == cell.get("s_i"))
+            && p.s.is_none_or(|s| s == cell.get("s"))
+    });
+    Some(found.map_or(PaperNumber::FigureOnly, |p| PaperNumber::Table { value: p.value, table: p.table }))
 }

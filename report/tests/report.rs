@@ -39,8 +39,26 @@ fn run(dir: &Path, algorithm: &str, seed: u64, base: f64, last: u64, original: f
 fn rows(path: &Path) -> Vec<BTreeMap<String, String>> {
     let text = std::fs::read_to_string(path).unwrap();
     let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_owned).collect();
-    lines.map(|l| header.iter().cloned().zip(l.split(',').map(str::to_owned)).collect()).collect()
+    let header: Vec<String> = fields(lines.next().unwrap());
+    lines.map(|l| header.iter().cloned().zip(fields(l)).collect()).collect()
+}
+
+/// A CSV line's fields; a quoted field may hold commas and doubled quotes.
+fn fields(line: &str) -> Vec<String> {
+    let mut out = vec![String::new()];
+    let (mut quoted, mut chars) = (false, line.chars().peekable());
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                chars.next();
+                out.last_mut().unwrap().push('"');
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(String::new()),
+            (c, _) => out.last_mut().unwrap().push(c),
+        }
+    }
+    out
 }
 
 fn number(row: &BTreeMap<String, String>, column: &str) -> f64 {
@@ -105,7 +123,9 @@ fn cells_curves_and_connectivity_hold_the_hand_computed_numbers() {
 
     let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
-        markdown.contains("| ANF-SAC | HalfCheetah-v3 | n_f 0.98 | 98.0 ± 6.6 | 3 of 3 | 112128 | 9250.4 |"),
+        markdown.contains(
+            "| ANF-SAC | HalfCheetah-v3 | n_f 0.98 | lead 64 | 98.0 ± 6.6 | 3 of 3 | 112128 | 9250.4 (Table 7) |"
+        ),
         "{markdown}"
     );
     assert!(markdown.contains("SAC-2`: last evaluation at training step 50 of 100"), "{markdown}");
@@ -202,4 +222,238 @@ fn cells_name_the_replay_ratio_and_curves_carry_the_learners_wall_clock() {
     let curves = rows(&out.join("curves.csv"));
     let at_50 = curves.iter().find(|c| c["panel"].ends_with("R 1") && c["train_step"] == "50").unwrap();
     assert_eq!((at_50["seeds"].as_str(), at_50["wall_seconds"].as_str()), ("2", ""), "its returns still count");
+}
+
+/// A run folder of `config` with evaluations returning 1 at training steps 0 and 100.
+fn run_of(dir: &Path, name: &str, mut config: runconfig::TrainConfig) {
+    (config.train_steps, config.eval_every, config.random_steps) = (100, 100, 1000);
+    let run = dir.join(name);
+    std::fs::create_dir_all(&run).unwrap();
+    runconfig::save(&config, &run.join("config.json")).unwrap();
+    let eval = "train_step,env_step,update,permutation,mean_return,return_0\n0,1000,0,0,1,1\n100,1100,100,0,1,1\n";
+    std::fs::write(run.join("eval.csv"), eval).unwrap();
+}
+
+fn config(algorithm: &str, task: &str, n_f: f64, mu: f64) -> runconfig::TrainConfig {
+    runconfig::TrainConfig::paper(
+        taskspec::TaskConfig::new(task.parse().unwrap()),
+        noise::NoiseSpec {
+            noise_fraction: noise::NoiseFraction::new(n_f).unwrap(),
+            distribution: noise::NoiseDistribution::Gaussian { mean: mu as f32, std: 1.0 },
+            permute_every: None,
+        },
+        agents::AgentConfig::paper(algorithm.parse().unwrap()),
+        0,
+    )
+}
+
+/// The paper column of a report of one run: (paper_return, paper_source) of cells.csv.
+fn paper_column(config: runconfig::TrainConfig) -> (String, String) {
+    let dir = tempfile::tempdir().unwrap();
+    run_of(dir.path(), "run", config);
+    let out = dir.path().join("report");
+    report::write_report(&[dir.path().join("run")], &out, "x", Default::default()).unwrap();
+    let cells = rows(&out.join("cells.csv"));
+    assert_eq!(cells.len(), 1);
+    (cells[0]["paper_return"].clone(), cells[0]["paper_source"].clone())
+}
+
+/// The paper's result tables as its LaTeX source writes them (Tables 2, 6, 7 and 8 of
+/// anf-aamas2023.tex, rows copied verbatim): the test reads its numbers from this text.
+const PAPER_TABLES: &str = r"
+% Table 2 (tab:overview)
+ANF-TD3               & Humanoid     & \textbf{4968.3}   & 262,400     \\
+TD3                   & Humanoid     & 817.3             & 1,032,448   \\
+Sparser(80\%)-ANF-TD3 & Humanoid     & 4963.1            & 206,489     \\
+Sparser(95\%)-ANF-TD3 & Humanoid     & 4806.4            & \textbf{51,622}      \\
+ANF-TD3               & HalfCheetah  & \textbf{11086.4}  & 75,776      \\
+TD3                   & HalfCheetah  & 9452.6            & 110,592     \\
+Sparser(80\%)-ANF-TD3 & HalfCheetah  & 10640.3           & 22,118      \\
+Sparser(95\%)-ANF-TD3 & HalfCheetah  & 8357.9            & \textbf{5,529}       \\
+% Table 6 (tab:overview_ext)
+ANF-TD3               & Walker2d-v3     & \textbf{4622.0}   & 75,776     \\
+TD3                   & Walker2d-v3     & 3554.8             & 110,592   \\
+Sparser(80\%)-ANF-TD3 & Walker2d-v3     & 4060.7            & 22,118     \\
+Sparser(95\%)-ANF-TD3 & Walker2d-v3     & 2677.4            & \textbf{5,529}      \\
+ANF-TD3               & Hopper-v3  & \textbf{3329.7}   & 71,936      \\
+TD3                   & Hopper-v3  & 2941.8            & 94,464     \\
+Sparser(80\%)-ANF-TD3 & Hopper-v3  & 3309.1            & 18,892      \\
+Sparser(95\%)-ANF-TD3 & Hopper-v3  & 2807.2            & \textbf{4,723}       \\
+% Table 7 (tab:non-zero)
+Avg. returns     & $\mu=0$ & $\mu=1$ & $\mu=-2$ & $\mu=4$ \\
+ANF-SAC & 9250.4  &  5642.2  &  5047.8  &  636.9 \\
+SAC    &      6124.3 &   3744.4   &  419.1 &   $-$35.3 \\
+% Table 8 (tab:matching)
+Avg. returns     & $n_f=.90$ &  $n_f=.95$ & $n_f=.98$ & $n_f=.99$ \\
+matching input-layer-sparsity & 11041.1  &  10259.0  &  10090.3  &   8641.2   \\
+80\% input-layer-sparsity   &    11913.8  &   9920.5  &   9250.4 &   10007.2  \\
+";
+
+/// One number of the paper: its table, setting and return.
+#[derive(Debug, Clone)]
+struct Reported {
+    table: u32,
+    algorithm: String,
+    task: String,
+    n_f: f64,
+    mu: f64,
+    /// s_i matched to n_f (Table 8's first row).
+    matched: bool,
+    /// Sparser-ANF's global sparsity.
+    s: Option<f64>,
+    value: f64,
+}
+
+fn latex_number(cell: &str) -> f64 {
+    let plain = cell.trim().replace("\\textbf{", "").replace('}', "").replace("$-$", "-");
+    plain.parse().unwrap_or_else(|_| panic!("not a number: {cell:?}"))
+}
+
+/// Every number of [`PAPER_TABLES`], read from its rows and headers.
+fn reported() -> Vec<Reported> {
+    let mut table = 0;
+    let mut header: Vec<f64> = Vec::new();
+    let mut out = Vec::new();
+    for line in PAPER_TABLES.lines().map(str::trim).filter(|l| !l.is_empty()) {
+        if let Some(rest) = line.strip_prefix("% Table ") {
+            table = rest.split(' ').next().unwrap().parse().unwrap();
+            continue;
+        }
+        let cells: Vec<&str> = line.trim_end_matches("\\\\").split('&').map(str::trim).collect();
+        match table {
+            2 | 6 => {
+                let (algorithm, s) = match cells[0].strip_prefix("Sparser(") {
+                    Some(rest) => ("Sparser-ANF-TD3", Some(latex_number(&rest[..2]) / 100.0)),
+                    None => (cells[0], None),
+                };
+                let task = if cells[1].ends_with("-v3") { cells[1].to_owned() } else { format!("{}-v3", cells[1]) };
+                let value = latex_number(cells[2]);
+                out.push(Reported {
+                    table,
+                    algorithm: algorithm.into(),
+                    task,
+                    n_f: 0.9,
+                    mu: 0.0,
+                    matched: false,
+                    s,
+                    value,
+                });
+            }
+            7 | 8 if cells[0] == "Avg. returns" => {
+                header = cells[1..]
+                    .iter()
+                    .map(|c| {
+                        let number = c.trim_matches('$').split('=').nth(1).unwrap();
+                        number.parse::<f64>().unwrap_or_else(|_| panic!("{c}"))
+                    })
+                    .collect();
+            }
+            7 | 8 => {
+                for (column, cell) in cells[1..].iter().enumerate() {
+                    let (algorithm, n_f, mu) = match table {
+                        7 => (cells[0], 0.98, header[column]),
+                        _ => ("ANF-SAC", header[column], 0.0),
+                    };
+                    out.push(Reported {
+                        table,
+                        algorithm: algorithm.into(),
+                        task: "HalfCheetah-v3".into(),
+                        n_f,
+                        mu,
+                        matched: cells[0].starts_with("matching"),
+                        s: None,
+                        value: latex_number(cell),
+                    });
+                }
+            }
+            other => panic!("table {other}"),
+        }
+    }
+    out
+}
+
+#[test]
+fn the_paper_column_holds_every_number_of_the_papers_result_tables() {
+    let tex = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/paper/anf-aamas2023.tex");
+    if let Ok(source) = std::fs::read_to_string(&tex) {
+        let squeeze = |text: &str| text.split_whitespace().collect::<Vec<_>>().join(" ");
+        let source = squeeze(&source);
+        for line in PAPER_TABLES.lines().filter(|l| !l.trim().is_empty() && !l.starts_with('%')) {
+            assert!(source.contains(&squeeze(line)), "not in the paper's source: {line}");
+        }
+    }
+    let numbers = reported();
+    assert_eq!(numbers.len(), 16 + 8 + 8, "Tables 2 and 6: 8 rows each; Tables 7 and 8: 2 by 4");
+    for number in &numbers {
+        let mut config = config(&number.algorithm, &number.task, number.n_f, number.mu);
+        if let Some(s) = number.s {
+            config.agent.topology = agents::Topology::SparserAnf { global_sparsity: s };
+        }
+        if number.matched {
+            config.agent.topology = agents::Topology::Anf { input_sparsity: number.n_f };
+        }
+        let (value, source) = paper_column(config);
+        assert_eq!(value.parse::<f64>().unwrap(), number.value, "{number:?}");
+        // Table 7's mu 0 and Table 8's 80% at n_f 0.98 are one setting (9250.4 both).
+        let same_setting = |n: &&Reported| {
+            (n.algorithm.as_str(), n.task.as_str(), n.n_f, n.mu, n.matched, n.s)
+                == (number.algorithm.as_str(), number.task.as_str(), number.n_f, number.mu, number.matched, number.s)
+        };
+        let tables: Vec<String> = numbers.iter().filter(same_setting).map(|n| format!("Table {}", n.table)).collect();
+        assert!(tables.contains(&source), "{number:?}: the report cites {source}, the paper has it in {tables:?}");
+    }
+    // A setting of the paper's that only a figure shows, and one the paper never ran.
+    let figure = config("ANF-SAC", "Humanoid-v3", 0.9, 0.0);
+    assert_eq!(paper_column(figure), (String::new(), "figure only".to_owned()), "Figure 6");
+    let mut quarter = config("ANF-TD3", "HalfCheetah-v3", 0.9, 0.0);
+    quarter.replay_ratio = "1/4".parse().unwrap();
+    assert_eq!(paper_column(quarter), (String::new(), String::new()), "the paper ran R 1 only");
+}
+
+#[test]
+fn run_folders_given_side_by_side_form_one_table_and_experiments_keep_their_sections() {
+    let dir = tempfile::tempdir().unwrap();
+    let lockstep = {
+        let mut c = config("ANF-SAC", "HalfCheetah-v3", 0.98, 0.0);
+        c.system.sync = runconfig::SyncMode::Lockstep;
+        c
+    };
+    run_of(dir.path(), "one", lockstep);
+    run_of(dir.path(), "two", config("ANF-SAC", "HalfCheetah-v3", 0.98, 0.0));
+    let experiment = dir.path().join("experiment");
+    run_of(&experiment.join("main"), "seed=0", config("SAC", "Hopper-v3", 0.9, 0.0));
+    std::fs::write(experiment.join("plan.json"), "{}").unwrap();
+    let out = dir.path().join("report");
+    let one = dir.path().join("one");
+    let inputs = [one.clone(), dir.path().join("two"), experiment, one];
+    report::write_report(&inputs, &out, "x", Default::default()).unwrap();
+    let cells = rows(&out.join("cells.csv"));
+    let sections: Vec<(&str, &str, &str)> =
+        cells.iter().map(|c| (c["section"].as_str(), c["setting"].as_str(), c["loop"].as_str())).collect();
+    assert_eq!(
+        sections,
+        [
+            ("one, two", "n_f 0.98; loop lockstep", "lockstep"),
+            ("one, two", "n_f 0.98; loop lead 64", "lead 64"),
+            ("experiment", "n_f 0.9", "lead 64")
+        ],
+        "one section of the two run folders (the one given twice counted once), one of the experiment"
+    );
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert_eq!(markdown.matches("\n## ").count(), 2, "{markdown}");
+    assert!(markdown.contains("| ANF-SAC | HalfCheetah-v3 | n_f 0.98, loop lockstep | lockstep |"), "{markdown}");
+}
+
+#[test]
+fn curves_count_training_steps_on_their_x_axis() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("fixture");
+    run(&runs, "ANF-SAC", 0, 1.0, 100, 60.0);
+    let out = dir.path().join("report");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
+    for plot in ["curves-fixture-halfcheetah-v3-n-f-0.98", "connectivity-fixture-anf-sac-halfcheetah-v3-n-f-0.98"] {
+        let svg = std::fs::read_to_string(out.join(format!("plots/{plot}.svg"))).unwrap();
+        assert!(svg.contains("training steps (env steps after the random phase)"), "{plot}: {svg}");
+        assert!(!svg.contains("env steps<"), "{plot}");
+    }
 }

@@ -284,18 +284,31 @@ fn every_shipped_plan_reads_back_and_an_escaping_run_id_is_refused() {
 fn shipped_experiments_cite_the_papers_sections_figures_and_tables() {
     let expected: &[(&str, &[&str])] = &[
         ("evidence-hc098", &["Figure 5"]),
+        ("evidence-td3-hc098", &["Figure 5", "Figure 15"]),
+        ("lockstep-vs-lead", &["Appendix A"]),
+        ("sparser-walker-hopper", &["Appendix D.6", "Table 6", "Table 2"]),
         ("humanoid-nf09", &["Section 4", "Figure 6", "Table 2"]),
         ("imitated-noise", &["Section 7", "Figure 11", "Figure 24", "Appendix E", "Figures 27-30"]),
         ("learning-curves-nf098", &["Section 4", "Figure 5"]),
         ("louder-noise", &["Section 6", "Figure 10", "Figure 23"]),
         ("matching-sparsity", &["Appendix D.8", "Table 8"]),
         ("noise-sweep", &["Section 4", "Figure 4", "Figure 15"]),
+        ("noise-semantics", &[]),
         ("nonzero-mean", &["Appendix D.7", "Table 7"]),
         ("pene-transfer", &["Section 5", "Figure 8", "Figures 18-20"]),
+        ("replay-ratio", &[]),
         ("sparser-anf", &["Section 9", "Figure 13", "Figure 26", "Table 2"]),
         ("static-vs-dynamic", &["Section 8", "Figure 12", "Figure 25"]),
     ];
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
+    let mut files: Vec<String> = std::fs::read_dir(&shipped)
+        .unwrap()
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(str::to_owned))
+        .collect();
+    files.sort();
+    let mut listed: Vec<String> = expected.iter().map(|e| e.0.to_owned()).collect();
+    listed.sort();
+    assert_eq!(files, listed, "every shipped experiment is listed here (those not from the paper cite nothing)");
     let number_after = |text: &str, word: &str| -> Vec<u32> {
         text.match_indices(word)
             .filter_map(|(at, _)| {
