@@ -1,7 +1,7 @@
 //! Running an experiment's runs: one at a time (`run_one`, also what a Slurm task does) or
 //! `jobs` at a time on this machine, resuming unfinished runs and skipping finished ones.
 
-use crate::plan::{Plan, Run, Work, run_dir};
+use crate::plan::{Plan, RecordPolicy, Run, Work, run_dir};
 use crate::status::{RunState, run_state};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -98,9 +98,9 @@ impl Runner {
                     }
                 }
             }
-            Work::Record { task, source, steps } => {
+            Work::Record { task, source, steps, policy } => {
                 let source_run = plan.run(source).expect("plans reference their own runs");
-                if run_state(dir, source_run) != RunState::Done {
+                if *policy == RecordPolicy::Final && run_state(dir, source_run) != RunState::Done {
                     return Err(RunError::Needs { run: run.id.clone(), needs: source.clone() });
                 }
                 let out = dir.join(format!("{}.json", run.id));
@@ -108,16 +108,23 @@ impl Runner {
                     std::fs::create_dir_all(parent)
                         .map_err(|e| io(format!("cannot create {}: {e}", parent.display())))?;
                 }
-                let policy = run_dir(dir, source_run).join("final_policy.bin");
                 // Written under another name and renamed by `finish`, so a half-written file is
                 // never taken for a recording.
                 command
                     .args(["env", "histogram", "--task", task, "--steps", &steps.to_string(), "--seed"])
                     .arg(run.seed.to_string())
-                    .arg("--policy")
-                    .arg(policy)
                     .arg("--out")
                     .arg(partial_path(&out));
+                match policy {
+                    RecordPolicy::Final => {
+                        let source_dir = run_dir(dir, source_run);
+                        command.arg("--policy").arg(source_dir.join("final_policy.bin"));
+                        command.arg("--policy-config").arg(source_dir.join("config.json"));
+                    }
+                    RecordPolicy::Random => {
+                        command.args(["--policy", "random"]);
+                    }
+                }
             }
         }
         let file = std::fs::OpenOptions::new()

@@ -57,6 +57,9 @@ pub struct StageFile {
     pub record_from: Option<String>,
     /// Env steps a recording stage records (the paper: 10,000).
     pub record_steps: Option<u64>,
+    /// Who acts in a recording stage: `final` (the source run's final policy, the default) or
+    /// `random` (uniform random actions, the untrained agent of the paper's Appendix E).
+    pub record_policy: Option<String>,
     /// A training stage whose runs use, as imitated noise, the histograms the named
     /// recording stage made from the run of the same task and seed.
     pub noise_histograms_from: Option<String>,
@@ -165,6 +168,7 @@ impl ExperimentFile {
                 fixed: self.fixed.clone().unwrap_or_default(),
                 record_from: None,
                 record_steps: None,
+                record_policy: None,
                 noise_histograms_from: None,
                 seeds: None,
             }]),
@@ -205,6 +209,7 @@ mod tests {
                 fixed,
                 record_from: from.clone().filter(|_| recording),
                 record_steps,
+                record_policy: None,
                 noise_histograms_from: from.filter(|_| !recording),
                 seeds: None,
             })

@@ -18,7 +18,7 @@ mod status;
 
 pub use exec::{RunError, Runner, Started, Tick, end_with_parent};
 pub use file::{ExperimentFile, FileError, Settings, StageFile, Value};
-pub use plan::{Overrides, Plan, Run, Stage, TrainOptions, Work, run_dir};
+pub use plan::{Overrides, Plan, RecordPolicy, Run, Stage, TrainOptions, Work, run_dir};
 pub use slurm::{SlurmError, SlurmOptions, array_script, check_time, shell_quote, submit};
 pub use status::{RunState, last_env_step, run_state, train_state};
 
@@ -112,10 +112,12 @@ mod tests {
     fn runs() -> impl Strategy<Value = Run> {
         let train = (prop::collection::vec("[a-z0-9=.-]{1,8}", 0..6), prop::collection::vec(0usize..6, 0..2))
             .prop_map(|(args, paths)| Work::Train { task: "Hopper-v3".to_owned(), args, paths });
-        let record = ("[a-z/=,0-9]{1,16}", any::<u64>()).prop_map(|(source, steps)| Work::Record {
+        let policy = prop_oneof![Just(RecordPolicy::Final), Just(RecordPolicy::Random)];
+        let record = ("[a-z/=,0-9]{1,16}", any::<u64>(), policy).prop_map(|(source, steps, policy)| Work::Record {
             task: "Hopper-v3".to_owned(),
             source,
             steps,
+            policy,
         });
         let cell = prop::collection::vec(("[a-z_]{1,8}", "[A-Za-z0-9.-]{1,8}"), 0..3);
         ("[a-z/=,0-9]{1,24}", cell, any::<u32>(), prop_oneof![train, record]).prop_map(|(id, cell, seed, work)| Run {

@@ -85,15 +85,29 @@ pub enum Work {
         /// Indices into `args` that are paths inside the experiment folder.
         paths: Vec<usize>,
     },
-    /// `anf env histogram` with the final policy of another run.
+    /// `anf env histogram` with the final policy of another run, or with random actions.
     Record {
         /// The task.
         task: String,
-        /// The run whose `final_policy.bin` acts.
+        /// The run whose `final_policy.bin` acts (or whose task and seed a random policy takes).
         source: String,
         /// Env steps to record.
         steps: u64,
+        /// Who acts.
+        #[serde(default)]
+        policy: RecordPolicy,
     },
+}
+
+/// Who acts while a recording stage records.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecordPolicy {
+    /// The source run's final policy, deterministic, on that run's (noisy) observations.
+    #[default]
+    Final,
+    /// Uniform random actions: the untrained agent of the paper's Appendix E.
+    Random,
 }
 
 /// Options the experiment sets itself; a file may not give them in a grid or fixed section.
@@ -279,7 +293,12 @@ fn plain_component(name: &str) -> bool {
 }
 
 /// The runs of a recording stage: one per run of `source`.
-fn record_runs(name: &str, source: &Stage, steps: u64) -> Result<Vec<Run>, (String, String, String)> {
+fn record_runs(
+    name: &str,
+    source: &Stage,
+    steps: u64,
+    policy: RecordPolicy,
+) -> Result<Vec<Run>, (String, String, String)> {
     source
         .runs
         .iter()
@@ -296,7 +315,7 @@ fn record_runs(name: &str, source: &Stage, steps: u64) -> Result<Vec<Run>, (Stri
                 id: format!("{name}/{suffix}"),
                 cell: run.cell.clone(),
                 seed: run.seed,
-                work: Work::Record { task: task.clone(), source: run.id.clone(), steps },
+                work: Work::Record { task: task.clone(), source: run.id.clone(), steps, policy },
             })
         })
         .collect()
@@ -319,7 +338,18 @@ fn recording_stage(stage: &StageFile, source: &str, earlier: &[Stage]) -> Result
     if record_steps == 0 {
         return Err(("record_steps".into(), "0".into(), "at least 1 env step".into()));
     }
-    record_runs(&stage.name, source_stage, record_steps)
+    let policy = match stage.record_policy.as_deref() {
+        None | Some("final") => RecordPolicy::Final,
+        Some("random") => RecordPolicy::Random,
+        Some(other) => {
+            return Err((
+                "record_policy".into(),
+                other.to_owned(),
+                "final (the source run's final policy) or random (uniform random actions)".into(),
+            ));
+        }
+    };
+    record_runs(&stage.name, source_stage, record_steps, policy)
 }
 
 /// What `--only KEY=...` accepts when its value matched no stage's grid.
@@ -621,5 +651,41 @@ fixed = { task = "Hopper-v3" }
             let err = plan(&text, &Overrides::default()).unwrap_err().to_string();
             assert!(err.contains(field) && err.contains(expected), "{field}: {err}");
         }
+    }
+
+    const RECORDINGS: &str = r#"
+name = "recordings"
+seeds = 2
+steps = 1000
+[[stage]]
+name = "train"
+grid = { task = ["Hopper-v3", "Walker2d-v3"] }
+[[stage]]
+name = "trained"
+record_from = "train"
+[[stage]]
+name = "random"
+record_from = "train"
+record_steps = 500
+record_policy = "random"
+"#;
+
+    #[test]
+    fn recording_stages_record_each_training_run_with_its_policy_or_random_actions() {
+        let plan = plan(RECORDINGS, &Overrides::default()).unwrap();
+        let work = |id: &str| plan.run(id).unwrap_or_else(|| panic!("{id}")).work.clone();
+        let trained = work("trained/task=Walker2d-v3,seed=1");
+        let random = work("random/task=Walker2d-v3,seed=1");
+        let source = "train/task=Walker2d-v3,seed=1".to_owned();
+        let task = "Walker2d-v3".to_owned();
+        assert_eq!(
+            trained,
+            Work::Record { task: task.clone(), source: source.clone(), steps: 10_000, policy: RecordPolicy::Final }
+        );
+        assert_eq!(random, Work::Record { task, source, steps: 500, policy: RecordPolicy::Random });
+        assert_eq!(plan.runs().count(), 3 * 2 * 2);
+        let bad = RECORDINGS.replace("record_policy = \"random\"", "record_policy = \"untrained\"");
+        let err = super::tests::plan(&bad, &Overrides::default()).unwrap_err().to_string();
+        assert!(err.contains("record_policy") && err.contains("untrained") && err.contains("random"), "{err}");
     }
 }

@@ -62,6 +62,12 @@ pub enum EnvCommand {
         /// noise), which acts deterministically as in evaluation (the paper).
         #[arg(long, default_value = "random", value_parser = parse_policy)]
         policy: PolicyArg,
+        /// The `config.json` of the run the policy file was trained in: the policy then acts on
+        /// that run's noisy observations (its noise features, and under PENE the permutation of
+        /// its last training step) while the task's original features are recorded (the
+        /// paper's Appendix E: ANF-TD3 trained with 90% noise features).
+        #[arg(long, value_name = "FILE")]
+        policy_config: Option<PathBuf>,
         /// Env steps to record (the paper: 10,000 with a trained agent).
         #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
         steps: u64,
@@ -104,8 +110,8 @@ pub fn run(command: EnvCommand) -> anyhow::Result<()> {
             rollout(&task, &noise, &init_state, &actions, seed)
         }
         EnvCommand::Demo { task, noise_fraction, seed, assets } => demo(&task, noise_fraction, seed, assets),
-        EnvCommand::Histogram { task, policy, steps, bins, seed, out } => {
-            histogram(&task, &policy, steps, bins as usize, seed, &out)
+        EnvCommand::Histogram { task, policy, policy_config, steps, bins, seed, out } => {
+            histogram(&task, &policy, policy_config.as_deref(), steps, bins as usize, seed, &out)
         }
     }
 }
@@ -320,40 +326,43 @@ fn demo(task: &str, noise_fraction: f64, seed: u64, assets: Option<PathBuf>) -> 
 fn histogram(
     task_args: &TaskArgs,
     policy: &PolicyArg,
+    policy_config: Option<&Path>,
     steps: u64,
     bins: usize,
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<()> {
     let (config, assets) = (task_args.config(), task_args.assets());
-    let histograms = match policy {
-        PolicyArg::Random | PolicyArg::Zero => {
+    let histograms = match (policy, policy_config) {
+        (PolicyArg::Random | PolicyArg::Zero, Some(_)) => {
+            bail!("--policy-config belongs to a policy file: give --policy <final_policy.bin> with it, or leave it out")
+        }
+        (PolicyArg::Random | PolicyArg::Zero, None) => {
             let policy = if *policy == PolicyArg::Random { RecordingPolicy::Random } else { RecordingPolicy::Zero };
             tasks::record_histograms(config, &assets, policy, steps, bins, seed)
         }
-        PolicyArg::File(path) => {
+        (PolicyArg::File(path), policy_config) => {
             let snapshot = params::load_policy(path)?;
             let spec = make_task(task_args)?.spec().clone();
+            let mut view = PolicyView::new(policy_config, &spec, seed)?;
             anyhow::ensure!(
-                snapshot.obs_dim as usize == spec.obs_dim && snapshot.action_dim as usize == spec.action_dim,
-                "policy {} reads {} features and writes {} actions, but {} has {} and {} without noise: record with \
-                 a policy trained on {} without noise features (--noise-fraction 0)",
+                snapshot.obs_dim as usize == view.obs_dim() && snapshot.action_dim as usize == spec.action_dim,
+                "policy {} reads {} features and writes {} actions, but {} has {} and {} {}: record with the \
+                 config.json of the run that trained it (--policy-config), or with a policy trained on {} without \
+                 noise features",
                 path.display(),
                 snapshot.obs_dim,
                 snapshot.action_dim,
                 spec.name.id(),
-                spec.obs_dim,
+                view.obs_dim(),
                 spec.action_dim,
+                view.describe(),
                 spec.name.id()
             );
             let mut policy = params::policy_of(&snapshot, 0.0, &spec.action_low, &spec.action_high)?;
             let name = format!("trained {} (update {})", path.display(), snapshot.policy_version);
-            let mut obs32 = vec![0.0f32; spec.obs_dim];
             let mut act = |_: &tasks::TaskSpec, obs: &[f64], action: &mut [f64]| {
-                for (o, &v) in obs32.iter_mut().zip(obs) {
-                    *o = v as f32;
-                }
-                action.copy_from_slice(&policy.act(&obs32, None::<&mut Xoshiro256PlusPlus>));
+                action.copy_from_slice(&policy.act(view.observe(obs), None::<&mut Xoshiro256PlusPlus>));
             };
             tasks::record_histograms_with(config, &assets, &name, steps, bins, seed, &mut act)
         }
@@ -369,6 +378,64 @@ fn histogram(
         out.display()
     );
     Ok(())
+}
+
+/// What a recorded policy sees: the plain observation, or the noisy one of the run it was
+/// trained in (fresh noise every step, that run's last permutation).
+struct PolicyView {
+    noise: Option<(noise::NoiseSource, u64, u32, String)>,
+    plain: Vec<f32>,
+    noisy: Vec<f32>,
+    index: u64,
+}
+
+impl PolicyView {
+    fn new(policy_config: Option<&Path>, spec: &tasks::TaskSpec, seed: u64) -> anyhow::Result<PolicyView> {
+        let noise = match policy_config {
+            None => None,
+            Some(path) => {
+                let run =
+                    runconfig::load(path).with_context(|| format!("cannot read --policy-config {}", path.display()))?;
+                anyhow::ensure!(
+                    run.task.name == spec.name,
+                    "--policy-config {} is a run on {}, not {}: give the config of the run that trained the policy",
+                    path.display(),
+                    run.task.name.id(),
+                    spec.name.id()
+                );
+                let source = noise::NoiseSource::new(&run.noise, spec.obs_dim, run.seed)
+                    .with_context(|| format!("the noise of --policy-config {}", path.display()))?;
+                let permutation = source.permutation_index(run.train_steps.saturating_sub(1));
+                let describe = format!("with the noise of {}", path.display());
+                Some((source, noise::actor_stream(seed, u32::MAX), permutation, describe))
+            }
+        };
+        let noisy_dim = noise.as_ref().map_or(spec.obs_dim, |n| n.0.noisy_dim());
+        Ok(PolicyView { noise, plain: vec![0.0; spec.obs_dim], noisy: vec![0.0; noisy_dim], index: 0 })
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.noisy.len()
+    }
+
+    fn describe(&self) -> &str {
+        self.noise.as_ref().map_or("without noise", |n| n.3.as_str())
+    }
+
+    fn observe(&mut self, obs: &[f64]) -> &[f32] {
+        for (o, &v) in self.plain.iter_mut().zip(obs) {
+            *o = v as f32;
+        }
+        match &mut self.noise {
+            None => &self.plain,
+            Some((source, stream, permutation, _)) => {
+                let key = noise::NoiseKey { stream: *stream, obs_index: self.index, permutation: *permutation };
+                self.index += 1;
+                source.noisy_observation(&self.plain, key, &mut self.noisy);
+                &self.noisy
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -95,6 +95,7 @@ struct Outputs {
     curves_csv: String,
     final_csv: String,
     connectivity_csv: String,
+    histograms_csv: String,
 }
 
 /// Reads every run under `inputs` (each input is an experiment folder, a folder of runs, or
@@ -126,6 +127,7 @@ pub fn write_report(
         final_csv: "section,panel,line,n_f,seeds,return,ci95_low,ci95_high\n".to_owned(),
         connectivity_csv: "section,cell,network,env_step,update,permutation,seeds,mean_original,mean_noise,initial\n"
             .to_owned(),
+        histograms_csv: "section,task,policy,file,feature,bin,low,high,mass\n".to_owned(),
     };
     let sections = sections(inputs)?;
     let total: usize = sections.iter().map(|s| s.runs.len()).sum();
@@ -147,6 +149,7 @@ pub fn write_report(
         ("curves.csv", &outputs.curves_csv),
         ("final.csv", &outputs.final_csv),
         ("connectivity.csv", &outputs.connectivity_csv),
+        ("histograms.csv", &outputs.histograms_csv),
     ];
     for (file, text) in files {
         let path = out.join(file);
@@ -162,6 +165,8 @@ struct Section {
     /// The folders, as given.
     from: Vec<PathBuf>,
     runs: Vec<RunData>,
+    /// Feature histogram files (recordings) found there.
+    histograms: Vec<(PathBuf, noise::FeatureHistograms)>,
 }
 
 /// An experiment folder (`anf experiment run` writes its plan there) is a section of its own;
@@ -172,14 +177,23 @@ fn sections(inputs: &[PathBuf]) -> Result<Vec<Section>, ReportError> {
     let mut pooled: Option<usize> = None;
     let mut pooled_dirs = std::collections::BTreeSet::new();
     for input in inputs {
-        let runs =
-            find_runs(std::slice::from_ref(input))?.iter().map(|dir| load_run(dir)).collect::<Result<Vec<_>, _>>()?;
+        let dirs = match find_runs(std::slice::from_ref(input)) {
+            Ok(dirs) => dirs,
+            Err(LoadError::NoRuns(_)) => Vec::new(),
+            Err(_) if input.is_file() => Vec::new(),
+            Err(other) => return Err(other.into()),
+        };
+        let runs = dirs.iter().map(|dir| load_run(dir)).collect::<Result<Vec<_>, _>>()?;
+        let histograms = load::find_histograms(input)?;
+        if runs.is_empty() && histograms.is_empty() {
+            return Err(LoadError::NoRuns(input.display().to_string()).into());
+        }
         if input.join("plan.json").is_file() {
-            sections.push(Section { name: section_name(input), from: vec![input.clone()], runs });
+            sections.push(Section { name: section_name(input), from: vec![input.clone()], runs, histograms });
             continue;
         }
         let index = *pooled.get_or_insert_with(|| {
-            sections.push(Section { name: String::new(), from: Vec::new(), runs: Vec::new() });
+            sections.push(Section { name: String::new(), from: Vec::new(), runs: Vec::new(), histograms: Vec::new() });
             sections.len() - 1
         });
         let section = &mut sections[index];
@@ -194,8 +208,13 @@ fn sections(inputs: &[PathBuf]) -> Result<Vec<Section>, ReportError> {
             names.join(", ")
         };
         for run in runs {
-            if pooled_dirs.insert(run.dir.canonicalize().unwrap_or_else(|_| run.dir.clone())) {
+            if pooled_dirs.insert(canonical(&run.dir)) {
                 section.runs.push(run);
+            }
+        }
+        for (file, histogram) in histograms {
+            if pooled_dirs.insert(canonical(&file)) {
+                section.histograms.push((file, histogram));
             }
         }
     }
@@ -248,6 +267,18 @@ fn section(outputs: &mut Outputs, part: &Section) -> Result<(), ReportError> {
     let (cells, varying) = cells::group(runs);
     let from: Vec<String> = part.from.iter().map(|p| format!("`{}`", p.display())).collect();
     let _ = writeln!(outputs.markdown, "## {name}\n");
+    if !part.histograms.is_empty() {
+        let _ = writeln!(
+            outputs.markdown,
+            "From {}: {} feature histogram files.\n",
+            from.join(", "),
+            part.histograms.len()
+        );
+        feature_distributions(outputs, name, &part.histograms)?;
+    }
+    if runs.is_empty() {
+        return Ok(());
+    }
     let _ = writeln!(outputs.markdown, "From {}: {} runs in {} cells.\n", from.join(", "), runs.len(), cells.len());
     run_rows(outputs, name, runs, &cells, &varying);
     cell_table(outputs, name, runs, &cells, &varying);
@@ -618,6 +649,87 @@ impl Outputs {
         let _ = writeln!(self.markdown, "![{title}](plots/{file}.png)\n");
         Ok(())
     }
+}
+
+/// The most features a task's figure shows (Humanoid has 376; the paper shows its first 45).
+const MAX_FEATURE_PANELS: usize = 45;
+
+/// Who acted in a recording, in the paper's words, and its colour (the paper: blue before
+/// training, orange after).
+fn recording_policy(policy: &str) -> (&'static str, usize) {
+    match policy {
+        "random" => ("random policy (blue)", 0),
+        "zero" => ("zero actions (green)", 2),
+        _ => ("trained policy (orange)", 3),
+    }
+}
+
+/// Per task, every original feature's histogram under each policy that was recorded (the
+/// first file of each, by path), as the paper's Appendix E draws them; all into
+/// `histograms.csv`.
+fn feature_distributions(
+    outputs: &mut Outputs,
+    name: &str,
+    histograms: &[(PathBuf, noise::FeatureHistograms)],
+) -> Result<(), ReportError> {
+    let _ = writeln!(outputs.markdown, "### Distributions of the original features\n");
+    let mut tasks: Vec<&str> = Vec::new();
+    for (file, recording) in histograms {
+        if !tasks.contains(&recording.task.as_str()) {
+            tasks.push(&recording.task);
+        }
+        let (policy, _) = recording_policy(&recording.policy);
+        for (feature, histogram) in recording.features.iter().enumerate() {
+            for (bin, (edge, mass)) in histogram.edges.windows(2).zip(&histogram.mass).enumerate() {
+                let _ = writeln!(
+                    outputs.histograms_csv,
+                    "{},{},{},{},{feature},{bin},{},{},{mass}",
+                    quoted(name),
+                    recording.task,
+                    policy.split(" (").next().unwrap_or(policy),
+                    quoted(&file.display().to_string()),
+                    edge[0],
+                    edge[1],
+                );
+            }
+        }
+    }
+    for task in tasks {
+        let mut drawn: Vec<&(PathBuf, noise::FeatureHistograms)> = Vec::new();
+        for entry in histograms.iter().filter(|(_, r)| r.task == task) {
+            let policy = recording_policy(&entry.1.policy);
+            if !drawn.iter().any(|d| recording_policy(&d.1.policy) == policy) {
+                drawn.push(entry);
+            }
+        }
+        // Untrained first, so that the trained histogram is drawn over it.
+        drawn.sort_by_key(|d| recording_policy(&d.1.policy).1);
+        let features = drawn.iter().map(|d| d.1.features.len()).min().unwrap_or(0);
+        let shown = features.min(MAX_FEATURE_PANELS);
+        let panels = (0..shown)
+            .map(|i| {
+                let per_policy =
+                    drawn.iter().map(|d| (d.1.features[i].edges.clone(), d.1.features[i].mass.clone())).collect();
+                (format!("feature {i}"), per_policy)
+            })
+            .collect();
+        let steps: Vec<String> = drawn.iter().map(|d| d.1.steps.to_string()).collect();
+        let figure = plots::FeatureFigure {
+            title: format!("{task}: {} steps", steps.join(" / ")),
+            policies: drawn
+                .iter()
+                .map(|d| (recording_policy(&d.1.policy).0.to_owned(), recording_policy(&d.1.policy).1))
+                .collect(),
+            panels,
+        };
+        let file = format!("features-{}-{}", slug(name), slug(task));
+        plots::feature_histograms(&outputs.out.join("plots").join(&file), &figure)?;
+        let sources: Vec<String> = drawn.iter().map(|d| format!("`{}` ({})", d.0.display(), d.1.policy)).collect();
+        let more = if shown < features { format!(", the first {shown} of {features} features") } else { String::new() };
+        let _ = writeln!(outputs.markdown, "{task}: {}{more}.\n", sources.join(" against "));
+        let _ = writeln!(outputs.markdown, "![{task}: feature distributions](plots/{file}.png)\n");
+    }
+    Ok(())
 }
 
 /// Mean over a cell's runs of one network's rows, by env step.

@@ -25,8 +25,11 @@ pub enum LoadError {
         message: String,
     },
     /// No run folder was found.
-    #[error("no run folders (folders with config.json) under {0}")]
+    #[error("no run folders (folders with config.json) or feature histogram files under {0}")]
     NoRuns(String),
+    /// A feature histogram file is damaged.
+    #[error(transparent)]
+    Histogram(#[from] noise::HistogramError),
 }
 
 /// One evaluation row.
@@ -126,6 +129,47 @@ fn walk(dir: &Path, found: &mut Vec<PathBuf>) -> std::io::Result<()> {
         let aside = path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains(".incomplete-"));
         if path.is_dir() && !aside {
             walk(&path, found)?;
+        }
+    }
+    Ok(())
+}
+
+/// Every feature histogram file (`anf env histogram`'s output, an experiment's recordings) at
+/// or under `input`, sorted by path, outside run folders; other JSON files are passed over.
+pub fn find_histograms(input: &Path) -> Result<Vec<(PathBuf, noise::FeatureHistograms)>, LoadError> {
+    let mut files = Vec::new();
+    collect_json(input, &mut files).map_err(|e| LoadError::Io { path: input.to_owned(), message: e.to_string() })?;
+    files.sort();
+    let mut found = Vec::new();
+    for file in files {
+        let bytes = std::fs::read(&file).map_err(|e| LoadError::Io { path: file.clone(), message: e.to_string() })?;
+        // Only a file that says it is one must be one: a damaged recording is an error.
+        if bytes.windows(HISTOGRAM_FORMAT.len()).any(|w| w == HISTOGRAM_FORMAT) {
+            let histograms = noise::FeatureHistograms::load(&file)?;
+            found.push((file, histograms));
+        }
+    }
+    Ok(found)
+}
+
+/// What every histogram file holds in its `format` field.
+const HISTOGRAM_FORMAT: &[u8] = b"\"anf-feature-histograms\"";
+
+fn collect_json(path: &Path, found: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    if path.is_file() {
+        if path.extension().is_some_and(|e| e == "json") {
+            found.push(path.to_owned());
+        }
+        return Ok(());
+    }
+    if path.join("config.json").is_file() {
+        return Ok(());
+    }
+    for entry in std::fs::read_dir(path)? {
+        let path = entry?.path();
+        let aside = path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains(".incomplete-"));
+        if !aside {
+            collect_json(&path, found)?;
         }
     }
     Ok(())

@@ -276,3 +276,88 @@ fn draw_bars<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, bars: &InputBars)
     }
     root.present().map_err(text)
 }
+
+/// Panels per row of a [`FeatureFigure`].
+pub const FEATURE_COLUMNS: usize = 5;
+
+/// The size of a [`FeatureFigure`] of `panels` panels.
+pub fn feature_figure_size(panels: usize) -> (u32, u32) {
+    let rows = panels.div_ceil(FEATURE_COLUMNS).max(1) as u32;
+    (1500, 80 + 210 * rows)
+}
+
+/// One policy's histogram of one feature: its bin edges and masses.
+pub type Bins = (Vec<f64>, Vec<f64>);
+
+/// A task's recorded features: one panel per feature, every policy's histogram in it.
+#[derive(Debug, Clone)]
+pub struct FeatureFigure {
+    /// Caption.
+    pub title: String,
+    /// Legend text and colour index of each policy, in the order of the panels' histograms.
+    pub policies: Vec<(String, usize)>,
+    /// (panel caption, one histogram per policy).
+    pub panels: Vec<(String, Vec<Bins>)>,
+}
+
+/// Writes `base.png` and `base.svg`.
+pub fn feature_histograms(base: &Path, figure: &FeatureFigure) -> Result<(), PlotError> {
+    register_font();
+    let size = feature_figure_size(figure.panels.len());
+    let png = with_suffix(base, "png");
+    draw_features(BitMapBackend::new(&png, size).into_drawing_area(), figure)
+        .map_err(|message| PlotError { path: png.clone(), message })?;
+    let svg = with_suffix(base, "svg");
+    draw_features(SVGBackend::new(&svg, size).into_drawing_area(), figure)
+        .map_err(|message| PlotError { path: svg.clone(), message })
+}
+
+fn draw_features<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figure: &FeatureFigure) -> Result<(), String> {
+    let text = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(text)?;
+    let legend: Vec<String> = figure.policies.iter().map(|(label, _)| label.clone()).collect();
+    let title = format!("{} ({})", figure.title, legend.join(" against "));
+    let root = root.titled(&title, ("sans-serif", 20)).map_err(text)?;
+    let rows = figure.panels.len().div_ceil(FEATURE_COLUMNS).max(1);
+    for ((caption, histograms), area) in figure.panels.iter().zip(root.split_evenly((rows, FEATURE_COLUMNS))) {
+        // Probability density (mass over width), so that histograms of other bins compare.
+        let bars: Vec<Vec<(f64, f64, f64)>> = histograms
+            .iter()
+            .map(|(edges, mass)| edges.windows(2).zip(mass).map(|(e, m)| (e[0], e[1], m / (e[1] - e[0]))).collect())
+            .collect();
+        let all = bars.iter().flatten();
+        let x0 = all.clone().map(|b| b.0).fold(f64::INFINITY, f64::min);
+        let x1 = all.clone().map(|b| b.1).fold(f64::NEG_INFINITY, f64::max);
+        let top = all.map(|b| b.2).fold(0.0, f64::max);
+        let (x0, x1) = if x0 < x1 { (x0, x1) } else { (-0.5, 0.5) };
+        let top = if top > 0.0 { top * 1.05 } else { 1.0 };
+        let mut context = ChartBuilder::on(&area)
+            .caption(caption, ("sans-serif", 13))
+            .margin(6)
+            .x_label_area_size(22)
+            .y_label_area_size(44)
+            .build_cartesian_2d(x0..x1, 0.0..top)
+            .map_err(text)?;
+        context
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(4)
+            .y_labels(3)
+            .x_label_formatter(&|v| axis_text(*v, x1 - x0))
+            .y_label_formatter(&|v| axis_text(*v, top))
+            .label_style(("sans-serif", 10))
+            .draw()
+            .map_err(text)?;
+        for (bars, (_, colour_index)) in bars.iter().zip(&figure.policies) {
+            let c = colour(*colour_index);
+            context
+                .draw_series(
+                    bars.iter().map(|&(low, high, density)| {
+                        Rectangle::new([(low, 0.0), (high, density)], c.mix(0.5).filled())
+                    }),
+                )
+                .map_err(text)?;
+        }
+    }
+    root.present().map_err(text)
+}

@@ -457,3 +457,78 @@ fn curves_count_training_steps_on_their_x_axis() {
         assert!(!svg.contains("env steps<"), "{plot}");
     }
 }
+
+/// A histogram file of `features` features: feature i has bins [i, i + 1) and [i + 1, i + 3)
+/// with masses `first` and 1 - `first`.
+fn histogram_file(path: &Path, task: &str, policy: &str, features: usize, first: f64) {
+    let features = (0..features)
+        .map(|i| {
+            let i = i as f64;
+            noise::FeatureHistogram::new(vec![i, i + 1.0, i + 3.0], vec![first, 1.0 - first]).unwrap()
+        })
+        .collect();
+    let recording = noise::FeatureHistograms {
+        format: "anf-feature-histograms".into(),
+        version: 1,
+        task: task.into(),
+        steps: 10_000,
+        policy: policy.into(),
+        features,
+    };
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    recording.save(path).unwrap();
+}
+
+#[test]
+fn recorded_histograms_are_drawn_per_task_trained_against_random() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("recordings");
+    histogram_file(
+        &folder.join("trained/task=HalfCheetah-v3,seed=0.json"),
+        "HalfCheetah-v3",
+        "trained x (update 9)",
+        17,
+        0.25,
+    );
+    histogram_file(&folder.join("random/task=HalfCheetah-v3,seed=0.json"), "HalfCheetah-v3", "random", 17, 0.75);
+    histogram_file(&folder.join("random/task=Humanoid-v3,seed=0.json"), "Humanoid-v3", "random", 376, 0.5);
+    std::fs::write(folder.join("plan-like.json"), "{\"not\": \"a histogram\"}").unwrap();
+    let out = dir.path().join("report");
+    let summary = report::write_report(std::slice::from_ref(&folder), &out, "x", Default::default()).unwrap();
+    assert_eq!(summary.runs, 0);
+    let rows = rows(&out.join("histograms.csv"));
+    assert_eq!(rows.len(), 2 * 17 * 2 + 376 * 2, "every bin of every feature of the three files");
+    let bin = |task: &str, policy: &str, feature: &str, bin: &str| {
+        rows.iter()
+            .find(|r| r["task"] == task && r["policy"] == policy && r["feature"] == feature && r["bin"] == bin)
+            .unwrap_or_else(|| panic!("{task} {policy} {feature} {bin}"))
+            .clone()
+    };
+    let trained = bin("HalfCheetah-v3", "trained policy", "16", "1");
+    assert_eq!((number(&trained, "low"), number(&trained, "high"), number(&trained, "mass")), (17.0, 19.0, 0.75));
+    let random = bin("HalfCheetah-v3", "random policy", "3", "0");
+    assert_eq!((number(&random, "low"), number(&random, "high"), number(&random, "mass")), (3.0, 4.0, 0.75));
+    let plots = out.join("plots");
+    assert_eq!(
+        image_size(&plots.join("features-recordings-halfcheetah-v3.png")),
+        report::plots::feature_figure_size(17),
+        "17 panels"
+    );
+    assert_eq!(
+        image_size(&plots.join("features-recordings-humanoid-v3.png")),
+        report::plots::feature_figure_size(45),
+        "Humanoid: its first 45 features, as the paper"
+    );
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(markdown.contains("the first 45 of 376 features"), "{markdown}");
+    let svg = std::fs::read_to_string(plots.join("features-recordings-halfcheetah-v3.svg")).unwrap();
+    assert!(svg.contains("random policy (blue) against trained policy (orange)"), "{svg}");
+    assert!(svg.contains("feature 16") && !svg.contains("feature 17"), "one panel per feature");
+
+    // A damaged recording is an error that names it, not a file passed over.
+    let damaged = folder.join("trained/task=HalfCheetah-v3,seed=0.json");
+    let text = std::fs::read_to_string(&damaged).unwrap().replacen("0.25", "0.5", 1);
+    std::fs::write(&damaged, text).unwrap();
+    let err = report::write_report(std::slice::from_ref(&folder), &out, "x", Default::default()).unwrap_err();
+    assert!(err.to_string().contains("seed=0.json") && err.to_string().contains("sum to"), "{err}");
+}

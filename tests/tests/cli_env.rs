@@ -191,6 +191,33 @@ fn histograms_can_be_recorded_with_a_trained_policy() {
     let failed = record(&noisy.join("final_policy.bin"));
     let stderr = String::from_utf8_lossy(&failed.stderr);
     assert!(!failed.status.success() && stderr.contains("reads 110 features"), "{stderr}");
+    assert!(stderr.contains("--policy-config"), "the message says what to give: {stderr}");
+
+    // With the config of the run that trained it, a policy sees that run's observations: the
+    // plain run's view is the plain observation (the same file), the noisy run's 110 features.
+    let record_with = |run: &Path, config: &Path| {
+        let (policy, config) = (run.join("final_policy.bin"), config.to_str().unwrap().to_owned());
+        let (policy, out) = (policy.to_str().unwrap().to_owned(), out.to_str().unwrap().to_owned());
+        let args = ["env", "histogram", "--task", "Hopper-v3", "--policy", &policy, "--policy-config", &config];
+        anf(&[&args[..], &["--steps", "300", "--out", &out]].concat())
+    };
+    stdout(&record_with(&plain, &plain.join("config.json")));
+    assert_eq!(std::fs::read(&out).unwrap(), first, "noise fraction 0: the plain view");
+    stdout(&record_with(&noisy, &noisy.join("config.json")));
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let features = written["features"].as_array().unwrap();
+    assert_eq!((features.len(), written["steps"].as_u64()), (11, Some(300)), "Hopper's 11 original features");
+    // The config of a run on another task, or of one with other dimensions, is refused.
+    let mut walker: Value = serde_json::from_str(&std::fs::read_to_string(noisy.join("config.json")).unwrap()).unwrap();
+    walker["task"]["name"] = "Walker2d-v3".into();
+    let walker_config = dir.path().join("walker.json");
+    std::fs::write(&walker_config, walker.to_string()).unwrap();
+    let failed = record_with(&noisy, &walker_config);
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success() && stderr.contains("not Hopper-v3"), "{stderr}");
+    let failed = record_with(&noisy, &plain.join("config.json"));
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success() && stderr.contains("reads 110 features"), "{stderr}");
 }
 
 #[test]
