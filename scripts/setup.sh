@@ -6,7 +6,8 @@
 #   3. a release build of every binary,
 #   4. with --slurm (the test setup), a single-node Slurm on localhost (scripts/slurm-local.sh),
 #      which the tests of `anf experiment run --slurm` submit to, and iproute2 (ip, tc), with
-#      which the multi-host tests make their network namespaces.
+#      which the multi-host tests make their network namespaces, and numpy (python3-numpy),
+#      which the test of scripts/npy-to-histograms.py writes .npy files with.
 # Usage: scripts/setup.sh [--assets DIR] [--no-build] [--slurm]
 # The assets folder defaults to $ANF_ASSETS, else <repo>/assets.
 set -euo pipefail
@@ -90,6 +91,15 @@ if [ "$slurm" -eq 1 ]; then
   else
     say "installing iproute2 (ip netns, tc) for the multi-host tests"
     apt_install iproute2
+  fi
+  # numpy only for the test of scripts/npy-to-histograms.py (the authors' .npy files).
+  if python3 -c "import numpy" >/dev/null 2>&1; then
+    say "numpy present"
+  else
+    say "installing numpy for the test of scripts/npy-to-histograms.py"
+    apt_install python3-numpy
+    # A python3 ahead of Debian's on PATH (pyenv, a venv) does not see Debian's numpy.
+    python3 -c "import numpy" >/dev/null 2>&1 || python3 -m pip install --quiet numpy
   fi
 fi
 say "done"
