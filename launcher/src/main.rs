@@ -20,10 +20,12 @@ mod train_local_cmd;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use nn::compute::{FloatMode, PoolThreads};
+use std::io::IsTerminal;
 
-/// Reinforcement learning agents that learn to ignore noise (ANF, AAMAS 2023).
+/// Reinforcement learning agents that learn to ignore noise (ANF, AAMAS 2023): training on one
+/// host or many, the paper's experiments and their reports, the noisy tasks, benchmarks.
 #[derive(Debug, Parser)]
-#[command(name = "anf", version, about)]
+#[command(name = "anf", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -61,6 +63,25 @@ enum Command {
     Agent(agent_cmd::AgentArgs),
 }
 
+/// What a person at a terminal should know about the compute threads, in words: nothing
+/// when all is well (logs and pipes get the `compute_threads` JSON line instead).
+fn compute_threads_problem(threads: &nn::compute::ComputeThreads, cores: usize) -> Option<String> {
+    if threads.float_mode != FloatMode::Flush {
+        return Some(format!(
+            "the compute threads run in float mode {} (subnormals computed exactly): a long run's \
+             updates can take up to 5x longer than in the default flush mode",
+            threads.float_mode.name()
+        ));
+    }
+    (threads.pool.len() > cores).then(|| {
+        format!(
+            "{} compute threads on {cores} cores (RAYON_NUM_THREADS): they take turns, and updates run slower \
+             than with {cores}",
+            threads.pool.len()
+        )
+    })
+}
+
 fn main() -> std::process::ExitCode {
     let command = Cli::parse().command;
     let float_mode = match &command {
@@ -76,9 +97,16 @@ fn main() -> std::process::ExitCode {
                 command,
                 Command::Env(_) | Command::Experiment(_) | Command::Report(_) | Command::Params(_) | Command::Agent(_)
             ) {
-                runconfig::log_event(
-                    &serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}),
-                );
+                let cores = std::thread::available_parallelism().map_or(1, usize::from);
+                if std::io::stderr().is_terminal() {
+                    if let Some(problem) = compute_threads_problem(&threads, cores) {
+                        eprintln!("warning: {problem}");
+                    }
+                } else {
+                    runconfig::log_event(
+                        &serde_json::json!({"event": "compute_threads", "process": "anf", "threads": threads}),
+                    );
+                }
             }
             match command {
                 Command::Env(command) => env_cmd::run(command),
@@ -98,5 +126,23 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {err:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nn::compute::ComputeThreads;
+
+    #[test]
+    fn a_terminal_hears_of_the_compute_threads_only_when_something_is_wrong() {
+        let thread = nn::compute::ThreadFloat { ftz: true, daz: true, flushes: true };
+        let flushing = ComputeThreads { float_mode: FloatMode::Flush, main: thread, pool: vec![thread; 2] };
+        assert_eq!(compute_threads_problem(&flushing, 2), None, "flush mode, two threads on two cores");
+        let crowded = compute_threads_problem(&flushing, 1).unwrap();
+        assert!(crowded.contains("2 compute threads on 1 cores"), "{crowded}");
+        let exact = ComputeThreads { float_mode: FloatMode::Ieee, ..flushing };
+        let slow = compute_threads_problem(&exact, 2).unwrap();
+        assert!(slow.contains("float mode ieee") && slow.contains("5x"), "{slow}");
     }
 }

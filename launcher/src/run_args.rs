@@ -230,17 +230,39 @@ pub fn run_dir(args: &TrainArgs, config: &TrainConfig) -> PathBuf {
 pub fn progress_bar(total: u64) -> ProgressBar {
     let bar = ProgressBar::new(total);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps ({per_sec}) {msg}")
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps ({rate}) {msg}")
             .expect("valid template")
+            .with_key("rate", |state: &indicatif::ProgressState, out: &mut dyn std::fmt::Write| {
+                let _ = out.write_str(&rate_text(state.per_sec()));
+            })
             .progress_chars("=> "),
     );
     bar
+}
+
+/// A rate as a person reads it: "152/s", "3.4/s" (indicatif's own prints "151.9536/s").
+pub fn rate_text(per_second: f64) -> String {
+    if !per_second.is_finite() {
+        "-/s".to_owned()
+    } else if per_second >= 10.0 {
+        format!("{per_second:.0}/s")
+    } else {
+        format!("{per_second:.1}/s")
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use clap::Parser;
+
+    #[test]
+    fn rates_read_as_whole_numbers_above_ten() {
+        let cases = [(151.9536, "152/s"), (10.0, "10/s"), (3.44, "3.4/s"), (0.0, "0.0/s"), (f64::NAN, "-/s")];
+        for (rate, text) in cases {
+            assert_eq!(rate_text(rate), text, "{rate}");
+        }
+    }
 
     #[derive(Debug, Parser)]
     struct Cli {
