@@ -74,6 +74,17 @@ pub enum BenchCommand {
         #[arg(long, default_value = "flush")]
         float_mode: FloatMode,
     },
+    /// The dense layers' products against this CPU's measured f32 FMA peak: GFLOP/s and
+    /// percent of peak of anf's kernels and of nalgebra's general GEMM, one thread, at the
+    /// shapes of an update (batch 100; hidden 256 by 256, HalfCheetah's inputs, the heads).
+    Kernels {
+        /// Seconds to measure each figure in each round.
+        #[arg(long, default_value_t = 0.3)]
+        seconds: f64,
+        /// Rounds; each figure is the best over rounds.
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=100))]
+        rounds: u32,
+    },
     /// The multi-process system: actor-only env steps/s with 1, 2 and 4
     /// actors, params broadcast latency, and full training at replay ratio R:
     /// env steps/s, updates/s and policy lag of `anf train` with 1, 2 and 4
@@ -104,13 +115,17 @@ impl BenchCommand {
     pub fn float_mode(&self) -> FloatMode {
         match self {
             BenchCommand::Learner { float_mode, .. } | BenchCommand::Train { float_mode, .. } => *float_mode,
-            BenchCommand::Env { .. } | BenchCommand::System { .. } => FloatMode::Flush,
+            BenchCommand::Env { .. } | BenchCommand::System { .. } | BenchCommand::Kernels { .. } => FloatMode::Flush,
         }
     }
 }
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
+        BenchCommand::Kernels { seconds, rounds } => {
+            anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds must be positive, got {seconds}");
+            bench_kernels(Duration::from_secs_f64(seconds), rounds as usize)
+        }
         BenchCommand::System { steps, remote: true, updates, only, .. } => {
             crate::bench_remote::bench_remote(steps, updates, only)
         }
@@ -254,6 +269,41 @@ fn bench_task(name: TaskName, assets: &Assets, budget: Duration) -> anyhow::Resu
 
 /// Calls `f(i)` for i = 0, 1, ... until `budget` has passed; returns
 /// (calls per second, calls).
+/// The products of an update (batch 100): (what, n_in, n_out).
+const KERNEL_SHAPES: [(&str, usize, usize); 4] = [
+    ("hidden 256 x 256", 256, 256),
+    ("input layer, HalfCheetah n_f 0.9", 170, 256),
+    ("input layer, HalfCheetah", 17, 256),
+    ("SAC actor head", 256, 12),
+];
+
+fn bench_kernels(budget: Duration, rounds: usize) -> anyhow::Result<()> {
+    use nn::roofline::{Product, fma_peak, product_speed};
+    let peak = fma_peak(budget.max(Duration::from_millis(200)))
+        .context("this CPU has no AVX2 and FMA: anf's dense kernels and the peak measurement need them")?;
+    println!("f32 FMA peak, one thread: {:.1} GFLOP/s ({})", peak.gflops, peak.instructions);
+    println!(
+        "{:<34} {:<12} {:>10} {:>7} {:>14} {:>7}",
+        "layer (batch 100)", "product", "anf GFLOP/s", "% peak", "nalgebra GFLOP/s", "% peak"
+    );
+    for (what, n_in, n_out) in KERNEL_SHAPES {
+        for (name, product) in
+            [("forward", Product::Forward), ("input grad", Product::InputGrad), ("weight grad", Product::WeightGrad)]
+        {
+            let speed = product_speed(product, 100, n_in, n_out, budget, rounds);
+            let percent = |g: f64| 100.0 * g / peak.gflops;
+            println!(
+                "{what:<34} {name:<12} {:>10.1} {:>6.0}% {:>14.1} {:>6.0}%",
+                speed.anf,
+                percent(speed.anf),
+                speed.general,
+                percent(speed.general)
+            );
+        }
+    }
+    Ok(())
+}
+
 fn rate(budget: Duration, mut f: impl FnMut(usize)) -> (f64, usize) {
     let start = Instant::now();
     let mut calls = 0usize;
@@ -385,6 +435,17 @@ fn bench_learner(variants: &[agents::Variant], budget: Duration, rounds: usize) 
         "'update' excludes replay sampling; 'with replay' samples a compact batch first (a fresh noise draw for every \
          forward pass, the default semantics)"
     );
+    // The roofline: this CPU's own limit, so that a figure reads the same on any machine.
+    let peak = nn::roofline::fma_peak(Duration::from_millis(300));
+    match peak {
+        Some(p) => println!(
+            "f32 FMA peak of one thread here: {:.1} GFLOP/s ({}); '% peak' is GFLOP/s over {} times that",
+            p.gflops,
+            p.instructions,
+            nn::compute::pool_threads()
+        ),
+        None => println!("no f32 FMA peak: this CPU has no AVX2 and FMA"),
+    }
     let mut cases = Vec::new();
     for &variant in variants {
         for case in LEARNER_CASES {
@@ -398,22 +459,26 @@ fn bench_learner(variants: &[agents::Variant], budget: Duration, rounds: usize) 
         }
     }
     println!(
-        "{:<16} {:<12} {:>6} {:>7} {:>10} {:>12} {:>10} {:>12}   update/s of each round",
-        "algorithm", "inputs", "n_f", "d_ene", "GFLOP/upd", "update/s", "GFLOP/s", "with replay/s"
+        "{:<16} {:<12} {:>6} {:>7} {:>10} {:>12} {:>10} {:>7} {:>12}   update/s of each round",
+        "algorithm", "inputs", "n_f", "d_ene", "GFLOP/upd", "update/s", "GFLOP/s", "% peak", "with replay/s"
     );
+    let threads = nn::compute::pool_threads() as f64;
     for case in &cases {
         let flops = agents::update_flops(&case.agent, 100);
         let update_only = median(&case.update_only);
         let all: Vec<String> = case.update_only.iter().map(|u| format!("{u:.0}")).collect();
+        let gflops = update_only * flops / 1e9;
+        let percent = peak.map_or(String::new(), |p| format!("{:.0}%", 100.0 * gflops / (p.gflops * threads)));
         println!(
-            "{:<16} {:<12} {:>6} {:>7} {:>10.3} {:>12.1} {:>10.1} {:>12.1}   {}",
+            "{:<16} {:<12} {:>6} {:>7} {:>10.3} {:>12.1} {:>10.1} {:>7} {:>12.1}   {}",
             case.variant.to_string(),
             case.label,
             case.n_f,
             case.d_ene,
             flops / 1e9,
             update_only,
-            update_only * flops / 1e9,
+            gflops,
+            percent,
             median(&case.with_replay),
             all.join(" ")
         );

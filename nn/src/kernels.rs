@@ -174,6 +174,22 @@ mod isa {
         pub(super) fn kind(self) -> Kind {
             self.0
         }
+
+        /// The AVX-512 token, if this is the AVX-512 instruction set.
+        #[cfg(target_arch = "x86_64")]
+        pub(crate) fn avx512(self) -> Option<crate::simd::Avx512> {
+            // SAFETY: an `Isa` of kind Avx512 exists only after run-time detection of avx512f,
+            // avx2 and fma on this CPU (`available`).
+            (self.0 == Kind::Avx512).then(|| unsafe { crate::simd::Avx512::new_unchecked() })
+        }
+
+        /// The AVX2 token, if this is the AVX2 + FMA instruction set (not AVX-512's).
+        #[cfg(target_arch = "x86_64")]
+        pub(crate) fn avx2(self) -> Option<crate::simd::Avx2> {
+            // SAFETY: an `Isa` of kind Avx2Fma exists only after run-time detection of avx2 and
+            // fma on this CPU (`available`).
+            (self.0 == Kind::Avx2Fma).then(|| unsafe { crate::simd::Avx2::new_unchecked() })
+        }
     }
 }
 

@@ -53,12 +53,14 @@
 mod adam;
 pub mod compute;
 mod error;
+mod gemm;
 mod init;
 mod kernels;
 mod layer;
 mod mlp;
 pub mod reference;
 mod restore;
+pub mod roofline;
 mod scalar;
 mod set;
 mod simd;
