@@ -75,8 +75,8 @@ pub enum BenchCommand {
         float_mode: FloatMode,
     },
     /// The dense layers' products against this CPU's measured f32 FMA peak: GFLOP/s and
-    /// percent of peak of anf's kernels and of nalgebra's general GEMM, one thread, at the
-    /// shapes of an update (batch 100; hidden 256 by 256, HalfCheetah's inputs, the heads).
+    /// percent of peak, one thread, at the shapes of an update (batch 100; hidden 256 by 256,
+    /// HalfCheetah's inputs, a head).
     Kernels {
         /// Seconds to measure each figure in each round.
         #[arg(long, default_value_t = 0.3)]
@@ -280,25 +280,15 @@ const KERNEL_SHAPES: [(&str, usize, usize); 4] = [
 fn bench_kernels(budget: Duration, rounds: usize) -> anyhow::Result<()> {
     use nn::roofline::{Product, fma_peak, product_speed};
     let peak = fma_peak(budget.max(Duration::from_millis(200)))
-        .context("this CPU has no AVX2 and FMA: anf's dense kernels and the peak measurement need them")?;
+        .context("this CPU has no AVX2 and FMA: the peak measurement needs them")?;
     println!("f32 FMA peak, one thread: {:.1} GFLOP/s ({})", peak.gflops, peak.instructions);
-    println!(
-        "{:<34} {:<12} {:>10} {:>7} {:>14} {:>7}",
-        "layer (batch 100)", "product", "anf GFLOP/s", "% peak", "nalgebra GFLOP/s", "% peak"
-    );
+    println!("{:<34} {:<12} {:>8} {:>7}", "layer (batch 100)", "product", "GFLOP/s", "% peak");
     for (what, n_in, n_out) in KERNEL_SHAPES {
         for (name, product) in
             [("forward", Product::Forward), ("input grad", Product::InputGrad), ("weight grad", Product::WeightGrad)]
         {
-            let speed = product_speed(product, 100, n_in, n_out, budget, rounds);
-            let percent = |g: f64| 100.0 * g / peak.gflops;
-            println!(
-                "{what:<34} {name:<12} {:>10.1} {:>6.0}% {:>14.1} {:>6.0}%",
-                speed.anf,
-                percent(speed.anf),
-                speed.general,
-                percent(speed.general)
-            );
+            let gflops = product_speed(product, 100, n_in, n_out, budget, rounds);
+            println!("{what:<34} {name:<12} {gflops:>8.1} {:>6.0}%", 100.0 * gflops / peak.gflops);
         }
     }
     Ok(())

@@ -7,13 +7,9 @@ use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector, Dyn};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use std::any::Any;
-
 use crate::Float;
 use crate::error::{LayerError, PolyakError, StructureError};
-use crate::gemm::{self, Epilogue};
 use crate::init::{Init, fill_uniform};
-use crate::kernels::Isa;
 use crate::sparse::SparseLayer;
 
 /// Gradients of one layer's parameters, laid out like the parameters: `weights` has one entry per
@@ -161,23 +157,6 @@ impl<T: Float> DenseLayer<T> {
             self.forward_one(x.as_slice(), y.as_mut_slice(), relu);
             return;
         }
-        if large(batch, self.n_out(), self.n_in())
-            && let (Some(x), Some(w), Some(bias), Some(y)) =
-                (as_f32(x), as_f32(&self.weights), as_f32_vector(&self.bias), as_f32_mut(y))
-        {
-            let (n_in, n_out) = (w.ncols(), w.nrows());
-            let done = gemm::product(
-                Isa::detected(),
-                (batch, n_out, n_in),
-                (x.as_slice(), batch),
-                (w.as_slice(), n_out, 1),
-                (y.as_mut_slice(), batch),
-                Epilogue::Bias { bias: bias.as_slice(), relu },
-            );
-            if done {
-                return;
-            }
-        }
         y.gemm(T::one(), x, &self.weights_t(), T::zero());
         for (col, &b) in y.as_mut_slice().chunks_exact_mut(batch).zip(self.bias.iter()) {
             if relu {
@@ -233,62 +212,19 @@ impl<T: Float> DenseLayer<T> {
         assert_eq!(x.ncols(), self.n_in(), "dense backward: input width");
         assert_eq!(grad_y.shape(), (batch, self.n_out()), "dense backward: grad_y shape");
         assert_eq!(grads.weights.len(), self.weights.len(), "dense backward: grads");
-        if !gemm_weight_grads(grad_y, x, &mut grads.weights) {
-            transposed_product(grad_y, x, &mut grads.weights);
-        }
+        transposed_product(grad_y, x, &mut grads.weights);
         column_sums(grad_y, &mut grads.bias);
     }
 
     /// Input gradient for the input columns `cols` only: `grad_x = grad_y W[:, cols]`, with
     /// `grad_x` of shape `(batch, cols.len())`, overwritten. No weight gradients.
     pub fn input_grad(&self, grad_y: &DMatrix<T>, cols: Range<usize>, grad_x: &mut DMatrix<T>) {
-        self.input_grad_masked(grad_y, cols, grad_x, None);
-    }
-
-    /// [`DenseLayer::input_grad`], then ReLU's backward through `relu_of` if given (the
-    /// output of the ReLU below, laid out like `grad_x`): an entry stays where `relu_of` is
-    /// above 0 and is 0 elsewhere.
-    pub(crate) fn input_grad_masked(
-        &self,
-        grad_y: &DMatrix<T>,
-        cols: Range<usize>,
-        grad_x: &mut DMatrix<T>,
-        relu_of: Option<&DMatrix<T>>,
-    ) {
         let batch = grad_y.nrows();
         assert_eq!(grad_y.ncols(), self.n_out(), "dense input_grad: grad_y width");
         assert!(cols.start <= cols.end && cols.end <= self.n_in(), "dense input_grad: column range");
         assert_eq!(grad_x.shape(), (batch, cols.len()), "dense input_grad: grad_x shape");
-        if let Some(a) = relu_of {
-            assert_eq!(a.shape(), grad_x.shape(), "dense input_grad: ReLU output shape");
-        }
-        if large(batch, cols.len(), self.n_out())
-            && let (Some(gy), Some(w), Some(gx)) = (as_f32(grad_y), as_f32(&self.weights), as_f32_mut(grad_x))
-        {
-            let n_out = w.nrows();
-            let epilogue = match relu_of.map(as_f32) {
-                None => Some(Epilogue::Plain),
-                Some(Some(a)) => Some(Epilogue::ReluMask(a.as_slice())),
-                Some(None) => None,
-            };
-            if let Some(epilogue) = epilogue
-                && gemm::product(
-                    Isa::detected(),
-                    (batch, cols.len(), n_out),
-                    (gy.as_slice(), batch),
-                    (&w.as_slice()[cols.start * n_out..], 1, n_out),
-                    (gx.as_mut_slice(), batch),
-                    epilogue,
-                )
-            {
-                return;
-            }
-        }
         let w = self.weights.columns(cols.start, cols.len());
         grad_x.gemm(T::one(), grad_y, &w, T::zero());
-        if let Some(a) = relu_of {
-            relu_backward(grad_x, a);
-        }
     }
 
     /// `self = tau * online + (1 - tau) * self` for weights and biases.
@@ -439,18 +375,6 @@ impl<T: Float> Layer<T> {
         }
     }
 
-    /// [`Layer::input_grad`] over every input, then ReLU's backward through `relu_of`, the
-    /// output of the ReLU below (fused into the dense product's store).
-    pub(crate) fn input_grad_relu(&self, grad_y: &DMatrix<T>, grad_x: &mut DMatrix<T>, relu_of: &DMatrix<T>) {
-        match self {
-            Layer::Dense(l) => l.input_grad_masked(grad_y, 0..l.n_in(), grad_x, Some(relu_of)),
-            Layer::Sparse(l) => {
-                l.input_grad(grad_y, 0..l.n_in(), grad_x);
-                relu_backward(grad_x, relu_of);
-            }
-        }
-    }
-
     /// See [`DenseLayer::weight_grads`] / [`SparseLayer::weight_grads`].
     pub fn weight_grads(&self, x: &DMatrix<T>, grad_y: &DMatrix<T>, grads: &mut LayerGrads<T>) {
         match self {
@@ -483,76 +407,6 @@ pub(crate) fn transposed_product<T: Float>(a: &DMatrix<T>, b: &DMatrix<T>, out: 
         product.gemm(T::one(), &a_t, b, T::zero());
     } else {
         product.gemm_tr(T::one(), a, b, T::zero());
-    }
-}
-
-thread_local! {
-    /// The transposed `grad_y` of [`transposed_product`], reused by each thread.
-    static TRANSPOSED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
-/// Whether nalgebra hands a product of these sizes to matrixmultiply (every dimension above
-/// its `SMALL_DIM` of 5), whose rounding `gemm` repeats; smaller ones keep nalgebra's loops.
-fn large(rows: usize, cols: usize, depth: usize) -> bool {
-    rows > 5 && cols > 5 && depth > 5
-}
-
-/// The f32 matrix behind `m`, if `T` is f32 (the dense kernels are f32 only).
-fn as_f32<T: Float>(m: &DMatrix<T>) -> Option<&DMatrix<f32>> {
-    (m as &dyn Any).downcast_ref()
-}
-
-fn as_f32_vector<T: Float>(v: &DVector<T>) -> Option<&DVector<f32>> {
-    (v as &dyn Any).downcast_ref()
-}
-
-fn as_f32_mut<T: Float>(m: &mut DMatrix<T>) -> Option<&mut DMatrix<f32>> {
-    (m as &mut dyn Any).downcast_mut()
-}
-
-/// [`transposed_product`] `out = a^T b` by `gemm` for f32 where nalgebra would have used
-/// matrixmultiply (the same bits); `false` (nothing written) otherwise.
-// A `Vec`, not a slice: only a `'static` type can be asked whether it is f32.
-#[allow(clippy::ptr_arg)]
-fn gemm_weight_grads<T: Float>(a: &DMatrix<T>, b: &DMatrix<T>, out: &mut Vec<T>) -> bool {
-    let (batch, rows, cols) = (a.nrows(), a.ncols(), b.ncols());
-    // `transposed_product`'s condition for handing the product to nalgebra's GEMM, and sizes
-    // where the transposed copy pays (measured by `anf bench kernels`: a narrow product, such
-    // as HalfCheetah's 17 inputs or a head's 12 outputs, ran faster in matrixmultiply, which
-    // gives the same bits).
-    if !(rows >= 64 && cols >= 64 && batch > 8) || b.nrows() != batch || out.len() != rows * cols {
-        return false;
-    }
-    let (Some(a), Some(b_matrix), Some(out)) = (as_f32(a), as_f32(b), (out as &mut dyn Any).downcast_mut::<Vec<f32>>())
-    else {
-        return false;
-    };
-    // `a^T` with contiguous columns (one per sample), which the kernel reads directly.
-    TRANSPOSED.with_borrow_mut(|a_t| {
-        a_t.resize(batch * rows, 0.0);
-        let a = a.as_slice();
-        for (b, row) in a_t.chunks_exact_mut(rows).enumerate() {
-            for (o, v) in row.iter_mut().enumerate() {
-                *v = a[o * batch + b];
-            }
-        }
-        gemm::product(
-            Isa::detected(),
-            (rows, cols, batch),
-            (a_t, rows),
-            (b_matrix.as_slice(), 1, batch),
-            (out, rows),
-            Epilogue::Plain,
-        )
-    })
-}
-
-/// `g *= (a > 0)`: ReLU's derivative from its output (0 at the kink, as in PyTorch).
-pub(crate) fn relu_backward<T: Float>(g: &mut DMatrix<T>, a: &DMatrix<T>) {
-    // Plain slices and a select, not a branch: this vectorises; nalgebra's
-    // matrix iterators and a conditional store do not.
-    for (g, &a) in g.as_mut_slice().iter_mut().zip(a.as_slice()) {
-        *g = if a > T::zero() { *g } else { T::zero() };
     }
 }
 

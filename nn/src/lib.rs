@@ -53,7 +53,6 @@
 mod adam;
 pub mod compute;
 mod error;
-mod gemm;
 mod init;
 mod kernels;
 mod layer;

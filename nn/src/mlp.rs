@@ -220,7 +220,8 @@ impl<T: Float> Mlp<T> {
                 rayon::join(
                     || weight_grads(grads.as_deref_mut()),
                     || {
-                        layer.input_grad_relu(g, gin, below_act);
+                        layer.input_grad(g, 0..layer.n_in(), gin);
+                        relu_backward(gin, below_act);
                     },
                 );
             } else {
@@ -299,5 +300,14 @@ impl<T: Float> Mlp<T> {
             }
         }
         Ok(())
+    }
+}
+
+/// `g *= (a > 0)`: ReLU's derivative from its output (0 at the kink, as in PyTorch).
+fn relu_backward<T: Float>(g: &mut DMatrix<T>, a: &DMatrix<T>) {
+    // Plain slices and a select, not a branch: this vectorises; nalgebra's
+    // matrix iterators and a conditional store do not.
+    for (g, &a) in g.as_mut_slice().iter_mut().zip(a.as_slice()) {
+        *g = if a > T::zero() { *g } else { T::zero() };
     }
 }

@@ -1,5 +1,5 @@
 //! How close the dense products run to this CPU's limit: its measured f32 FMA peak, and the
-//! products of a layer at given shapes through `gemm` and through nalgebra's general GEMM.
+//! speed of a dense layer's products at given shapes.
 //! For benchmarks (`anf bench kernels`, `anf bench learner`); training never calls it.
 
 use std::hint::black_box;
@@ -98,24 +98,14 @@ fn measure(budget: Duration, flops: u64, mut chains: impl FnMut(u64) -> f32) -> 
 pub enum Product {
     /// `y = relu(x W^T + b)`: batch by n_out, depth n_in.
     Forward,
-    /// `grad_x = (grad_y W) * relu'`: batch by n_in, depth n_out.
+    /// `grad_x = grad_y W`: batch by n_in, depth n_out.
     InputGrad,
-    /// `dW = grad_y^T x`: n_out by n_in, depth batch.
+    /// `dW = grad_y^T x` and the bias gradient: n_out by n_in, depth batch.
     WeightGrad,
 }
 
-/// One product's speed through `gemm` (what the layers run) and through nalgebra's GEMM.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProductSpeed {
-    /// GFLOP/s of the layer's product.
-    pub anf: f64,
-    /// GFLOP/s of the same product by nalgebra's `gemm` (matrixmultiply), bias and masks left
-    /// out.
-    pub general: f64,
-}
-
-/// The speed of `product` of a dense f32 layer with `n_in` inputs and `n_out` outputs at
-/// `batch`, each figure the best of `rounds` runs of about `budget`.
+/// GFLOP/s of `product` of a dense f32 layer with `n_in` inputs and `n_out` outputs at
+/// `batch`, as the layers run it: the best of `rounds` runs of about `budget`.
 pub fn product_speed(
     product: Product,
     batch: usize,
@@ -123,45 +113,23 @@ pub fn product_speed(
     n_out: usize,
     budget: Duration,
     rounds: usize,
-) -> ProductSpeed {
+) -> f64 {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(1);
-    let init = crate::Init::PytorchDefault;
-    let layer = crate::DenseLayer::<f32>::new(n_in, n_out, init, &mut rng).expect("widths above 0");
+    let layer =
+        crate::DenseLayer::<f32>::new(n_in, n_out, crate::Init::PytorchDefault, &mut rng).expect("widths above 0");
     let mut random = |r: usize, c: usize| DMatrix::<f32>::from_fn(r, c, |_, _| rng.random_range(-1.0f32..1.0));
-    let (x, grad_y, relu_of) = (random(batch, n_in), random(batch, n_out), random(batch, n_in));
+    let (x, grad_y) = (random(batch, n_in), random(batch, n_out));
     let flops = 2.0 * (batch * n_in * n_out) as f64;
     let mut y = DMatrix::zeros(batch, n_out);
     let mut grad_x = DMatrix::zeros(batch, n_in);
     let mut grads = layer.new_grads();
-    let mut general_out = DMatrix::zeros(0, 0);
-    // The general GEMM packs its operands whatever their layout: give it plain copies.
-    let (w, w_t, grad_y_t) = (layer.weights().clone(), layer.weights().transpose(), grad_y.transpose());
-    let mut anf = |_: usize| match product {
+    let mut run = |_: usize| match product {
         Product::Forward => layer.forward_act(&x, &mut y, true),
-        Product::InputGrad => layer.input_grad_masked(&grad_y, 0..n_in, &mut grad_x, Some(&relu_of)),
+        Product::InputGrad => layer.input_grad(&grad_y, 0..n_in, &mut grad_x),
         Product::WeightGrad => layer.weight_grads(&x, &grad_y, &mut grads),
     };
-    let mut general = |_: usize| match product {
-        Product::Forward => {
-            general_out.resize_mut(batch, n_out, 0.0);
-            general_out.gemm(1.0, &x, &w_t, 0.0);
-        }
-        Product::InputGrad => {
-            general_out.resize_mut(batch, n_in, 0.0);
-            general_out.gemm(1.0, &grad_y, &w, 0.0);
-        }
-        Product::WeightGrad => {
-            general_out.resize_mut(n_out, n_in, 0.0);
-            general_out.gemm(1.0, &grad_y_t, &x, 0.0);
-        }
-    };
-    let mut best = (0.0f64, 0.0f64);
-    for _ in 0..rounds {
-        best.0 = best.0.max(flops * calls_per_second(budget, &mut anf) / 1e9);
-        best.1 = best.1.max(flops * calls_per_second(budget, &mut general) / 1e9);
-    }
-    ProductSpeed { anf: best.0, general: best.1 }
+    (0..rounds).map(|_| flops * calls_per_second(budget, &mut run) / 1e9).fold(0.0, f64::max)
 }
 
 fn calls_per_second(budget: Duration, f: &mut impl FnMut(usize)) -> f64 {

@@ -25,10 +25,9 @@ fn kernels_print_the_peak_and_every_product_against_it() {
     assert_eq!(rows.len(), 4 * 3, "three products of four layers:\n{stdout}");
     for row in rows {
         let figures = numbers(row);
-        let [.., anf, anf_percent, general, general_percent] = figures[..] else { panic!("{row}") };
-        // The percentages are the GFLOP/s over the printed peak (rounded to whole percent).
-        assert!((anf_percent - (100.0 * anf / peak).round()).abs() <= 1.0, "{row}");
-        assert!((general_percent - (100.0 * general / peak).round()).abs() <= 1.0, "{row}");
+        let [.., gflops, percent] = figures[..] else { panic!("{row}") };
+        // The percentage is the GFLOP/s over the printed peak (rounded to whole percent).
+        assert!(gflops > 0.0 && (percent - (100.0 * gflops / peak).round()).abs() <= 1.0, "{row}");
     }
     let refused = anf(&["bench", "kernels", "--seconds", "0"]);
     let stderr = String::from_utf8_lossy(&refused.stderr);
