@@ -244,18 +244,28 @@ fixed = { task = "Hopper-v3", noise_fraction = 0.9, eval_every = 1500, eval_epis
     assert_eq!(points, [0, 1500, 3000], "resumed to its end, each evaluation once");
 }
 
+/// The folder of the shipped experiment files.
+fn shipped_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments")
+}
+
+/// The shipped experiments' names, sorted.
+fn shipped_names() -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(shipped_dir())
+        .unwrap()
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(str::to_owned))
+        .collect();
+    names.sort();
+    names
+}
+
 /// Every shipped experiment writes a plan that reads back (the checks on its run names and
 /// paths included), and a hand-edited plan whose run would write outside the experiment
 /// folder is refused, naming the run.
 #[test]
 fn every_shipped_plan_reads_back_and_an_escaping_run_id_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
-    let mut names: Vec<String> = std::fs::read_dir(&shipped)
-        .unwrap()
-        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(str::to_owned))
-        .collect();
-    names.sort();
+    let names = shipped_names();
     assert!(names.len() >= 12, "{names:?}");
     for name in &names {
         let out = dir.path().join(name);
@@ -301,12 +311,8 @@ fn shipped_experiments_cite_the_papers_sections_figures_and_tables() {
         ("sparser-anf", &["Section 9", "Figure 13", "Figure 26", "Table 2"]),
         ("static-vs-dynamic", &["Section 8", "Figure 12", "Figure 25"]),
     ];
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
-    let mut files: Vec<String> = std::fs::read_dir(&shipped)
-        .unwrap()
-        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(str::to_owned))
-        .collect();
-    files.sort();
+    let shipped = shipped_dir();
+    let files = shipped_names();
     let mut listed: Vec<String> = expected.iter().map(|e| e.0.to_owned()).collect();
     listed.sort();
     assert_eq!(files, listed, "every shipped experiment is listed here (those not from the paper cite nothing)");
