@@ -404,7 +404,9 @@ mod tests {
             // f32 rounding, relative to the size of the terms that are summed.
             assert!((f64::from(m[i]) - mi).abs() <= 1e-6 * (f64::from(m0[i]).abs() + gi.abs()), "m[{i}]");
             assert!((f64::from(v[i]) - vi).abs() <= 1e-6 * (f64::from(v0[i]) + gi * gi), "v[{i}]");
-            assert!((f64::from(p[i]) - pi).abs() <= 1e-6 * (f64::from(p0[i]).abs() + 1e-2), "p[{i}]: {} vs {pi}", p[i]);
+            // The step itself is one of the terms: with v near 0 it can be far larger than p0.
+            let size = f64::from(p0[i]).abs() + (pi - f64::from(p0[i])).abs() + 1e-2;
+            assert!((f64::from(p[i]) - pi).abs() <= 1e-6 * size, "p[{i}]: {} vs {pi}", p[i]);
         }
     }
 }
