@@ -3,7 +3,9 @@
 #   1. Debian's MuJoCo 2.2.2 (libmujoco-dev) when it is missing,
 #   2. Gym's MJCF model files from the gymnasium==1.4.0 wheel on PyPI, checked
 #      against assets.sha256, into the assets folder,
-#   3. a release build of every binary,
+#   3. a release build of every binary, and the Python package: a virtual environment in .venv
+#      (git-ignored) with maturin, numpy, gymnasium and pytest (python/requirements-dev.txt), the
+#      `anf` wheel built from python/ (with the model files inside) and installed into it,
 #   4. with --slurm (the test setup), a single-node Slurm on localhost (scripts/slurm-local.sh),
 #      which the tests of `anf experiment run --slurm` submit to, and iproute2 (ip, tc), with
 #      which the multi-host tests make their network namespaces, and numpy (python3-numpy),
@@ -81,6 +83,28 @@ if [ "$build" -eq 1 ]; then
   command -v cargo >/dev/null || { echo "setup.sh: cargo not found; install Rust 1.95 (rustup) first" >&2; exit 1; }
   say "building release binaries"
   (cd "$repo" && cargo build --release --workspace --bins --quiet)
+fi
+
+# 3b. The Python package, into the checkout's virtual environment
+if [ "$build" -eq 1 ]; then
+  venv="$repo/.venv"
+  if [ ! -x "$venv/bin/python" ]; then
+    say "making the virtual environment $venv"
+    python3 -m venv "$venv" 2>/dev/null || { apt_install python3-venv; python3 -m venv "$venv"; }
+  fi
+  if ! "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$repo/python/requirements-dev.txt"; then
+    echo "setup.sh: pip could not install python/requirements-dev.txt into $venv (is PyPI reachable?)" >&2
+    exit 1
+  fi
+  # The wheel carries the model files, so that it works outside this checkout.
+  mkdir -p "$repo/python/anf/assets"
+  cp "$assets"/half_cheetah.xml "$assets"/hopper.xml "$assets"/walker2d.xml "$assets"/humanoid.xml "$repo/python/anf/assets/"
+  say "building and installing the Python package (anf) into $venv"
+  rm -f "$repo"/target/wheels/anf-*.whl
+  (cd "$repo/python" && "$venv/bin/maturin" build --release --quiet --interpreter "$venv/bin/python" \
+    --out "$repo/target/wheels")
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps \
+    "$repo"/target/wheels/anf-*.whl
 fi
 
 # 4. Slurm, and the network namespaces of the multi-host tests

@@ -13,6 +13,7 @@
 
 mod gaussian;
 mod histogram;
+mod observations;
 mod permutation;
 mod stream;
 
@@ -25,6 +26,7 @@ pub fn fill_standard_normal(seed: u64, out: &mut [f32]) {
 pub use histogram::{
     FeatureHistogram, FeatureHistograms, HistogramError, HistogramRecorder, InvalidHistogram, MAX_EDGE, file_sha256,
 };
+pub use observations::ObservationStream;
 pub use permutation::{PermutationCache, permutation};
 pub use stream::{NoiseKey, actor_stream};
 

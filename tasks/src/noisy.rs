@@ -4,7 +4,7 @@
 
 use crate::environment::{EnvState, Environment};
 use crate::task::{Step, StepError, Task, TaskSpec};
-use noise::{NoiseConfigError, NoiseKey, NoiseSource, NoiseSpec, actor_stream};
+use noise::{NoiseConfigError, NoiseKey, NoiseSource, NoiseSpec, ObservationStream, actor_stream};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
@@ -18,17 +18,9 @@ use rand::rngs::Xoshiro256PlusPlus;
 /// and never pays for them.
 pub struct NoisyTask<E: Environment = Task> {
     task: E,
-    noise: NoiseSource,
-    stream: u64,
-    next_obs_index: u64,
+    observations: ObservationStream,
     env_steps: u64,
-    permutation: u32,
     reset_rng: Xoshiro256PlusPlus,
-    original: Vec<f32>,
-    obs: Vec<f32>,
-    /// `obs` holds the noisy form of the current `key`.
-    obs_current: bool,
-    key: NoiseKey,
 }
 
 /// A [`NoisyTask`]'s state between two steps ([`NoisyTask::state`]).
@@ -86,20 +78,13 @@ impl<E: Environment> NoisyTask<E> {
         assert_eq!(noise.original_dim(), task.spec().obs_dim, "noise source built for another task");
         let stream = actor_stream(run_seed, actor_id);
         let reset_rng = Xoshiro256PlusPlus::seed_from_u64(stream ^ 0x7265_7365_7473_6565);
-        let (d_og, d_ene) = (noise.original_dim(), noise.noisy_dim());
-        NoisyTask {
-            task,
-            noise,
-            stream,
-            next_obs_index: 0,
-            env_steps: 0,
-            permutation: 0,
-            reset_rng,
-            original: vec![0.0; d_og],
-            obs: vec![0.0; d_ene],
-            obs_current: false,
-            key: NoiseKey { stream, obs_index: 0, permutation: 0 },
-        }
+        NoisyTask { task, observations: ObservationStream::new(noise, stream), env_steps: 0, reset_rng }
+    }
+
+    /// Gives the wrapped task back (to wrap it again with other streams without loading it
+    /// anew).
+    pub fn into_task(self) -> E {
+        self.task
     }
 
     /// The wrapped task's constants (its `obs_dim` is `d_og`).
@@ -109,12 +94,12 @@ impl<E: Environment> NoisyTask<E> {
 
     /// `d_ene`: features of every observation.
     pub fn obs_dim(&self) -> usize {
-        self.noise.noisy_dim()
+        self.observations.noise_source().noisy_dim()
     }
 
     /// The noise source, e.g. to regenerate observations elsewhere.
     pub fn noise_source(&self) -> &NoiseSource {
-        &self.noise
+        self.observations.noise_source()
     }
 
     /// The wrapped task.
@@ -126,7 +111,7 @@ impl<E: Environment> NoisyTask<E> {
     /// `train_steps` training steps: `train_steps / T_p` for a PENE (the
     /// random-action phase counts as 0), always 0 for a plain ENE.
     pub fn permutation_for(&self, train_steps: u64) -> u32 {
-        self.noise.permutation_index(train_steps)
+        self.noise_source().permutation_index(train_steps)
     }
 
     /// Env steps taken over all episodes.
@@ -137,22 +122,18 @@ impl<E: Environment> NoisyTask<E> {
     /// The current noisy observation (generated on the first read after a
     /// step or reset).
     pub fn observation(&mut self) -> &[f32] {
-        if !self.obs_current {
-            self.noise.noisy_observation(&self.original, self.key, &mut self.obs);
-            self.obs_current = true;
-        }
-        &self.obs
+        self.observations.observation()
     }
 
     /// The current observation's original features as `f32` (the compact
     /// form, with [`NoisyTask::key`]).
     pub fn original(&self) -> &[f32] {
-        &self.original
+        self.observations.original()
     }
 
     /// The key of the current observation.
     pub fn key(&self) -> NoiseKey {
-        self.key
+        self.observations.key()
     }
 
     /// Starts an episode with Gym's reset noise from this actor's stream,
@@ -161,7 +142,7 @@ impl<E: Environment> NoisyTask<E> {
     /// environment's: every actor and the evaluation use the one of the run's
     /// training step.
     pub fn reset(&mut self, permutation: u32) -> &[f32] {
-        self.permutation = permutation;
+        self.observations.set_permutation(permutation);
         self.task.reset(&mut self.reset_rng);
         self.emit();
         self.observation()
@@ -170,7 +151,7 @@ impl<E: Environment> NoisyTask<E> {
     /// Starts an episode from an exact state (see [`Task::set_state`]),
     /// shuffled by PENE permutation `permutation`.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64], permutation: u32) -> Result<&[f32], StepError> {
-        self.permutation = permutation;
+        self.observations.set_permutation(permutation);
         self.task.set_state(qpos, qvel)?;
         self.emit();
         Ok(self.observation())
@@ -189,10 +170,10 @@ impl<E: Environment> NoisyTask<E> {
     pub fn state(&self) -> NoisyState {
         NoisyState {
             env: self.task.state(),
-            stream: self.stream,
-            next_obs_index: self.next_obs_index,
+            stream: self.observations.stream(),
+            next_obs_index: self.observations.next_obs_index(),
             env_steps: self.env_steps,
-            permutation: self.permutation,
+            permutation: self.observations.permutation(),
             reset_rng: self.reset_rng.clone(),
         }
     }
@@ -200,29 +181,25 @@ impl<E: Environment> NoisyTask<E> {
     /// Continues exactly from `state`, which must be of this environment's stream (the same
     /// run seed and actor stream) and task.
     pub fn restore(&mut self, state: &NoisyState) -> Result<(), RestoreError> {
-        if state.stream != self.stream {
-            return Err(RestoreError::Stream { saved: state.stream, ours: self.stream });
+        let ours = self.observations.stream();
+        if state.stream != ours {
+            return Err(RestoreError::Stream { saved: state.stream, ours });
         }
         if state.next_obs_index == 0 {
             return Err(RestoreError::NoObservation);
         }
         self.task.restore(&state.env)?;
         self.env_steps = state.env_steps;
-        self.permutation = state.permutation;
+        self.observations.set_permutation(state.permutation);
         self.reset_rng = state.reset_rng.clone();
-        self.next_obs_index = state.next_obs_index - 1;
+        self.observations.set_next_obs_index(state.next_obs_index - 1);
         // The saved observation again, under its own key.
         self.emit();
         Ok(())
     }
 
     fn emit(&mut self) {
-        for (o, &v) in self.original.iter_mut().zip(self.task.observation()) {
-            *o = v as f32;
-        }
-        self.key = NoiseKey { stream: self.stream, obs_index: self.next_obs_index, permutation: self.permutation };
-        self.next_obs_index += 1;
-        self.obs_current = false;
+        self.observations.emit(self.task.observation().iter().map(|&v| v as f32));
     }
 }
 

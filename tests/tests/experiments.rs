@@ -298,6 +298,7 @@ fn shipped_experiments_cite_the_papers_sections_figures_and_tables() {
         ("lockstep-vs-lead", &["Appendix A"]),
         ("sparser-walker-hopper", &["Appendix D.6", "Table 6", "Table 2"]),
         ("humanoid-nf09", &["Section 4", "Figure 6", "Table 2"]),
+        ("full-budget-hc098", &["Section 4", "Figure 5", "Appendix D.7", "Table 7"]),
         ("feature-distributions", &["Appendix E", "Figures 27-30"]),
         ("imitated-noise", &["Section 7", "Figure 11", "Figure 24", "Appendix E", "Figures 27-30"]),
         ("learning-curves-nf098", &["Section 4", "Figure 5"]),

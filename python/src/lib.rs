@@ -1,0 +1,32 @@
+//! `anf._anf`, the native module of the `anf` Python package: anf's tasks and noisy
+//! environments ([`env::Env`], [`vector::VectorEnv`]), its noise over another library's
+//! observations ([`noise::NoiseStreams`]) and its policy files ([`policy::Policy`]), for the
+//! package's gymnasium classes in `python/anf/`.
+//!
+//! It only converts and delegates: every task, noise feature and action comes from the crates
+//! anf's own processes use (`tasks`, `noise`, `params`, `agents`), so the Python side gets
+//! their bits. Not here: learning, processes, transports; nor anything gymnasium-specific
+//! (spaces, seeding, registration), which is the Python package's.
+
+mod convert;
+mod core;
+mod env;
+mod errors;
+mod noise;
+mod options;
+mod policy;
+mod vector;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _anf(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<env::Env>()?;
+    m.add_class::<vector::VectorEnv>()?;
+    m.add_class::<noise::NoiseStreams>()?;
+    m.add_class::<policy::Policy>()?;
+    m.add("EVAL_ACTOR_ID", runconfig::EVAL_ACTOR_ID)?;
+    m.add("TASKS", taskspec::TaskName::ALL.map(|t| t.id()).to_vec())?;
+    m.add("EPISODE_STEPS", taskspec::EPISODE_STEPS)?;
+    Ok(())
+}
