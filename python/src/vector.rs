@@ -118,12 +118,18 @@ struct Vector<T> {
 }
 
 impl<T: ObsElement> Vector<T> {
-    fn pool(&mut self) -> PyResult<Option<&rayon::ThreadPool>> {
+    /// Starts the env threads (in this process) if there are to be any.
+    fn ensure_pool(&mut self) -> PyResult<()> {
         if self.threads < 2 {
-            return Ok(None);
+            return Ok(());
         }
         let pid = std::process::id();
         if self.pool.as_ref().is_none_or(|(made_in, _)| *made_in != pid) {
+            if let Some((_, inherited)) = self.pool.take() {
+                // A forked child's copy: its threads do not exist here, and dropping it would
+                // signal them through locks one of them may have held at the fork.
+                std::mem::forget(inherited);
+            }
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(self.threads)
                 .thread_name(|i| format!("anf-env-{i}"))
@@ -131,7 +137,7 @@ impl<T: ObsElement> Vector<T> {
                 .map_err(|e| value_error(format!("cannot start {} env threads: {e}", self.threads)))?;
             self.pool = Some((pid, pool));
         }
-        Ok(self.pool.as_ref().map(|(_, pool)| pool))
+        Ok(())
     }
 
     /// The observations as a fresh array, or written into the reused one.
@@ -187,10 +193,7 @@ impl<T: ObsElement> Vector<T> {
         let started = Instant::now();
         let per_thread = n.div_ceil(self.threads.max(1));
         let (slots, actions) = (&mut self.slots, &self.actions);
-        let pool = match &self.pool {
-            Some((pid, pool)) if *pid == std::process::id() => Some(pool),
-            _ => None,
-        };
+        let pool = self.pool.as_ref().map(|(_, pool)| pool);
         let result = py.detach(|| {
             let work = |(i, ((slot, action), row)): Work<'_, T>| slot.step(mode, action, row).map_err(|e| (i, e));
             match pool {
@@ -244,12 +247,12 @@ trait Envs: Send {
 
 impl<T: ObsElement> Envs for Vector<T> {
     fn reset<'py>(&mut self, py: Python<'py>, seeds: Vec<Option<u64>>, mask: Vec<bool>) -> PyResult<Bound<'py, PyAny>> {
-        self.pool()?;
+        self.ensure_pool()?;
         Vector::reset(self, py, seeds, mask)
     }
 
     fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
-        self.pool()?;
+        self.ensure_pool()?;
         Vector::step(self, py, actions)
     }
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import time
 from typing import Any
 
 import gymnasium as gym
@@ -128,3 +131,29 @@ def test_seeds_per_env_and_one_seed_agree() -> None:
     c, _ = vec.reset(seed=[10, None, 12])
     assert c[0].tobytes() == a[0].tobytes() and c[2].tobytes() == a[2].tobytes()
     assert c[1].tobytes() != a[1].tobytes(), "env 1 went on with its stream"
+
+
+def test_a_forked_child_steps_its_copy_of_the_vector_env(seed: int) -> None:
+    """A forked child has none of its parent's threads: the env starts its own, rather than
+    waiting forever for threads that are not there."""
+    vec = anf.make_vec("Hopper-v3", 4, num_threads=2, noise_fraction=0.5)
+    vec.reset(seed=seed)
+    vec.step(np.zeros((4, 3)))
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: one step, its observations to the parent
+        try:
+            os.write(write, vec.step(np.zeros((4, 3)))[0].tobytes())
+        finally:
+            os._exit(0)
+    os.close(write)
+    deadline = time.monotonic() + 60
+    while os.waitpid(pid, os.WNOHANG) == (0, 0):
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            pytest.fail("the forked child's step did not return within 60 s")
+        time.sleep(0.05)
+    with os.fdopen(read, "rb") as pipe:
+        child = pipe.read()
+    assert child == vec.step(np.zeros((4, 3)))[0].tobytes(), "the child steps exactly as the parent"
