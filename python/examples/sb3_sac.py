@@ -2,7 +2,7 @@
 
 Needs ``pip install stable-baselines3`` (and so PyTorch), which anf does not.
 
-    .venv/bin/python python/examples/sb3_sac.py --task HalfCheetah-v3 --noise-fraction 0.9 --steps 30000
+    python python/examples/sb3_sac.py --task HalfCheetah-v3 --noise-fraction 0.9 --steps 30000
 """
 
 from __future__ import annotations
@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import time
 
+import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
 
 import anf
 
@@ -22,14 +24,16 @@ def main() -> None:
     parser.add_argument("--noise-fraction", type=float, default=0.9, help="n_f in [0, 1)")
     parser.add_argument("--steps", type=int, default=30_000, help="env steps, the first 5000 random")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="PyTorch's CPU threads")
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
 
     env = anf.make(args.task, noise_fraction=args.noise_fraction)
-    model = SAC("MlpPolicy", env, learning_starts=5_000, seed=args.seed, device="cpu", verbose=0)
+    model = SAC("MlpPolicy", env, learning_starts=5_000, seed=args.seed, device="cpu", verbose=1)
     start = time.perf_counter()
     model.learn(total_timesteps=args.steps)
     elapsed = time.perf_counter() - start
-    eval_env = anf.make(args.task, noise_fraction=args.noise_fraction)
+    eval_env = Monitor(anf.make(args.task, noise_fraction=args.noise_fraction))
     eval_env.reset(seed=args.seed + 1000)
     mean, std = evaluate_policy(model, eval_env, n_eval_episodes=5, deterministic=True)
     print(
