@@ -15,9 +15,15 @@ from gymnasium.vector import AutoresetMode
 import anf
 
 N = 4
-# Hopper falls within tens of steps under random actions, and a time limit of 40 truncates the
-# others: both episode ends occur many times in 300 steps.
+# Hopper falls within tens of steps under random actions, and gentle ones (env 0's) keep it up
+# until a time limit of 40 truncates the episode: both episode ends occur many times in 300 steps.
 OPTIONS: dict[str, Any] = {"noise_fraction": 0.8, "permute_every": 25, "max_episode_steps": 40}
+
+
+def random_actions(seed: int, steps: int) -> np.ndarray:
+    actions = np.random.default_rng(seed).uniform(-1, 1, size=(steps, N, 3)).astype(np.float32)
+    actions[:, 0] *= 0.05
+    return actions
 
 
 def by_hand(mode: AutoresetMode, seed: int, actions: np.ndarray) -> list[tuple[Any, ...]]:
@@ -74,7 +80,7 @@ def assert_same(a: list[tuple[Any, ...]], b: list[tuple[Any, ...]]) -> None:
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 @pytest.mark.parametrize("threads", [1, 3])
 def test_the_vector_env_steps_as_single_envs_by_hand(mode: AutoresetMode, threads: int, seed: int) -> None:
-    actions = np.random.default_rng(seed).uniform(-1, 1, size=(300, N, 3)).astype(np.float32)
+    actions = random_actions(seed, 300)
     vec = anf.make_vec("Hopper-v3", N, num_threads=threads, autoreset_mode=mode, **OPTIONS)
     assert vec.metadata["autoreset_mode"] == mode
     got, expected = vectorised(vec, seed, actions), by_hand(mode, seed, actions)
@@ -86,7 +92,7 @@ def test_the_vector_env_steps_as_single_envs_by_hand(mode: AutoresetMode, thread
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 def test_the_vector_env_matches_gymnasiums_sync_vector_env(mode: AutoresetMode, seed: int) -> None:
-    actions = np.random.default_rng(seed).uniform(-1, 1, size=(200, N, 3)).astype(np.float32)
+    actions = random_actions(seed, 200)
     ours = anf.make_vec("Hopper-v3", N, num_threads=2, autoreset_mode=mode, **OPTIONS)
     theirs = gym.vector.SyncVectorEnv([lambda: anf.make("Hopper-v3", **OPTIONS) for _ in range(N)], autoreset_mode=mode)
     assert ours.observation_space == theirs.observation_space
