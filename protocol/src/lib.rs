@@ -3,8 +3,9 @@
 //! **For**: the versioned `#[repr(C)]` payloads that cross process and host
 //! boundaries ([`wire`]: plain old data, sent as their bytes), their encoders,
 //! decoders and validation ([`TransitionView`], [`ParamsSnapshot`],
-//! [`EnvSpec`] with the comparison every actor makes at start), and the run's
-//! name ([`RunId`]).
+//! [`EnvSpec`] with the comparison every actor makes at start), the run's
+//! name ([`RunId`]), and what the launcher and a remote host's agent tell each
+//! other ([`agent`]: JSON states, reconciled on both sides).
 //! **Not for**: moving them. The shared-memory transport (`transport-shm`,
 //! iceoryx2) and the network one (`transport-zenoh`) carry these records;
 //! this crate knows no transport, and nothing of learning, environments,
@@ -17,6 +18,7 @@
 //! so the handshake always meets; a transport refuses to pair records whose
 //! [`wire::Record::TYPE_NAME`] differs.
 
+pub mod agent;
 pub mod wire;
 
 mod env_spec;
