@@ -14,12 +14,14 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use transport_zenoh::control::{AgentCommand, AgentControl, AgentEvent, Incoming, StartKind};
+use supervision::agent::{AgentActors, Processes};
+use supervision::{AgentCommand, StartKind};
+use transport_zenoh::control::{AgentControl, Incoming};
 
 /// The longest first line the agent reads: a run config and three PEM files.
 const BUNDLE_LIMIT: u64 = 16 << 20;
-/// How long a stopped actor may take to flush before it is killed.
-const STOP_GRACE: Duration = Duration::from_secs(10);
+/// How often the agent reports its state when nothing changes (and beats).
+const REPORT_EVERY: Duration = Duration::from_secs(1);
 
 /// Options of `anf agent`.
 #[derive(Debug, Args)]
@@ -44,6 +46,9 @@ pub struct Bundle {
     pub run_id: String,
     /// The learner's address.
     pub endpoint: std::net::SocketAddr,
+    /// Which launch of this host's agent it is (1, 2, ...): an agent of an earlier launch that
+    /// is still up stops when it learns of a later one.
+    pub launch: u32,
     /// The run's `config.json`.
     pub config: runconfig::TrainConfig,
     /// PEM text of the run's CA certificate.
@@ -74,14 +79,6 @@ fn remove_dead_agents_folders(temp: &Path) -> Vec<PathBuf> {
         // One that cannot be removed (another user's) is left alone.
         .filter(|path| std::fs::remove_dir_all(path).is_ok())
         .collect()
-}
-
-/// One of the agent's actor processes.
-struct Running {
-    actor_id: u32,
-    generation: u32,
-    child: Child,
-    stop_sent: Option<Instant>,
 }
 
 /// Reads the bundle (its first line) and watches stdin for its end on a thread of its own.
@@ -142,7 +139,10 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
             for removed in remove_dead_agents_folders(&std::env::temp_dir()) {
                 eprintln!("agent {}: removed {} (its agent was killed)", args.host, removed.display());
             }
-            (std::env::temp_dir().join(format!("{AGENT_FOLDER}{}-{}", run_id.as_str(), args.host)), true)
+            (
+                std::env::temp_dir().join(format!("{AGENT_FOLDER}{}-{}-{}", run_id.as_str(), args.host, bundle.launch)),
+                true,
+            )
         }
     };
     let tls = set_up(&work, &bundle, &name)?;
@@ -156,15 +156,47 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
     };
     let mut control = AgentControl::open(&run_id, bundle.endpoint, &tls, &args.host)
         .with_context(|| format!("agent {} cannot join run {} at {}", args.host, run_id.as_str(), bundle.endpoint))?;
-    control.report(&AgentEvent::Ready { host: args.host.clone() })?;
-    eprintln!("agent {}: joined run {} at {}", args.host, run_id.as_str(), bundle.endpoint);
-    let outcome = supervise(&args.host, &mut control, &lifeline_closed, |actor_id, generation, start| {
-        let mut command = Command::new(&actor_bin);
+    eprintln!("agent {}: joined run {} at {} (launch {})", args.host, run_id.as_str(), bundle.endpoint, bundle.launch);
+    let processes = ActorProcesses {
+        actor_bin,
+        work: work.clone(),
+        run_id: run_id.as_str().to_owned(),
+        endpoint: bundle.endpoint.to_string(),
+        tls_dir: tls.ca.parent().unwrap_or(&work).to_owned(),
+        name,
+    };
+    let host_timeout = bundle.config.system.remote.as_ref().map_or(30, |r| r.host_timeout_secs);
+    let actors =
+        AgentActors::new(&args.host, bundle.launch, processes, Duration::from_secs(host_timeout), Instant::now());
+    let outcome = supervise(&args.host, &mut control, &lifeline_closed, actors);
+    if temporary {
+        // Only this agent's own folder; a failed removal leaves files of a finished run.
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    outcome
+}
+
+/// How the agent starts its actors.
+struct ActorProcesses {
+    actor_bin: PathBuf,
+    work: PathBuf,
+    run_id: String,
+    endpoint: String,
+    tls_dir: PathBuf,
+    name: String,
+}
+
+impl Processes for ActorProcesses {
+    type Child = Child;
+
+    fn spawn(&mut self, actor_id: u32, generation: u32, start: StartKind) -> Result<Child, String> {
+        let mut command = Command::new(&self.actor_bin);
         command
-            .args(["--run-dir".as_ref(), work.as_os_str()])
-            .args(["--run-id", run_id.as_str(), "--connect", &bundle.endpoint.to_string()])
-            .args(["--tls-dir".as_ref(), tls.ca.parent().unwrap_or(&work).as_os_str()])
-            .args(["--tls-name", &name, "--actor-id", &actor_id.to_string(), "--generation", &generation.to_string()])
+            .args(["--run-dir".as_ref(), self.work.as_os_str()])
+            .args(["--run-id", &self.run_id, "--connect", &self.endpoint])
+            .args(["--tls-dir".as_ref(), self.tls_dir.as_os_str()])
+            .args(["--tls-name", &self.name, "--actor-id", &actor_id.to_string()])
+            .args(["--generation", &generation.to_string()])
             .stdin(Stdio::null());
         match start {
             StartKind::Fresh => {}
@@ -176,99 +208,73 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
             }
         }
         experiment::end_with_parent(&mut command);
-        command.spawn().with_context(|| format!("cannot start {}", actor_bin.display()))
-    });
-    if temporary {
-        // Only this agent's own folder; a failed removal leaves files of a finished run.
-        let _ = std::fs::remove_dir_all(&work);
+        command.spawn().map_err(|e| format!("cannot start {}: {e}", self.actor_bin.display()))
     }
-    outcome
+
+    fn pid(&self, child: &Child) -> u32 {
+        child.id()
+    }
+
+    fn terminate(&mut self, child: &Child) {
+        // An actor that exited already has nothing to terminate.
+        let _ = rustix::process::kill_process(rustix::process::Pid::from_child(child), rustix::process::Signal::TERM);
+    }
+
+    fn kill(&mut self, child: &Child) {
+        let _ = rustix::process::kill_process(rustix::process::Pid::from_child(child), rustix::process::Signal::KILL);
+    }
+
+    fn exited(&mut self, child: &mut Child) -> Option<(Option<i32>, Option<i32>)> {
+        use std::os::unix::process::ExitStatusExt;
+        // A child that cannot be waited for is looked at again on the next tick.
+        let status = child.try_wait().ok()??;
+        Some((status.code(), status.signal()))
+    }
 }
 
-/// Runs the launcher's commands until it stops the run or goes away.
+/// Runs the launcher's assignments until it stops the run, another launch of this host takes
+/// over, or the lifeline closes; reports the actors' state every second and at every change.
 fn supervise(
     host: &str,
     control: &mut AgentControl,
     lifeline_closed: &AtomicBool,
-    spawn: impl Fn(u32, u32, StartKind) -> anyhow::Result<Child>,
+    mut actors: AgentActors<ActorProcesses>,
 ) -> anyhow::Result<()> {
-    let mut running: Vec<Running> = Vec::new();
-    let mut stopping: Option<Instant> = None;
-    let mut last_beat = Instant::now() - Duration::from_secs(1);
+    let mut last_report: Option<Instant> = None;
     loop {
+        let now = Instant::now();
         for message in control.receive(Duration::from_millis(100)) {
             match message {
-                Incoming::Command(AgentCommand::Start { actor_id, generation, start }) if stopping.is_none() => {
-                    // An older generation of it still runs here (its host was taken for lost
-                    // while it ran): it stops, so one generation of an actor steps at a time.
-                    for old in running.iter_mut().filter(|a| a.actor_id == actor_id && a.stop_sent.is_none()) {
-                        terminate(&old.child);
-                        old.stop_sent = Some(Instant::now());
-                    }
-                    let child = spawn(actor_id, generation, start)?;
-                    let pid = child.id();
-                    eprintln!("agent {host}: actor {actor_id} starts as generation {generation} (pid {pid})");
-                    control.report(&AgentEvent::Started { host: host.to_owned(), actor_id, generation, pid })?;
-                    running.push(Running { actor_id, generation, child, stop_sent: None });
+                Incoming::Command(AgentCommand::Assign(assignment)) => {
+                    actors.assign(&assignment, now).map_err(anyhow::Error::msg)?;
+                    last_report = None;
                 }
-                Incoming::Command(AgentCommand::StopActor { actor_id }) => {
-                    for actor in running.iter_mut().filter(|a| a.actor_id == actor_id && a.stop_sent.is_none()) {
-                        terminate(&actor.child);
-                        actor.stop_sent = Some(Instant::now());
-                    }
-                }
-                Incoming::Command(AgentCommand::Stop) | Incoming::Stop => {
-                    stopping.get_or_insert_with(Instant::now);
-                }
+                Incoming::Command(AgentCommand::Stop) | Incoming::Stop => actors.stop_all(now),
                 Incoming::Refused(why) => eprintln!("agent {host}: refused a message: {why}"),
                 _ => {}
             }
         }
         if lifeline_closed.load(Ordering::Relaxed) || transport_zenoh::signals::termination_requested() {
-            stopping.get_or_insert_with(Instant::now);
+            actors.stop_all(now);
         }
-        if stopping.is_some() {
-            for actor in running.iter_mut().filter(|a| a.stop_sent.is_none()) {
-                terminate(&actor.child);
-                actor.stop_sent = Some(Instant::now());
-            }
+        if actors.tick(now) {
+            last_report = None;
         }
-        let mut exited = Vec::new();
-        for (i, actor) in running.iter_mut().enumerate() {
-            if let Some(status) = actor.child.try_wait()? {
-                exited.push((i, status));
-            } else if actor.stop_sent.is_some_and(|t| t.elapsed() > STOP_GRACE) {
-                let _ = actor.child.kill();
-            }
+        for note in actors.take_notes() {
+            eprintln!("agent {host}: {note}");
         }
-        for (i, status) in exited.into_iter().rev() {
-            use std::os::unix::process::ExitStatusExt;
-            let actor = running.remove(i);
-            eprintln!("agent {host}: actor {} (generation {}) ended: {status}", actor.actor_id, actor.generation);
-            // The launcher may be gone already when the run stops.
-            let _ = control.report(&AgentEvent::Exited {
-                host: host.to_owned(),
-                actor_id: actor.actor_id,
-                generation: actor.generation,
-                code: status.code(),
-                signal: status.signal(),
-            });
+        if last_report.is_none_or(|t| now.saturating_duration_since(t) >= REPORT_EVERY) {
+            // A state or beat that cannot be sent (a link down) is repeated at the next.
+            let _ = control.report(&actors.state());
+            let _ = control.beat();
+            last_report = Some(now);
         }
-        if stopping.is_some() && running.is_empty() {
+        if actors.done() {
+            let _ = control.report(&actors.state());
             eprintln!("agent {host}: stopped");
             return Ok(());
         }
-        if last_beat.elapsed() >= Duration::from_secs(1) {
-            // A beat that cannot be sent (a link down) is repeated at the next.
-            let _ = control.beat();
-            last_beat = Instant::now();
-        }
     }
-}
-
-fn terminate(child: &Child) {
-    // An actor that exited already has nothing to terminate.
-    let _ = rustix::process::kill_process(rustix::process::Pid::from_child(child), rustix::process::Signal::TERM);
 }
 
 #[cfg(test)]

@@ -8,7 +8,9 @@ use noise::{NoiseFraction, NoiseSpec};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 use transport::{ParamsSink, ParamsSource, ProgressSource, RunDims};
-use transport_zenoh::{RemoteActor, RemoteLearner, TlsFiles, ZenohActor, ZenohLearner, certificate_name};
+use transport_zenoh::{
+    HostMember, Members, RemoteActor, RemoteLearner, TlsFiles, ZenohActor, ZenohLearner, certificate_name,
+};
 
 fn words(s: &str) -> Vec<String> {
     s.split_whitespace().map(str::to_owned).collect()
@@ -140,7 +142,14 @@ fn params_path() -> anyhow::Result<()> {
         run_id: run_id.clone(),
         listen,
         tls: TlsFiles::in_dir(dir.path(), &certificate_name("learner", None)),
-        admitted: vec![certificate_name("agent", Some("bench"))],
+        members: Members {
+            launcher: None,
+            hosts: vec![HostMember {
+                host: "bench".into(),
+                certificate: certificate_name("agent", Some("bench")),
+                actors: vec![0],
+            }],
+        },
         every_version: true,
         params_interval: Duration::ZERO,
     };

@@ -8,6 +8,7 @@ mod bench_remote;
 mod env_cmd;
 mod experiment_cmd;
 mod heartbeats;
+mod launcher_log;
 mod options;
 mod progress_view;
 mod remote;

@@ -44,9 +44,14 @@ impl ProgressView {
         ));
     }
 
-    /// Prints `line` above the bar.
+    /// Prints `line` above the bar, or on stderr when there is no bar (stderr is a file, as
+    /// in a Slurm job, where indicatif would drop it).
     pub fn println(&self, line: &str) {
-        self.bar.println(line);
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
     }
 
     /// Removes the bar.

@@ -1,11 +1,13 @@
-//! Actors on other hosts, seen from the launcher: the run's certificates, one agent per host
+//! Actors on other hosts, seen from the launcher: the run's certificates, each host's agent
 //! started through the launch command (ssh, srun or the site's own) with the run's bundle on
-//! its stdin, what the agents report, remote heartbeats, and which hosts are up.
+//! its stdin, the control plane (assignments out; agents' states and remote heartbeats in),
+//! and the launch commands' ends. What to do about any of it is `supervision::Fleet`'s.
 
 use crate::agent_cmd::Bundle;
 use crate::heartbeats::HeartbeatWatch;
-use crate::supervisor::LauncherLog;
+use crate::launcher_log::{LauncherLog, describe};
 use anyhow::{Context, bail};
+use protocol::agent::{AgentCommand, AgentState, Assignment};
 use protocol::{Role, RunId};
 use runconfig::{RemoteConfig, TrainConfig};
 use std::io::Write;
@@ -13,47 +15,55 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::time::{Duration, Instant};
 use transport_zenoh::TlsFiles;
-use transport_zenoh::control::{AgentCommand, AgentEvent, Incoming, LauncherControl, StartKind};
+use transport_zenoh::control::{Incoming, LauncherControl};
 
-/// What happened on a remote host that the supervisor acts on.
+/// Lines of an agent's log quoted when its launch fails.
+const LOG_TAIL_LINES: usize = 3;
+
+/// What arrived from the remote hosts.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum HostEvent {
-    /// The agent of this host joined and takes commands.
-    Ready(String),
-    /// An actor process ended on its host.
-    Exited {
-        /// The actor.
-        actor_id: u32,
-        /// Its generation.
-        generation: u32,
-        /// Exit code 0: it finished.
-        success: bool,
-        /// How it ended, for the log.
+    /// An agent's state.
+    State(AgentState),
+    /// The launch command `launch` of `host` ended.
+    LaunchEnded {
+        /// The host.
+        host: String,
+        /// Its launch.
+        launch: u32,
+        /// How it ended, and what it was.
         how: String,
+        /// The end of the agent's log.
+        log_tail: String,
     },
-    /// The host has been gone for the host timeout: its actors must run elsewhere.
-    Lost(String),
+}
+
+/// One launch of a host's agent.
+struct Launch {
+    number: u32,
+    child: Child,
+    /// Its lifeline: kept open while the run goes on.
+    stdin: Option<ChildStdin>,
+    command: String,
+    ended: bool,
 }
 
 /// One remote host.
 struct Host {
     name: String,
-    launch: Child,
-    /// Its lifeline: kept open while the run goes on.
-    stdin: Option<ChildStdin>,
-    ready: bool,
-    /// Since when its agent is missing: not joined yet, its token vanished or its launch
-    /// command ended.
-    gone_since: Option<Instant>,
-    lost: bool,
+    bundle: Bundle,
+    log: PathBuf,
+    launches: Vec<Launch>,
 }
 
 /// The run's remote hosts.
 pub struct RemoteHosts {
     control: LauncherControl,
+    remote: RemoteConfig,
     hosts: Vec<Host>,
-    timeout: Duration,
     logs: PathBuf,
+    /// Lines for `launcher.log` from calls that have no log at hand (the fleet's `Remote`).
+    pending_notes: Vec<String>,
 }
 
 /// The folder of the run's certificates, made for this launch unless the user gave theirs.
@@ -100,17 +110,30 @@ fn launch_command(remote: &RemoteConfig, host: &str) -> Command {
     }
 }
 
+/// A command as a person would type it.
+fn shown(command: &Command) -> String {
+    std::iter::once(command.get_program())
+        .chain(command.get_args())
+        .map(|w| {
+            let w = w.to_string_lossy();
+            if w.contains(' ') || w.is_empty() { quoted(&w) } else { w.into_owned() }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The last lines of `path`, on one line.
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(LOG_TAIL_LINES)..].join(" / ")
+}
+
 impl RemoteHosts {
-    /// Joins the run's control plane at the learner's router and starts every host's agent
-    /// with the run's bundle on its stdin.
-    pub fn start(
-        config: &TrainConfig,
-        run_id: &RunId,
-        tls_dir: &Path,
-        logs: &Path,
-        log: &mut LauncherLog,
-    ) -> anyhow::Result<RemoteHosts> {
-        let remote = config.system.remote.as_ref().context("a run without remote hosts")?;
+    /// Joins the run's control plane at the learner's router; the agents are launched by the
+    /// fleet ([`supervision::Remote::launch`]).
+    pub fn open(config: &TrainConfig, run_id: &RunId, tls_dir: &Path, logs: &Path) -> anyhow::Result<RemoteHosts> {
+        let remote = config.system.remote.clone().context("a run without remote hosts")?;
         let endpoint = remote.listen_address()?;
         let launcher_tls = TlsFiles::in_dir(tls_dir, &transport_zenoh::certificate_name("launcher", None));
         let control =
@@ -123,129 +146,80 @@ impl RemoteHosts {
             let bundle = Bundle {
                 run_id: run_id.as_str().to_owned(),
                 endpoint,
+                launch: 0,
                 config: config.clone(),
                 ca: read(&files.ca)?,
                 certificate: read(&files.certificate)?,
                 key: read(&files.key)?,
             };
-            let log_path = logs.join(format!("agent-{}.log", host.name));
-            let file = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&log_path)
-                .with_context(|| format!("cannot open {}", log_path.display()))?;
-            let mut command = launch_command(remote, &host.name);
-            command.stdin(Stdio::piped()).stdout(file.try_clone()?).stderr(file);
-            experiment::end_with_parent(&mut command);
-            let mut launch =
-                command.spawn().with_context(|| format!("cannot start the agent of {} ({:?})", host.name, command))?;
-            let mut stdin = launch.stdin.take().context("the launch command's stdin")?;
-            let line = serde_json::to_string(&bundle).expect("bundles serialise") + "\n";
-            // A launch command that died at once shows as a lost host.
-            let _ = stdin.write_all(line.as_bytes()).and_then(|()| stdin.flush());
-            log.note(&format!("agent of {} starts ({:?}), log {}", host.name, command, log_path.display()));
-            hosts.push(Host {
-                name: host.name.clone(),
-                launch,
-                stdin: Some(stdin),
-                ready: false,
-                // A host that does not join within the timeout (a slow ssh, a Slurm step
-                // still queued) is lost until it does: the run goes on meanwhile.
-                gone_since: Some(Instant::now()),
-                lost: false,
-            });
+            let log = logs.join(format!("agent-{}.log", host.name));
+            hosts.push(Host { name: host.name.clone(), bundle, log, launches: Vec::new() });
         }
-        Ok(RemoteHosts {
-            control,
-            hosts,
-            timeout: Duration::from_secs(remote.host_timeout_secs),
-            logs: logs.to_owned(),
-        })
+        Ok(RemoteHosts { control, remote, hosts, logs: logs.to_owned(), pending_notes: Vec::new() })
     }
 
-    /// Whether `host`'s agent takes commands.
-    pub fn is_ready(&self, host: &str) -> bool {
-        self.hosts.iter().any(|h| h.name == host && h.ready && !h.lost)
-    }
-
-    /// Asks `host`'s agent to start actor `actor_id` as `generation`.
-    pub fn start_actor(&self, host: &str, actor_id: u32, generation: u32, start: StartKind) -> anyhow::Result<()> {
-        self.control.command(host, &AgentCommand::Start { actor_id, generation, start })?;
+    fn start_launch(&mut self, host: &str, number: u32) -> anyhow::Result<()> {
+        let remote = &self.remote;
+        let host = self.hosts.iter_mut().find(|h| h.name == host).context("not a host of the run")?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&host.log)
+            .with_context(|| format!("cannot open {}", host.log.display()))?;
+        let mut command = launch_command(remote, &host.name);
+        command.stdin(Stdio::piped()).stdout(file.try_clone()?).stderr(file);
+        experiment::end_with_parent(&mut command);
+        let text = shown(&command);
+        let mut child = command.spawn().with_context(|| format!("cannot run `{text}`"))?;
+        let mut stdin = child.stdin.take().context("the launch command's stdin")?;
+        host.bundle.launch = number;
+        let line = serde_json::to_string(&host.bundle).expect("bundles serialise") + "\n";
+        // A launch command that died at once is reported through its exit.
+        let _ = stdin.write_all(line.as_bytes()).and_then(|()| stdin.flush());
+        self.pending_notes.push(format!(
+            "the agent of {} is started by `{text}` (launch {number}; log {})",
+            host.name,
+            host.log.display()
+        ));
+        host.launches.push(Launch { number, child, stdin: Some(stdin), command: text, ended: false });
         Ok(())
     }
 
-    /// Asks `host`'s agent to stop actor `actor_id` (terminated, then killed after a grace).
-    pub fn stop_actor(&self, host: &str, actor_id: u32) -> anyhow::Result<()> {
-        self.control.command(host, &AgentCommand::StopActor { actor_id })?;
-        Ok(())
-    }
-
-    /// Takes what arrived: remote heartbeats go to `heartbeats`, the rest is returned.
+    /// Takes what arrived and which launch commands ended: remote heartbeats go to
+    /// `heartbeats`, the rest is returned.
     pub fn poll(&mut self, heartbeats: &mut HeartbeatWatch, log: &mut LauncherLog) -> anyhow::Result<Vec<HostEvent>> {
+        for line in self.pending_notes.drain(..) {
+            log.note(&line);
+        }
         let mut events = Vec::new();
         for message in self.control.receive(Duration::ZERO) {
             match message {
-                Incoming::Heartbeat(who, beat) => {
+                Incoming::Heartbeat(who, _) => {
                     if let Some(id) = who.strip_prefix("actor/").and_then(|id| id.parse().ok()) {
                         heartbeats.beat((Role::Actor, id));
                     }
-                    let _ = beat;
                 }
-                Incoming::Liveness(liveness) => {
-                    if let Some(name) = liveness.who.strip_prefix("agent/")
-                        && let Some(host) = self.hosts.iter_mut().find(|h| h.name == name)
-                    {
-                        if liveness.alive && host.lost && host.ready {
-                            // Back after it was lost (a partition healed): its actors move home.
-                            host.lost = false;
-                            host.gone_since = None;
-                            log.note(&format!("the agent of {name} is back"));
-                            events.push(HostEvent::Ready(name.to_owned()));
-                        } else if liveness.alive {
-                            host.gone_since = None;
-                        } else if host.gone_since.is_none() {
-                            log.note(&format!("the agent of {name} is gone (its liveliness token vanished)"));
-                            host.gone_since = Some(Instant::now());
-                        }
-                    }
-                }
-                Incoming::Agent(AgentEvent::Ready { host: name }) => {
-                    if let Some(host) = self.hosts.iter_mut().find(|h| h.name == name && !h.ready) {
-                        host.ready = true;
-                        host.lost = false;
-                        host.gone_since = None;
-                        log.note(&format!("the agent of {name} joined"));
-                        events.push(HostEvent::Ready(name));
-                    }
-                }
-                Incoming::Agent(AgentEvent::Started { host, actor_id, generation, pid }) => {
-                    log.note(&format!("actor {actor_id} generation {generation} runs on {host} as pid {pid}"));
-                }
-                Incoming::Agent(AgentEvent::Exited { host, actor_id, generation, code, signal }) => {
-                    let how = match (code, signal) {
-                        (Some(code), _) => format!("exit code {code} on {host}"),
-                        (None, Some(signal)) => format!("signal {signal} on {host}"),
-                        _ => format!("an unknown status on {host}"),
-                    };
-                    events.push(HostEvent::Exited { actor_id, generation, success: code == Some(0), how });
-                }
+                Incoming::Agent(state) => events.push(HostEvent::State(state)),
                 Incoming::Refused(why) => log.note(&format!("refused a control message: {why}")),
-                Incoming::Stop | Incoming::Command(_) => {}
+                Incoming::Liveness(_) | Incoming::Stop | Incoming::Command(_) => {}
             }
         }
-        for host in self.hosts.iter_mut().filter(|h| !h.lost) {
-            if host.gone_since.is_none() && matches!(host.launch.try_wait(), Ok(Some(_))) {
-                log.note(&format!("the launch command of {}'s agent ended", host.name));
-                host.gone_since = Some(Instant::now());
+        for host in &mut self.hosts {
+            for launch in host.launches.iter_mut().filter(|l| !l.ended) {
+                if let Some(status) = launch.child.try_wait()? {
+                    launch.ended = true;
+                    launch.stdin = None;
+                    events.push(HostEvent::LaunchEnded {
+                        host: host.name.clone(),
+                        launch: launch.number,
+                        how: format!("{} (`{}`)", describe(status), launch.command),
+                        log_tail: log_tail(&host.log),
+                    });
+                }
             }
-            if host.gone_since.is_some_and(|t| t.elapsed() >= self.timeout) {
-                host.lost = true;
-                log.note(&format!(
-                    "{} has been gone for {:?}: its actors are placed elsewhere",
-                    host.name, self.timeout
-                ));
-                events.push(HostEvent::Lost(host.name.clone()));
-            }
+            // What ended is reaped; the newest launch is kept.
+            let newest = host.launches.iter().map(|l| l.number).max();
+            host.launches.retain(|l| !l.ended || Some(l.number) == newest);
         }
         self.control.refresh()?;
         Ok(events)
@@ -261,21 +235,41 @@ impl RemoteHosts {
             let _ = self.control.command(&host.name, &AgentCommand::Stop);
             // The end of its lifeline stops an agent that the network no longer reaches (the
             // learner's router is gone once the learner has exited).
-            host.stdin = None;
+            for launch in &mut host.launches {
+                launch.stdin = None;
+            }
         }
+        let running = |hosts: &mut Vec<Host>| {
+            hosts.iter_mut().flat_map(|h| h.launches.iter_mut()).any(|l| matches!(l.child.try_wait(), Ok(None)))
+        };
         let deadline = Instant::now() + grace;
-        while Instant::now() < deadline && self.hosts.iter_mut().any(|h| matches!(h.launch.try_wait(), Ok(None))) {
+        while Instant::now() < deadline && running(&mut self.hosts) {
             let _ = self.control.refresh();
             std::thread::sleep(Duration::from_millis(100));
         }
         for host in &mut self.hosts {
-            if matches!(host.launch.try_wait(), Ok(None)) {
-                log.note(&format!("the agent of {} did not stop in time; ending its launch command", host.name));
-                let _ = host.launch.kill();
-                let _ = host.launch.wait();
+            for launch in &mut host.launches {
+                if matches!(launch.child.try_wait(), Ok(None)) {
+                    log.note(&format!("the agent of {} did not stop in time; ending its launch command", host.name));
+                    let _ = launch.child.kill();
+                    let _ = launch.child.wait();
+                }
             }
         }
         log.note(&format!("remote hosts stopped (agent logs in {})", self.logs.display()));
+    }
+}
+
+impl supervision::Remote for RemoteHosts {
+    fn assign(&mut self, host: &str, assignment: &Assignment) {
+        // A command that cannot be sent now is sent again within a second.
+        if let Err(e) = self.control.command(host, &AgentCommand::Assign(assignment.clone())) {
+            self.pending_notes.push(format!("could not send {host} its assignment: {e}"));
+        }
+    }
+
+    fn launch(&mut self, host: &str, launch: u32) -> Result<(), String> {
+        self.start_launch(host, launch).map_err(|e| format!("{e:#}"))
     }
 }
 

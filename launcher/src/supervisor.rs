@@ -1,20 +1,24 @@
 //! The processes of one launch of a run and their supervision: start the learner and wait
-//! until it has set up the run, start the evaluation actor and the actors, watch them
-//! (restart what crashed or hung, show progress), and finish (let the evaluations complete,
-//! stop everyone, remove the run's shared memory, record the outcome).
+//! until it has set up the run, start the evaluation actor and the training actors, watch them
+//! (what to restart, move or stop is `supervision::Fleet`'s; this holds the processes, the
+//! network and the clock), show progress and who holds a stalled run back, and finish (let the
+//! evaluations complete, stop everyone, remove the run's shared memory, record the outcome).
 
 use crate::heartbeats::{HeartbeatWatch, Liveness, Who};
+use crate::launcher_log::{LauncherLog, describe, exit_report};
 use crate::progress_view::ProgressView;
 use crate::remote::{HostEvent, RemoteHosts};
 use anyhow::{Context, bail};
+use protocol::agent::{Assignment, StartKind};
 use protocol::{Command, Control, Role, RunId};
 use runconfig::{RunPhase, RunState, TrainConfig};
+use std::collections::BTreeMap;
 use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+use supervision::{Fleet, FleetError, Settings};
 use transport_shm::{ControlPublisher, ProcessNode, ProgressSubscriber};
-use transport_zenoh::control::StartKind;
 
 /// Restarts of the evaluation actor a run allows: one that fails again and again fails on
 /// something a restart cannot mend (a bad policy file, say), and the run then reports the
@@ -27,35 +31,9 @@ const EVAL_TAIL: Duration = Duration::from_secs(600);
 /// How often the watch loop looks at the processes.
 const LOOK_EVERY: Duration = Duration::from_millis(200);
 
-/// `launcher.log`, each line stamped with the UTC time so events (stops, restarts, stalls) can
-/// be traced across the processes' logs.
-pub struct LauncherLog(std::fs::File);
-
-impl LauncherLog {
-    pub fn open(path: &Path) -> anyhow::Result<LauncherLog> {
-        let file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .with_context(|| format!("cannot open {}", path.display()))?;
-        Ok(LauncherLog(file))
-    }
-
-    pub fn note(&mut self, line: &str) {
-        use std::io::Write;
-        let now = humantime::format_rfc3339_seconds(std::time::SystemTime::now());
-        // The log is for tracing; a full disk must not end the run here (the learner's own
-        // writes report it).
-        let _ = writeln!(self.0, "{now} {line}");
-    }
-
-    /// Writes `state`; a failure is noted, not fatal (the next write tries again).
-    pub fn save_state(&mut self, state: &RunState, run_dir: &Path) {
-        if let Err(e) = state.save(run_dir) {
-            self.note(&format!("could not write the run state: {e}"));
-        }
-    }
-}
+/// A run whose learner takes no transition for this long (without a hang timeout) is
+/// reported as stalled, with what each actor is doing.
+const STALL_REPORT: Duration = Duration::from_secs(120);
 
 /// One supervised child process.
 struct Proc {
@@ -70,40 +48,16 @@ impl Proc {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
-}
 
-/// Where a training actor runs.
-enum Place {
-    /// A process of this host.
-    Local(Proc),
-    /// On a remote host, through its agent: not started yet (the agent has not joined), or
-    /// started and, once it ended, how.
-    Remote { host: String, started: bool, ended: Option<(bool, String)> },
-}
-
-/// A training actor with its generation and whether it finished (exit code 0).
-struct ActorProc {
-    id: u32,
-    place: Place,
-    generation: u32,
-    finished: bool,
-    /// The remote host it belongs on (`None`: this host); it runs here while that host is lost.
-    home: Option<String>,
-    /// Stopped here to move back to its home host, which joined again.
-    moving: bool,
-    log: PathBuf,
-}
-
-impl ActorProc {
-    fn name(&self) -> String {
-        match &self.place {
-            Place::Remote { host, .. } => format!("actor {} (on {host})", self.id),
-            Place::Local(_) => format!("actor {}", self.id),
-        }
+    fn terminate(&self) {
+        // A process that exited already has nothing to terminate.
+        let _ =
+            rustix::process::kill_process(rustix::process::Pid::from_child(&self.child), rustix::process::Signal::TERM);
     }
 }
 
 /// How the run's processes are started: binaries, the arguments every process gets, assets.
+#[derive(Clone)]
 pub struct Spawner {
     pub learner_bin: PathBuf,
     pub actor_bin: PathBuf,
@@ -169,19 +123,75 @@ fn spawn(bin: &Path, args: &[String], name: &str, log: &Path, assets: Option<&Pa
     Ok(Proc { name: name.to_owned(), child, log: log.to_owned() })
 }
 
-fn describe(status: ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (status.code(), status.signal()) {
-        (Some(code), _) => format!("exit code {code}"),
-        (None, Some(signal)) => format!("signal {signal}"),
-        _ => "unknown status".to_owned(),
-    }
-}
-
 /// The last `error:` line a process wrote to its log, for the launcher's own message.
 fn error_line(log: &Path) -> String {
     let text = std::fs::read_to_string(log).unwrap_or_default();
     text.lines().rev().find(|l| l.starts_with("error:")).map_or("no error line in its log".to_owned(), str::to_owned)
+}
+
+/// The training actors that run on this host, by id, with their generation.
+struct LocalActors {
+    spawner: Spawner,
+    logs: PathBuf,
+    procs: BTreeMap<u32, (u32, Proc)>,
+}
+
+impl LocalActors {
+    /// The actors whose process exited since the last look, with the generation and status.
+    fn exited(&mut self) -> anyhow::Result<Vec<(u32, u32, ExitStatus)>> {
+        let mut out = Vec::new();
+        for (&id, (generation, proc_)) in &mut self.procs {
+            if let Some(status) = proc_.child.try_wait()? {
+                out.push((id, *generation, status));
+            }
+        }
+        for (id, _, _) in &out {
+            self.procs.remove(id);
+        }
+        Ok(out)
+    }
+}
+
+impl supervision::Local for LocalActors {
+    fn start(&mut self, actor_id: u32, generation: u32, start: StartKind) -> Result<(), String> {
+        let log = self.logs.join(format!("actor-{actor_id}.log"));
+        let proc_ = self
+            .spawner
+            .actor(actor_id, generation, start == StartKind::Replacing, &log)
+            .map_err(|e| format!("{e:#}"))?;
+        self.procs.insert(actor_id, (generation, proc_));
+        Ok(())
+    }
+
+    fn terminate(&mut self, actor_id: u32) {
+        if let Some((_, proc_)) = self.procs.get(&actor_id) {
+            proc_.terminate();
+        }
+    }
+
+    fn kill(&mut self, actor_id: u32) {
+        if let Some((_, proc_)) = self.procs.get_mut(&actor_id) {
+            let _ = proc_.child.kill();
+        }
+    }
+}
+
+/// The remote hosts, if the run has any.
+struct Hosts(Option<RemoteHosts>);
+
+impl supervision::Remote for Hosts {
+    fn assign(&mut self, host: &str, assignment: &Assignment) {
+        if let Some(remote) = &mut self.0 {
+            remote.assign(host, assignment);
+        }
+    }
+
+    fn launch(&mut self, host: &str, launch: u32) -> Result<(), String> {
+        match &mut self.0 {
+            Some(remote) => remote.launch(host, launch),
+            None => Err(format!("the run has no remote host {host}")),
+        }
+    }
 }
 
 /// The run's shared memory, joined by the launcher.
@@ -189,6 +199,13 @@ pub struct Channels {
     pub node: ProcessNode,
     pub control: ControlPublisher,
     pub progress: ProgressSubscriber,
+}
+
+/// The learner's transitions and since when they stand still.
+struct StallWatch {
+    transitions: u64,
+    since: Instant,
+    reported: bool,
 }
 
 /// One launch of a run, from its learner's start to the recorded outcome.
@@ -203,10 +220,10 @@ pub struct Supervisor {
     /// Set when the launcher killed a hung learner: its exit is then explained.
     learner_hung: Option<u64>,
     eval: Option<Proc>,
-    actors: Vec<ActorProc>,
+    fleet: Fleet<LocalActors, Hosts>,
     heartbeats: HeartbeatWatch,
     hang_timeout: Option<Duration>,
-    remote: Option<RemoteHosts>,
+    stall: StallWatch,
     /// A termination request was seen (iceoryx2 reports one only once).
     interrupted: bool,
 }
@@ -257,46 +274,41 @@ impl Supervisor {
         state.phase = RunPhase::Running;
         log.save_state(&state, &spawner.run_dir);
         let mut eval = Some(spawner.eval_actor(false, &logs.join("eval-actor.log"))?);
-        let mut actors = Vec::new();
-        let remote_config = config.system.remote.clone();
-        for id in (0..config.system.actors).filter(|_| !trained_already) {
-            // A resumed actor gets a generation (and so a noise and seed stream) that no
-            // earlier launch of the run used.
-            let generation = state.actor_generations[id as usize];
-            let log_path = logs.join(format!("actor-{id}.log"));
-            let home = remote_config.as_ref().and_then(|r| r.host_of(id, config.system.actors)).map(|h| h.name.clone());
-            let place = match &home {
-                // Started when its host's agent joins.
-                Some(host) => Place::Remote { host: host.clone(), started: false, ended: None },
-                None => {
-                    log.note(&format!("actor {id} starts as generation {generation}"));
-                    Place::Local(spawner.actor(id, generation, false, &log_path)?)
-                }
-            };
-            actors.push(ActorProc { id, place, generation, finished: false, home, moving: false, log: log_path });
-        }
         let remote = match (&tls_dir, trained_already) {
-            (Some(tls_dir), false) => match RemoteHosts::start(&config, &spawner.run_id, tls_dir, &logs, &mut log) {
+            (Some(tls_dir), false) => match RemoteHosts::open(&config, &spawner.run_id, tls_dir, &logs) {
                 Ok(remote) => Some(remote),
                 Err(e) => {
                     // Nothing of this launch may outlive the failed start.
-                    let mut started: Vec<&mut Proc> = actors
-                        .iter_mut()
-                        .filter_map(|a| match &mut a.place {
-                            Place::Local(proc_) => Some(proc_),
-                            Place::Remote { .. } => None,
-                        })
-                        .collect();
-                    started.push(&mut learner);
-                    started.extend(eval.as_mut());
-                    started.iter_mut().for_each(|p| p.kill());
+                    learner.kill();
+                    eval.as_mut().map(Proc::kill);
                     return Err(e);
                 }
             },
             _ => None,
         };
+        let actors = if trained_already { 0 } else { config.system.actors };
+        let remote_config = config.system.remote.as_ref().filter(|_| !trained_already);
+        let settings = Settings {
+            homes: (0..actors)
+                .map(|id| remote_config.and_then(|r| r.host_of(id, actors)).map(|h| h.name.clone()))
+                .collect(),
+            hosts: remote_config.map(|r| r.hosts.iter().map(|h| h.name.clone()).collect()).unwrap_or_default(),
+            generations: state.actor_generations.clone(),
+            resume: spawner.resume,
+            host_timeout: Duration::from_secs(remote_config.map_or(30, |r| r.host_timeout_secs)),
+            fall_back: remote_config.is_some_and(|r| r.fall_back),
+        };
+        let local = LocalActors { spawner: spawner.clone(), logs: logs.clone(), procs: BTreeMap::new() };
+        let fleet = match Fleet::start(settings, local, Hosts(remote), Instant::now()) {
+            Ok(fleet) => fleet,
+            Err(e) => {
+                learner.kill();
+                eval.as_mut().map(Proc::kill);
+                return Err(e.into());
+            }
+        };
         let heartbeats = HeartbeatWatch::new(&channels.node, hang_timeout)?;
-        Ok(Supervisor {
+        let mut supervisor = Supervisor {
             heartbeats,
             config,
             logs,
@@ -307,50 +319,127 @@ impl Supervisor {
             learner,
             learner_hung: None,
             eval,
-            actors,
+            fleet,
             hang_timeout,
-            remote,
+            stall: StallWatch { transitions: 0, since: Instant::now(), reported: false },
             interrupted: false,
-        })
+        };
+        supervisor.take_fleet_notes(&mut |_| {});
+        Ok(supervisor)
+    }
+
+    /// Whether SIGINT or SIGTERM arrived (sticky: iceoryx2 reports each request once).
+    fn terminated(&mut self) -> bool {
+        if !self.interrupted && self.channels.node.termination_requested() {
+            self.interrupted = true;
+        }
+        self.interrupted
     }
 
     /// Watches the run until the learner ends (its outcome) or a termination request.
     pub fn watch(&mut self, view: &mut ProgressView) -> anyhow::Result<()> {
         loop {
             std::thread::sleep(LOOK_EVERY);
-            if self.channels.node.termination_requested() {
-                self.interrupted = true;
+            if self.terminated() {
                 bail!("interrupted: the run was stopped before its end (logs in {})", self.logs.display());
             }
             if let Some(p) = self.channels.progress.latest()? {
                 view.show(&p);
+                self.watch_stall(p.transitions_received, view);
             }
-            for line in self.check_heartbeats(&self.expected_beats())? {
+            let expected = self.expected_beats();
+            for line in self.check_heartbeats(&expected)? {
                 view.println(&line);
             }
             if let Some(status) = self.learner.child.try_wait()? {
                 return self.learner_outcome(status);
             }
-            for line in self.watch_remote()? {
-                view.println(&line);
-            }
-            for line in self.supervise_actors()? {
-                view.println(&line);
-            }
+            // What the fleet noted is shown even when it then fails (a failed launch says how).
+            let outcome = self.watch_fleet();
+            self.take_fleet_notes(&mut |line| view.println(line));
+            outcome?;
             if let Some(line) = self.supervise_eval()? {
                 view.println(&line);
             }
         }
     }
 
+    /// What the processes and hosts did since the last look, handed to the fleet.
+    fn watch_fleet(&mut self) -> anyhow::Result<()> {
+        let logs = self.logs.clone();
+        self.look_at_fleet().map_err(|e| match e.downcast::<FleetError>() {
+            Ok(e) => fleet_failure(&logs, e),
+            Err(e) => e,
+        })
+    }
+
+    fn look_at_fleet(&mut self) -> anyhow::Result<()> {
+        let now = Instant::now();
+        let events = match self.fleet.remote().0.as_mut() {
+            Some(remote) => remote.poll(&mut self.heartbeats, &mut self.log)?,
+            None => Vec::new(),
+        };
+        for event in events {
+            match event {
+                HostEvent::State(state) => self.fleet.agent_state(&state, now)?,
+                HostEvent::LaunchEnded { host, launch, how, log_tail } => {
+                    self.fleet.launch_ended(&host, launch, &how, &log_tail, now);
+                }
+            }
+        }
+        for (id, generation, status) in self.fleet.local().exited()? {
+            self.fleet.local_exited(id, generation, exit_report(status), now)?;
+        }
+        self.fleet.tick(now)?;
+        Ok(())
+    }
+
+    /// Logs what the fleet noted (showing what it marks for the terminal through `show`) and
+    /// records its generations and restarts.
+    fn take_fleet_notes(&mut self, show: &mut dyn FnMut(&str)) {
+        for note in self.fleet.take_notes() {
+            self.log.note(&note.line);
+            if note.show {
+                show(&note.line);
+            }
+        }
+        for id in self.fleet.take_started() {
+            self.heartbeats.replaced((Role::Actor, id));
+        }
+        let generations = self.fleet.generations();
+        let restarts = self.fleet.restarts();
+        if generations != self.state.actor_generations || restarts != self.state.actor_restarts {
+            self.state.actor_generations = generations;
+            self.state.actor_restarts = restarts;
+            self.log.save_state(&self.state, &self.spawner.run_dir);
+        }
+    }
+
+    /// Reports a learner that took no transition for the hang timeout (or [`STALL_REPORT`]),
+    /// naming what each actor is doing.
+    fn watch_stall(&mut self, transitions: u64, view: &mut ProgressView) {
+        if transitions != self.stall.transitions {
+            self.stall = StallWatch { transitions, since: Instant::now(), reported: false };
+            return;
+        }
+        let limit = self.hang_timeout.unwrap_or(STALL_REPORT);
+        if self.stall.reported || self.stall.since.elapsed() < limit {
+            return;
+        }
+        self.stall.reported = true;
+        let actors: Vec<String> = (0..self.config.system.actors).map(|id| self.fleet.describe(id)).collect();
+        let line = format!(
+            "no progress for {} s: the learner has taken {transitions} transitions; {}",
+            limit.as_secs(),
+            actors.join("; ")
+        );
+        self.log.note(&line);
+        view.println(&line);
+    }
+
     /// The processes that should be beating now.
     fn expected_beats(&self) -> Vec<Who> {
-        let mut expected: Vec<Who> = self
-            .actors
-            .iter()
-            .filter(|a| !a.finished && !matches!(a.place, Place::Remote { started: false, .. }))
-            .map(|a| (Role::Actor, a.id))
-            .collect();
+        let mut expected: Vec<Who> = self.fleet.beating().into_iter().map(|id| (Role::Actor, id)).collect();
         expected.push((Role::Learner, 0));
         if self.eval.is_some() {
             expected.push((Role::EvalActor, 0));
@@ -377,18 +466,7 @@ impl Supervisor {
 
     fn kill_hung(&mut self, who: Who, secs: u64) {
         match who.0 {
-            Role::Actor => match self.actors.iter_mut().find(|a| a.id == who.1).map(|a| &mut a.place) {
-                Some(Place::Local(proc_)) => proc_.kill(),
-                Some(Place::Remote { host, .. }) => {
-                    // Its agent terminates it, then kills it; the exit it reports restarts it.
-                    if let Some(remote) = &self.remote
-                        && let Err(e) = remote.stop_actor(host, who.1)
-                    {
-                        self.log.note(&format!("could not ask {host} to stop hung actor {}: {e}", who.1));
-                    }
-                }
-                None => {}
-            },
+            Role::Actor => self.fleet.hung(who.1, Instant::now()),
             Role::EvalActor => {
                 if let Some(eval) = self.eval.as_mut() {
                     eval.kill();
@@ -421,149 +499,6 @@ impl Supervisor {
             error_line(&self.learner.log),
             self.learner.log.display()
         )
-    }
-
-    /// Starts remote actors whose agent joined, restarts the actors that crashed (or were killed
-    /// as hung) where they belong, and moves back those that ran here while their host was lost;
-    /// one that exits 0 saw the run end and is finished, not crashed.
-    fn supervise_actors(&mut self) -> anyhow::Result<Vec<String>> {
-        let mut lines = Vec::new();
-        for i in 0..self.actors.len() {
-            let actor = &mut self.actors[i];
-            if actor.finished {
-                continue;
-            }
-            let ended = match &mut actor.place {
-                Place::Local(proc_) => proc_.child.try_wait()?.map(|status| (status.success(), describe(status))),
-                Place::Remote { host, started: false, .. } => {
-                    if self.remote.as_ref().is_some_and(|r| r.is_ready(host)) {
-                        let host = host.clone();
-                        self.start_remote(i, &host, false)?;
-                    }
-                    continue;
-                }
-                Place::Remote { ended, .. } => ended.take(),
-            };
-            let Some((success, how)) = ended else { continue };
-            let actor = &mut self.actors[i];
-            if actor.moving {
-                actor.moving = false;
-                let host = actor.home.clone().expect("only an actor with a home moves");
-                self.log.note(&format!("{} stopped here ({how}) to move back to {host}", actor.name()));
-                self.start_remote(i, &host, true)?;
-                continue;
-            }
-            if success {
-                self.log.note(&format!("{} finished", actor.name()));
-                actor.finished = true;
-                continue;
-            }
-            let line =
-                format!("{} stopped with {how}; restarting it as generation {}", actor.name(), actor.generation + 1);
-            self.log.note(&line);
-            lines.push(line);
-            self.state.actor_restarts += 1;
-            match actor.place {
-                Place::Remote { ref host, .. } if self.remote.as_ref().is_some_and(|r| r.is_ready(host)) => {
-                    let host = host.clone();
-                    self.start_remote(i, &host, true)?;
-                }
-                _ => self.start_local(i, true)?,
-            }
-        }
-        Ok(lines)
-    }
-
-    /// Starts actor `i` on this host as its next generation (`replaces`: one that ran), or as
-    /// the generation it has if it never ran.
-    fn start_local(&mut self, i: usize, replaces: bool) -> anyhow::Result<()> {
-        let actor = &mut self.actors[i];
-        if replaces {
-            actor.generation += 1;
-        }
-        self.state.actor_generations[actor.id as usize] = actor.generation;
-        self.log.save_state(&self.state, &self.spawner.run_dir);
-        self.log.note(&format!("actor {} starts as generation {}", actor.id, actor.generation));
-        actor.place = Place::Local(self.spawner.actor(actor.id, actor.generation, replaces, &actor.log)?);
-        self.heartbeats.replaced((Role::Actor, actor.id));
-        Ok(())
-    }
-
-    /// Asks `host`'s agent to start actor `i` (`replaces`: as the next generation of one that
-    /// ran).
-    fn start_remote(&mut self, i: usize, host: &str, replaces: bool) -> anyhow::Result<()> {
-        let remote = self.remote.as_ref().expect("remote actors come with remote hosts");
-        let actor = &mut self.actors[i];
-        if replaces {
-            actor.generation += 1;
-        }
-        let start = if replaces {
-            StartKind::Replacing
-        } else if self.spawner.resume {
-            StartKind::Joining
-        } else {
-            StartKind::Fresh
-        };
-        self.state.actor_generations[actor.id as usize] = actor.generation;
-        self.log.save_state(&self.state, &self.spawner.run_dir);
-        self.log.note(&format!("actor {} starts on {host} as generation {}", actor.id, actor.generation));
-        remote.start_actor(host, actor.id, actor.generation, start)?;
-        actor.place = Place::Remote { host: host.to_owned(), started: true, ended: None };
-        self.heartbeats.replaced((Role::Actor, actor.id));
-        Ok(())
-    }
-
-    /// What the remote hosts reported: an actor's end, a host lost (its actors come here) or
-    /// back (its actors go home).
-    fn watch_remote(&mut self) -> anyhow::Result<Vec<String>> {
-        let Some(remote) = self.remote.as_mut() else { return Ok(Vec::new()) };
-        let events = remote.poll(&mut self.heartbeats, &mut self.log)?;
-        let mut lines = Vec::new();
-        for event in events {
-            match event {
-                HostEvent::Exited { actor_id, generation, success, how } => {
-                    if let Some(actor) = self.actors.iter_mut().find(|a| a.id == actor_id && a.generation == generation)
-                        && let Place::Remote { ended, .. } = &mut actor.place
-                    {
-                        *ended = Some((success, how));
-                    }
-                }
-                HostEvent::Lost(host) => {
-                    let line = format!("{host} is lost: its actors run on this host until it joins again");
-                    self.log.note(&line);
-                    lines.push(line);
-                    for i in 0..self.actors.len() {
-                        let actor = &self.actors[i];
-                        let Place::Remote { host: h, started, .. } = &actor.place else { continue };
-                        if *h != host || actor.finished {
-                            continue;
-                        }
-                        let ran = *started;
-                        self.state.actor_restarts += u32::from(ran);
-                        self.start_local(i, ran)?;
-                    }
-                }
-                HostEvent::Ready(host) => {
-                    for actor in self.actors.iter_mut() {
-                        if actor.home.as_deref() == Some(host.as_str())
-                            && !actor.finished
-                            && let Place::Local(proc_) = &actor.place
-                        {
-                            // It stops cleanly (its transitions sent); its exit starts it at home.
-                            actor.moving = true;
-                            let _ = rustix::process::kill_process(
-                                rustix::process::Pid::from_child(&proc_.child),
-                                rustix::process::Signal::TERM,
-                            );
-                            let line = format!("{host} joined again: actor {} moves back to it", actor.id);
-                            self.log.note(&line);
-                            lines.push(line);
-                        }
-                    }
-                }
-            }
-        }
-        Ok(lines)
     }
 
     /// Restarts a failed evaluation actor (at most [`EVAL_RESTARTS`] times in a run); one that
@@ -608,25 +543,19 @@ impl Supervisor {
             outcome = self.finish_evaluations();
         }
         self.channels.control.publish(&Control::new(Command::Stop))?;
-        if let Some(remote) = self.remote.as_mut() {
+        self.fleet.assign_nothing();
+        if let Some(remote) = self.fleet.remote().0.as_mut() {
             remote.stop(Duration::from_secs(12), &mut self.log);
         }
-        let mut everyone: Vec<&mut Proc> = self
-            .actors
-            .iter_mut()
-            .filter_map(|a| match &mut a.place {
-                Place::Local(proc_) => Some(proc_),
-                Place::Remote { .. } => None,
-            })
-            .collect();
+        let mut everyone: Vec<&mut Proc> = self.fleet.local().procs.values_mut().map(|(_, p)| p).collect();
         everyone.push(&mut self.learner);
         everyone.extend(self.eval.as_mut());
         stop_all(&mut everyone, &mut self.log);
-        let interrupted = self.interrupted || self.channels.node.termination_requested();
+        let interrupted = self.terminated();
         drop(self.heartbeats);
         drop(self.channels);
         match transport_shm::remove_run_resources(&self.spawner.run_id) {
-            Ok(report) => self.log.note(&format!("removed shared memory: {report:?}")),
+            Ok(report) => self.log.note(&format!("removed the run's shared memory: {report}")),
             Err(e) => self.log.note(&format!("could not remove shared memory: {e}")),
         }
         (self.state.phase, self.state.message) = match &outcome {
@@ -641,7 +570,7 @@ impl Supervisor {
     /// Training is complete; a run without its evaluations is not.
     fn finish_evaluations(&mut self) -> anyhow::Result<()> {
         let deadline = Instant::now() + EVAL_TAIL;
-        while self.eval.is_some() && Instant::now() < deadline && !self.channels.node.termination_requested() {
+        while self.eval.is_some() && Instant::now() < deadline && !self.terminated() {
             // Training has ended: only the evaluation actor is watched.
             for line in self.check_heartbeats(&[(Role::EvalActor, 0)])?.into_iter().chain(self.supervise_eval()?) {
                 eprintln!("{line}");
@@ -663,6 +592,16 @@ impl Supervisor {
         }
         Ok(())
     }
+}
+
+/// A fleet's failure, with the log that says more.
+fn fleet_failure(logs: &Path, e: FleetError) -> anyhow::Error {
+    let log = match &e {
+        FleetError::CrashLoop { host: Some(host), .. } => logs.join(format!("agent-{host}.log")),
+        FleetError::CrashLoop { actor_id, host: None, .. } => logs.join(format!("actor-{actor_id}.log")),
+        FleetError::Spawn { .. } | FleetError::EveryLaunchFailed(_) => return e.into(),
+    };
+    anyhow::anyhow!("{e} (log: {})", log.display())
 }
 
 /// Waits up to 10 s for every child to exit after the stop command, then kills the rest.

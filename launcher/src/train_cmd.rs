@@ -2,9 +2,10 @@
 //! evaluation actor and N actors as processes, shows their progress,
 //! restarts crashed actors, and shuts everything down cleanly.
 
+use crate::launcher_log::LauncherLog;
 use crate::progress_view::ProgressView;
 use crate::run_args::{TrainArgs, run_dir};
-use crate::supervisor::{Channels, LauncherLog, Spawner, Supervisor};
+use crate::supervisor::{Channels, Spawner, Supervisor};
 use anyhow::{Context, bail};
 use clap::Args;
 use protocol::{Role, RunId};
@@ -12,6 +13,9 @@ use runconfig::{LockKind, RunLock, RunPhase, RunState, SyncMode, SystemConfig, T
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use transport_shm::{ControlPublisher, ProcessNode, ProgressSubscriber};
+
+/// The host timeout when none is given.
+const DEFAULT_HOST_TIMEOUT_SECS: u64 = 30;
 
 /// Options of a multi-process run.
 #[derive(Debug, Args)]
@@ -37,14 +41,15 @@ pub struct SystemArgs {
     /// With --remote: the anf binary on the remote hosts [default: this binary's path].
     #[arg(long, value_name = "PATH")]
     remote_anf: Option<String>,
-    /// With --remote: the most params messages a second to remote actors (lockstep: every
-    /// version).
+    /// With --remote: the most params snapshots a second over each host's link, shared by its
+    /// actors (lockstep sends every version).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..=10_000))]
     remote_params_hz: u32,
     /// With --remote: a host whose agent is gone this many seconds has its actors placed on this
-    /// host (they move back when it joins again).
-    #[arg(long, value_name = "SECS", default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
-    host_timeout: u64,
+    /// host (they move back when it joins again) [default: 30]. Given, it also lets a host whose
+    /// agent fails to start have its actors run here; without it that failure stops the run.
+    #[arg(long, value_name = "SECS", value_parser = clap::value_parser!(u64).range(1..))]
+    host_timeout: Option<u64>,
     /// With --remote: the run's certificates (ca.pem, anf-learner.pem/.key, anf-launcher.pem/.key,
     /// anf-agent-HOST.pem/.key) instead of the ones each launch makes.
     #[arg(long, value_name = "DIR")]
@@ -144,7 +149,8 @@ impl SystemArgs {
             launch: self.launch.clone(),
             remote_anf,
             params_hz: self.remote_params_hz,
-            host_timeout_secs: self.host_timeout,
+            host_timeout_secs: self.host_timeout.unwrap_or(DEFAULT_HOST_TIMEOUT_SECS),
+            fall_back: self.host_timeout.is_some(),
             tls_dir,
         }))
     }
@@ -297,9 +303,12 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     log.save_state(&state, &run_dir);
     transport_shm::check_shm_space(shm_needed(&config)?)
         .context("shared memory (/dev/shm) is too small for this run")?;
-    let sync = config.system.sync;
+    let sync = match config.system.sync {
+        runconfig::SyncMode::Lockstep => "in lockstep".to_owned(),
+        runconfig::SyncMode::Bounded { max_lead } => format!("a lead of at most {max_lead} updates"),
+    };
     let resumed = if resume { ", resumed from checkpoint.bin" } else { "" };
-    log.note(&format!("run id {}, {} actors, {sync:?}{resumed}", run_id.as_str(), config.system.actors));
+    log.note(&format!("run id {}, {} actors, {sync}{resumed}", run_id.as_str(), config.system.actors));
     let node = ProcessNode::new(&run_id, Role::Launcher, 0, transport_shm::capacity(&config))
         .context("cannot join the run's shared memory")?;
     let channels =
@@ -352,7 +361,7 @@ fn remove_stale_resources(launches: &[runconfig::Launch], log: &mut LauncherLog)
     for id in launches.iter().filter_map(|l| RunId::new(&l.run_id).ok()) {
         match transport_shm::remove_run_resources(&id) {
             Ok(report) if report.files_removed > 0 => {
-                log.note(&format!("removed the shared memory left by launch {}: {report:?}", id.as_str()));
+                log.note(&format!("removed the shared memory left by launch {}: {report}", id.as_str()));
             }
             Ok(_) => {}
             Err(e) => log.note(&format!("could not remove the shared memory of launch {}: {e}", id.as_str())),

@@ -14,10 +14,9 @@
 use protocol::RunId;
 use runconfig::TrainConfig;
 use std::path::Path;
-use std::time::Duration;
 use transport::{ActorEnd, Combined, EvaluationSource, LearnerEnd, RunDims, TransportError};
 use transport_shm::{ShmActor, ShmEvaluation, ShmLearner};
-use transport_zenoh::{RemoteLearner, ZenohActor, ZenohLearner};
+use transport_zenoh::{HostMember, Members, RemoteLearner, ZenohActor, ZenohLearner};
 
 pub use transport_zenoh::{RemoteActor, TlsFiles, certificate_name};
 
@@ -43,13 +42,21 @@ impl Link {
     }
 }
 
-/// The learner's TLS files and the certificate names it admits, for a run with remote hosts:
-/// the run folder's `tls/` (made by the launcher) or the user's folder.
-pub fn learner_tls(run_dir: &Path, remote: &runconfig::RemoteConfig) -> (TlsFiles, Vec<String>) {
+/// The learner's TLS files and who it admits in which role, for a run with remote hosts and
+/// `actors` actors in all: the run folder's `tls/` (made by the launcher) or the user's folder.
+pub fn learner_tls(run_dir: &Path, remote: &runconfig::RemoteConfig, actors: u32) -> (TlsFiles, Members) {
     let dir = remote.tls_dir.as_ref().map_or_else(|| transport_zenoh::tls_dir(run_dir), Into::into);
-    let mut admitted = vec![certificate_name("launcher", None)];
-    admitted.extend(remote.hosts.iter().map(|h| certificate_name("agent", Some(&h.name))));
-    (TlsFiles::in_dir(&dir, &certificate_name("learner", None)), admitted)
+    let hosts = remote
+        .hosts
+        .iter()
+        .map(|h| HostMember {
+            host: h.name.clone(),
+            certificate: certificate_name("agent", Some(&h.name)),
+            actors: (0..actors).filter(|&id| remote.host_of(id, actors).is_some_and(|o| o.name == h.name)).collect(),
+        })
+        .collect();
+    let members = Members { launcher: Some(certificate_name("launcher", None)), hosts };
+    (TlsFiles::in_dir(&dir, &certificate_name("learner", None)), members)
 }
 
 /// Opens training actor `actor_id`'s end (its `generation`-th start) over `link`: checks its
@@ -83,14 +90,14 @@ pub fn open_learner(
 ) -> Result<Box<dyn LearnerEnd>, TransportError> {
     let local = ShmLearner::open(run_id, config, dims, params_words)?;
     let Some(remote) = &config.system.remote else { return Ok(Box::new(local)) };
-    let (tls, admitted) = learner_tls(run_dir, remote);
+    let (tls, members) = learner_tls(run_dir, remote, config.system.actors);
     let settings = RemoteLearner {
         run_id: run_id.clone(),
         listen: remote.listen_address().map_err(TransportError::link)?,
         tls,
-        admitted,
+        members,
         every_version: config.system.sync == runconfig::SyncMode::Lockstep,
-        params_interval: Duration::from_secs(1) / remote.params_hz.max(1),
+        params_interval: remote.params_interval(),
     };
     Ok(Box::new(Combined::new(local, ZenohLearner::open(&settings, config, dims)?)))
 }

@@ -63,10 +63,15 @@ pub struct RemoteConfig {
     pub launch: String,
     /// The `anf` binary on the hosts.
     pub remote_anf: String,
-    /// The most params messages a second to remote actors (lockstep: every version).
+    /// The most params snapshots a second that cross one host's link, pushes and pulls of all
+    /// its actors together (lockstep: every version).
     pub params_hz: u32,
     /// A host whose agent is gone this many seconds has its actors placed on the learner's host.
     pub host_timeout_secs: u64,
+    /// The user gave the host timeout: a host whose agent fails to start before it ever joined
+    /// has its actors run on the learner's host too (otherwise the run stops with the failure).
+    #[serde(default)]
+    pub fall_back: bool,
     /// The run's certificates (`ca.pem`, `anf-learner.pem`, ...) when the user gives them;
     /// otherwise each launch makes them in the run folder's `tls/`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -128,6 +133,13 @@ impl RemoteConfig {
         Ok(())
     }
 
+    /// The shortest time between two params snapshots to one remote actor: a host's actors
+    /// share its [`RemoteConfig::params_hz`], so the host with the most actors sets it.
+    pub fn params_interval(&self) -> std::time::Duration {
+        let most = self.hosts.iter().map(|h| h.actors).max().unwrap_or(1).max(1);
+        std::time::Duration::from_secs_f64(f64::from(most) / f64::from(self.params_hz.max(1)))
+    }
+
     /// The host of actor `actor_id` (`None`: the learner's host), given the run's `actors`.
     pub fn host_of(&self, actor_id: u32, actors: u32) -> Option<&RemoteHost> {
         let mut first = actors - self.actors();
@@ -175,6 +187,7 @@ mod tests {
             remote_anf: "anf".to_owned(),
             params_hz: 20,
             host_timeout_secs: 30,
+            fall_back: false,
             tls_dir: None,
         }
     }

@@ -17,6 +17,11 @@ const SILENT_AFTER: Duration = Duration::from_secs(5);
 /// [`RELAUNCH_AT_MOST`].
 const RELAUNCH_FIRST: Duration = Duration::from_secs(2);
 const RELAUNCH_AT_MOST: Duration = Duration::from_secs(60);
+/// An actor whose generations fail this many times in a row, each within [`SHORT_LIFE`] of
+/// its start, fails on something a restart cannot mend (a bad config, a missing library): the
+/// run stops instead of restarting it for ever.
+const CRASH_LOOP: u32 = 5;
+const SHORT_LIFE: Duration = Duration::from_secs(30);
 
 /// What the fleet is set up with.
 #[derive(Debug, Clone)]
@@ -58,6 +63,25 @@ pub enum FleetError {
         /// Why.
         message: String,
     },
+    /// An actor's generations failed [`CRASH_LOOP`] times in a row, each soon after its start.
+    #[error(
+        "actor {actor_id} failed {failures} times in a row, each within {} s of its start (the last, generation \
+         {generation}{on}: {how}); a restart does not mend it: see its log, fix the cause and resume the run",
+        SHORT_LIFE.as_secs(),
+        on = host.as_ref().map(|h| format!(" on {h}")).unwrap_or_default()
+    )]
+    CrashLoop {
+        /// The actor.
+        actor_id: u32,
+        /// Its last generation.
+        generation: u32,
+        /// The remote host it ran on (`None`: this host).
+        host: Option<String>,
+        /// Failures in a row.
+        failures: u32,
+        /// How the last one ended.
+        how: String,
+    },
     /// The agent of every remote host failed before it ever joined.
     #[error(
         "no remote host's agent could be started ({0}); fix the launch (the agents' logs say more), or give \
@@ -87,6 +111,10 @@ struct Actor {
     /// Some generation of it was started (locally or assigned): the next start is a new one.
     ran: bool,
     finished: bool,
+    /// When its current generation was started (or assigned).
+    started_at: Instant,
+    /// Its generations that failed in a row, each within [`SHORT_LIFE`].
+    quick_failures: u32,
 }
 
 #[derive(Debug, Clone)]
@@ -164,13 +192,15 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                 place: Place::Waiting,
                 ran: false,
                 finished: false,
+                started_at: now,
+                quick_failures: 0,
             })
             .collect();
         let mut fleet =
             Fleet { local, remote, settings, actors, hosts, notes: Vec::new(), started: Vec::new(), restarts: 0 };
         for i in 0..fleet.actors.len() {
             if fleet.actors[i].home.is_none() {
-                fleet.start_local(i)?;
+                fleet.start_local(i, now)?;
             }
         }
         fleet.tick(now)?;
@@ -186,9 +216,10 @@ impl<L: Local, R: Remote> Fleet<L, R> {
     }
 
     /// The next start of actor `i`: its next generation if one ran, else the one it has.
-    fn next_start(&mut self, i: usize) -> StartKind {
+    fn next_start(&mut self, i: usize, now: Instant) -> StartKind {
         let first = self.first_start();
         let actor = &mut self.actors[i];
+        actor.started_at = now;
         if actor.ran {
             actor.generation += 1;
             StartKind::Replacing
@@ -198,8 +229,26 @@ impl<L: Local, R: Remote> Fleet<L, R> {
         }
     }
 
-    fn start_local(&mut self, i: usize) -> Result<(), FleetError> {
-        let start = self.next_start(i);
+    /// Counts a failure of actor `i`'s current generation; fails on a crash loop.
+    fn count_failure(&mut self, i: usize, host: Option<usize>, how: &str, now: Instant) -> Result<(), FleetError> {
+        let actor = &mut self.actors[i];
+        let lived = now.saturating_duration_since(actor.started_at);
+        actor.quick_failures = if lived < SHORT_LIFE { actor.quick_failures + 1 } else { 0 };
+        if actor.quick_failures >= CRASH_LOOP {
+            return Err(FleetError::CrashLoop {
+                actor_id: actor.id,
+                generation: actor.generation,
+                host: host.map(|h| self.hosts[h].name.clone()),
+                failures: actor.quick_failures,
+                how: how.to_owned(),
+            });
+        }
+        self.restarts += 1;
+        Ok(())
+    }
+
+    fn start_local(&mut self, i: usize, now: Instant) -> Result<(), FleetError> {
+        let start = self.next_start(i, now);
         let actor = &mut self.actors[i];
         actor.place = Place::Local { moving_home: false };
         let (actor_id, generation) = (actor.id, actor.generation);
@@ -213,8 +262,8 @@ impl<L: Local, R: Remote> Fleet<L, R> {
         Ok(())
     }
 
-    fn assign_remote(&mut self, i: usize, host: usize) {
-        let start = self.next_start(i);
+    fn assign_remote(&mut self, i: usize, host: usize, now: Instant) {
+        let start = self.next_start(i, now);
         let actor = &mut self.actors[i];
         actor.place = Place::Remote { host, start, stopping: false };
         let line =
@@ -265,7 +314,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                 self.note(line, true);
             }
             if !self.hosts[h].lost && quiet >= self.settings.host_timeout {
-                self.lose(h)?;
+                self.lose(h, now)?;
             }
             if self.hosts[h].launch > 0 && self.hosts[h].last_assign.is_none_or(|t| now - t >= ASSIGN_EVERY) {
                 self.send_assignment(h, now);
@@ -286,7 +335,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
         for i in 0..self.actors.len() {
             if matches!(self.actors[i].place, Place::Remote { host, .. } if host == h) && !self.actors[i].finished {
                 self.restarts += 1;
-                self.assign_remote(i, h);
+                self.assign_remote(i, h, now);
                 self.started.push(self.actors[i].id);
             }
         }
@@ -335,7 +384,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
             self.hosts[h].joined = false;
             self.hosts[h].relaunch_at = Some(now + RELAUNCH_FIRST);
             let line = format!(
-                "the launch command of {}'s agent ended ({how}); launching it again in {} s",
+                "the launch command of {}'s agent ended with {how}; launching it again in {} s",
                 host,
                 RELAUNCH_FIRST.as_secs()
             );
@@ -345,7 +394,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
         }
     }
 
-    fn lose(&mut self, h: usize) -> Result<(), FleetError> {
+    fn lose(&mut self, h: usize, now: Instant) -> Result<(), FleetError> {
         self.hosts[h].lost = true;
         let line = format!(
             "{} is lost (no word for {} s): its actors run on this host until it is back",
@@ -364,17 +413,17 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                 if actor.ran {
                     self.restarts += 1;
                 }
-                self.start_local(i)?;
+                self.start_local(i, now)?;
             }
         }
         Ok(())
     }
 
     /// `state` arrived from an agent.
-    pub fn agent_state(&mut self, state: &AgentState, now: Instant) {
+    pub fn agent_state(&mut self, state: &AgentState, now: Instant) -> Result<(), FleetError> {
         let Some(h) = self.hosts.iter().position(|x| x.name == state.host) else {
             self.note(format!("a state from host {:?}, which is not one of the run's", state.host), false);
-            return;
+            return Ok(());
         };
         if state.launch != self.hosts[h].launch {
             // An agent of an earlier launch (its connection was cut, not its process): the next
@@ -384,7 +433,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                     format!("the agent of {}'s launch {} still runs; it is told to stop", state.host, state.launch);
                 self.note(line, false);
             }
-            return;
+            return Ok(());
         }
         let host = &mut self.hosts[h];
         let quiet = host.last_state.map(|t| now.saturating_duration_since(t));
@@ -413,11 +462,12 @@ impl<L: Local, R: Remote> Fleet<L, R> {
         }
         for i in 0..self.actors.len() {
             if self.actors[i].home == Some(h) && self.actors[i].place == Place::Waiting && !self.actors[i].finished {
-                self.assign_remote(i, h);
+                self.assign_remote(i, h, now);
             }
         }
-        self.reconcile(h);
+        self.reconcile(h, now)?;
         self.send_assignment(h, now);
+        Ok(())
     }
 
     /// The actors of `h` that ran here while it was lost stop here; each moves back when it
@@ -435,7 +485,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
     }
 
     /// What host `h`'s newest state says of the actors assigned to it.
-    fn reconcile(&mut self, h: usize) {
+    fn reconcile(&mut self, h: usize, now: Instant) -> Result<(), FleetError> {
         for i in 0..self.actors.len() {
             let actor = &self.actors[i];
             let Place::Remote { host, stopping, .. } = actor.place else { continue };
@@ -452,7 +502,11 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                 self.note(format!("actor {id} finished on {name}"), false);
                 continue;
             }
-            self.restarts += 1;
+            if stopping {
+                self.restarts += 1;
+            } else {
+                self.count_failure(i, Some(h), &how, now)?;
+            }
             let confirmed = if stopping { " (the kill of the hung actor is confirmed)" } else { "" };
             let line = format!(
                 "actor {id} (generation {generation}) on {name} stopped with {how}{confirmed}; restarting it there as \
@@ -460,9 +514,10 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                 generation + 1
             );
             self.note(line, true);
-            self.assign_remote(i, h);
+            self.assign_remote(i, h, now);
             self.started.push(id);
         }
+        Ok(())
     }
 
     /// Actor `actor_id`'s process of this host, generation `generation`, exited with `status`.
@@ -484,7 +539,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
                     format!("actor {actor_id} stopped here ({how}) and moves back to {}", self.hosts[h].name),
                     false,
                 );
-                self.assign_remote(i, h);
+                self.assign_remote(i, h, now);
                 self.send_assignment(h, now);
                 return Ok(());
             }
@@ -495,7 +550,7 @@ impl<L: Local, R: Remote> Fleet<L, R> {
             self.note(format!("actor {actor_id} finished"), false);
             return Ok(());
         }
-        self.restarts += 1;
+        self.count_failure(i, None, &how, now)?;
         let line = format!(
             "actor {actor_id} stopped with {how}; restarting it as generation {}",
             self.actors[i].generation + 1
@@ -503,11 +558,11 @@ impl<L: Local, R: Remote> Fleet<L, R> {
         self.note(line, true);
         match self.actors[i].home {
             Some(h) if self.hosts[h].joined && !self.hosts[h].lost => {
-                self.assign_remote(i, h);
+                self.assign_remote(i, h, now);
                 self.send_assignment(h, now);
                 self.started.push(actor_id);
             }
-            _ => self.start_local(i)?,
+            _ => self.start_local(i, now)?,
         }
         Ok(())
     }

@@ -149,6 +149,17 @@ impl TwoHosts {
         true
     }
 
+    /// Bytes host A has sent over the link so far (`None` on loopback).
+    pub fn sent_by_a(&self) -> Option<u64> {
+        let (a, _) = self.names.as_ref()?;
+        let output = Command::new("ip")
+            .args(["netns", "exec", a, "cat", &format!("/sys/class/net/{}/statistics/tx_bytes", self.veth_a)])
+            .output()
+            .unwrap();
+        assert!(output.status.success(), "tx_bytes of {}", self.veth_a);
+        Some(String::from_utf8_lossy(&output.stdout).trim().parse().unwrap())
+    }
+
     /// Limits both directions of the link to `kbit` kbit/s with token buckets; false on
     /// loopback.
     pub fn limit_rate(&self, kbit: u32) -> bool {

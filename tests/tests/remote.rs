@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use tests::netns::TwoHosts;
 use tests::process::{
     WATCHDOG, assert_success, eval_rows, events, finish, learner_counts, pids_with, read, read_or_empty, signal,
-    wait_for_metrics_rows,
+    summary, wait_for_metrics_rows,
 };
 
 fn bin(name: &str) -> PathBuf {
@@ -132,16 +132,6 @@ fn assert_nothing_left(hosts: &TwoHosts, run_id: &str, within: Duration) {
         }
     }
     assert_eq!(hosts.host_b_leftovers(), Vec::<String>::new(), "host B's /dev/shm and /tmp");
-}
-
-/// As [`assert_nothing_left`], for a run whose agent was killed with SIGKILL: its folder in
-/// host B's `/tmp` (the run's config and its certificate, of a CA that dies with the run) is
-/// left for the host's next agent to remove; nothing else is.
-fn assert_nothing_left_but_a_killed_agents_folder(hosts: &TwoHosts, run_id: &str) {
-    let [a, b] = hosts.wait_empty(Duration::from_secs(15));
-    assert!(a.is_empty() && b.is_empty(), "left running: host A {a:?}, host B {b:?}");
-    let left = hosts.host_b_leftovers();
-    assert!(left.len() <= 1 && left.iter().all(|l| l.ends_with(&format!("anf-agent-{run_id}-hostb"))), "{left:?}");
 }
 
 fn newest_run_id(run: &Path) -> String {
@@ -286,65 +276,93 @@ fn peers_of_another_run_environment_or_certificate_authority_are_refused_naming_
     assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
 }
 
+/// Removes option `name` and its value from `args`.
+fn remove_option(args: &mut Vec<String>, name: &str) {
+    let i = args.iter().position(|a| a == name).unwrap_or_else(|| panic!("no {name} in {args:?}"));
+    args.drain(i..i + 2);
+}
+
+/// The stall of issue 33: the link down for 12 s and a remote actor killed during the outage.
+/// Its agent's report of the exit is sent again until the launcher has it, so the actor is
+/// restarted once, on its host, and the run finishes (before, the launcher never heard of the
+/// exit, called the actor hung every minute and the run stood still).
 #[test]
-#[ignore = "multi-host fault (about a minute here): run with --ignored"]
-fn a_killed_remote_actor_is_restarted_once_on_its_host() {
+fn a_remote_actor_killed_during_a_link_outage_is_restarted_once_and_the_run_finishes() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 4000));
+    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 4000);
+    set_option(&mut args, "--host-timeout", "120");
+    args.extend(["--hang-timeout".to_owned(), "60".to_owned()]);
+    let child = spawn_on_a(&hosts, &args);
     wait_for_metrics_rows(&run, 2);
     let run_id = newest_run_id(&run);
     let victim = *remote_actor_pids(&run_id, 1).first().expect("the remote actor runs");
+    let cut = hosts.set_link_down(true);
+    std::thread::sleep(Duration::from_secs(2));
     signal(victim, "9");
-    assert_success(&finish(child, "anf train --remote"), "anf train after killing a remote actor");
+    std::thread::sleep(Duration::from_secs(10));
+    hosts.set_link_down(false);
+    assert_success(&finish(child, "anf train --remote"), "anf train after an outage and a killed remote actor");
     let launcher = read(&run.join("logs/launcher.log"));
     assert!(
-        launcher.contains("actor 1 (on hostb) stopped with signal 9 on hostb; restarting it as generation 1"),
+        launcher.contains("actor 1 (generation 0) on hostb stopped with signal 9; restarting it there as generation 1"),
         "{launcher}"
     );
-    assert!(launcher.contains("actor 1 starts on hostb as generation 1"), "{launcher}");
+    assert!(launcher.contains("actor 1 is assigned to hostb as generation 1"), "{launcher}");
+    if cut {
+        assert!(launcher.contains("no word from hostb for 5 s"), "{launcher}");
+        assert!(launcher.contains("hostb is back after"), "{launcher}");
+    }
     let state = run_state(&run);
     assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![0, 1], 1), "{state:?}");
     let streams = streams(&run);
-    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 0), (1, 1)]);
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(0, 0), (1, 0), (1, 1)]);
     assert!(streams[&(1, 0)].sent.is_none(), "the killed generation said nothing");
+    assert!(streams[&(1, 1)].accepted > 0, "the restarted generation delivered");
     assert_exact_delivery(&streams);
     assert_eq!(learner_counts(&run).0, 5000);
+    assert_eq!(eval_rows(&run), [0, 2000, 4000]);
     assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
 }
 
+/// The agent killed with SIGKILL (as when ssh ends with a network blip): its actors end with
+/// it, its launch command ends, and the launcher launches the agent again, which runs the
+/// host's actors as their next generations (before, the host was only declared lost and sat
+/// idle for the rest of the run).
 #[test]
-#[ignore = "multi-host fault (about a minute here): run with --ignored"]
-fn a_killed_agent_stops_its_actors_and_its_host_is_re_placed() {
+fn a_killed_agent_is_launched_again_and_its_host_runs_its_actors_again() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 0, 2, 1000, 4000));
+    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 4000);
+    set_option(&mut args, "--host-timeout", "30");
+    let child = spawn_on_a(&hosts, &args);
     wait_for_metrics_rows(&run, 2);
     let run_id = newest_run_id(&run);
     let agents: Vec<u32> =
         pids_with("anf", "agent", &["--host", "hostb"]).into_iter().filter(|&pid| hosts.on_host_b(pid)).collect();
     assert_eq!(agents.len(), 1, "one agent: {agents:?}");
     signal(agents[0], "9");
-    // Its actors end with it (parent-death signal), then the host is lost after 5 s.
-    wait_until("the agent's actors ending", || {
-        remote_actor_pids(&run_id, 0).is_empty() && remote_actor_pids(&run_id, 1).is_empty()
-    });
     assert_success(&finish(child, "anf train --remote"), "anf train after its agent was killed");
     let launcher = read(&run.join("logs/launcher.log"));
-    assert!(launcher.contains("hostb is lost: its actors run on this host until it joins again"), "{launcher}");
+    assert!(launcher.contains("the launch command of hostb's agent ended with"), "{launcher}");
+    assert!(launcher.contains("the agent of hostb joined (launch 2)"), "{launcher}");
     let state = run_state(&run);
     assert_eq!((state.actor_generations.clone(), state.actor_restarts), (vec![1, 1], 2), "{state:?}");
-    assert_exact_delivery(&streams(&run));
+    let streams = streams(&run);
+    assert!(streams[&(0, 1)].accepted > 0 && streams[&(1, 1)].accepted > 0, "host B runs its actors again");
+    assert_exact_delivery(&streams);
     assert_eq!(learner_counts(&run).0, 5000);
     assert_eq!(eval_rows(&run), [0, 2000, 4000]);
-    assert_nothing_left_but_a_killed_agents_folder(&hosts, &run_id);
+    // The second agent removed the first one's folder (its owner was dead).
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
 }
 
-#[test]
-#[ignore = "multi-host fault (about a minute here): run with --ignored"]
-fn ctrl_c_ends_every_remote_process_within_15_seconds() {
+/// Interrupts a run with remote actors by `sig`; with `stop_an_actor`, one remote actor is
+/// stopped (SIGSTOP: as if hung) first. Every process ends within 15 s and the run is
+/// recorded as interrupted.
+fn interrupted(sig: &str, stop_an_actor: bool) {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
@@ -352,17 +370,80 @@ fn ctrl_c_ends_every_remote_process_within_15_seconds() {
     wait_for_metrics_rows(&run, 2);
     let run_id = newest_run_id(&run);
     assert_eq!(remote_actor_pids(&run_id, 1).len() + remote_actor_pids(&run_id, 2).len(), 2);
-    signal(child.id(), "INT");
-    let output = finish(child, "anf train after Ctrl-C");
+    if stop_an_actor {
+        signal(remote_actor_pids(&run_id, 1)[0], "STOP");
+        std::thread::sleep(Duration::from_secs(2));
+    }
+    signal(child.id(), sig);
+    let output = finish(child, "anf train after a termination request");
     let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
     assert!(read_or_empty(&run.join("logs/launcher.log")).contains("remote hosts stopped"), "{stderr}");
     assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
     assert_eq!(run_state(&run).phase, runconfig::RunPhase::Interrupted, "{stderr}");
 }
 
-/// A link down for `secs` s (resend, duplicates counted, no restart), or the learner stopped
-/// for `secs` s.
-fn outage(secs: u64, learner_stopped: bool) {
+#[test]
+fn ctrl_c_ends_every_remote_process_within_15_seconds() {
+    interrupted("INT", false);
+}
+
+/// What `timeout`, Slurm's time limit and `scancel` send, with an actor that cannot answer.
+#[test]
+fn sigterm_ends_a_run_with_a_stopped_remote_actor_as_ctrl_c_does() {
+    interrupted("TERM", true);
+}
+
+/// `--launch '/bin/false {command}'`: the launcher says at once how the launch ended.
+#[test]
+fn a_launch_that_fails_at_once_is_reported_and_without_host_timeout_stops_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let mut args = remote_args(&hosts, &run, 1, 1, 1000, 3000);
+    remove_option(&mut args, "--host-timeout");
+    set_option(&mut args, "--launch", "/bin/false {command}");
+    let output = finish(spawn_on_a(&hosts, &args), "anf train with a failing launch");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    for text in [&stderr.into_owned(), &read(&run.join("logs/launcher.log"))] {
+        assert!(text.contains("the agent of hostb did not join: its launch command ended with exit code 1"), "{text}");
+        assert!(text.contains("/bin/false"), "the command is named: {text}");
+    }
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("no remote host's agent could be started (hostb)"), "{stderr}");
+    assert!(stderr.contains("give --host-timeout"), "{stderr}");
+    assert_eq!(run_state(&run).phase, runconfig::RunPhase::Failed);
+    assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
+
+/// With `--host-timeout`, a host whose launches fail has its actors run here, and the terminal
+/// says so; the launch is tried again with backoff.
+#[test]
+fn with_host_timeout_a_failing_launch_falls_back_to_this_host_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let mut args = remote_args(&hosts, &run, 1, 1, 1000, 3000);
+    set_option(&mut args, "--launch", "/bin/false {command}");
+    let output = finish(spawn_on_a(&hosts, &args), "anf train with a failing launch and a host timeout");
+    assert_success(&output, "a failing launch with --host-timeout");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("its launch command ended with exit code 1"), "{stderr}");
+    assert!(
+        stderr.contains("hostb is lost (no word for 5 s): its actors run on this host until it is back"),
+        "{stderr}"
+    );
+    let launcher = read(&run.join("logs/launcher.log"));
+    let launches = launcher.matches("the agent of hostb is started by").count();
+    assert!(launches >= 2, "launched again: {launcher}");
+    assert_eq!(learner_counts(&run).0, 4000);
+    assert_eq!(eval_rows(&run), [0, 1500, 3000]);
+    assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
+
+/// The learner stopped (SIGSTOP) for `secs` s: resends, duplicates counted, no restart.
+fn learner_stopped(secs: u64) {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
@@ -373,17 +454,9 @@ fn outage(secs: u64, learner_stopped: bool) {
     let child = spawn_on_a(&hosts, &args);
     wait_for_metrics_rows(&run, 2);
     let learner = pids_with("anf-learner", &run.to_string_lossy(), &[]);
-    if learner_stopped {
-        signal(learner[0], "STOP");
-    } else if !hosts.set_link_down(true) {
-        eprintln!("on loopback: no link to cut");
-    }
+    signal(learner[0], "STOP");
     std::thread::sleep(Duration::from_secs(secs));
-    if learner_stopped {
-        signal(learner[0], "CONT");
-    } else {
-        hosts.set_link_down(false);
-    }
+    signal(learner[0], "CONT");
     assert_success(&finish(child, "anf train --remote"), "anf train through an outage");
     assert_eq!(learner_counts(&run), (5000, 0, 4000));
     let streams = streams(&run);
@@ -395,15 +468,8 @@ fn outage(secs: u64, learner_stopped: bool) {
 }
 
 #[test]
-#[ignore = "multi-host fault (about two minutes here): run with --ignored"]
-fn a_link_down_for_30_seconds_is_survived_with_every_count_exact() {
-    outage(30, false);
-}
-
-#[test]
-#[ignore = "multi-host fault (about a minute here): run with --ignored"]
-fn a_learner_stopped_for_20_seconds_is_survived_with_every_count_exact() {
-    outage(20, true);
+fn a_learner_stopped_for_10_seconds_is_survived_with_every_count_exact() {
+    learner_stopped(10);
 }
 
 #[test]
@@ -469,8 +535,11 @@ fn a_host_that_joins_after_1000_updates_gets_params_and_delivers_exactly() {
     // Not joined within the host timeout (5 s), the host's actor runs here (generation 0),
     // and moves to the host as generation 1 when it joins.
     let launcher = read(&run.join("logs/launcher.log"));
-    assert!(launcher.contains("hostb is lost: its actors run on this host until it joins again"), "{launcher}");
-    assert!(launcher.contains("hostb joined again: actor 1 moves back to it"), "{launcher}");
+    assert!(
+        launcher.contains("hostb is lost (no word for 5 s): its actors run on this host until it is back"),
+        "{launcher}"
+    );
+    assert!(launcher.contains("hostb is back: its actors move back to it"), "{launcher}");
     let streams = streams(&run);
     assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 1)]);
     assert!(streams[&(1, 1)].accepted > 0, "the late host contributed");
@@ -499,4 +568,130 @@ fn a_100_mbit_link_carries_the_run_with_every_count_exact() {
     assert_eq!(assert_exact_delivery(&streams(&run)), 4000);
     assert_eq!(learner_counts(&run), (4000, 0, 3000));
     assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
+}
+
+/// `--remote-params-hz 1` bounds what crosses the link: over 10 s of training, host A sends at
+/// most 12 snapshots and a little more (acknowledgements, progress, heartbeats, QUIC's own).
+/// Before, the actor pulled each version the learner announced, about 12 snapshots a second.
+#[test]
+fn remote_params_hz_bounds_the_params_bytes_on_the_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    if !hosts.isolated() {
+        eprintln!("on loopback: no link whose bytes could be counted");
+        return;
+    }
+    let run = dir.path().join("run");
+    let mut args = remote_args(&hosts, &run, 0, 1, 1000, 5000);
+    args.extend(["--remote-params-hz", "1"].map(str::to_owned));
+    let child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&run, 2);
+    let before = hosts.sent_by_a().unwrap();
+    let start = Instant::now();
+    std::thread::sleep(Duration::from_secs(10));
+    let (sent, secs) = (hosts.sent_by_a().unwrap() - before, start.elapsed().as_secs_f64());
+    let rows_then = read(&run.join("metrics.csv")).lines().count();
+    assert_success(&finish(child, "anf train --remote-params-hz 1"), "anf train --remote-params-hz 1");
+    assert!(read(&run.join("metrics.csv")).lines().count() > rows_then, "the window was within training");
+    let snapshot = params::load_policy(&run.join("final_policy.bin")).unwrap().encode_message().unwrap().len() as f64;
+    let bound = (secs.ceil() + 2.0) * snapshot + 300_000.0;
+    eprintln!(
+        "host A sent {sent} bytes in {secs:.1} s ({:.1} snapshots of {snapshot} bytes); bound {bound}",
+        sent as f64 / snapshot
+    );
+    assert!((sent as f64) <= bound, "{sent} bytes in {secs:.1} s, more than {bound}");
+    assert_exact_delivery(&streams(&run));
+}
+
+/// Roles in the ACL: with host B's certificate, a peer tries the launcher's Stop, params,
+/// host C's transitions, acks and commands, and answering the hello, 50 times each while the
+/// run trains. The router denies all of it: the run finishes with exact counts and no restart,
+/// and a joining process of host B hears only the learner's hello. (Before, every certificate
+/// of the run could publish anything under the run's keys.)
+#[test]
+fn a_hosts_certificate_cannot_stop_the_run_publish_params_or_use_another_hosts_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    // Actor 0 here, actor 1 on host B, actor 2 on host C (both hosts in namespace B).
+    let mut args = remote_args(&hosts, &run, 1, 1, 1000, 4000);
+    args.extend(["--remote".to_owned(), "hostc:1".to_owned()]);
+    let child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&run, 2);
+    let run_id = newest_run_id(&run);
+    let intruder = hosts
+        .on_a(&bin("anf-fault"))
+        .args(["--run-id", &run_id, "intruder", "--connect", &hosts.listen(), "--tls-dir"])
+        .arg(run.join("tls"))
+        .args(["--tls-name", "anf-agent-hostb", "--other-actor", "2", "--other-host", "hostc"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_success(&intruder, "anf-fault intruder");
+    let report: serde_json::Value = String::from_utf8_lossy(&intruder.stdout)
+        .lines()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .expect("the intruder's report");
+    eprintln!("intruder: {report}");
+    let replies: Vec<u64> = report["hello_replies"].as_array().unwrap().iter().map(|r| r.as_u64().unwrap()).collect();
+    let hello = std::mem::size_of::<transport_zenoh::Hello>() as u64;
+    assert_eq!(replies, [hello], "only the learner answers the hello");
+    assert_success(&finish(child, "anf train with an intruder"), "the run the intruder tried");
+    let state = run_state(&run);
+    assert_eq!(state.actor_restarts, 0, "nothing of the intruder's stopped an actor: {state:?}");
+    assert_eq!(learner_counts(&run), (5000, 0, 4000), "no transition of the intruder's reached the learner");
+    let streams = streams(&run);
+    assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 0), (2, 0)]);
+    assert_exact_delivery(&streams);
+    assert_eq!(eval_rows(&run), [0, 2000, 4000]);
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+}
+
+/// The learner's peak resident memory (VmHWM), in bytes.
+fn peak_memory(pid: u32) -> u64 {
+    let status = read(Path::new(&format!("/proc/{pid}/status")));
+    let line = status.lines().find(|l| l.starts_with("VmHWM:")).expect("VmHWM");
+    line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+}
+
+/// Bounded peers: with host B's certificate, under its own actor's key, a peer sends 2000
+/// batches of made-up generations, 2000 malformed ones and 8 messages of 16 MiB. The learner's
+/// peak memory grows by less than 64 MiB, every bad batch is counted (as rejected, or dropped
+/// from a full queue), and the run finishes with its exact total.
+#[test]
+fn a_flooding_peer_leaves_the_learners_memory_bounded_and_every_bad_batch_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 4000));
+    wait_for_metrics_rows(&run, 2);
+    let run_id = newest_run_id(&run);
+    let learner = pids_with("anf-learner", &run.to_string_lossy(), &[])[0];
+    let before = peak_memory(learner);
+    let flood = hosts
+        .on_a(&bin("anf-fault"))
+        .args(["--run-id", &run_id, "flood", "--connect", &hosts.listen(), "--tls-dir"])
+        .arg(run.join("tls"))
+        .args(["--tls-name", "anf-agent-hostb", "--actor", "1", "--original-dim", "11", "--action-dim", "3"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_success(&flood, "anf-fault flood");
+    let grown = peak_memory(learner).saturating_sub(before);
+    eprintln!("the learner's peak memory grew by {} KiB during the flood", grown / 1024);
+    assert_success(&finish(child, "anf train with a flooding peer"), "the run the peer flooded");
+    assert!(grown < 64 << 20, "the learner's peak memory grew by {grown} bytes");
+    let (transitions, rejected, updates) = learner_counts(&run);
+    assert_eq!((transitions, updates), (5000, 4000));
+    let queue = summary(&run.join("logs/learner.log"), "remote_queue");
+    let queue_full = queue["queue_full"].as_u64().unwrap();
+    eprintln!("rejected {rejected}, dropped from a full queue {queue_full}: {queue}");
+    assert!(rejected <= 4000 && rejected + queue_full >= 4000, "{rejected} rejected, {queue_full} dropped");
+    let log = read(&run.join("logs/learner.log"));
+    let lines = log.lines().filter(|l| l.starts_with("learner: dropped a remote batch")).count();
+    assert!(lines <= 120, "bad input is logged at most once a second: {lines} lines");
+    let streams = streams(&run);
+    assert!(streams.keys().filter(|k| k.0 == 1).count() <= transport_zenoh::GENERATIONS_KEPT, "{streams:?}");
+    assert_eq!(streams[&(1, 0)].rejected, 0, "the real actor's stream is untouched");
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
 }

@@ -146,6 +146,17 @@ pub struct RemovalReport {
     pub files_removed: usize,
 }
 
+impl std::fmt::Display for RemovalReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let CleanupReport { cleaned, failed } = self.dead_nodes;
+        write!(f, "{} files removed, the resources of {cleaned} dead processes cleaned", self.files_removed)?;
+        if failed > 0 {
+            write!(f, " ({failed} could not be cleaned: another process may be at it)")?;
+        }
+        Ok(())
+    }
+}
+
 /// Where iceoryx2 keeps shared memory objects.
 const SHM_DIR: &str = "/dev/shm";
 

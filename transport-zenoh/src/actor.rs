@@ -37,8 +37,12 @@ const MAX_UNACKED: usize = 1 << 16;
 const BEAT_EVERY: Duration = Duration::from_secs(1);
 /// How long a pull of params or the hello waits for the learner's answer.
 const QUERY_TIMEOUT: Duration = Duration::from_secs(5);
-/// The shortest time between two pulls of params that were announced but not pushed.
+/// The shortest time between two pulls of a joiner's first params, or of a lockstep step's.
 const PULL_EVERY: Duration = Duration::from_millis(20);
+/// Without lockstep, params are pulled only when no push came for this many push intervals
+/// (pushes dropped on a congested link), and then at the push rate: pushes and pulls together
+/// stay within the host's params rate.
+const PUSHES_MISSED: u32 = 3;
 
 /// A remote actor could not join.
 #[derive(Debug, thiserror::Error)]
@@ -184,6 +188,12 @@ pub struct ZenohActor {
     /// The version of the newest params handed to the actor, and when they were last pulled.
     held: Option<u64>,
     last_pull: Instant,
+    /// When params last arrived (pushed or pulled).
+    last_params: Instant,
+    /// Lockstep: every version is needed, and pulled when the push is late.
+    every_version: bool,
+    /// The learner's push interval to each actor.
+    push_interval: Duration,
 }
 
 fn wire_error(what: &str, e: impl std::fmt::Display) -> TransportError {
@@ -272,6 +282,9 @@ impl ZenohActor {
             first_params_logged: false,
             held: None,
             last_pull: Instant::now(),
+            last_params: Instant::now(),
+            every_version: config.system.sync == runconfig::SyncMode::Lockstep,
+            push_interval: config.system.remote.as_ref().map_or(Duration::ZERO, |r| r.params_interval()),
         };
         actor.wait_for_learner_subscriber()?;
         Ok(actor)
@@ -524,15 +537,20 @@ impl ParamsSource for ZenohActor {
             self.params_seen = inbox.params_seq;
             (fresh, inbox.progress.map(|p| p.policy_version))
         };
+        let behind = needed.is_some_and(|n| self.held.is_none_or(|h| h < n));
         let snapshot = match params {
-            // Older than the learner has announced (params are pushed at a bounded rate): the
-            // newest is pulled, as a lockstep step needs exactly it.
-            Some((version, _)) if needed.is_some_and(|n| version < n) => self.pull_params()?,
+            // Older than the learner has announced: a lockstep step needs exactly the newest.
+            Some((version, _)) if self.every_version && needed.is_some_and(|n| version < n) => self.pull_params()?,
             Some((_, payload)) => Some(Arc::new(decode_params(&payload.to_bytes())?)),
-            // Nothing pushed since: params published before this actor subscribed (a joiner's
-            // first), or a push dropped on a congested link, are pulled, at a bounded rate.
-            None if needed.is_some_and(|n| self.held.is_none_or(|h| h < n))
-                && (self.held.is_none() || self.last_pull.elapsed() >= PULL_EVERY) =>
+            // Params published before this actor subscribed (a joiner's first), or a lockstep
+            // step's that the push has not brought yet.
+            None if behind && (self.held.is_none() || self.every_version) && self.last_pull.elapsed() >= PULL_EVERY => {
+                self.pull_params()?
+            }
+            // Pushes dropped on a congested link: pulled at the push rate.
+            None if behind
+                && self.last_params.elapsed() >= self.push_interval * PUSHES_MISSED
+                && self.last_pull.elapsed() >= self.push_interval =>
             {
                 self.pull_params()?
             }
@@ -540,6 +558,7 @@ impl ParamsSource for ZenohActor {
         };
         if let Some(s) = &snapshot {
             self.held = Some(s.policy_version);
+            self.last_params = Instant::now();
         }
         Ok(snapshot)
     }

@@ -6,9 +6,9 @@
 use crate::keys::Keys;
 use crate::net::{self, NetError, TlsFiles};
 use crate::records;
+use protocol::agent::{AgentCommand, AgentState};
 use protocol::wire::{Control, Heartbeat, PROTOCOL_VERSION, check_version};
 use protocol::{Command, RunId};
-use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::Duration;
@@ -19,75 +19,6 @@ use zenoh::sample::SampleKind;
 /// Messages a control queue holds before the newest are dropped (counted by the queue's
 /// owner); far more than a run produces between two looks.
 const QUEUE: usize = 4096;
-
-/// Where an actor's count of the run's steps starts (as `actor::Start`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StartKind {
-    /// At 0: the run starts.
-    Fresh,
-    /// The run resumes from a checkpoint.
-    Joining,
-    /// It replaces one of the same id.
-    Replacing,
-}
-
-/// What the launcher asks an agent.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "command", rename_all = "snake_case", deny_unknown_fields)]
-pub enum AgentCommand {
-    /// Start actor `actor_id` as `generation`.
-    Start {
-        /// `0..actors`.
-        actor_id: u32,
-        /// The generation the launcher issued.
-        generation: u32,
-        /// Where its count starts.
-        start: StartKind,
-    },
-    /// Stop actor `actor_id` (it is placed elsewhere, or the run ends).
-    StopActor {
-        /// The actor.
-        actor_id: u32,
-    },
-    /// Stop every actor and exit.
-    Stop,
-}
-
-/// What an agent reports.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case", deny_unknown_fields)]
-pub enum AgentEvent {
-    /// The agent is up and takes commands.
-    Ready {
-        /// Its host.
-        host: String,
-    },
-    /// An actor process started.
-    Started {
-        /// Its host.
-        host: String,
-        /// The actor.
-        actor_id: u32,
-        /// Its generation.
-        generation: u32,
-        /// Its process id on that host.
-        pid: u32,
-    },
-    /// An actor process ended.
-    Exited {
-        /// Its host.
-        host: String,
-        /// The actor.
-        actor_id: u32,
-        /// Its generation.
-        generation: u32,
-        /// Its exit code (`None`: killed by `signal`).
-        code: Option<i32>,
-        /// The signal that ended it.
-        signal: Option<i32>,
-    },
-}
 
 /// A remote process coming up or going away.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -105,8 +36,8 @@ pub enum Incoming {
     Heartbeat(String, Heartbeat),
     /// A liveliness change.
     Liveness(Liveness),
-    /// An agent's report.
-    Agent(AgentEvent),
+    /// An agent's state.
+    Agent(AgentState),
     /// The launcher's stop.
     Stop,
     /// A command for this agent.
@@ -128,20 +59,20 @@ fn hand_over(sender: &SyncSender<Incoming>, message: Incoming) {
     }
 }
 
-/// Subscribes to `key`, whose messages are JSON of `T`: each becomes `wrap(T)`, or a refusal
-/// naming `what` when it does not parse.
+/// Subscribes to `key`, whose messages are JSON of `T`: each becomes `wrap(T, its key)`, or a
+/// refusal naming `what` when it does not parse.
 fn json_subscriber<T: serde::de::DeserializeOwned + 'static>(
     session: &zenoh::Session,
     key: String,
     sender: SyncSender<Incoming>,
-    wrap: fn(T) -> Incoming,
+    wrap: impl Fn(T, &str) -> Incoming + Send + Sync + 'static,
     what: &'static str,
 ) -> Result<zenoh::pubsub::Subscriber<()>, NetError> {
     session
         .declare_subscriber(key.clone())
         .callback(move |sample| {
             let message = match serde_json::from_slice::<T>(&sample.payload().to_bytes()) {
-                Ok(value) => wrap(value),
+                Ok(value) => wrap(value, sample.key_expr().as_str()),
                 Err(e) => Incoming::Refused(format!("{what} that does not parse: {e}")),
             };
             hand_over(&sender, message);
@@ -190,12 +121,22 @@ impl LauncherControl {
                 .map_err(|e| zenoh_error("cannot subscribe to heartbeats", e))?
         };
         subscribers.push(heartbeats);
+        let agents = keys.clone();
+        let agent_state = move |state: AgentState, key: &str| {
+            // The ACL lets a host publish under its own name only; a state naming another host
+            // is refused too.
+            if agents.agent_events(&state.host) == key {
+                Incoming::Agent(state)
+            } else {
+                Incoming::Refused(format!("a state of host {:?} sent on {key}", state.host))
+            }
+        };
         subscribers.push(json_subscriber(
             &session,
             keys.all_agent_events(),
             sender.clone(),
-            Incoming::Agent,
-            "an agent report",
+            agent_state,
+            "an agent state",
         )?);
         let liveliness = {
             let (sender, prefix) = (sender.clone(), format!("{}/", keys.alive("").trim_end_matches('/')));
@@ -236,12 +177,13 @@ impl LauncherControl {
         Ok(())
     }
 
-    /// Sends `command` to the agent of `host`.
+    /// Sends `command` to the agent of `host` (never waiting on a congested link: assignments
+    /// are sent again every second).
     pub fn command(&self, host: &str, command: &AgentCommand) -> Result<(), NetError> {
         let text = serde_json::to_vec(command).expect("commands serialise");
         self.session
             .put(self.keys.agent_commands(host), text)
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .priority(Priority::InteractiveHigh)
             .wait()
             .map_err(|e| zenoh_error("agent command", e))
@@ -278,7 +220,7 @@ impl AgentControl {
             &session,
             keys.agent_commands(host),
             sender.clone(),
-            Incoming::Command,
+            |command, _: &str| Incoming::Command(command),
             "a command",
         )?);
         let control = session
@@ -318,12 +260,13 @@ impl AgentControl {
         })
     }
 
-    /// Reports `event` to the launcher.
-    pub fn report(&self, event: &AgentEvent) -> Result<(), NetError> {
-        let text = serde_json::to_vec(event).expect("events serialise");
+    /// Reports `state` to the launcher (never waiting on a congested link: the state is sent
+    /// again every second).
+    pub fn report(&self, state: &AgentState) -> Result<(), NetError> {
+        let text = serde_json::to_vec(state).expect("states serialise");
         self.session
             .put(self.keys.agent_events(&self.host), text)
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .priority(Priority::InteractiveHigh)
             .wait()
             .map_err(|e| zenoh_error("agent report", e))
@@ -341,23 +284,5 @@ impl AgentControl {
         let mut out: Vec<Incoming> = self.incoming.recv_timeout(timeout).into_iter().collect();
         out.extend(self.incoming.try_iter());
         out
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn commands_and_events_read_back_and_unknown_ones_are_refused() {
-        let command = AgentCommand::Start { actor_id: 3, generation: 2, start: StartKind::Replacing };
-        let text = serde_json::to_string(&command).unwrap();
-        assert_eq!(text, r#"{"command":"start","actor_id":3,"generation":2,"start":"replacing"}"#);
-        assert_eq!(serde_json::from_str::<AgentCommand>(&text).unwrap(), command);
-        assert!(serde_json::from_str::<AgentCommand>(r#"{"command":"start","actor_id":3}"#).is_err());
-        assert!(serde_json::from_str::<AgentCommand>(r#"{"command":"reboot"}"#).is_err());
-        let event = AgentEvent::Exited { host: "b".into(), actor_id: 1, generation: 0, code: None, signal: Some(9) };
-        let text = serde_json::to_string(&event).unwrap();
-        assert_eq!(serde_json::from_str::<AgentEvent>(&text).unwrap(), event);
     }
 }

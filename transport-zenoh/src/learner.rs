@@ -7,7 +7,14 @@
 //! one than the next is out of order (a gap the actor fills by resending), both counted and
 //! dropped; acknowledgements tell each actor what is in. Params go out newest-only at a bounded
 //! rate (every version in lockstep) and stay queryable for late joiners.
+//!
+//! Bounded against an authenticated peer that misbehaves: zenoh takes no message longer than
+//! the longest batch ([`max_message`]), the queue holds at most [`QUEUE_BYTES`], a batch is
+//! checked (its key's actor, a remote actor of the run, its length and count) before any
+//! state is made for it, an actor keeps at most [`GENERATIONS_KEPT`] streams (older ones are
+//! summed), and bad input is logged at most once a second, every case counted.
 
+use crate::acl::Members;
 use crate::keys::Keys;
 use crate::net::{self, NetError, TlsFiles};
 use crate::records::{self, BatchHeader, Hello};
@@ -15,8 +22,8 @@ use protocol::wire::TransitionHeader;
 use protocol::{ParamsSnapshot, Progress, Rejection, RunId, TransitionDims, TransitionView};
 use std::collections::{BTreeMap, BTreeSet};
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use transport::{ParamsSink, ProgressSink, Received, RunDims, TransitionSource, TransportError, env_spec};
@@ -26,6 +33,18 @@ use zenoh::qos::{CongestionControl, Priority};
 
 /// Batches the queue holds: far more than the flow control lets actors have in flight.
 const QUEUE: usize = 1024;
+/// Bytes the queue holds at most (a batch beyond is dropped, counted, and sent again).
+pub const QUEUE_BYTES: usize = 64 << 20;
+/// Streams kept per actor: older generations' counts are summed into one (a peer that makes
+/// up generations grows nothing).
+pub const GENERATIONS_KEPT: usize = 8;
+/// Bad input is logged at most this often (each case is counted).
+const LOG_EVERY: Duration = Duration::from_secs(1);
+
+/// The longest message the router takes: a full batch, with room to spare.
+pub fn max_message(dims: TransitionDims) -> usize {
+    2 * (size_of::<BatchHeader>() + crate::actor::BATCH * records::transition_len(dims)) + (64 << 10)
+}
 /// Acknowledgements are sent at least this often while transitions arrive, and again for
 /// every actor at every keep-alive (an actor that lost one sends its transitions again).
 const ACK_EVERY: Duration = Duration::from_millis(5);
@@ -41,8 +60,8 @@ pub struct RemoteLearner {
     pub listen: SocketAddr,
     /// The learner's certificate.
     pub tls: TlsFiles,
-    /// The certificate names admitted (deny by default).
-    pub admitted: Vec<String>,
+    /// Who may join, and in which role (deny by default).
+    pub members: Members,
     /// Every params version goes out (lockstep: a step needs exactly the newest).
     pub every_version: bool,
     /// Otherwise, the shortest time between two params messages.
@@ -83,9 +102,19 @@ pub struct ZenohLearner {
     dims: TransitionDims,
     max_actors: u32,
     settings: RemoteLearner,
-    queue: Receiver<Vec<u8>>,
-    peeked: Option<Vec<u8>>,
+    queue: Receiver<(u32, Vec<u8>)>,
+    peeked: Option<(u32, Vec<u8>)>,
     queue_full: Arc<AtomicU64>,
+    queued_bytes: Arc<AtomicUsize>,
+    /// The remote actors' ids (a batch of another is refused before it makes any state).
+    remote_actors: BTreeSet<u32>,
+    /// Each actor's streams retired beyond [`GENERATIONS_KEPT`], summed.
+    retired: BTreeMap<u32, StreamCounts>,
+    /// When each stream last had a batch (a count of batches started): the least recently
+    /// active is retired first, so a live stream stays.
+    active: BTreeMap<(u32, u32), u64>,
+    batches_started: u64,
+    bad_log: BadInputLog,
     current: Option<Current>,
     streams: BTreeMap<(u32, u32), StreamCounts>,
     acks: BTreeMap<u32, zenoh::pubsub::Publisher<'static>>,
@@ -117,18 +146,37 @@ impl ZenohLearner {
         dims: RunDims,
     ) -> Result<ZenohLearner, TransportError> {
         let keys = Keys::new(&settings.run_id);
-        let zenoh_config = net::router_config(settings.listen, &settings.tls, &keys, &settings.admitted)?;
+        let max_message = max_message(dims.transitions());
+        let zenoh_config = net::router_config(settings.listen, &settings.tls, &keys, &settings.members, max_message)?;
         let session = net::open(zenoh_config, "learner")?;
-        let (sender, queue) = std::sync::mpsc::sync_channel::<Vec<u8>>(QUEUE);
+        let (sender, queue) = std::sync::mpsc::sync_channel::<(u32, Vec<u8>)>(QUEUE);
         let queue_full = Arc::new(AtomicU64::new(0));
+        let queued_bytes = Arc::new(AtomicUsize::new(0));
         let subscriber = {
-            let (sender, full): (SyncSender<Vec<u8>>, _) = (sender, queue_full.clone());
+            let (sender, full, queued) = (sender, queue_full.clone(), queued_bytes.clone());
+            let prefix = keys.transitions(0).trim_end_matches('0').to_owned();
             session
                 .declare_subscriber(keys.all_transitions())
-                .callback(move |sample| match sender.try_send(sample.payload().to_bytes().into_owned()) {
-                    Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-                    Err(TrySendError::Full(_)) => {
+                .callback(move |sample| {
+                    // The ACL lets a host publish under its own actors' keys only: the key's
+                    // actor is the one the batch must be of.
+                    let key_actor = sample.key_expr().as_str().strip_prefix(&prefix).and_then(|id| id.parse().ok());
+                    let len = sample.payload().len();
+                    let Some(key_actor) = key_actor else { return };
+                    if queued.fetch_add(len, Ordering::Relaxed) + len > QUEUE_BYTES {
+                        queued.fetch_sub(len, Ordering::Relaxed);
                         full.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    }
+                    match sender.try_send((key_actor, sample.payload().to_bytes().into_owned())) {
+                        Ok(()) => {}
+                        Err(TrySendError::Disconnected(_)) => {
+                            queued.fetch_sub(len, Ordering::Relaxed);
+                        }
+                        Err(TrySendError::Full(_)) => {
+                            queued.fetch_sub(len, Ordering::Relaxed);
+                            full.fetch_add(1, Ordering::Relaxed);
+                        }
                     }
                 })
                 .wait()
@@ -186,6 +234,12 @@ impl ZenohLearner {
             queue,
             peeked: None,
             queue_full,
+            queued_bytes,
+            remote_actors: settings.members.hosts.iter().flat_map(|h| h.actors.iter().copied()).collect(),
+            retired: BTreeMap::new(),
+            active: BTreeMap::new(),
+            batches_started: 0,
+            bad_log: BadInputLog::default(),
             current: None,
             streams: BTreeMap::new(),
             acks: BTreeMap::new(),
@@ -215,14 +269,82 @@ impl ZenohLearner {
         self.queue_full.load(Ordering::Relaxed)
     }
 
-    fn next_batch(&mut self) -> Option<Vec<u8>> {
-        self.peeked.take().or_else(|| self.queue.try_recv().ok())
+    fn next_batch(&mut self) -> Option<(u32, Vec<u8>)> {
+        let next = self.peeked.take().or_else(|| self.queue.try_recv().ok());
+        if let Some((_, bytes)) = &next {
+            self.queued_bytes.fetch_sub(bytes.len(), Ordering::Relaxed);
+        }
+        next
+    }
+
+    /// Checks a batch that arrived under actor `key_actor`'s key before any state is made
+    /// for it.
+    fn check_batch(&self, key_actor: u32, bytes: &[u8]) -> Result<BatchHeader, String> {
+        let header = records::batch_header(bytes, self.dims).map_err(|e| e.to_string())?;
+        if header.actor_id != key_actor || !self.remote_actors.contains(&header.actor_id) {
+            return Err(format!(
+                "a batch of actor {} under actor {key_actor}'s key (the remote actors are {:?})",
+                header.actor_id, self.remote_actors
+            ));
+        }
+        if header.count as usize > crate::actor::BATCH {
+            return Err(format!("a batch of {} transitions (at most {})", header.count, crate::actor::BATCH));
+        }
+        match self.streams.get(&(header.actor_id, header.generation)) {
+            Some(stream) if stream.start != header.generation_start => Err(format!(
+                "a batch of actor {} generation {} that starts at env step {}, not {}",
+                header.actor_id, header.generation, header.generation_start, stream.start
+            )),
+            Some(_) => Ok(header),
+            None => {
+                // A new stream is made only for a batch whose first transition says it is of
+                // that stream (made-up batches make none).
+                let first = records::read::<TransitionHeader>(&bytes[size_of::<BatchHeader>()..]);
+                let claimed = first.map(|t| (t.actor_id, t.actor_generation, t.env_step));
+                if claimed != Some((header.actor_id, header.generation, header.first_env_step)) {
+                    return Err(format!(
+                        "a batch of a new stream (actor {} generation {}) whose first transition claims {claimed:?}",
+                        header.actor_id, header.generation
+                    ));
+                }
+                Ok(header)
+            }
+        }
+    }
+
+    /// Makes room for a new stream of `actor_id`: beyond [`GENERATIONS_KEPT`], the counts of
+    /// its least recently active generations are summed into its retired ones.
+    fn keep_streams_bounded(&mut self, actor_id: u32) {
+        let mut generations: Vec<(u64, u32)> = self
+            .streams
+            .range((actor_id, 0)..=(actor_id, u32::MAX))
+            .map(|(k, _)| (self.active.get(k).copied().unwrap_or(0), k.1))
+            .collect();
+        generations.sort_unstable();
+        for &(_, generation) in generations.iter().take((generations.len() + 1).saturating_sub(GENERATIONS_KEPT)) {
+            self.active.remove(&(actor_id, generation));
+            let old = self.streams.remove(&(actor_id, generation)).expect("listed");
+            let sum = self.retired.entry(actor_id).or_default();
+            sum.accepted += old.accepted;
+            sum.duplicates += old.duplicates;
+            sum.out_of_order += old.out_of_order;
+            sum.rejected += old.rejected;
+            self.acks_due.remove(&(actor_id, generation));
+        }
     }
 
     /// Starts reading `bytes`; a batch that cannot be read is counted and dropped.
-    fn start_batch(&mut self, bytes: Vec<u8>) {
-        match records::batch_header(&bytes, self.dims) {
+    fn start_batch(&mut self, key_actor: u32, bytes: Vec<u8>) {
+        match self.check_batch(key_actor, &bytes) {
             Ok(header) => {
+                let key = (header.actor_id, header.generation);
+                if !self.streams.contains_key(&key) {
+                    self.keep_streams_bounded(header.actor_id);
+                    let start = header.generation_start;
+                    self.streams.insert(key, StreamCounts { start, next: start, ..Default::default() });
+                }
+                self.batches_started += 1;
+                self.active.insert(key, self.batches_started);
                 let mut words = vec![0u64; bytes.len().div_ceil(8)];
                 bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..bytes.len()].copy_from_slice(&bytes);
                 self.current = Some(Current {
@@ -235,7 +357,7 @@ impl ZenohLearner {
             }
             Err(error) => {
                 self.malformed_batches += 1;
-                eprintln!("learner: dropped a remote batch: {error}");
+                self.bad_log.note(&error, self.malformed_batches);
             }
         }
     }
@@ -299,10 +421,32 @@ impl Drop for ZenohLearner {
             });
             runconfig::log_event(&line);
         }
+        for (actor, c) in &self.retired {
+            let line = serde_json::json!({
+                "event": "remote_delivery_retired", "actor": actor, "accepted": c.accepted, "duplicates": c.duplicates,
+                "out_of_order": c.out_of_order, "rejected": c.rejected,
+            });
+            runconfig::log_event(&line);
+        }
         let line = serde_json::json!({
             "event": "remote_queue", "queue_full": self.queue_full(), "malformed_batches": self.malformed_batches,
         });
         runconfig::log_event(&line);
+    }
+}
+
+/// Lines about bad input, at most one per [`LOG_EVERY`] (with how many there were in all).
+#[derive(Default)]
+struct BadInputLog {
+    last: Option<Instant>,
+}
+
+impl BadInputLog {
+    fn note(&mut self, error: &str, total: u64) {
+        if self.last.is_none_or(|t| t.elapsed() >= LOG_EVERY) {
+            self.last = Some(Instant::now());
+            eprintln!("learner: dropped a remote batch ({total} so far): {error}");
+        }
     }
 }
 
@@ -320,7 +464,7 @@ impl TransitionSource for ZenohLearner {
         loop {
             if self.current.is_none() {
                 match self.next_batch() {
-                    Some(bytes) => self.start_batch(bytes),
+                    Some((key_actor, bytes)) => self.start_batch(key_actor, bytes),
                     None => {
                         if !self.acks_due.is_empty() {
                             self.send_acks(false)?;
@@ -340,12 +484,10 @@ impl TransitionSource for ZenohLearner {
             current.transition = records::read::<TransitionHeader>(&bytes[offset..]).expect("the length was checked");
             let env_step = current.header.first_env_step + u64::from(current.index);
             let key = (current.header.actor_id, current.header.generation);
-            let start = current.header.generation_start;
-            let stream = self.streams.entry(key).or_insert(StreamCounts { start, next: start, ..Default::default() });
-            let verdict = if stream.start != start {
-                // Another start for the same generation: not a stream this learner knows.
-                Verdict::EndBatch
-            } else if env_step < stream.next {
+            // The stream was made when the batch was checked (and a check refused another
+            // start for it).
+            let stream = self.streams.get_mut(&key).expect("made by start_batch");
+            let verdict = if env_step < stream.next {
                 stream.duplicates += 1;
                 Verdict::Skip
             } else if env_step > stream.next {
@@ -397,6 +539,7 @@ impl TransitionSource for ZenohLearner {
 
     fn has_queued(&mut self) -> Result<bool, TransportError> {
         if self.current.is_none() && self.peeked.is_none() {
+            // Its bytes stay counted as queued until it is taken.
             self.peeked = self.queue.try_recv().ok();
         }
         Ok(self.current.is_some() || self.peeked.is_some())
@@ -407,14 +550,15 @@ impl TransitionSource for ZenohLearner {
             return Ok(());
         }
         match self.queue.recv_timeout(timeout) {
-            Ok(bytes) => self.peeked = Some(bytes),
+            Ok(batch) => self.peeked = Some(batch),
             Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {}
         }
         Ok(())
     }
 
     fn rejected(&self) -> u64 {
-        self.streams.values().map(|s| s.rejected).sum::<u64>() + self.malformed_batches
+        let retired: u64 = self.retired.values().map(|s| s.rejected).sum();
+        self.streams.values().map(|s| s.rejected).sum::<u64>() + retired + self.malformed_batches
     }
 }
 

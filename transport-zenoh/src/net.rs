@@ -3,9 +3,10 @@
 //!
 //! Secure by default: only QUIC links (TLS 1.3), both sides show a certificate of the run's CA, the
 //! learner binds only the address it is given, the learner's router admits only the
-//! certificate names of the run (an ACL, deny by default) on the run's keys, and there is no
-//! multicast or gossip scouting.
+//! certificate names of the run, each to its role's messages on the run's keys (an ACL, deny
+//! by default: [`crate::acl`]), and there is no multicast or gossip scouting.
 
+use crate::acl::Members;
 use crate::keys::Keys;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -132,33 +133,23 @@ fn base(mode: &str, tls: &TlsFiles) -> Result<zenoh::Config, NetError> {
     Ok(config)
 }
 
-/// The learner's router: listens on `listen` only and admits the certificate names in
-/// `admitted` on the run's keys.
+/// The learner's router: listens on `listen` only, admits `members`, each to its role's
+/// messages on the run's keys, and takes no message longer than `max_message` bytes.
 pub fn router_config(
     listen: SocketAddr,
     tls: &TlsFiles,
     keys: &Keys,
-    admitted: &[String],
+    members: &Members,
+    max_message: usize,
 ) -> Result<zenoh::Config, NetError> {
     let mut config = base("router", tls)?;
+    // zenoh's default is 1 GiB: a peer could make the learner hold that much per message.
+    insert(&mut config, "transport/link/rx/max_message_size", (max_message as u64).into())?;
     insert(&mut config, "listen/endpoints", serde_json::json!([quic_endpoint(listen)]))?;
     insert(&mut config, "connect/endpoints", serde_json::json!([]))?;
     insert(&mut config, "transport/link/tls/listen_certificate", path_text(&tls.certificate).into())?;
     insert(&mut config, "transport/link/tls/listen_private_key", path_text(&tls.key).into())?;
-    let acl = serde_json::json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": [{
-            "id": "run",
-            "messages": ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-                         "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
-            "flows": ["egress", "ingress"],
-            "permission": "allow",
-            "key_exprs": [keys.everything(), Keys::hello()],
-        }],
-        "subjects": [{ "id": "members", "cert_common_names": admitted }],
-        "policies": [{ "rules": ["run"], "subjects": ["members"] }],
-    });
+    let acl = crate::acl::access_control(keys, members);
     insert(&mut config, "access_control", acl)?;
     Ok(config)
 }

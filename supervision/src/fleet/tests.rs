@@ -88,8 +88,8 @@ fn shown(fleet: &mut TestFleet) -> Vec<String> {
 /// The fleet after b joined and reported its two actors running.
 fn joined(t: Instant) -> TestFleet {
     let mut f = fleet(t);
-    f.agent_state(&state(1, vec![]), t);
-    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Running)]), t);
+    f.agent_state(&state(1, vec![]), t).unwrap();
+    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Running)]), t).unwrap();
     f.take_notes();
     f.take_started();
     f
@@ -117,11 +117,11 @@ fn the_start_runs_local_actors_and_launches_the_agents_and_remote_actors_wait() 
 fn a_joining_agent_is_assigned_its_actors_and_they_beat_once_reported_running() {
     let t = Instant::now();
     let mut f = fleet(t);
-    f.agent_state(&state(1, vec![]), t);
+    f.agent_state(&state(1, vec![]), t).unwrap();
     let expected = vec![run(1, 0, StartKind::Fresh), run(2, 0, StartKind::Fresh)];
     assert_eq!(f.remote().last("b"), Assignment { launch: 1, actors: expected });
     assert_eq!(f.beating(), [0], "not reported running yet");
-    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Running)]), t);
+    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Running)]), t).unwrap();
     assert_eq!(f.beating(), [0, 1, 2]);
     assert_eq!(f.describe(2), "actor 2 (generation 0) runs on b");
 }
@@ -146,7 +146,7 @@ fn a_remote_actor_that_failed_is_restarted_once_on_its_host_whatever_the_repeats
         vec![report(1, 0, ActorStatus::Exited { code: None, signal: Some(9) }), report(2, 0, ActorStatus::Running)],
     );
     for _ in 0..3 {
-        f.agent_state(&failed, t);
+        f.agent_state(&failed, t).unwrap();
     }
     assert_eq!(f.restarts(), 1);
     assert_eq!(f.generations(), [0, 1, 0]);
@@ -172,7 +172,8 @@ fn a_remote_actor_that_saw_the_run_end_is_finished() {
             vec![report(1, 0, ActorStatus::Exited { code: Some(0), signal: None }), report(2, 0, ActorStatus::Running)],
         ),
         t,
-    );
+    )
+    .unwrap();
     assert_eq!((f.restarts(), f.generations()), (0, vec![0, 0, 0]));
     assert_eq!(f.beating(), [0, 2]);
     assert_eq!(f.describe(1), "actor 1 has finished");
@@ -195,7 +196,8 @@ fn an_exit_during_an_outage_is_seen_when_the_link_is_back() {
             vec![report(1, 0, ActorStatus::Exited { code: None, signal: Some(9) }), report(2, 0, ActorStatus::Running)],
         ),
         back,
-    );
+    )
+    .unwrap();
     let lines = shown(&mut f);
     assert!(lines[0] == "b is back after 13 s without word", "{lines:?}");
     assert_eq!(f.restarts(), 1);
@@ -218,7 +220,8 @@ fn a_lost_host_has_its_actors_run_here_and_they_move_back_when_it_returns() {
     assert_eq!(f.remote().last("b").actors, [], "b is to stop what it still runs");
     // b is back: the actors stop here, and each moves home when it has exited.
     let back = t + 40 * SECOND;
-    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Running)]), back);
+    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Running)]), back)
+        .unwrap();
     assert_eq!(f.local().terminated, [1, 2]);
     assert!(shown(&mut f).iter().any(|l| l == "b is back: its actors move back to it"));
     f.local_exited(1, 1, ActorStatus::Exited { code: Some(0), signal: None }, back).unwrap();
@@ -243,7 +246,7 @@ fn a_hung_remote_actor_is_killed_through_its_agent_and_restarted_once_the_kill_i
     assert_eq!(f.remote().last("b").actors[1], Wanted::Stop { actor_id: 2, generation: 0 });
     assert!(shown(&mut f).iter().any(|l| l == "actor 2 on b is hung: its agent is asked to kill it"));
     assert_eq!(f.describe(2), "actor 2 (generation 0) is being killed on b");
-    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Stopping)]), t);
+    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Stopping)]), t).unwrap();
     assert_eq!(f.restarts(), 0);
     assert_eq!(f.beating(), [0, 1]);
     // A hung actor terminated cleanly exits 0: still a kill, not a finish.
@@ -253,7 +256,8 @@ fn a_hung_remote_actor_is_killed_through_its_agent_and_restarted_once_the_kill_i
             vec![report(1, 0, ActorStatus::Running), report(2, 0, ActorStatus::Exited { code: Some(0), signal: None })],
         ),
         t,
-    );
+    )
+    .unwrap();
     assert_eq!(f.restarts(), 1);
     assert_eq!(f.remote().last("b").actors[1], run(2, 1, StartKind::Replacing));
     assert!(shown(&mut f).iter().any(|l| l.contains("(the kill of the hung actor is confirmed)")));
@@ -335,12 +339,13 @@ fn an_agent_whose_launch_ended_after_it_joined_is_launched_again() {
         Assignment { launch: 2, actors: vec![run(1, 1, StartKind::Replacing), run(2, 1, StartKind::Replacing)] }
     );
     // The agent of launch 1 (its process survived the cut) reports in: it is not the host's.
-    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running)]), t + 3 * SECOND);
+    f.agent_state(&state(1, vec![report(1, 0, ActorStatus::Running)]), t + 3 * SECOND).unwrap();
     assert_eq!(f.beating(), [0]);
     f.agent_state(
         &state(2, vec![report(1, 1, ActorStatus::Running), report(2, 1, ActorStatus::Running)]),
         t + 4 * SECOND,
-    );
+    )
+    .unwrap();
     assert!(shown(&mut f).iter().any(|l| l == "the agent of b joined (launch 2)"));
     assert_eq!(f.beating(), [0, 1, 2]);
     assert_eq!(f.restarts(), 2);
@@ -355,6 +360,47 @@ fn the_end_assigns_every_host_nothing_and_a_state_of_an_unknown_host_is_noted() 
     let mut f = joined(t);
     f.assign_nothing();
     assert_eq!(f.remote().last("b"), Assignment { launch: 1, actors: vec![] });
-    f.agent_state(&AgentState { host: "z".into(), launch: 1, actors: vec![] }, t);
+    f.agent_state(&AgentState { host: "z".into(), launch: 1, actors: vec![] }, t).unwrap();
     assert!(f.take_notes().iter().any(|n| n.line.contains("\"z\", which is not one of the run's")));
+}
+
+#[test]
+fn an_actor_that_fails_soon_after_every_start_stops_the_run_after_five_in_a_row() {
+    let t = Instant::now();
+    let mut f = joined(t);
+    // A generation that lived long resets the count: 4 quick failures, a long life, 4 more.
+    let mut now = t;
+    for generation in 0..4 {
+        now += SECOND;
+        f.local_exited(0, generation, ActorStatus::Exited { code: Some(1), signal: None }, now).unwrap();
+    }
+    now += SHORT_LIFE;
+    f.local_exited(0, 4, ActorStatus::Exited { code: Some(1), signal: None }, now).unwrap();
+    for generation in 5..9 {
+        now += SECOND;
+        f.local_exited(0, generation, ActorStatus::Exited { code: Some(1), signal: None }, now).unwrap();
+    }
+    assert_eq!(f.restarts(), 9);
+    now += SECOND;
+    let error = f.local_exited(0, 9, ActorStatus::Exited { code: Some(1), signal: None }, now).unwrap_err();
+    assert_eq!(
+        error,
+        FleetError::CrashLoop { actor_id: 0, generation: 9, host: None, failures: 5, how: "exit code 1".into() }
+    );
+    assert!(error.to_string().contains("failed 5 times in a row, each within 30 s"), "{error}");
+    // The same for a remote actor, told through its agent's states.
+    let mut f = joined(t);
+    let mut now = t;
+    for generation in 0..5 {
+        now += SECOND;
+        let failed = state(1, vec![report(1, generation, ActorStatus::Exited { code: Some(2), signal: None })]);
+        let outcome = f.agent_state(&failed, now);
+        if generation < 4 {
+            outcome.unwrap();
+        } else {
+            let error = outcome.unwrap_err();
+            assert!(matches!(&error, FleetError::CrashLoop { actor_id: 1, host: Some(h), .. } if h == "b"), "{error}");
+            assert!(error.to_string().contains("generation 4 on b: exit code 2"), "{error}");
+        }
+    }
 }
