@@ -57,6 +57,8 @@ fn run_state(run: &Path) -> runconfig::RunState {
 struct Stream {
     accepted: u64,
     rejected: u64,
+    /// Copies the learner had taken already.
+    duplicates: u64,
     /// `next - start`: the contiguous env steps the learner holds of it.
     contiguous: u64,
     /// The actor's own counts (`None` for an actor killed before it could say).
@@ -80,6 +82,7 @@ fn streams(run: &Path) -> BTreeMap<(u64, u64), Stream> {
             Stream {
                 accepted: count(&v, "accepted"),
                 rejected: count(&v, "rejected"),
+                duplicates: count(&v, "duplicates"),
                 contiguous: count(&v, "next") - count(&v, "start"),
                 ..Stream::default()
             },
@@ -96,10 +99,11 @@ fn streams(run: &Path) -> BTreeMap<(u64, u64), Stream> {
     streams
 }
 
-/// The exact accounting of every remote stream: no gap and no rejection, the learner holds
-/// at most what was sent and at least what it acknowledged, and what it never took is at
-/// most what the actor still held unacknowledged at its exit (the surplus at the run's end).
-/// Returns the transitions accepted over all remote streams.
+/// The exact accounting of every remote stream, from counts each side keeps on its own: no
+/// gap and no rejection, the learner holds at most what the actor sent and at least what it
+/// acknowledged, what it never took is at most what the actor still held unacknowledged at
+/// its exit (the surplus at the run's end), and every duplicate it counted is a copy the
+/// actor sent again. Returns the transitions accepted over all remote streams.
 fn assert_exact_delivery(streams: &BTreeMap<(u64, u64), Stream>) -> u64 {
     let mut total = 0;
     for (&(actor, generation), s) in streams {
@@ -109,9 +113,11 @@ fn assert_exact_delivery(streams: &BTreeMap<(u64, u64), Stream>) -> u64 {
         if let (Some(sent), Some(acked), Some(unacked)) = (s.sent, s.acked, s.unacked_at_exit) {
             assert!(s.accepted <= sent, "accepted more than was sent: {what}");
             assert!(acked <= s.accepted, "acknowledged what it did not accept: {what}");
-            let surplus = sent - s.accepted;
-            assert!(surplus <= unacked, "lost transitions the actor believed delivered: {what}");
-            assert_eq!(s.accepted + surplus, sent, "{what}");
+            assert!(sent - s.accepted <= unacked, "lost transitions the actor believed delivered: {what}");
+        }
+        if let Some(resent) = s.resent_batches {
+            let copies = resent * transport_zenoh::BATCH as u64;
+            assert!(s.duplicates <= copies, "more duplicates than copies sent again: {what}");
         }
         total += s.accepted;
     }

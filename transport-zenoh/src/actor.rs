@@ -13,6 +13,7 @@
 use crate::keys::Keys;
 use crate::net::{self, NetError, TlsFiles};
 use crate::records::{self, Ack, BatchHeader, Hello};
+use crate::resend::{self, ResendTimer};
 use protocol::wire::{Control, EnvSpecWire, Heartbeat, PROTOCOL_VERSION, Role, check_version};
 use protocol::{Command, EnvSpec, ParamsHeader, ParamsSnapshot, Progress, RunId, Transition, TransitionDims};
 use std::collections::VecDeque;
@@ -27,9 +28,6 @@ use zenoh::qos::{CongestionControl, Priority};
 /// Transitions per batch: one network message carries this many (a HalfCheetah transition is
 /// about 260 bytes, a Humanoid one 3 KB).
 pub const BATCH: usize = 32;
-/// The acknowledgements have not advanced for this long while transitions wait for one: they
-/// are sent again.
-const RESEND_AFTER: Duration = Duration::from_millis(500);
 /// The most unacknowledged transitions an actor holds before it waits: far above what the flow
 /// control lets it send ahead (the lead), so it only binds if the learner vanished.
 const MAX_UNACKED: usize = 1 << 16;
@@ -176,7 +174,8 @@ pub struct ZenohActor {
     batch: Option<(u64, Vec<u8>, u32)>,
     generation_start: Option<u64>,
     acked: u64,
-    last_ack_move: Instant,
+    /// When the unacknowledged transitions are sent again (from the measured round trip).
+    resend: ResendTimer,
     last_beat: Instant,
     beats: u64,
     counts: DeliveryCounts,
@@ -272,7 +271,7 @@ impl ZenohActor {
             batch: None,
             generation_start: None,
             acked: 0,
-            last_ack_move: Instant::now(),
+            resend: ResendTimer::default(),
             last_beat: Instant::now() - BEAT_EVERY,
             beats: 0,
             counts: DeliveryCounts::default(),
@@ -327,19 +326,19 @@ impl ZenohActor {
     /// Drops what the learner acknowledged; resends the rest when the acknowledgements stall.
     fn settle(&mut self) -> Result<(), TransportError> {
         let acked = self.shared.lock().acked;
+        let now = Instant::now();
         if acked > self.acked {
             self.acked = acked;
-            self.last_ack_move = Instant::now();
             while self.unacked.front().is_some_and(|(step, _)| *step < acked) {
                 self.unacked.pop_front();
                 self.counts.acked += 1;
             }
+            self.resend.acked(acked, !self.unacked.is_empty(), now);
         }
         if self.unacked.is_empty() {
-            self.last_ack_move = Instant::now();
-        } else if self.last_ack_move.elapsed() >= RESEND_AFTER {
+            self.resend.idle();
+        } else if self.resend.due(now) {
             self.resend()?;
-            self.last_ack_move = Instant::now();
         }
         self.beat_if_due()
     }
@@ -376,6 +375,7 @@ impl ZenohActor {
     fn send_batch(&mut self) -> Result<(), TransportError> {
         if let Some((first, bytes, count)) = self.batch.take() {
             self.publish(first, count, bytes)?;
+            self.resend.sent(first + u64::from(count), Instant::now());
         }
         Ok(())
     }
@@ -620,8 +620,8 @@ impl ProgressSource for ZenohActor {
         let seen = self.progress_seen;
         let inbox = self.shared.lock();
         if inbox.progress_seq == seen && !inbox.stop {
-            // Woken by progress, an acknowledgement or a stop; resends are due at RESEND_AFTER.
-            let wait = timeout.min(RESEND_AFTER);
+            // Woken by progress, an acknowledgement or a stop; a resend may be due sooner.
+            let wait = timeout.min(resend::LEAST);
             drop(self.shared.changed.wait_timeout(inbox, wait));
         }
         Ok(())

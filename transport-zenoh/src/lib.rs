@@ -19,6 +19,7 @@ mod keys;
 mod learner;
 mod net;
 mod records;
+mod resend;
 pub mod signals;
 mod tls;
 

@@ -330,7 +330,7 @@ fn an_agent_whose_launch_ended_after_it_joined_is_launched_again() {
     assert!(
         shown(&mut f)
             .iter()
-            .any(|l| l == "the launch command of b's agent ended (exit status 255); launching it again in 2 s")
+            .any(|l| l == "the launch command of b's agent ended with exit status 255; launching it again in 2 s")
     );
     f.tick(t + 2 * SECOND).unwrap();
     assert_eq!(f.remote().launches.last(), Some(&("b".to_owned(), 2)));
