@@ -2,7 +2,7 @@
 //! shared memory, interleaved round by round on this machine, and the params path of remote
 //! actors (publish to installed, a late joiner's first params). Printed, never asserted.
 
-use crate::bench::{RunOutput, median, system_run, training_rates};
+use crate::bench_runs::{RunOutput, median, system_run, training_rates};
 use anyhow::Context;
 use noise::{NoiseFraction, NoiseSpec};
 use std::sync::{Arc, mpsc};

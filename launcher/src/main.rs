@@ -5,6 +5,7 @@
 mod agent_cmd;
 mod bench;
 mod bench_remote;
+mod bench_runs;
 mod env_cmd;
 mod experiment_cmd;
 mod heartbeats;

@@ -305,7 +305,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         .context("shared memory (/dev/shm) is too small for this run")?;
     let sync = match config.system.sync {
         runconfig::SyncMode::Lockstep => "in lockstep".to_owned(),
-        runconfig::SyncMode::Bounded { max_lead } => format!("a lead of at most {max_lead} updates"),
+        runconfig::SyncMode::Bounded { max_lead } => format!("a lead of at most {max_lead} env steps"),
     };
     let resumed = if resume { ", resumed from checkpoint.bin" } else { "" };
     log.note(&format!("run id {}, {} actors, {sync}{resumed}", run_id.as_str(), config.system.actors));

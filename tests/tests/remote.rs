@@ -5,8 +5,8 @@
 //! stopped. Every wait has a watchdog; no test asserts a duration beyond the bounds the
 //! product promises (Ctrl-C ends every remote process within 15 s).
 //!
-//! The long fault runs are `#[ignore]`d (each is a minute or more here); run them with
-//! `cargo test --release -p tests --test remote -- --ignored`.
+//! Every fault runs in the suite, each as short as still proves its point (a minute or less
+//! here).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -479,16 +479,15 @@ fn a_learner_stopped_for_10_seconds_is_survived_with_every_count_exact() {
 }
 
 #[test]
-#[ignore = "multi-host fault (about two minutes here): run with --ignored"]
 fn a_killed_learner_resumes_and_the_remote_actors_rejoin_the_new_run_id() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 6000);
-    args.extend(["--checkpoint-every".to_owned(), "1000".to_owned()]);
+    let mut args = remote_args(&hosts, &run, 0, 2, 1000, 3000);
+    args.extend(["--checkpoint-every".to_owned(), "500".to_owned()]);
     let child = spawn_on_a(&hosts, &args);
     wait_until("a checkpoint", || {
-        run.join("checkpoint.bin").exists() && read_or_empty(&run.join("metrics.csv")).lines().count() > 3
+        run.join("checkpoint.bin").exists() && read_or_empty(&run.join("metrics.csv")).lines().count() > 2
     });
     let first_id = newest_run_id(&run);
     // The whole launch dies at once, as when its host reboots.
@@ -510,13 +509,12 @@ fn a_killed_learner_resumes_and_the_remote_actors_rejoin_the_new_run_id() {
     let state = run_state(&run);
     assert_eq!(state.launches.len(), 2);
     assert_eq!(state.phase, runconfig::RunPhase::Finished);
-    assert_eq!(learner_counts(&run).0, 7000);
-    assert_eq!(eval_rows(&run), [0, 3000, 6000]);
+    assert_eq!(learner_counts(&run).0, 4000);
+    assert_eq!(eval_rows(&run), [0, 1500, 3000]);
     assert_nothing_left(&hosts, &second_id, Duration::from_secs(15));
 }
 
 #[test]
-#[ignore = "multi-host fault (about two minutes here): run with --ignored"]
 fn a_host_that_joins_after_1000_updates_gets_params_and_delivers_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
@@ -559,7 +557,6 @@ fn a_host_that_joins_after_1000_updates_gets_params_and_delivers_exactly() {
 }
 
 #[test]
-#[ignore = "multi-host fault (about a minute here): run with --ignored"]
 fn a_100_mbit_link_carries_the_run_with_every_count_exact() {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());

@@ -422,7 +422,10 @@ fn a_run_killed_with_sigkill_resumes_from_its_checkpoint_to_the_full_count() {
     unique.dedup();
     assert_eq!(rows.len(), unique.len(), "connectivity rows repeat after the resume:\n{connectivity}");
     assert!(rows.windows(2).all(|w| w[0].0 <= w[1].0), "connectivity rows out of order:\n{connectivity}");
-    assert!(launcher.contains("actor 0 starts as generation 1"), "a resumed actor takes a new stream:\n{launcher}");
+    assert!(
+        launcher.contains("actor 0 starts here as generation 1"),
+        "a resumed actor takes a new stream:\n{launcher}"
+    );
 }
 
 #[test]

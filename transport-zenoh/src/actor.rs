@@ -28,9 +28,19 @@ use zenoh::qos::{CongestionControl, Priority};
 /// Transitions per batch: one network message carries this many (a HalfCheetah transition is
 /// about 260 bytes, a Humanoid one 3 KB).
 pub const BATCH: usize = 32;
-/// The most unacknowledged transitions an actor holds before it waits: far above what the flow
-/// control lets it send ahead (the lead), so it only binds if the learner vanished.
+/// The most unacknowledged transitions an actor holds before it waits, whatever the lead.
 const MAX_UNACKED: usize = 1 << 16;
+
+/// The most unacknowledged transitions an actor of a run with `sync` holds before it waits:
+/// the lead (the flow control lets no actor further ahead of what the learner took in) and
+/// the batch being acknowledged.
+pub fn unacked_bound(sync: runconfig::SyncMode) -> usize {
+    let lead = match sync {
+        runconfig::SyncMode::Lockstep => 1,
+        runconfig::SyncMode::Bounded { max_lead } => usize::try_from(max_lead).unwrap_or(usize::MAX),
+    };
+    lead.saturating_add(BATCH).min(MAX_UNACKED)
+}
 /// Heartbeats to the launcher.
 const BEAT_EVERY: Duration = Duration::from_secs(1);
 /// How long a pull of params or the hello waits for the learner's answer.
@@ -176,6 +186,8 @@ pub struct ZenohActor {
     acked: u64,
     /// When the unacknowledged transitions are sent again (from the measured round trip).
     resend: ResendTimer,
+    /// The most unacknowledged transitions held ([`unacked_bound`]).
+    max_unacked: usize,
     last_beat: Instant,
     beats: u64,
     counts: DeliveryCounts,
@@ -272,6 +284,7 @@ impl ZenohActor {
             generation_start: None,
             acked: 0,
             resend: ResendTimer::default(),
+            max_unacked: unacked_bound(config.system.sync),
             last_beat: Instant::now() - BEAT_EVERY,
             beats: 0,
             counts: DeliveryCounts::default(),
@@ -497,7 +510,7 @@ impl TransitionSink for ZenohActor {
     fn send(&mut self, transition: &Transition<'_>) -> Result<(), TransportError> {
         let header = transition.header(self.who.actor_id, self.who.generation, self.dims, self.max_actors)?;
         self.generation_start.get_or_insert(transition.env_step);
-        while self.unacked.len() >= MAX_UNACKED {
+        while self.unacked.len() >= self.max_unacked {
             if self.stop_requested()? {
                 return Err(TransportError::Stopped);
             }
@@ -629,5 +642,18 @@ impl ProgressSource for ZenohActor {
 
     fn stop_requested(&mut self) -> Result<bool, TransportError> {
         Ok(self.shared.lock().stop || crate::signals::termination_requested())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use runconfig::SyncMode;
+
+    #[test]
+    fn an_actor_holds_at_most_the_lead_and_a_batch_unacknowledged() {
+        assert_eq!(unacked_bound(SyncMode::Bounded { max_lead: 64 }), 64 + 32);
+        assert_eq!(unacked_bound(SyncMode::Lockstep), 1 + 32);
+        assert_eq!(unacked_bound(SyncMode::Bounded { max_lead: u64::MAX }), 1 << 16, "bounded whatever the lead");
     }
 }
