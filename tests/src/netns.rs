@@ -54,6 +54,13 @@ impl TwoHosts {
             std::fs::create_dir_all(dir.join("hostb").join(sub)).unwrap();
         }
         let made = (|| {
+            // Host B gets a /tmp of its own: a checkout under the temp dir would be invisible there.
+            if crate::anf_bin().starts_with(std::env::temp_dir()) {
+                return Err(format!(
+                    "the anf binary is under {}, which host B's own /tmp hides",
+                    std::env::temp_dir().display()
+                ));
+            }
             ip(&["netns", "add", &a])?;
             ip(&["netns", "add", &b])?;
             ip(&["link", "add", &veth_a, "netns", &a, "type", "veth", "peer", "name", &veth_b, "netns", &b])?;

@@ -61,15 +61,8 @@ enum Mode {
     /// may not: the launcher's Stop, params, another host's transitions, acks
     /// and commands, and serving the hello. Prints the hello replies it gets.
     Intruder {
-        /// The learner's address.
-        #[arg(long)]
-        connect: std::net::SocketAddr,
-        /// The run's certificates.
-        #[arg(long)]
-        tls_dir: std::path::PathBuf,
-        /// The certificate to show (a host's).
-        #[arg(long)]
-        tls_name: String,
+        #[command(flatten)]
+        peer: Peer,
         /// An actor of another host.
         #[arg(long)]
         other_actor: u32,
@@ -81,15 +74,8 @@ enum Mode {
     /// key, batches of made-up generations, malformed batches and messages
     /// longer than the router takes. Prints what it sent.
     Flood {
-        /// The learner's address.
-        #[arg(long)]
-        connect: std::net::SocketAddr,
-        /// The run's certificates.
-        #[arg(long)]
-        tls_dir: std::path::PathBuf,
-        /// The certificate to show (a host's).
-        #[arg(long)]
-        tls_name: String,
+        #[command(flatten)]
+        peer: Peer,
         /// The host's actor whose key is used.
         #[arg(long)]
         actor: u32,
@@ -100,6 +86,30 @@ enum Mode {
         #[arg(long)]
         action_dim: u32,
     },
+}
+
+/// How `intruder` and `flood` join the run's network.
+#[derive(Debug, clap::Args)]
+struct Peer {
+    /// The learner's address.
+    #[arg(long)]
+    connect: std::net::SocketAddr,
+    /// The run's certificates.
+    #[arg(long)]
+    tls_dir: std::path::PathBuf,
+    /// The certificate to show (a host's).
+    #[arg(long)]
+    tls_name: String,
+}
+
+impl Peer {
+    fn session(&self) -> anyhow::Result<zenoh::Session> {
+        use zenoh::Wait;
+        let tls = transport_zenoh::TlsFiles::in_dir(&self.tls_dir, &self.tls_name);
+        zenoh::open(transport_zenoh::client_config(self.connect, &tls)?)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("open: {e}"))
+    }
 }
 
 /// Malformed transitions sent in `garbage` mode.
@@ -113,18 +123,11 @@ fn main() -> anyhow::Result<()> {
         std::process::exit(3);
     });
     let run = RunId::new(&cli.run_id)?;
-    if let Mode::Intruder { connect, tls_dir, tls_name, other_actor, other_host } = &cli.mode {
-        return intrude(
-            &run,
-            *connect,
-            &transport_zenoh::TlsFiles::in_dir(tls_dir, tls_name),
-            *other_actor,
-            other_host,
-        );
+    if let Mode::Intruder { peer, other_actor, other_host } = &cli.mode {
+        return intrude(&run, peer, *other_actor, other_host);
     }
-    if let Mode::Flood { connect, tls_dir, tls_name, actor, original_dim, action_dim } = &cli.mode {
-        let dims = TransitionDims { original_dim: *original_dim, action_dim: *action_dim };
-        return flood(&run, *connect, &transport_zenoh::TlsFiles::in_dir(tls_dir, tls_name), *actor, dims);
+    if let Mode::Flood { peer, actor, original_dim, action_dim } = &cli.mode {
+        return flood(&run, peer, *actor, TransitionDims { original_dim: *original_dim, action_dim: *action_dim });
     }
     let capacity = Capacity { max_actors: cli.actors, max_eval_actors: 1 };
     match cli.mode {
@@ -186,16 +189,10 @@ fn main() -> anyhow::Result<()> {
 /// Rounds of `intruder`'s attempts (100 ms apart).
 const INTRUSIONS: u32 = 50;
 
-fn intrude(
-    run: &RunId,
-    endpoint: std::net::SocketAddr,
-    tls: &transport_zenoh::TlsFiles,
-    other_actor: u32,
-    other_host: &str,
-) -> anyhow::Result<()> {
+fn intrude(run: &RunId, peer: &Peer, other_actor: u32, other_host: &str) -> anyhow::Result<()> {
     use zenoh::Wait;
     let zenoh_error = |what: &'static str| move |e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
-    let session = zenoh::open(transport_zenoh::client_config(endpoint, tls)?).wait().map_err(zenoh_error("open"))?;
+    let session = peer.session()?;
     let keys = transport_zenoh::Keys::new(run);
     let fake_hello = transport_zenoh::Keys::hello();
     let _queryable = session
@@ -230,7 +227,7 @@ fn intrude(
     }
     // Another process of the host asks for the hello, as a joining actor does: every answer
     // the router routes to it counts.
-    let probe = zenoh::open(transport_zenoh::client_config(endpoint, tls)?).wait().map_err(zenoh_error("open"))?;
+    let probe = peer.session()?;
     let replies = probe
         .get(fake_hello)
         .target(zenoh::query::QueryTarget::All)
@@ -253,16 +250,10 @@ pub const FLOOD: u32 = 2000;
 pub const OVERSIZED: u32 = 8;
 pub const OVERSIZED_BYTES: usize = 16 << 20;
 
-fn flood(
-    run: &RunId,
-    endpoint: std::net::SocketAddr,
-    tls: &transport_zenoh::TlsFiles,
-    actor: u32,
-    dims: TransitionDims,
-) -> anyhow::Result<()> {
+fn flood(run: &RunId, peer: &Peer, actor: u32, dims: TransitionDims) -> anyhow::Result<()> {
     use zenoh::Wait;
     let zenoh_error = |what: &'static str| move |e: zenoh::Error| anyhow::anyhow!("{what}: {e}");
-    let session = zenoh::open(transport_zenoh::client_config(endpoint, tls)?).wait().map_err(zenoh_error("open"))?;
+    let session = peer.session()?;
     let key = transport_zenoh::Keys::new(run).transitions(actor);
     let transition = size_of::<TransitionHeader>() + 4 * dims.slice_len();
     let batch = |generation: u32, count: u32| {
