@@ -1,7 +1,8 @@
 //! `checkpoint.bin`: what the learner needs to continue a killed run. The
 //! file is `MAGIC | format version (u32 LE) | body length (u64 LE) | body |
 //! SHA-256 of the body`; the body (bincode) holds the run config as JSON, the
-//! counters, the sampling stream, the agent state and the replay contents.
+//! counters, the sampling stream, the agent state and the replay contents, then (from version
+//! 2) the remote delivery counts. Version 1 files (before those counts) still load.
 //! It is written to `checkpoint.partial`, synced and renamed, so a kill at
 //! any moment leaves the previous checkpoint or the new one, never a mix.
 
@@ -19,8 +20,10 @@ use std::path::{Path, PathBuf};
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 const PARTIAL_FILE: &str = "checkpoint.partial";
 const MAGIC: &[u8; 8] = b"ANFCKPT\n";
-/// The layout this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The layout this build writes.
+pub const FORMAT_VERSION: u32 = 2;
+/// The layout before the remote delivery counts, still read (its counts start at 0).
+const FORMAT_VERSION_1: u32 = 1;
 const HEADER: usize = MAGIC.len() + 4 + 8;
 const DIGEST: usize = 32;
 
@@ -39,7 +42,7 @@ pub enum CheckpointError {
     #[error("{0} is not an anf checkpoint")]
     Magic(PathBuf),
     /// Another layout.
-    #[error("{path} has format version {found}, this build reads version {FORMAT_VERSION}")]
+    #[error("{path} has format version {found}, this build reads versions {FORMAT_VERSION_1} and {FORMAT_VERSION}")]
     Version {
         /// The file.
         path: PathBuf,
@@ -108,6 +111,8 @@ pub struct LearnerState {
     pub transitions_received: u64,
     /// The newest PENE permutation index seen.
     pub permutation: u32,
+    /// What the learner did with remote actors' transitions up to `transitions_received`.
+    pub delivery: runconfig::Delivery,
 }
 
 #[derive(Serialize)]
@@ -153,7 +158,9 @@ fn save_with(run_dir: &Path, config: &str, state: &LearnerState) -> Result<u64, 
         agent: &agent,
         replay: &replay,
     };
-    let body = bincode::serde::encode_to_vec(body, bincode::config::standard()).expect("checkpoints always encode");
+    let mut body = bincode::serde::encode_to_vec(body, bincode::config::standard()).expect("checkpoints always encode");
+    bincode::serde::encode_into_std_write(state.delivery, &mut body, bincode::config::standard())
+        .expect("a Vec takes every byte");
     let partial = run_dir.join(PARTIAL_FILE);
     let written = std::fs::File::create(&partial).and_then(|mut file| {
         file.write_all(MAGIC)
@@ -195,9 +202,19 @@ pub fn load(
     }
     let path = run_dir.join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&path).map_err(io(&path))?;
-    let body = body_of(&path, &bytes)?;
-    let (body, read): (Body, usize) = bincode::serde::borrow_decode_from_slice(body, bincode::config::standard())
-        .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
+    let (version, body_bytes) = body_of(&path, &bytes)?;
+    let decode_error =
+        |e: bincode::error::DecodeError| CheckpointError::Decode { path: path.clone(), message: e.to_string() };
+    let (body, mut read): (Body, usize) =
+        bincode::serde::borrow_decode_from_slice(body_bytes, bincode::config::standard()).map_err(decode_error)?;
+    let delivery = if version == FORMAT_VERSION_1 {
+        runconfig::Delivery::default()
+    } else {
+        let (delivery, more) = bincode::serde::decode_from_slice(&body_bytes[read..], bincode::config::standard())
+            .map_err(decode_error)?;
+        read += more;
+        delivery
+    };
     if read != body_len(&bytes) {
         return Err(CheckpointError::Decode { path, message: "trailing bytes in the body".to_owned() });
     }
@@ -254,6 +271,7 @@ pub fn load(
         sample_rng: body.sample_rng,
         transitions_received: received,
         permutation: body.permutation,
+        delivery,
     })
 }
 
@@ -261,8 +279,8 @@ fn body_len(bytes: &[u8]) -> usize {
     u64::from_le_bytes(bytes[MAGIC.len() + 4..HEADER].try_into().expect("8 bytes")) as usize
 }
 
-/// The checked body of a checkpoint file's bytes.
-fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8], CheckpointError> {
+/// The format version and checked body of a checkpoint file's bytes.
+fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<(u32, &'a [u8]), CheckpointError> {
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
         return Err(CheckpointError::Magic(path.to_owned()));
     }
@@ -272,7 +290,7 @@ fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8], CheckpointError
         return Err(truncated(HEADER as u64));
     }
     let found = u32::from_le_bytes(bytes[MAGIC.len()..MAGIC.len() + 4].try_into().expect("4 bytes"));
-    if found != FORMAT_VERSION {
+    if found != FORMAT_VERSION && found != FORMAT_VERSION_1 {
         return Err(CheckpointError::Version { path: path.to_owned(), found });
     }
     // Saturating: a corrupt length near 2^64 must not wrap to the file's size.
@@ -284,7 +302,7 @@ fn body_of<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8], CheckpointError
     if Sha256::digest(body).as_slice() != digest {
         return Err(CheckpointError::Checksum(path.to_owned()));
     }
-    Ok(body)
+    Ok((found, body))
 }
 
 /// Every leaf where two configs differ, as (dotted field, value in `a`, value in `b`); a field
@@ -344,6 +362,7 @@ mod tests {
             sample_rng: Xoshiro256PlusPlus::seed_from_u64(4),
             transitions_received: 12,
             permutation: 0,
+            delivery: runconfig::Delivery { accepted: 12, duplicates: 3, out_of_order: 2, rejected: 1, queue_full: 4 },
         };
         for i in 0..12u64 {
             let obs: Vec<f32> = (0..D_OG).map(|k| (i as f32 + k as f32 * 0.3).sin()).collect();
@@ -420,6 +439,31 @@ mod tests {
         assert!(weights(&loaded) == weights(&state), "same actor weights");
         assert!(loaded.replay.checkpoint() == state.replay.checkpoint(), "same replay contents");
         assert_eq!(loaded.sample_rng, state.sample_rng);
+        assert_eq!(loaded.delivery, state.delivery);
+    }
+
+    #[test]
+    fn a_version_1_checkpoint_without_delivery_counts_loads_with_counts_from_zero() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        save(dir.path(), &config, &state).unwrap();
+        let path = dir.path().join(CHECKPOINT_FILE);
+        let v2 = std::fs::read(&path).unwrap();
+        // Version 1's body is version 2's without the counts at its end.
+        let counts = bincode::serde::encode_to_vec(state.delivery, bincode::config::standard()).unwrap().len();
+        let body = &v2[HEADER..v2.len() - DIGEST];
+        let body = &body[..body.len() - counts];
+        let header = [&MAGIC[..], &FORMAT_VERSION_1.to_le_bytes(), &(body.len() as u64).to_le_bytes()].concat();
+        std::fs::write(&path, signed(&header, body)).unwrap();
+        let loaded = load_from(dir.path(), &config, &noise).unwrap();
+        assert_eq!((loaded.transitions_received, loaded.agent.updates()), (12, 2));
+        assert_eq!(loaded.delivery, runconfig::Delivery::default());
+        // Version 2's header on it: the counts are missing, and that is said.
+        let header = header_of(body.len() as u64);
+        std::fs::write(&path, signed(&header, body)).unwrap();
+        let message = load_from(dir.path(), &config, &noise).err().expect("refused").to_string();
+        assert!(message.contains("cannot be decoded"), "{message}");
     }
 
     #[test]
@@ -441,8 +485,8 @@ mod tests {
         assert!(refused(&flipped, &config).contains("is corrupted"));
         assert!(refused(b"not a checkpoint", &config).contains("is not an anf checkpoint"));
         let mut newer = good.clone();
-        newer[MAGIC.len()] = 2;
-        assert!(refused(&newer, &config).contains("format version 2"));
+        newer[MAGIC.len()] = 3;
+        assert!(refused(&newer, &config).contains("format version 3, this build reads versions 1 and 2"));
         let mut other = config.clone();
         other.agent.lr = 3e-4;
         assert_eq!(
@@ -533,7 +577,10 @@ mod tests {
             Some("magic")
         } else if bytes.len() < HEADER {
             Some("truncated")
-        } else if bytes[MAGIC.len()..MAGIC.len() + 4] != FORMAT_VERSION.to_le_bytes() {
+        } else if ![FORMAT_VERSION, FORMAT_VERSION_1]
+            .map(u32::to_le_bytes)
+            .contains(&bytes[MAGIC.len()..MAGIC.len() + 4].try_into().expect("4 bytes"))
+        {
             Some("version")
         } else if bytes.len() as u128 != (HEADER + DIGEST) as u128 + body_len(bytes) as u128 {
             Some("truncated")
@@ -587,6 +634,10 @@ mod tests {
             bytes[at] ^= flip;
             let expected = match at {
                 _ if at < MAGIC.len() => "magic",
+                // Version 2's body read as version 1's has the counts left over.
+                _ if at < MAGIC.len() + 4 && bytes[MAGIC.len()..MAGIC.len() + 4] == FORMAT_VERSION_1.to_le_bytes() => {
+                    "decode"
+                }
                 _ if at < MAGIC.len() + 4 => "version",
                 _ if at < HEADER => "truncated",
                 _ => "checksum",

@@ -99,6 +99,7 @@ pub fn fresh_state(
         sample_rng: Xoshiro256PlusPlus::seed_from_u64(streams.sampling),
         transitions_received: 0,
         permutation: 0,
+        delivery: runconfig::Delivery::default(),
     })
 }
 
@@ -125,6 +126,9 @@ pub struct LearnerCore {
     /// The run's wall clock: when this process's core was made, and the seconds the run had
     /// taken before (a resumed run's).
     clock: (Instant, f64),
+    /// Remote delivery up to the checkpoint this process resumed from (zero for a new run), and
+    /// the link's own counts since it opened, as of the newest transition.
+    delivery: (runconfig::Delivery, Option<runconfig::Delivery>),
 }
 
 /// How a [`LearnerCore`] writes to its run folder.
@@ -162,6 +166,7 @@ impl LearnerCore {
             None => (None, None, false),
         };
         let clock = (Instant::now(), logs.as_ref().map_or(0.0, |l| l.metrics.resumed_wall_seconds()));
+        let state_delivery = state.delivery;
         LearnerCore {
             batch: crate::update::new_batch(config.agent.batch_size, positions.noisy_dim(), action_box.0.len()),
             connectivity: ConnectivityRecorder::new(positions, resumed_at.map(|at| at.updates)),
@@ -181,6 +186,7 @@ impl LearnerCore {
             updates_per_second: 0.0,
             window: None,
             clock,
+            delivery: (state_delivery, None),
         }
     }
 
@@ -320,6 +326,7 @@ impl LearnerCore {
         on_status: &mut dyn FnMut(&Status),
     ) -> Result<(), LearnerError> {
         self.progress.transitions_received += 1;
+        self.delivery.1 = link.delivery();
         let received = self.progress.transitions_received;
         let schedule = self.config.schedule();
         let before = self.state.agent.updates();
@@ -381,6 +388,7 @@ impl LearnerCore {
                 let mut row = self.block.finish(received, updates);
                 row.wall_seconds = self.clock.1 + self.clock.0.elapsed().as_secs_f64();
                 row.policy_lag = self.lag.0 as f64 / self.lag.1.max(1) as f64;
+                row.set_delivery(self.run_delivery());
                 self.lag = (0, 0);
                 self.warn_if_lagging(row.policy_lag, updates);
                 self.updates_per_second = row.updates_per_second;
@@ -390,6 +398,11 @@ impl LearnerCore {
             }
         }
         Ok(())
+    }
+
+    /// Remote delivery over the whole run, resumes included (`None`: no remote actors).
+    fn run_delivery(&self) -> Option<runconfig::Delivery> {
+        self.delivery.1.map(|link| self.delivery.0 + link)
     }
 
     fn announce<L: LearnerEnd + ?Sized>(&mut self, link: &mut L) -> Result<(), LearnerError> {
@@ -412,6 +425,7 @@ impl LearnerCore {
         let Some(run_dir) = self.run_dir.as_deref().filter(|_| self.checkpoints) else { return Ok(()) };
         let started = Instant::now();
         self.state.transitions_received = self.progress.transitions_received;
+        self.state.delivery = self.run_delivery().unwrap_or_default();
         let bytes = checkpoint::save(run_dir, &self.config, &self.state)?;
         eprintln!(
             "learner: checkpoint at update {}: {:.1} MB in {:.2} s",

@@ -116,6 +116,7 @@ impl MetricsBlock {
             updates_per_second: self.updates as f64 / self.started.elapsed().as_secs_f64(),
             wall_seconds: 0.0,
             policy_lag: 0.0,
+            ..MetricsRow::default()
         };
         let topology_updated = self.topology_updated;
         *self = MetricsBlock::new();

@@ -9,6 +9,7 @@
 //! Only types, validation and files; no process or learning code.
 
 mod actor_states;
+mod delivery;
 mod events;
 mod invalid;
 mod lock;
@@ -24,6 +25,7 @@ pub mod test_support;
 mod train;
 
 pub use actor_states::{actor_state_path, actor_states_dir, remove_actor_states_below, saved_actor_states};
+pub use delivery::Delivery;
 pub use events::log_event;
 pub use invalid::InvalidConfig;
 pub use lock::{LockError, LockKind, RunLock};

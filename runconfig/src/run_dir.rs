@@ -47,7 +47,7 @@ pub enum RunDirError {
 }
 
 /// One averaged block of update metrics.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct MetricsRow {
     /// Env steps so far (random phase included).
     pub env_step: u64,
@@ -76,6 +76,28 @@ pub struct MetricsRow {
     /// transition arrived minus the policy version that chose its action
     /// (0 in a single process).
     pub policy_lag: f64,
+    /// Transitions of remote actors taken in, cumulative over the run, resumes included (empty
+    /// without remote actors). With remote actors only, it equals `env_step`.
+    pub remote_accepted: Option<u64>,
+    /// Copies of remote transitions taken in before: dropped.
+    pub remote_duplicates: Option<u64>,
+    /// Remote transitions past a gap: dropped, and sent again.
+    pub remote_out_of_order: Option<u64>,
+    /// Malformed remote transitions and batches: refused.
+    pub remote_rejected: Option<u64>,
+    /// Remote batches dropped by a full queue (sent again).
+    pub remote_queue_full: Option<u64>,
+}
+
+impl MetricsRow {
+    /// Sets the remote columns from `delivery` (`None`: the run has no remote actors).
+    pub fn set_delivery(&mut self, delivery: Option<crate::Delivery>) {
+        self.remote_accepted = delivery.map(|d| d.accepted);
+        self.remote_duplicates = delivery.map(|d| d.duplicates);
+        self.remote_out_of_order = delivery.map(|d| d.out_of_order);
+        self.remote_rejected = delivery.map(|d| d.rejected);
+        self.remote_queue_full = delivery.map(|d| d.queue_full);
+    }
 }
 
 /// One evaluation: the mean and every episode's return.
@@ -273,9 +295,19 @@ impl MetricsLog {
         })
     }
 
-    /// Opens the existing `metrics.csv` in `dir` (a resumed run) to add rows.
+    /// Opens the existing `metrics.csv` in `dir` (a resumed run) to add rows. A log written by
+    /// a build with other columns is rewritten under this build's header first (each value kept
+    /// under its column's name, a column it lacked left empty), so every row fits the header.
     pub fn append(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
+        let (_, text) = CsvFile::append(&path)?;
+        let header = metrics_header();
+        if text.lines().next().is_some_and(|old| old != header) {
+            let io = |source| RunDirError::Io { path: path.clone(), source };
+            let partial = path.with_extension("csv.partial");
+            std::fs::write(&partial, under_header(&text, &header)).map_err(io)?;
+            std::fs::rename(&partial, &path).map_err(io)?;
+        }
         let (csv, text) = CsvFile::append(&path)?;
         let events = rebuild_events(dir, "learner", &path, metrics_scalars)?;
         let mut lines = text.lines();
@@ -307,6 +339,30 @@ impl MetricsLog {
             .collect::<Vec<_>>();
         self.events.write(row.env_step, &values)
     }
+}
+
+/// `metrics.csv`'s header as this build writes it, without its newline.
+fn metrics_header() -> String {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.serialize(MetricsRow::default()).expect("metrics rows serialise");
+    let bytes = w.into_inner().expect("a Vec takes every byte");
+    String::from_utf8(bytes).expect("csv writes UTF-8").lines().next().expect("a header line").to_owned()
+}
+
+/// The complete lines of CSV `text` under `header` instead of their own: each value goes to its
+/// column's name; a column `text` lacks is left empty, one `header` lacks is dropped. (The
+/// values anf writes hold no commas or quotes.)
+fn under_header(text: &str, header: &str) -> String {
+    let mut lines = text.lines();
+    let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let mut out = format!("{header}\n");
+    for line in lines {
+        let fields: Vec<&str> = line.split(',').collect();
+        let row: Vec<&str> = header.split(',').map(|name| column(&old, &fields, name).unwrap_or("")).collect();
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    out
 }
 
 /// The header of `eval.csv` with `episodes` return columns, with its newline.
@@ -611,7 +667,7 @@ mod tests {
             log_prob: None,
             updates_per_second: 0.0,
             wall_seconds: update as f64 * 2.5,
-            policy_lag: 0.0,
+            ..MetricsRow::default()
         };
         let mut log = MetricsLog::create(dir.path()).unwrap();
         assert_eq!(log.resumed_wall_seconds(), 0.0);
@@ -657,9 +713,43 @@ mod tests {
             alpha: None,
             log_prob: None,
             updates_per_second: 0.0,
-            wall_seconds: 0.0,
-            policy_lag: 0.0,
+            ..MetricsRow::default()
         }
+    }
+
+    #[test]
+    fn a_metrics_log_of_an_older_build_is_rewritten_under_this_builds_header_on_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        // A build before policy_lag and the remote columns.
+        std::fs::write(&path, "env_step,update,qf1_loss,wall_seconds\n5,1,0.25,3.5\n9,2,0.125,7\n").unwrap();
+        let mut log = MetricsLog::append(dir.path()).unwrap();
+        assert_eq!(log.resumed_wall_seconds(), 7.0);
+        let mut row = metrics_row(3);
+        row.set_delivery(Some(crate::Delivery { accepted: 11, duplicates: 4, ..Default::default() }));
+        log.write(&row).unwrap();
+        let mut reader = csv::Reader::from_path(&path).unwrap();
+        let header = reader.headers().unwrap().clone();
+        assert_eq!(header.iter().collect::<Vec<_>>().join(","), metrics_header());
+        let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), 3);
+        let get = |row: usize, name: &str| rows[row][header.iter().position(|h| h == name).unwrap()].to_owned();
+        assert_eq!(
+            (get(0, "env_step"), get(0, "qf1_loss"), get(0, "wall_seconds")),
+            ("5".into(), "0.25".into(), "3.5".into())
+        );
+        assert_eq!(
+            (get(1, "update"), get(1, "policy_lag"), get(1, "remote_accepted")),
+            ("2".into(), "".into(), "".into())
+        );
+        assert_eq!(
+            (get(2, "remote_accepted"), get(2, "remote_duplicates"), get(2, "remote_queue_full")),
+            ("11".into(), "4".into(), "0".into())
+        );
+        // A log of this build is left as it is.
+        let before = std::fs::read_to_string(&path).unwrap();
+        drop(MetricsLog::append(dir.path()).unwrap());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
     }
 
     #[test]

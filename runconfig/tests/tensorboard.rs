@@ -116,6 +116,7 @@ fn metrics(update: u64, loss: f64) -> MetricsRow {
         updates_per_second: 100.0,
         wall_seconds: 12.5,
         policy_lag: 3.0,
+        ..MetricsRow::default()
     }
 }
 

@@ -59,6 +59,8 @@ struct Stream {
     rejected: u64,
     /// Copies the learner had taken already.
     duplicates: u64,
+    /// Transitions past a gap, dropped.
+    out_of_order: u64,
     /// `next - start`: the contiguous env steps the learner holds of it.
     contiguous: u64,
     /// The actor's own counts (`None` for an actor killed before it could say).
@@ -83,6 +85,7 @@ fn streams(run: &Path) -> BTreeMap<(u64, u64), Stream> {
                 accepted: count(&v, "accepted"),
                 rejected: count(&v, "rejected"),
                 duplicates: count(&v, "duplicates"),
+                out_of_order: count(&v, "out_of_order"),
                 contiguous: count(&v, "next") - count(&v, "start"),
                 ..Stream::default()
             },
@@ -122,6 +125,64 @@ fn assert_exact_delivery(streams: &BTreeMap<(u64, u64), Stream>) -> u64 {
         total += s.accepted;
     }
     total
+}
+
+/// `metrics.csv`'s rows as (env step, the remote delivery counts they carry).
+fn metrics_delivery(run: &Path) -> Vec<(u64, runconfig::Delivery)> {
+    let text = read(&run.join("metrics.csv"));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let rows: Vec<(u64, runconfig::Delivery)> = lines
+        .map(|line| {
+            let fields: Vec<&str> = line.split(',').collect();
+            let get = |name: &str| -> u64 {
+                let i = header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name} in {header:?}"));
+                fields[i].parse().unwrap_or_else(|_| panic!("{name} of row {line:?}"))
+            };
+            let delivery = runconfig::Delivery {
+                accepted: get("remote_accepted"),
+                duplicates: get("remote_duplicates"),
+                out_of_order: get("remote_out_of_order"),
+                rejected: get("remote_rejected"),
+                queue_full: get("remote_queue_full"),
+            };
+            (get("env_step"), delivery)
+        })
+        .collect();
+    eprintln!("metrics.csv delivery of {}: {rows:?}", run.display());
+    rows
+}
+
+/// `metrics.csv` carries the counts as the run goes: cumulative (no column ever falls, across
+/// resumes too) and, with remote actors only, `remote_accepted` is every env step. Returns the
+/// last row's.
+fn assert_metrics_delivery(run: &Path, all_remote: bool) -> runconfig::Delivery {
+    let rows = metrics_delivery(run);
+    assert!(!rows.is_empty(), "no metrics rows");
+    for pair in rows.windows(2) {
+        let ((_, a), (_, b)) = (pair[0], pair[1]);
+        let fields = |d: runconfig::Delivery| [d.accepted, d.duplicates, d.out_of_order, d.rejected, d.queue_full];
+        assert!(fields(a).iter().zip(fields(b)).all(|(a, b)| *a <= b), "a count fell: {a:?} then {b:?}");
+    }
+    for (env_step, d) in &rows {
+        assert_eq!(d.rejected, 0, "at env step {env_step}");
+        if all_remote {
+            assert_eq!(d.accepted, *env_step, "remote transitions taken in by env step {env_step}");
+        }
+    }
+    rows.last().expect("checked").1
+}
+
+/// The last metrics row of a run of one launch, written at its last transition, holds what the
+/// learner's end counted in all: the per-stream counts it logged at its exit, summed.
+fn assert_last_row_counts_every_stream(run: &Path, streams: &BTreeMap<(u64, u64), Stream>) {
+    let last = assert_metrics_delivery(run, true);
+    let sum = |f: fn(&Stream) -> u64| streams.values().map(f).sum::<u64>();
+    let queue = summary(&run.join("logs/learner.log"), "remote_queue");
+    assert_eq!(
+        (last.accepted, last.duplicates, last.out_of_order, last.queue_full),
+        (sum(|s| s.accepted), sum(|s| s.duplicates), sum(|s| s.out_of_order), queue["queue_full"].as_u64().unwrap())
+    );
 }
 
 /// Neither host holds a process of the run any more, and host B left no files.
@@ -186,6 +247,7 @@ fn remote_actors_deliver_every_transition_exactly_once_across_a_cut_link() {
     let streams = streams(&run);
     assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(0, 0), (1, 0)], "one generation per actor");
     assert_eq!(assert_exact_delivery(&streams), 4000, "the remote streams carried the whole run");
+    assert_last_row_counts_every_stream(&run, &streams);
     if cut {
         let resent: u64 = streams.values().map(|s| s.resent_batches.unwrap()).sum();
         assert!(resent > 0, "a crawling link delays the acknowledgements, so batches are sent again: {streams:?}");
@@ -468,6 +530,8 @@ fn learner_stopped(secs: u64) {
     let streams = streams(&run);
     assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(0, 0), (1, 0)], "no restart");
     assert_eq!(assert_exact_delivery(&streams), 5000);
+    assert_last_row_counts_every_stream(&run, &streams);
+    assert!(streams.values().any(|s| s.duplicates > 0), "a stopped learner gets copies sent again: {streams:?}");
     assert_eq!(run_state(&run).actor_restarts, 0);
     assert_eq!(eval_rows(&run), [0, 2000, 4000]);
     assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
@@ -511,6 +575,8 @@ fn a_killed_learner_resumes_and_the_remote_actors_rejoin_the_new_run_id() {
     assert_eq!(state.phase, runconfig::RunPhase::Finished);
     assert_eq!(learner_counts(&run).0, 4000);
     assert_eq!(eval_rows(&run), [0, 1500, 3000]);
+    // The counts of the killed launch up to its checkpoint are carried on by the resumed one.
+    assert_eq!(assert_metrics_delivery(&run, true).accepted, 4000);
     assert_nothing_left(&hosts, &second_id, Duration::from_secs(15));
 }
 
@@ -547,7 +613,8 @@ fn a_host_that_joins_after_1000_updates_gets_params_and_delivers_exactly() {
     let streams = streams(&run);
     assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(1, 1)]);
     assert!(streams[&(1, 1)].accepted > 0, "the late host contributed");
-    assert_exact_delivery(&streams);
+    let remote = assert_exact_delivery(&streams);
+    assert_eq!(assert_metrics_delivery(&run, false).accepted, remote, "metrics.csv counts what the streams took");
     let agent_log = read(&run.join("logs/agent-hostb.log"));
     let installed = events(&run.join("logs/agent-hostb.log"), "params_installed");
     let first = installed.first().unwrap_or_else(|| panic!("no params_installed in {agent_log}"));

@@ -560,6 +560,21 @@ impl TransitionSource for ZenohLearner {
         let retired: u64 = self.retired.values().map(|s| s.rejected).sum();
         self.streams.values().map(|s| s.rejected).sum::<u64>() + retired + self.malformed_batches
     }
+
+    fn delivery(&self) -> Option<runconfig::Delivery> {
+        let mut sum = runconfig::Delivery {
+            rejected: self.malformed_batches,
+            queue_full: self.queue_full(),
+            ..Default::default()
+        };
+        for s in self.streams.values().chain(self.retired.values()) {
+            sum.accepted += s.accepted;
+            sum.duplicates += s.duplicates;
+            sum.out_of_order += s.out_of_order;
+            sum.rejected += s.rejected;
+        }
+        Some(sum)
+    }
 }
 
 impl ParamsSink for ZenohLearner {

@@ -77,6 +77,13 @@ impl<A: TransitionSource, B: TransitionSource> TransitionSource for Combined<A, 
     fn rejected(&self) -> u64 {
         self.a.rejected() + self.b.rejected()
     }
+
+    fn delivery(&self) -> Option<runconfig::Delivery> {
+        match (self.a.delivery(), self.b.delivery()) {
+            (Some(a), Some(b)) => Some(a + b),
+            (a, b) => a.or(b),
+        }
+    }
 }
 
 impl<A: ParamsSink, B: ParamsSink> ParamsSink for Combined<A, B> {

@@ -83,6 +83,11 @@ pub trait TransitionSource {
     fn wait(&mut self, timeout: Duration) -> Result<(), TransportError>;
     /// Malformed transitions refused so far.
     fn rejected(&self) -> u64;
+    /// What this end did with remote actors' transitions since it was opened (`None`: it
+    /// serves none, and cannot lose, repeat or reorder them).
+    fn delivery(&self) -> Option<runconfig::Delivery> {
+        None
+    }
 }
 
 /// The learner's side of the variable source: params out to the actors.
