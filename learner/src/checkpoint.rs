@@ -6,6 +6,7 @@
 //! It is written to `checkpoint.partial`, synced and renamed, so a kill at
 //! any moment leaves the previous checkpoint or the new one, never a mix.
 
+use crate::Trainer;
 use agents::Agent;
 use noise::NoiseSource;
 use rand::rngs::Xoshiro256PlusPlus;
@@ -91,6 +92,9 @@ pub enum CheckpointError {
     /// The agent state is refused.
     #[error("checkpoint.bin: {0}")]
     Agent(#[from] agents::CheckpointError),
+    /// Another trainer's state could not be saved or restored.
+    #[error("checkpoint.bin: the trainer's state: {0}")]
+    Trainer(String),
     /// The replay contents are refused.
     #[error("checkpoint.bin: {0}")]
     Replay(#[from] replay::RestoreError),
@@ -100,9 +104,9 @@ pub enum CheckpointError {
 }
 
 /// The learner's state, as saved and restored.
-pub struct LearnerState {
-    /// Networks, optimizers, update count.
-    pub agent: Agent<f32>,
+pub struct LearnerState<T: Trainer = Agent<f32>> {
+    /// The trainer (anf's agent: networks, optimizers, update count; or a user's).
+    pub agent: T,
     /// The stored transitions.
     pub replay: ReplayBuffer,
     /// The stream replay batches are drawn with.
@@ -143,13 +147,14 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
 
 /// Writes `state` as `run_dir/checkpoint.bin`, atomically; returns its size
 /// in bytes.
-pub fn save(run_dir: &Path, config: &TrainConfig, state: &LearnerState) -> Result<u64, CheckpointError> {
+pub fn save<T: Trainer>(run_dir: &Path, config: &TrainConfig, state: &LearnerState<T>) -> Result<u64, CheckpointError> {
     save_with(run_dir, &serde_json::to_string(config).expect("configs always serialise"), state)
 }
 
 /// [`save`] with the run config as JSON text.
-fn save_with(run_dir: &Path, config: &str, state: &LearnerState) -> Result<u64, CheckpointError> {
-    let (agent, replay) = (state.agent.checkpoint(), state.replay.checkpoint());
+fn save_with<T: Trainer>(run_dir: &Path, config: &str, state: &LearnerState<T>) -> Result<u64, CheckpointError> {
+    let agent = state.agent.checkpoint().map_err(|e| CheckpointError::Trainer(e.to_string()))?;
+    let replay = state.replay.checkpoint();
     let body = BodyRef {
         config,
         transitions_received: state.transitions_received,
@@ -191,6 +196,20 @@ pub fn load(
     action_box: (&[f64], &[f64]),
     noise: NoiseSource,
 ) -> Result<LearnerState, CheckpointError> {
+    let (low, high) = action_box;
+    load_with(run_dir, config, low.len(), noise, |bytes| {
+        Ok(Agent::restore(config.agent.clone(), obs_dim, low, high, bytes)?)
+    })
+}
+
+/// [`load`] for any trainer: `restore` makes it from the state it saved.
+pub fn load_with<T: Trainer>(
+    run_dir: &Path,
+    config: &TrainConfig,
+    action_dim: usize,
+    noise: NoiseSource,
+    restore: impl FnOnce(&[u8]) -> Result<T, CheckpointError>,
+) -> Result<LearnerState<T>, CheckpointError> {
     let partial = run_dir.join(PARTIAL_FILE);
     if partial.exists() {
         // Left by a write that was killed: checkpoint.bin is the newest whole checkpoint.
@@ -244,9 +263,8 @@ pub fn load(
             more: rest.iter().map(|(f, _, _)| f.clone()).collect(),
         });
     }
-    let (low, high) = action_box;
-    let agent = Agent::restore(config.agent.clone(), obs_dim, low, high, body.agent)?;
-    let replay = ReplayBuffer::restore(config.replay, noise, low.len(), body.replay)?;
+    let agent = restore(body.agent)?;
+    let replay = ReplayBuffer::restore(config.replay, noise, action_dim, body.replay)?;
     let received = body.transitions_received;
     let schedule = config.schedule();
     let total = schedule.total();
@@ -601,6 +619,7 @@ mod tests {
             CheckpointError::Decode { .. } => "decode",
             CheckpointError::OtherConfig { .. } => "other config",
             CheckpointError::Agent(_) => "agent",
+            CheckpointError::Trainer(_) => "trainer",
             CheckpointError::Replay(_) => "replay",
             CheckpointError::Counters(_) => "counters",
         }

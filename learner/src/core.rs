@@ -5,12 +5,12 @@
 //! and flow control. The learner process runs it over shared memory,
 //! `train-local` over the in-process transport.
 
-use crate::LearnerError;
 use crate::checkpoint::{self, LearnerState};
 use crate::logs::{ConnectivityRecorder, MetricsBlock};
+use crate::{LearnerError, Trainer};
 use agents::{Agent, Connectivity};
 use noise::{NoiseKey, NoiseSource};
-use params::{ParamsSnapshot, snapshot_of};
+use params::ParamsSnapshot;
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use replay::{Batch, ReplayBuffer, TransitionRef};
@@ -103,12 +103,12 @@ pub fn fresh_state(
     })
 }
 
-/// The learner of one run, from its state to the end of the run.
-pub struct LearnerCore {
+/// The learner of one run, from its state to the end of the run, whatever its trainer.
+pub struct LearnerCore<T: Trainer = Agent<f32>> {
     config: TrainConfig,
     low: Vec<f64>,
     high: Vec<f64>,
-    state: LearnerState,
+    state: LearnerState<T>,
     logs: Option<LearnerLogs>,
     /// Final policy and checkpoints go here; `None` writes neither.
     run_dir: Option<PathBuf>,
@@ -142,18 +142,18 @@ pub struct CoreFiles {
     pub checkpoints: bool,
 }
 
-impl LearnerCore {
+impl<T: Trainer> LearnerCore<T> {
     /// The learner of `config` from `state`: fresh, or (`resumed`) restored from a checkpoint.
     /// `positions` is the run's noise source (it locates the original features for the
     /// connectivity log). Without `files` it writes nothing.
     pub fn new(
         config: &TrainConfig,
-        state: LearnerState,
+        state: LearnerState<T>,
         positions: NoiseSource,
         action_box: (&[f64], &[f64]),
         files: Option<CoreFiles>,
         resumed: bool,
-    ) -> LearnerCore {
+    ) -> LearnerCore<T> {
         let resumed_at =
             resumed.then_some(Counts { transitions: state.transitions_received, updates: state.agent.updates() });
         let mut progress = Progress::new(RunState::Running);
@@ -190,8 +190,8 @@ impl LearnerCore {
         }
     }
 
-    /// The agent being trained.
-    pub fn agent(&self) -> &Agent<f32> {
+    /// The trainer.
+    pub fn agent(&self) -> &T {
         &self.state.agent
     }
 
@@ -203,9 +203,8 @@ impl LearnerCore {
     }
 
     /// The actor's params now, shared between publication and the evaluation point.
-    fn snapshot(&self) -> std::sync::Arc<ParamsSnapshot> {
-        let agent = &self.state.agent;
-        std::sync::Arc::new(snapshot_of(agent.actor(), agent.head(), agent.updates(), &self.low, &self.high))
+    fn snapshot(&self) -> Result<std::sync::Arc<ParamsSnapshot>, LearnerError> {
+        Ok(std::sync::Arc::new(self.state.agent.snapshot(&self.low, &self.high)?))
     }
 
     fn total(&self) -> u64 {
@@ -220,7 +219,7 @@ impl LearnerCore {
         evaluations: &mut dyn EvaluationSink,
         on_status: &mut dyn FnMut(&Status),
     ) -> Result<LearnerReport, LearnerError> {
-        let first = self.snapshot();
+        let first = self.snapshot()?;
         link.publish_params(&first)?;
         if self.resumed_at.is_none() {
             if self.config.train_steps > 0 {
@@ -341,7 +340,7 @@ impl LearnerCore {
             let train_step = schedule.train_steps_after(received);
             let eval_point = train_step.is_multiple_of(self.config.eval_every);
             if publish || eval_point {
-                let snapshot = self.snapshot();
+                let snapshot = self.snapshot()?;
                 if publish {
                     link.publish_params(&snapshot)?;
                     self.progress.policy_version = updates;
@@ -382,7 +381,7 @@ impl LearnerCore {
     fn update_until(&mut self, due: u64, received: u64) -> Result<(), LearnerError> {
         while self.state.agent.updates() < due {
             let LearnerState { agent, replay, sample_rng, .. } = &mut self.state;
-            self.block.add(&crate::update::sample_and_update(agent, replay, sample_rng, &mut self.batch)?);
+            self.block.add(&agent.update(replay, sample_rng, &mut self.batch)?);
             let updates = self.state.agent.updates();
             if updates.is_multiple_of(self.config.log_every) {
                 let mut row = self.block.finish(received, updates);
@@ -446,7 +445,7 @@ impl LearnerCore {
         let received = self.progress.transitions_received;
         self.record_connectivity(received)?;
         if let Some(dir) = &self.run_dir {
-            params::save_policy(&self.snapshot(), &dir.join("final_policy.bin"))?;
+            params::save_policy(&*self.snapshot()?, &dir.join("final_policy.bin"))?;
         }
         // Unless the last update's checkpoint already holds every transition.
         if self.config.checkpoint_every > 0 && self.state.transitions_received != received {

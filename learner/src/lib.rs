@@ -12,13 +12,16 @@ mod checkpoint;
 mod core;
 mod logs;
 mod process;
+mod trainer;
 mod update;
 
 pub use checkpoint::{
-    CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint, save as save_checkpoint,
+    CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint,
+    load_with as load_checkpoint_with, save as save_checkpoint,
 };
 pub use core::{CoreFiles, Counts, LearnerCore, LearnerLogs, LearnerReport, Status, fresh_state};
 pub use process::run_learner;
+pub use trainer::Trainer;
 pub use update::{new_batch, sample_and_update};
 
 /// Why the learner could not start or stopped with an error.

@@ -1,7 +1,8 @@
 //! Logging shared by the single-process trainer and the learner process:
 //! connectivity rows and averaged update metrics.
 
-use agents::{Agent, UpdateMetrics};
+use crate::Trainer;
+use agents::UpdateMetrics;
 use noise::NoiseSource;
 use runconfig::{ConnectivityLog, ConnectivityRow, MetricsRow, RunDirError};
 use std::time::Instant;
@@ -29,14 +30,14 @@ impl ConnectivityRecorder {
 
     pub(crate) fn record(
         &mut self,
-        agent: &Agent<f32>,
+        agent: &impl Trainer,
         permutation: u32,
         env_step: u64,
         log: Option<&mut ConnectivityLog>,
     ) -> Result<(), RunDirError> {
         let Some(log) = log else { return Ok(()) };
         let update = agent.updates();
-        if self.last_update == Some(update) || (!agent.config().topology.is_dynamic() && update > 0) {
+        if self.last_update == Some(update) || (!agent.dynamic_topology() && update > 0) {
             return Ok(());
         }
         let positions = self.positions.original_positions(permutation);

@@ -1,9 +1,9 @@
 //! The learner process: the learner core over shared memory, with policy
 //! files for the evaluation actor and checkpoints for `--resume`.
 
-use crate::LearnerError;
 use crate::checkpoint::{self, LearnerState};
 use crate::core::{CoreFiles, LearnerCore, LearnerLogs, LearnerReport, fresh_state};
+use crate::{LearnerError, Trainer};
 use noise::NoiseSource;
 use protocol::RunId;
 use runconfig::TrainConfig;
@@ -40,8 +40,7 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
     let mut evaluations = PolicyFiles::create(run_dir)?;
     let files = CoreFiles { run_dir: run_dir.to_owned(), logs: LearnerLogs::open(run_dir, resume)?, checkpoints: true };
     let mut core = LearnerCore::new(&config, state, positions, action_box, Some(files), resume);
-    let params_words =
-        params::snapshot_of(core.agent().actor(), core.agent().head(), 0, action_box.0, action_box.1).encoded_len();
+    let params_words = core.agent().snapshot(action_box.0, action_box.1)?.encoded_len();
     let mut link = links::open_learner(run_dir, run_id, &config, dims, params_words)?;
     core.run(link.as_mut(), &mut evaluations, &mut |_| {})
 }
