@@ -91,12 +91,22 @@ pub fn fresh_state(
     noise: NoiseSource,
     action_box: (&[f64], &[f64]),
 ) -> Result<LearnerState, LearnerError> {
-    let streams = Streams::of(config.seed);
     let (low, high) = action_box;
+    let agent = Agent::new(config.agent.clone(), noise.noisy_dim(), low, high, Streams::of(config.seed).agent)?;
+    fresh_state_with(config, noise, low.len(), agent)
+}
+
+/// A fresh learner state of `trainer` (new, no updates done) and an empty replay buffer.
+pub fn fresh_state_with<T: Trainer>(
+    config: &TrainConfig,
+    noise: NoiseSource,
+    action_dim: usize,
+    trainer: T,
+) -> Result<LearnerState<T>, LearnerError> {
     Ok(LearnerState {
-        agent: Agent::new(config.agent.clone(), noise.noisy_dim(), low, high, streams.agent)?,
-        replay: ReplayBuffer::new(config.replay, noise, low.len())?,
-        sample_rng: Xoshiro256PlusPlus::seed_from_u64(streams.sampling),
+        agent: trainer,
+        replay: ReplayBuffer::new(config.replay, noise, action_dim)?,
+        sample_rng: Xoshiro256PlusPlus::seed_from_u64(Streams::of(config.seed).sampling),
         transitions_received: 0,
         permutation: 0,
         delivery: runconfig::Delivery::default(),

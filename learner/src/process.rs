@@ -1,15 +1,29 @@
 //! The learner process: the learner core over shared memory, with policy
 //! files for the evaluation actor and checkpoints for `--resume`.
 
-use crate::checkpoint::{self, LearnerState};
-use crate::core::{CoreFiles, LearnerCore, LearnerLogs, LearnerReport, fresh_state};
+use crate::checkpoint::{self, CheckpointError, LearnerState};
+use crate::core::{CoreFiles, LearnerCore, LearnerLogs, LearnerReport, fresh_state_with};
 use crate::{LearnerError, Trainer};
 use noise::NoiseSource;
 use protocol::RunId;
-use runconfig::TrainConfig;
+use runconfig::{Streams, TrainConfig};
 use std::path::Path;
 use std::time::Instant;
 use transport::{PolicyFiles, RunDims};
+
+/// What a trainer is made for: the run's config, dimensions and action box (read by the
+/// learner process before anything else).
+#[derive(Debug, Clone)]
+pub struct LearnerSetup {
+    /// The run's `config.json`.
+    pub config: TrainConfig,
+    /// Original, noisy and action dimensions.
+    pub dims: RunDims,
+    /// The action box's lower bounds.
+    pub low: Vec<f64>,
+    /// Its upper bounds.
+    pub high: Vec<f64>,
+}
 
 /// Runs the learner of the run in `run_dir` until every env step of the run has been trained
 /// on, or the launcher stops it. With `resume`, it continues from the run's `checkpoint.bin`
@@ -17,6 +31,31 @@ use transport::{PolicyFiles, RunDims};
 /// to them; the launcher starts the other processes only after the first progress record, so
 /// nobody reads the logs or policy files before that.
 pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<LearnerReport, LearnerError> {
+    run_learner_with(run_dir, run_id, resume, |setup, saved| {
+        let (config, obs_dim) = (&setup.config, setup.dims.noisy);
+        Ok(match saved {
+            None => agents::Agent::new(
+                config.agent.clone(),
+                obs_dim,
+                &setup.low,
+                &setup.high,
+                Streams::of(config.seed).agent,
+            )?,
+            Some(bytes) => agents::Agent::restore(config.agent.clone(), obs_dim, &setup.low, &setup.high, bytes)
+                .map_err(CheckpointError::from)?,
+        })
+    })
+}
+
+/// [`run_learner`] with another trainer: `make` builds it for the run, new (`None`) or from the
+/// state it saved in the checkpoint (`Some`). Everything else (lock, config, transports, replay,
+/// accounting, params, evaluation points, logs, checkpoints) is the same code.
+pub fn run_learner_with<T: Trainer>(
+    run_dir: &Path,
+    run_id: &RunId,
+    resume: bool,
+    make: impl FnOnce(&LearnerSetup, Option<&[u8]>) -> Result<T, LearnerError>,
+) -> Result<LearnerReport, LearnerError> {
     // Held to the end: a learner left over from a killed launch and a new one never write the
     // same logs.
     let _lock = runconfig::RunLock::acquire(run_dir, runconfig::LockKind::Learner, "anf-learner")?;
@@ -30,12 +69,17 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
         noise.check_task(config.task.name.id(), histograms)?;
     }
     let dims = RunDims { original, noisy: noise.noisy_dim(), action };
-    let action_box = (low.as_slice(), high.as_slice());
+    let setup = LearnerSetup { config: config.clone(), dims, low, high };
+    let action_box = (setup.low.as_slice(), setup.high.as_slice());
     let positions = noise.clone();
     let state = if resume {
-        resume_state(run_dir, &config, action_box, noise)?
+        resume_state(run_dir, &config, action, noise, |bytes| match make(&setup, Some(bytes)) {
+            Ok(trainer) => Ok(trainer),
+            Err(LearnerError::Checkpoint(e)) => Err(e),
+            Err(e) => Err(CheckpointError::Trainer(e.to_string())),
+        })?
     } else {
-        fresh_state(&config, noise, action_box)?
+        fresh_state_with(&config, noise, action, make(&setup, None)?)?
     };
     let mut evaluations = PolicyFiles::create(run_dir)?;
     let files = CoreFiles { run_dir: run_dir.to_owned(), logs: LearnerLogs::open(run_dir, resume)?, checkpoints: true };
@@ -46,15 +90,15 @@ pub fn run_learner(run_dir: &Path, run_id: &RunId, resume: bool) -> Result<Learn
 }
 
 /// The state of the run's checkpoint; the logs and policy files written after it are removed.
-fn resume_state(
+fn resume_state<T: Trainer>(
     run_dir: &Path,
     config: &TrainConfig,
-    action_box: (&[f64], &[f64]),
+    action_dim: usize,
     noise: NoiseSource,
-) -> Result<LearnerState, LearnerError> {
+    restore: impl FnOnce(&[u8]) -> Result<T, CheckpointError>,
+) -> Result<LearnerState<T>, LearnerError> {
     let started = Instant::now();
-    let d_ene = noise.noisy_dim();
-    let state = checkpoint::load(run_dir, config, d_ene, action_box, noise)?;
+    let state = checkpoint::load_with(run_dir, config, action_dim, noise, restore)?;
     let train_step = config.schedule().train_steps_after(state.transitions_received);
     remove_policies_after(&params::policies_dir(run_dir), train_step)?;
     let cut = runconfig::truncate_logs_after(run_dir, state.transitions_received)?;
