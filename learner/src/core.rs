@@ -85,6 +85,35 @@ pub struct LearnerReport {
     pub seconds: f64,
 }
 
+impl LearnerReport {
+    /// Says on stderr what the run did, for people and (as the `learner_summary` JSON line)
+    /// for the launcher, scripts and tests.
+    pub fn log(&self) {
+        eprintln!(
+            "learner: {:.1} s, {:.0} env steps/s, {:.1} updates/s",
+            self.seconds,
+            self.this_process.transitions as f64 / self.seconds.max(1e-9),
+            self.this_process.updates as f64 / self.seconds.max(1e-9)
+        );
+        eprintln!(
+            "learner: {} transitions ({} rejected), {} updates, {}",
+            self.transitions,
+            self.rejected,
+            self.updates,
+            if self.completed { "run complete" } else { "stopped early" }
+        );
+        runconfig::log_event(&serde_json::json!({
+            "event": "learner_summary",
+            "transitions": self.transitions,
+            "rejected": self.rejected,
+            "updates": self.updates,
+            "completed": self.completed,
+            "this_process": {"transitions": self.this_process.transitions, "updates": self.this_process.updates},
+            "seconds": self.seconds,
+        }));
+    }
+}
+
 /// A fresh learner state for `config`: a new agent and an empty replay buffer.
 pub fn fresh_state(
     config: &TrainConfig,

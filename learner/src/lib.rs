@@ -60,4 +60,7 @@ pub enum LearnerError {
     /// Another learner writes this run folder.
     #[error(transparent)]
     Lock(#[from] runconfig::LockError),
+    /// A trainer other than anf's agent failed (its own message).
+    #[error("trainer: {0}")]
+    Trainer(String),
 }

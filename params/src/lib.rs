@@ -12,7 +12,9 @@ mod snapshot;
 
 pub use policy_file::{PolicyFileError, load_policy, policies_dir, policy_path, save_policy};
 pub use protocol::ParamsSnapshot;
-pub use snapshot::{SnapshotError, encoded_words, install, network_of, policy_of, snapshot_of, wire_head};
+pub use snapshot::{
+    SnapshotError, action_offset, action_scale, encoded_words, install, network_of, policy_of, snapshot_of, wire_head,
+};
 
 #[cfg(test)]
 mod reference;

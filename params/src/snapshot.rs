@@ -62,10 +62,21 @@ pub fn snapshot_of(net: &Mlp<f32>, head: Head, policy_version: u64, low: &[f64],
         head: wire_head(head),
         obs_dim: net.n_in() as u32,
         action_dim: low.len() as u32,
-        action_scale: low.iter().zip(high).map(|(l, h)| ((h - l) / 2.0) as f32).collect(),
-        action_offset: low.iter().zip(high).map(|(l, h)| ((h + l) / 2.0) as f32).collect(),
+        action_scale: action_scale(low, high),
+        action_offset: action_offset(low, high),
         layers,
     }
+}
+
+/// `action = offset + scale * tanh(...)` maps onto the box `low..high`: the scale of each
+/// component.
+pub fn action_scale(low: &[f64], high: &[f64]) -> Vec<f32> {
+    low.iter().zip(high).map(|(l, h)| ((h - l) / 2.0) as f32).collect()
+}
+
+/// The offset of each component (see [`action_scale`]).
+pub fn action_offset(low: &[f64], high: &[f64]) -> Vec<f32> {
+    low.iter().zip(high).map(|(l, h)| ((h + l) / 2.0) as f32).collect()
 }
 
 /// The 32-bit words the params of a network planned as `plan` take on the wire

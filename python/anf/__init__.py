@@ -8,6 +8,8 @@ noise over any gymnasium environment, and its trained policies.
 - :class:`wrappers.NoisyObservation` (and :class:`wrappers.vector.NoisyObservation`): the same
   noise over any env with a flat ``Box`` observation space.
 - :class:`Policy`: a run's policy file, acting as anf's actors act.
+- :mod:`learner`: your own learner (PyTorch, JAX, numpy) as the learner process of an anf run
+  (``anf train --learner-bin``), with anf's actors, replay, noise, accounting and logs.
 
 Importing the package registers ``anf/<task>`` with gymnasium.
 """
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from anf import wrappers
+from anf import learner, wrappers
 from anf._anf import EPISODE_STEPS, EVAL_ACTOR_ID, TASKS
 from anf._registration import register_tasks
 from anf.envs import AnfEnv, AnfVectorEnv, make, make_vec
@@ -37,6 +39,7 @@ __all__ = [
     "AnfVectorEnv",
     "Policy",
     "make",
+    "learner",
     "make_vec",
     "wrappers",
 ]

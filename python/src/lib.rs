@@ -5,13 +5,17 @@
 //!
 //! It only converts and delegates: every task, noise feature and action comes from the crates
 //! anf's own processes use (`tasks`, `noise`, `params`, `agents`), so the Python side gets
-//! their bits. Not here: learning, processes, transports; nor anything gymnasium-specific
-//! (spaces, seeding, registration), which is the Python package's.
+//! their bits. A learner written in Python runs inside anf's own learner process
+//! ([`learner_end::run_learner`]: `learner::run_learner_with` around the user's object), so the
+//! protocol is held by the same code as anf's learner. Not here: the gradient math of anf's
+//! agents, actors, the launcher; nor anything gymnasium-specific (spaces, seeding,
+//! registration), which is the Python package's.
 
 mod convert;
 mod core;
 mod env;
 mod errors;
+mod learner_end;
 mod noise;
 mod options;
 mod policy;
@@ -25,6 +29,8 @@ fn _anf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<vector::VectorEnv>()?;
     m.add_class::<noise::NoiseStreams>()?;
     m.add_class::<policy::Policy>()?;
+    m.add_class::<learner_end::SampleBatch>()?;
+    m.add_function(wrap_pyfunction!(learner_end::run_learner, m)?)?;
     m.add("EVAL_ACTOR_ID", runconfig::EVAL_ACTOR_ID)?;
     m.add("TASKS", taskspec::TaskName::ALL.map(|t| t.id()).to_vec())?;
     m.add("EPISODE_STEPS", taskspec::EPISODE_STEPS)?;

@@ -35,30 +35,7 @@ fn main() -> std::process::ExitCode {
         });
     match result {
         Ok(report) => {
-            eprintln!(
-                "learner: {:.1} s, {:.0} env steps/s, {:.1} updates/s",
-                report.seconds,
-                report.this_process.transitions as f64 / report.seconds.max(1e-9),
-                report.this_process.updates as f64 / report.seconds.max(1e-9)
-            );
-            eprintln!(
-                "learner: {} transitions ({} rejected), {} updates, {}",
-                report.transitions,
-                report.rejected,
-                report.updates,
-                if report.completed { "run complete" } else { "stopped early" }
-            );
-            // For scripts and tests: the same numbers as one JSON line.
-            let summary = serde_json::json!({
-                "event": "learner_summary",
-                "transitions": report.transitions,
-                "rejected": report.rejected,
-                "updates": report.updates,
-                "completed": report.completed,
-                "this_process": {"transitions": report.this_process.transitions, "updates": report.this_process.updates},
-                "seconds": report.seconds,
-            });
-            runconfig::log_event(&summary);
+            report.log();
             std::process::ExitCode::SUCCESS
         }
         Err(err) => {

@@ -1,0 +1,1 @@
+"""Learners the tests run as ``anf train --learner-bin`` (numpy only)."""

@@ -1,0 +1,109 @@
+"""A learner written in Python (numpy) as ``anf train --learner-bin``, with anf's Rust actors:
+anf's learner process in the wheel holds the protocol; the test learner only updates."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import anf
+from conftest import anf_binary
+
+TESTS = Path(__file__).resolve().parent
+
+RUN = [
+    "--task", "Hopper-v3", "--noise-fraction", "0.9", "--algorithm", "SAC", "--actors", "2",
+    "--random-steps", "500", "--steps", "1000", "--eval-every", "500", "--eval-episodes", "1", "--seed", "3",
+]  # fmt: skip
+
+
+def learner_script(tmp_path: Path) -> Path:
+    """An executable learner binary: this interpreter running the linear test learner."""
+    script = tmp_path / "linear_learner.py"
+    script.write_text(
+        f"#!{sys.executable}\n"
+        "import sys\n"
+        f"sys.path.insert(0, {str(TESTS)!r})\n"
+        "from anf import learner\n"
+        "from learners.linear import Linear\n"
+        "learner.run(Linear)\n"
+    )
+    script.chmod(0o755)
+    return script
+
+
+def train(
+    tmp_path: Path, run: Path, *extra: str, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    args = [str(anf_binary()), "train", *RUN, "--learner-bin", str(learner_script(tmp_path)), "--run-dir", str(run)]
+    return subprocess.run(
+        [*args, *extra], capture_output=True, text=True, timeout=600, check=False, env={**os.environ, **(env or {})}
+    )
+
+
+def events(log: Path, name: str) -> list[dict[str, object]]:
+    lines = [line for line in log.read_text().splitlines() if line.startswith("{")]
+    return [e for e in map(json.loads, lines) if e.get("event") == name]
+
+
+def test_a_numpy_learner_trains_a_run_of_two_rust_actors(tmp_path: Path) -> None:
+    run, dump = tmp_path / "run", tmp_path / "dump"
+    dump.mkdir()
+    result = train(tmp_path, run, env={"ANF_TEST_LEARNER_DUMP": str(dump)})
+    assert result.returncode == 0, result.stderr
+    [summary] = events(run / "logs" / "learner.log", "learner_summary")
+    assert (summary["transitions"], summary["rejected"], summary["updates"], summary["completed"]) == (
+        1500, 0, 1000, True
+    )  # fmt: skip
+    # What the two actors sent is what the learner took in.
+    steps = [events(run / "logs" / f"actor-{i}.log", "actor_summary")[-1]["steps"] for i in (0, 1)]
+    assert sum(steps) == 1500, steps  # type: ignore[arg-type]
+    eval_rows = (run / "eval.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in eval_rows] == [0, 500, 1000]
+    metrics = (run / "metrics.csv").read_text().splitlines()
+    assert [int(r.split(",")[1]) for r in metrics[1:]] == [1000]
+
+    # The final policy is the learner's at update 1000, and anf acts with it as the learner says.
+    policy = anf.Policy.load(run / "final_policy.bin")
+    assert policy.policy_version == 1000
+    weight = np.load(dump / "weight-1000.npy")
+    assert np.abs(weight).max() > 0, "the learner moved its weights"
+    rng = np.random.default_rng(0)
+    low, high = np.array(policy.action_low), np.array(policy.action_high)
+    for _ in range(5):
+        obs = rng.normal(size=policy.obs_dim)
+        expected = (high + low) / 2 + (high - low) / 2 * np.tanh(weight.astype(np.float64) @ obs)
+        np.testing.assert_allclose(policy(obs, deterministic=True), expected, rtol=1e-5, atol=1e-5)
+
+    # The actors acted with the learner's params: the evaluation points' policies are its own.
+    for point in (500, 1000):
+        snapshot = anf.Policy.load(run / "policies" / f"policy-{point:012}.bin")
+        assert snapshot.policy_version == point
+
+
+@pytest.mark.parametrize(
+    ("fault", "message"),
+    [
+        (
+            "shape",
+            "policy layer 0 weight has shape (6, 109), expected (n_out, 110): its input is the noisy observation",
+        ),
+        ("nan", "holds a value that is not finite"),
+        ("raise", "the test learner's update failed on purpose"),
+    ],
+)
+def test_a_learner_that_misbehaves_stops_the_run_with_its_error_in_its_log(
+    tmp_path: Path, fault: str, message: str
+) -> None:
+    run = tmp_path / "run"
+    result = train(tmp_path, run, env={"ANF_TEST_LEARNER_FAULT": fault})
+    assert result.returncode != 0
+    log = (run / "logs" / "learner.log").read_text()
+    assert message in log, log
+    assert "learner.log" in result.stderr, result.stderr
