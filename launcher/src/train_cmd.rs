@@ -221,7 +221,9 @@ fn legacy_state(launcher_log: &str, actors: u32) -> anyhow::Result<RunState> {
     state.launches.clear();
     for line in launcher_log.lines() {
         if let Some(id) = line.strip_prefix("run id ").and_then(|l| l.split(',').next()) {
-            state.launches.push(runconfig::Launch { run_id: id.to_owned(), started_unix: 0, resumed: false });
+            let launch =
+                runconfig::Launch { run_id: id.to_owned(), started_unix: 0, resumed: false, learner_bin: None };
+            state.launches.push(launch);
         }
         let started = line.strip_prefix("actor ").and_then(|l| l.split_once(" starts as generation "));
         if let Some((id, generation)) = started
@@ -275,10 +277,16 @@ fn config_and_dir(args: &SystemArgs) -> anyhow::Result<(TrainConfig, PathBuf, Ru
 }
 
 pub fn run(args: SystemArgs) -> anyhow::Result<()> {
-    let learner_bin = checked_binary(args.learner_bin.as_ref(), "anf-learner", "--learner-bin")?;
-    let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
     // Held to the end of the run: a second launch of this folder is refused, naming this one.
     let (config, run_dir, _lock, resume) = config_and_dir(&args)?;
+    // A resume runs the learner the run ran, unless told otherwise.
+    let given_learner = match &args.learner_bin {
+        Some(path) => Some(std::path::absolute(path).with_context(|| format!("--learner-bin {}", path.display()))?),
+        None if resume => RunState::load(&run_dir)?.and_then(|s| s.launches.last().and_then(|l| l.learner_bin.clone())),
+        None => None,
+    };
+    let learner_bin = checked_binary(given_learner.as_ref(), "anf-learner", "--learner-bin")?;
+    let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
     if resume && already_complete(&run_dir, &config) {
         eprintln!("run {} is already complete: nothing to resume", run_dir.display());
         let summary = serde_json::json!({"event": "run_summary", "run_dir": run_dir, "already_complete": true});
@@ -295,7 +303,8 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     };
     let mut log = LauncherLog::open(&launcher_path)?;
     let run_id = new_run_id();
-    let state = launch_state(&run_dir, &launcher_text, &run_id, &config, resume)?;
+    let mut state = launch_state(&run_dir, &launcher_text, &run_id, &config, resume)?;
+    state.launches.last_mut().expect("this launch").learner_bin = given_learner.clone();
     if resume {
         remove_stale_resources(&state.launches[..state.launches.len() - 1], &mut log);
     }
@@ -309,6 +318,10 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     };
     let resumed = if resume { ", resumed from checkpoint.bin" } else { "" };
     log.note(&format!("run id {}, {} actors, {sync}{resumed}", run_id.as_str(), config.system.actors));
+    if let Some(path) = &given_learner {
+        let inherited = if args.learner_bin.is_none() { " (the run's, from run_state.json)" } else { "" };
+        log.note(&format!("the learner is {}{inherited}", path.display()));
+    }
     let node = ProcessNode::new(&run_id, Role::Launcher, 0, transport_shm::capacity(&config))
         .context("cannot join the run's shared memory")?;
     let channels =

@@ -2,7 +2,8 @@
 //! file is `MAGIC | format version (u32 LE) | body length (u64 LE) | body |
 //! SHA-256 of the body`; the body (bincode) holds the run config as JSON, the
 //! counters, the sampling stream, the agent state and the replay contents, then (from version
-//! 2) the remote delivery counts. Version 1 files (before those counts) still load.
+//! 2) the remote delivery counts and the trainer's kind. Version 1 files (anf's agent, no
+//! counts) still load.
 //! It is written to `checkpoint.partial`, synced and renamed, so a kill at
 //! any moment leaves the previous checkpoint or the new one, never a mix.
 
@@ -164,7 +165,7 @@ fn save_with<T: Trainer>(run_dir: &Path, config: &str, state: &LearnerState<T>) 
         replay: &replay,
     };
     let mut body = bincode::serde::encode_to_vec(body, bincode::config::standard()).expect("checkpoints always encode");
-    bincode::serde::encode_into_std_write(state.delivery, &mut body, bincode::config::standard())
+    bincode::serde::encode_into_std_write((state.delivery, T::KIND), &mut body, bincode::config::standard())
         .expect("a Vec takes every byte");
     let partial = run_dir.join(PARTIAL_FILE);
     let written = std::fs::File::create(&partial).and_then(|mut file| {
@@ -226,16 +227,24 @@ pub fn load_with<T: Trainer>(
         |e: bincode::error::DecodeError| CheckpointError::Decode { path: path.clone(), message: e.to_string() };
     let (body, mut read): (Body, usize) =
         bincode::serde::borrow_decode_from_slice(body_bytes, bincode::config::standard()).map_err(decode_error)?;
-    let delivery = if version == FORMAT_VERSION_1 {
-        runconfig::Delivery::default()
+    let (delivery, kind) = if version == FORMAT_VERSION_1 {
+        (runconfig::Delivery::default(), Agent::<f32>::KIND)
     } else {
-        let (delivery, more) = bincode::serde::decode_from_slice(&body_bytes[read..], bincode::config::standard())
-            .map_err(decode_error)?;
+        let ((delivery, kind), more): ((runconfig::Delivery, &str), usize) =
+            bincode::serde::borrow_decode_from_slice(&body_bytes[read..], bincode::config::standard())
+                .map_err(decode_error)?;
         read += more;
-        delivery
+        (delivery, kind)
     };
     if read != body_len(&bytes) {
         return Err(CheckpointError::Decode { path, message: "trailing bytes in the body".to_owned() });
+    }
+    if kind != T::KIND {
+        return Err(CheckpointError::Trainer(format!(
+            "it was written by the {kind:?} learner, and this is the {:?} learner: resume with the learner binary \
+             that wrote it (anf train --resume runs the run's own unless --learner-bin is given)",
+            T::KIND
+        )));
     }
     let stored: serde_json::Value = serde_json::from_str(body.config)
         .map_err(|e| CheckpointError::Decode { path: path.clone(), message: e.to_string() })?;
@@ -461,6 +470,23 @@ mod tests {
     }
 
     #[test]
+    fn a_checkpoint_of_another_kind_of_trainer_is_refused_naming_both() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config();
+        let (state, noise) = state(&config);
+        save(dir.path(), &config, &state).unwrap();
+        let path = dir.path().join(CHECKPOINT_FILE);
+        let file = std::fs::read(&path).unwrap();
+        let ours = bincode::serde::encode_to_vec((state.delivery, "anf"), bincode::config::standard()).unwrap();
+        let theirs = bincode::serde::encode_to_vec((state.delivery, "python"), bincode::config::standard()).unwrap();
+        let body = &file[HEADER..file.len() - DIGEST];
+        let body = [&body[..body.len() - ours.len()], &theirs[..]].concat();
+        std::fs::write(&path, signed(&header_of(body.len() as u64), &body)).unwrap();
+        let message = load_from(dir.path(), &config, &noise).err().expect("refused").to_string();
+        assert!(message.contains("written by the \"python\" learner, and this is the \"anf\" learner"), "{message}");
+    }
+
+    #[test]
     fn a_version_1_checkpoint_without_delivery_counts_loads_with_counts_from_zero() {
         let dir = tempfile::tempdir().unwrap();
         let config = config();
@@ -468,8 +494,9 @@ mod tests {
         save(dir.path(), &config, &state).unwrap();
         let path = dir.path().join(CHECKPOINT_FILE);
         let v2 = std::fs::read(&path).unwrap();
-        // Version 1's body is version 2's without the counts at its end.
-        let counts = bincode::serde::encode_to_vec(state.delivery, bincode::config::standard()).unwrap().len();
+        // Version 1's body is version 2's without the counts and the kind at its end.
+        let tail = (state.delivery, Agent::<f32>::KIND);
+        let counts = bincode::serde::encode_to_vec(tail, bincode::config::standard()).unwrap().len();
         let body = &v2[HEADER..v2.len() - DIGEST];
         let body = &body[..body.len() - counts];
         let header = [&MAGIC[..], &FORMAT_VERSION_1.to_le_bytes(), &(body.len() as u64).to_le_bytes()].concat();

@@ -11,6 +11,9 @@ use replay::{Batch, ReplayBuffer};
 
 /// The learning part of a learner: updates from the replay buffer, and the actor they make.
 pub trait Trainer {
+    /// Which kind of trainer this is, kept in `checkpoint.bin`: a checkpoint is resumed only by
+    /// a trainer of its kind.
+    const KIND: &'static str;
     /// Updates done so far (after a resume: its checkpoint's too).
     fn updates(&self) -> u64;
     /// One update: draws its batch from `replay` with `rng` (into `batch`, which is reused),
@@ -34,6 +37,8 @@ pub trait Trainer {
 }
 
 impl Trainer for Agent<f32> {
+    const KIND: &'static str = "anf";
+
     fn updates(&self) -> u64 {
         Agent::updates(self)
     }

@@ -38,8 +38,8 @@ __all__ = [
     "AnfEnv",
     "AnfVectorEnv",
     "Policy",
-    "make",
     "learner",
+    "make",
     "make_vec",
     "wrappers",
 ]

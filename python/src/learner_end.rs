@@ -340,6 +340,8 @@ fn snapshot_of_policy(
 }
 
 impl Trainer for PyTrainer {
+    const KIND: &'static str = "python";
+
     fn updates(&self) -> u64 {
         self.updates
     }

@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import anf
-from conftest import anf_binary
+from conftest import REPO, anf_binary
 
 TESTS = Path(__file__).resolve().parent
 
@@ -38,12 +40,36 @@ def learner_script(tmp_path: Path) -> Path:
     return script
 
 
+def with_options(args: list[str], options: dict[str, str]) -> list[str]:
+    """``args`` with each option in ``options`` set to its value (added when missing)."""
+    out = list(args)
+    for name, value in options.items():
+        if name in out:
+            out[out.index(name) + 1] = value
+        else:
+            out += [name, value]
+    return out
+
+
+def train_args(tmp_path: Path, run: Path, options: dict[str, str] | None = None) -> list[str]:
+    base = [*RUN, "--learner-bin", str(learner_script(tmp_path)), "--run-dir", str(run)]
+    return [str(anf_binary()), "train", *with_options(base, options or {})]
+
+
 def train(
-    tmp_path: Path, run: Path, *extra: str, env: dict[str, str] | None = None
+    tmp_path: Path,
+    run: Path,
+    *flags: str,
+    options: dict[str, str] | None = None,
+    env: dict[str, str] | None = None,
 ) -> subprocess.CompletedProcess[str]:
-    args = [str(anf_binary()), "train", *RUN, "--learner-bin", str(learner_script(tmp_path)), "--run-dir", str(run)]
     return subprocess.run(
-        [*args, *extra], capture_output=True, text=True, timeout=600, check=False, env={**os.environ, **(env or {})}
+        [*train_args(tmp_path, run, options), *flags],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+        env={**os.environ, **(env or {})},
     )
 
 
@@ -107,3 +133,81 @@ def test_a_learner_that_misbehaves_stops_the_run_with_its_error_in_its_log(
     log = (run / "logs" / "learner.log").read_text()
     assert message in log, log
     assert "learner.log" in result.stderr, result.stderr
+
+
+def test_a_lockstep_run_of_a_deterministic_learner_repeats_bit_for_bit(tmp_path: Path) -> None:
+    finals = []
+    for name in ("a", "b"):
+        run = tmp_path / name
+        result = train(tmp_path, run, "--lockstep", options={"--actors": "1"})
+        assert result.returncode == 0, result.stderr
+        finals.append((run / "final_policy.bin").read_bytes())
+    assert finals[0] == finals[1]
+    assert anf.Policy.load(tmp_path / "a" / "final_policy.bin").policy_version == 1000
+
+
+def learner_pid(run: Path) -> int | None:
+    """The pid of the Python learner process of ``run`` (found by its arguments)."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        # The interpreter runs the script (the launcher only names it, after "train").
+        if len(argv) > 1 and argv[1].endswith(b"linear_learner.py") and str(run).encode() in argv:
+            return int(proc.name)
+    return None
+
+
+def test_a_killed_python_learner_is_named_and_resume_goes_on_with_every_row_once(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    args = train_args(tmp_path, run, {"--steps": "20000", "--checkpoint-every": "1000", "--eval-every": "5000"})
+    launcher = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        metrics = run / "metrics.csv"
+        while not (metrics.exists() and len(metrics.read_text().splitlines()) >= 4):
+            assert time.monotonic() < deadline, "no metrics rows within 300 s"
+            assert launcher.poll() is None, launcher.communicate()
+            time.sleep(0.05)
+        pid = learner_pid(run)
+        assert pid is not None, "no learner process"
+        os.kill(pid, signal.SIGKILL)
+        stdout, stderr = launcher.communicate(timeout=120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode != 0
+    said = stdout + stderr
+    assert "the learner stopped with" in said and str(run / "logs" / "learner.log") in said, (
+        f"{said}\nlauncher.log:\n{(run / 'logs' / 'launcher.log').read_text()}"
+    )
+
+    resumed = subprocess.run(
+        [str(anf_binary()), "train", "--resume", str(run)], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    log = (run / "logs" / "learner.log").read_text()
+    assert "learner: resumed from checkpoint.bin" in log, log
+    launcher_log = (run / "logs" / "launcher.log").read_text()
+    assert "linear_learner.py (the run's, from run_state.json)" in launcher_log, launcher_log
+    summary = events(run / "logs" / "learner.log", "learner_summary")[-1]
+    assert (summary["transitions"], summary["updates"], summary["completed"]) == (20500, 20000, True)
+    check = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "check-run-rows.py"), str(run)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert "1 resumes" in check.stdout and "every row is there exactly once" in check.stdout, check.stdout
+
+
+def test_a_learner_that_exits_at_once_is_reported_with_its_status_and_log(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    result = train(tmp_path, run, env={"ANF_TEST_LEARNER_FAULT": "exit"})
+    assert result.returncode != 0
+    assert str(run / "logs" / "learner.log") in result.stderr, result.stderr
+    assert "exit status 3" in result.stderr or "exit code 3" in result.stderr, result.stderr
