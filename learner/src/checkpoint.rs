@@ -743,7 +743,7 @@ mod tests {
             if let Err(error) = load_bytes(&signed(&header_of(body.len() as u64), &body)) {
                 let kind = kind(&error);
                 prop_assert!(
-                    ["decode", "other config", "agent", "replay", "counters"].contains(&kind),
+                    ["decode", "other config", "agent", "trainer", "replay", "counters"].contains(&kind),
                     "{}: {}", kind, error
                 );
             }

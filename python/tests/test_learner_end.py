@@ -211,3 +211,21 @@ def test_a_learner_that_exits_at_once_is_reported_with_its_status_and_log(tmp_pa
     assert result.returncode != 0
     assert str(run / "logs" / "learner.log") in result.stderr, result.stderr
     assert "exit status 3" in result.stderr or "exit code 3" in result.stderr, result.stderr
+
+
+def test_the_torch_example_learns_a_short_run_where_torch_is_installed(tmp_path: Path) -> None:
+    """Opt-in: runs where torch is importable (the suite's venv has none)."""
+    pytest.importorskip("torch")
+    example = REPO / "python" / "examples" / "torch_sac_learner.py"
+    script = tmp_path / "torch_learner"
+    script.write_text(f"#!{sys.executable}\nimport runpy\nrunpy.run_path({str(example)!r}, run_name='__main__')\n")
+    script.chmod(0o755)
+    run = tmp_path / "run"
+    options = {"--task": "HalfCheetah-v3", "--actors": "1", "--steps": "500", "--learner-bin": str(script)}
+    result = subprocess.run(
+        with_options(train_args(tmp_path, run), options), capture_output=True, text=True, timeout=900, check=False
+    )
+    assert result.returncode == 0, result.stderr
+    [summary] = events(run / "logs" / "learner.log", "learner_summary")
+    assert (summary["transitions"], summary["updates"]) == (1000, 500)
+    assert anf.Policy.load(run / "final_policy.bin").policy_version == 500
