@@ -463,6 +463,57 @@ fn sigterm_ends_a_run_with_a_stopped_remote_actor_as_ctrl_c_does() {
 }
 
 /// `--launch '/bin/false {command}'`: the launcher says at once how the launch ended.
+/// `pid` and every process below it (by parent pid, as Slurm's cgroup would hold them).
+fn process_tree(pid: u32) -> Vec<u32> {
+    let parent = |p: u32| -> Option<u32> {
+        let stat = std::fs::read_to_string(format!("/proc/{p}/stat")).ok()?;
+        // The name, in parentheses, may hold spaces: the fields after it are split.
+        stat.rsplit_once(')')?.1.split_whitespace().nth(1)?.parse().ok()
+    };
+    let all: Vec<u32> =
+        std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).collect();
+    let mut tree = vec![pid];
+    let mut grew = true;
+    while grew {
+        grew = false;
+        for &p in &all {
+            if !tree.contains(&p) && parent(p).is_some_and(|pp| tree.contains(&pp)) {
+                tree.push(p);
+                grew = true;
+            }
+        }
+    }
+    tree
+}
+
+/// What Slurm's time limit and `scancel` do: SIGTERM to every process of the step at once
+/// (launcher, learner, actors, evaluation actor, the agent and its actors), here with a remote
+/// actor stopped (SIGSTOP). The run ends as on Ctrl-C: every process gone within 15 s, the run
+/// state `Interrupted`.
+#[test]
+fn sigterm_to_every_process_of_the_run_at_once_ends_it_as_ctrl_c_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let hosts = TwoHosts::new(dir.path());
+    let run = dir.path().join("run");
+    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 2, 1000, 100_000));
+    wait_for_metrics_rows(&run, 2);
+    let run_id = newest_run_id(&run);
+    signal(remote_actor_pids(&run_id, 1)[0], "STOP");
+    std::thread::sleep(Duration::from_secs(2));
+    let tree = process_tree(child.id());
+    eprintln!("SIGTERM to {} processes: {tree:?}", tree.len());
+    assert!(tree.len() >= 6, "launcher, learner, actor, evaluation actor, agent and remote actors: {tree:?}");
+    for pid in tree {
+        // A process may have ended meanwhile.
+        let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+    }
+    let output = finish(child, "anf train after SIGTERM to every process");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
+    assert_eq!(run_state(&run).phase, runconfig::RunPhase::Interrupted, "{stderr}");
+}
+
 #[test]
 fn a_launch_that_fails_at_once_is_reported_and_without_host_timeout_stops_the_run() {
     let dir = tempfile::tempdir().unwrap();
@@ -531,7 +582,10 @@ fn learner_stopped(secs: u64) {
     assert_eq!(streams.keys().copied().collect::<Vec<_>>(), [(0, 0), (1, 0)], "no restart");
     assert_eq!(assert_exact_delivery(&streams), 5000);
     assert_last_row_counts_every_stream(&run, &streams);
-    assert!(streams.values().any(|s| s.duplicates > 0), "a stopped learner gets copies sent again: {streams:?}");
+    // Whether a copy reaches the learner twice depends on where the first one was when it
+    // stopped; that the actors sent again what it did not acknowledge does not.
+    let resent: u64 = streams.values().map(|s| s.resent_batches.unwrap_or(0)).sum();
+    assert!(resent > 0, "the actors send again what a stopped learner does not acknowledge: {streams:?}");
     assert_eq!(run_state(&run).actor_restarts, 0);
     assert_eq!(eval_rows(&run), [0, 2000, 4000]);
     assert_nothing_left(&hosts, &newest_run_id(&run), Duration::from_secs(15));
