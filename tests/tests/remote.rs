@@ -430,7 +430,16 @@ fn a_killed_agent_is_launched_again_and_its_host_runs_its_actors_again() {
 /// Interrupts a run with remote actors by `sig`; with `stop_an_actor`, one remote actor is
 /// stopped (SIGSTOP: as if hung) first. Every process ends within 15 s and the run is
 /// recorded as interrupted.
-fn interrupted(sig: &str, stop_an_actor: bool) {
+/// Who gets the termination signal.
+#[derive(Clone, Copy, PartialEq)]
+enum Signalled {
+    /// The launcher alone (Ctrl-C in a terminal reaches its group; `timeout` signals its child).
+    Launcher,
+    /// Every process of the run at once, as Slurm's time limit and `scancel` do.
+    Everyone,
+}
+
+fn interrupted(sig: &str, stop_an_actor: bool, who: Signalled) {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
@@ -442,24 +451,37 @@ fn interrupted(sig: &str, stop_an_actor: bool) {
         signal(remote_actor_pids(&run_id, 1)[0], "STOP");
         std::thread::sleep(Duration::from_secs(2));
     }
-    signal(child.id(), sig);
+    match who {
+        Signalled::Launcher => signal(child.id(), sig),
+        Signalled::Everyone => {
+            let tree = process_tree(child.id());
+            eprintln!("SIG{sig} to {} processes: {tree:?}", tree.len());
+            assert!(tree.len() >= 6, "launcher, learner, actor, evaluation actor, agent, remote actors: {tree:?}");
+            for pid in tree {
+                // A process may have ended meanwhile.
+                let _ = Command::new("kill").args([format!("-{sig}"), pid.to_string()]).status();
+            }
+        }
+    }
     let output = finish(child, "anf train after a termination request");
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success(), "{stderr}");
-    assert!(read_or_empty(&run.join("logs/launcher.log")).contains("remote hosts stopped"), "{stderr}");
+    if who == Signalled::Launcher {
+        assert!(read_or_empty(&run.join("logs/launcher.log")).contains("remote hosts stopped"), "{stderr}");
+    }
     assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
     assert_eq!(run_state(&run).phase, runconfig::RunPhase::Interrupted, "{stderr}");
 }
 
 #[test]
 fn ctrl_c_ends_every_remote_process_within_15_seconds() {
-    interrupted("INT", false);
+    interrupted("INT", false, Signalled::Launcher);
 }
 
 /// What `timeout`, Slurm's time limit and `scancel` send, with an actor that cannot answer.
 #[test]
 fn sigterm_ends_a_run_with_a_stopped_remote_actor_as_ctrl_c_does() {
-    interrupted("TERM", true);
+    interrupted("TERM", true, Signalled::Launcher);
 }
 
 /// `--launch '/bin/false {command}'`: the launcher says at once how the launch ended.
@@ -487,31 +509,11 @@ fn process_tree(pid: u32) -> Vec<u32> {
 }
 
 /// What Slurm's time limit and `scancel` do: SIGTERM to every process of the step at once
-/// (launcher, learner, actors, evaluation actor, the agent and its actors), here with a remote
-/// actor stopped (SIGSTOP). The run ends as on Ctrl-C: every process gone within 15 s, the run
-/// state `Interrupted`.
+/// (launcher, learner, actors, evaluation actor, the agent and its actors), with a remote actor
+/// stopped. The run ends as on Ctrl-C.
 #[test]
 fn sigterm_to_every_process_of_the_run_at_once_ends_it_as_ctrl_c_does() {
-    let dir = tempfile::tempdir().unwrap();
-    let hosts = TwoHosts::new(dir.path());
-    let run = dir.path().join("run");
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 2, 1000, 100_000));
-    wait_for_metrics_rows(&run, 2);
-    let run_id = newest_run_id(&run);
-    signal(remote_actor_pids(&run_id, 1)[0], "STOP");
-    std::thread::sleep(Duration::from_secs(2));
-    let tree = process_tree(child.id());
-    eprintln!("SIGTERM to {} processes: {tree:?}", tree.len());
-    assert!(tree.len() >= 6, "launcher, learner, actor, evaluation actor, agent and remote actors: {tree:?}");
-    for pid in tree {
-        // A process may have ended meanwhile.
-        let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
-    }
-    let output = finish(child, "anf train after SIGTERM to every process");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success(), "{stderr}");
-    assert_nothing_left(&hosts, &run_id, Duration::from_secs(15));
-    assert_eq!(run_state(&run).phase, runconfig::RunPhase::Interrupted, "{stderr}");
+    interrupted("TERM", true, Signalled::Everyone);
 }
 
 #[test]
