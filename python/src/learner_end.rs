@@ -55,10 +55,11 @@ fn vector_view<'py>(vector: &nalgebra::DVector<f32>, owner: &Bound<'py, PyAny>) 
 }
 
 impl SampleBatch {
-    fn views<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyTuple>> {
-        let py = this.py();
+    /// The views of the batch's memory (made at the first call) and the draws the last sample
+    /// made.
+    fn views<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<PyRef<'py, SampleBatch>> {
         if this.borrow().views.is_none() {
-            let owner = this.as_any();
+            let (py, owner) = (this.py(), this.as_any());
             let views = {
                 let me = this.borrow();
                 let b = &me.batch;
@@ -72,53 +73,52 @@ impl SampleBatch {
             };
             this.borrow_mut().views = Some(views);
         }
-        let me = this.borrow();
-        let v = me.views.as_ref().expect("made above");
-        let (obs, next_obs) = (v.obs.bind(py), v.next_obs.bind(py));
-        let made = me.made;
-        PyTuple::new(
-            py,
-            [
-                obs.get_slice(0, made.obs).into_any(),
-                next_obs.get_slice(0, made.next_obs).into_any(),
-                v.action.bind(py).clone().into_any(),
-                v.reward.bind(py).clone().into_any(),
-                v.terminated.bind(py).clone().into_any(),
-            ],
-        )
+        Ok(this.borrow())
     }
+
+    /// The first `made` of `all` (`all` itself when every draw was made).
+    fn draws<'py>(all: &Py<PyTuple>, made: usize, py: Python<'py>) -> Bound<'py, PyTuple> {
+        let all = all.bind(py);
+        if made == all.len() { all.clone() } else { all.get_slice(0, made) }
+    }
+}
+
+fn views_of<'a>(me: &'a PyRef<'_, SampleBatch>) -> &'a Views {
+    me.views.as_ref().expect("SampleBatch::views makes them")
 }
 
 #[pymethods]
 impl SampleBatch {
     /// Noisy observations, one `(batch, obs_dim)` array per forward pass over `obs`.
     #[getter]
-    fn obs<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyAny>> {
-        SampleBatch::views(this)?.get_item(0)
+    fn obs<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyTuple>> {
+        let me = SampleBatch::views(this)?;
+        Ok(SampleBatch::draws(&views_of(&me).obs, me.made.obs, this.py()))
     }
 
     /// Noisy next observations, one `(batch, obs_dim)` array per forward pass over `next_obs`.
     #[getter]
-    fn next_obs<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyAny>> {
-        SampleBatch::views(this)?.get_item(1)
+    fn next_obs<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyTuple>> {
+        let me = SampleBatch::views(this)?;
+        Ok(SampleBatch::draws(&views_of(&me).next_obs, me.made.next_obs, this.py()))
     }
 
     /// Actions, `(batch, action_dim)`.
     #[getter]
-    fn action<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyAny>> {
-        SampleBatch::views(this)?.get_item(2)
+    fn action<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        Ok(views_of(&SampleBatch::views(this)?).action.bind(this.py()).clone())
     }
 
     /// Rewards, `(batch,)`.
     #[getter]
-    fn reward<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyAny>> {
-        SampleBatch::views(this)?.get_item(3)
+    fn reward<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        Ok(views_of(&SampleBatch::views(this)?).reward.bind(this.py()).clone())
     }
 
     /// 1.0 where the episode terminated (no bootstrap), else 0.0, `(batch,)`.
     #[getter]
-    fn terminated<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyAny>> {
-        SampleBatch::views(this)?.get_item(4)
+    fn terminated<'py>(this: &Bound<'py, SampleBatch>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        Ok(views_of(&SampleBatch::views(this)?).terminated.bind(this.py()).clone())
     }
 }
 
@@ -134,11 +134,16 @@ struct PyTrainer {
     failure: Arc<Mutex<Option<PyErr>>>,
 }
 
+/// Keeps `error` (raised again as it was once the run returns) and says what failed.
+fn record_failure(slot: &Mutex<Option<PyErr>>, error: PyErr, what: &str) -> LearnerError {
+    let message = format!("the learner's {what} raised {error}");
+    *slot.lock().unwrap_or_else(PoisonError::into_inner) = Some(error);
+    LearnerError::Trainer(message)
+}
+
 impl PyTrainer {
     fn fail(&self, error: PyErr, what: &str) -> LearnerError {
-        let message = format!("the learner's {what} raised {error}");
-        *self.failure.lock().unwrap_or_else(PoisonError::into_inner) = Some(error);
-        LearnerError::Trainer(message)
+        record_failure(&self.failure, error, what)
     }
 }
 
@@ -433,11 +438,7 @@ pub fn run_learner<'py>(
     let result = py.detach(|| {
         learner::run_learner_with(&run_dir, &run_id, resume, |setup, saved| {
             Python::attach(|py| {
-                let fail = |e: PyErr, what: &str| {
-                    let message = format!("the learner's {what} raised {e}");
-                    *made_failure.lock().unwrap_or_else(PoisonError::into_inner) = Some(e);
-                    LearnerError::Trainer(message)
-                };
+                let fail = |e: PyErr, what: &str| record_failure(&made_failure, e, what);
                 let dict = setup_dict(py, setup).map_err(|e| fail(e, "setup"))?;
                 let obj = make_trainer.bind(py).call1((dict,)).map_err(|e| fail(e, "factory"))?;
                 let mut updates = 0;
