@@ -484,7 +484,6 @@ fn sigterm_ends_a_run_with_a_stopped_remote_actor_as_ctrl_c_does() {
     interrupted("TERM", true, Signalled::Launcher);
 }
 
-/// `--launch '/bin/false {command}'`: the launcher says at once how the launch ended.
 /// `pid` and every process below it (by parent pid, as Slurm's cgroup would hold them).
 fn process_tree(pid: u32) -> Vec<u32> {
     let parent = |p: u32| -> Option<u32> {
@@ -516,6 +515,7 @@ fn sigterm_to_every_process_of_the_run_at_once_ends_it_as_ctrl_c_does() {
     interrupted("TERM", true, Signalled::Everyone);
 }
 
+/// `--launch '/bin/false {command}'`: the launcher says at once how the launch ended.
 #[test]
 fn a_launch_that_fails_at_once_is_reported_and_without_host_timeout_stops_the_run() {
     let dir = tempfile::tempdir().unwrap();

@@ -788,6 +788,44 @@ fn a_killed_evaluation_actor_is_restarted_and_every_evaluation_point_gets_one_ro
     assert_eq!(learner_counts(&run), (5000, 0, 4000), "resuming a trained run trains no more");
 }
 
+/// Training has ended and the launcher waits for evaluations that do not come (the evaluation
+/// actor is stopped, and silence is never hung here): SIGTERM, as `timeout` or Slurm's time
+/// limit sends it, ends the wait, and the run is recorded as interrupted, to be resumed, not as
+/// failed. (iceoryx2 reports a termination request once: the builds before issue 33 read it in
+/// the wait and again for the record, saw nothing the second time, and recorded a failure.)
+#[test]
+fn sigterm_while_the_launcher_waits_for_the_last_evaluations_records_an_interruption() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut args: Vec<String> = "train --hang-timeout 0".split_whitespace().map(str::to_owned).collect();
+    args.extend(train_args(&run, 500, 2000, 12));
+    let mut child = spawn_anf(&args);
+    let deadline = Instant::now() + WATCHDOG;
+    let eval = loop {
+        assert!(Instant::now() < deadline, "the evaluation actor never started");
+        if let Some(&pid) = pids_of(&run, "anf-actor", &["--eval"]).first() {
+            break pid;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    signal(eval, "STOP");
+    // The learner ends when training does; the launcher then waits for the evaluations.
+    while !pids_of(&run, "anf-learner", &[]).is_empty() || !run.join("final_policy.bin").exists() {
+        assert!(Instant::now() < deadline, "training never ended");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(child.try_wait().unwrap().is_none(), "the launcher still waits for the evaluations");
+    signal(child.id(), "TERM");
+    let output = finish(child, "anf train after SIGTERM in its evaluation wait");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let state = run_state(&run);
+    assert_eq!(state.phase, runconfig::RunPhase::Interrupted, "{stderr}\n{state:?}");
+    assert!(stderr.contains("`anf train --resume"), "the message says how to get the evaluations: {stderr}");
+    assert!(!pids_of(&run, "anf-actor", &[]).contains(&eval), "the stopped evaluation actor was ended");
+}
+
 #[test]
 fn a_run_whose_start_failed_can_be_started_again_in_the_same_folder() {
     let dir = tempfile::tempdir().unwrap();
