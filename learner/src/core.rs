@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use replay::{Batch, ReplayBuffer, TransitionRef};
 use runconfig::{ConnectivityLog, MetricsLog, Streams, TrainConfig};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use transport::{EvaluationSink, FlowControl, LearnerEnd, Progress, Received, RunState, TransitionView};
@@ -67,8 +68,24 @@ pub struct Counts {
     pub updates: u64,
 }
 
+/// The transitions one actor generation delivered to this process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamCounts {
+    /// The actor.
+    pub actor_id: u32,
+    /// Its generation.
+    pub generation: u32,
+    /// Transitions taken in.
+    pub transitions: u64,
+    /// The actor's env step of the first and the last of them.
+    pub env_steps: (u64, u64),
+    /// The newest params version that chose an action among them: above 0 once the
+    /// learner's params reached the actor.
+    pub newest_policy_version: u64,
+}
+
 /// What a learner run did.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct LearnerReport {
     /// Transitions taken in over the whole run (a resumed run: including those of its
     /// checkpoint).
@@ -83,6 +100,8 @@ pub struct LearnerReport {
     pub completed: bool,
     /// Seconds from the first transition taken in to the last.
     pub seconds: f64,
+    /// This process's transitions per actor generation, by actor id and generation.
+    pub streams: Vec<StreamCounts>,
 }
 
 impl LearnerReport {
@@ -110,6 +129,11 @@ impl LearnerReport {
             "completed": self.completed,
             "this_process": {"transitions": self.this_process.transitions, "updates": self.this_process.updates},
             "seconds": self.seconds,
+            "streams": self.streams.iter().map(|s| serde_json::json!({
+                "actor_id": s.actor_id, "generation": s.generation, "transitions": s.transitions,
+                "first_env_step": s.env_steps.0, "last_env_step": s.env_steps.1,
+                "newest_policy_version": s.newest_policy_version,
+            })).collect::<Vec<_>>(),
         }));
     }
 }
@@ -168,6 +192,8 @@ pub struct LearnerCore<T: Trainer = Agent<f32>> {
     /// Remote delivery up to the checkpoint this process resumed from (zero for a new run), and
     /// the link's own counts since it opened, as of the newest transition.
     delivery: (runconfig::Delivery, Option<runconfig::Delivery>),
+    /// This process's transitions by (actor id, generation).
+    streams: BTreeMap<(u32, u32), StreamCounts>,
 }
 
 /// How a [`LearnerCore`] writes to its run folder.
@@ -226,6 +252,7 @@ impl<T: Trainer> LearnerCore<T> {
             window: None,
             clock,
             delivery: (state_delivery, None),
+            streams: BTreeMap::new(),
         }
     }
 
@@ -331,6 +358,17 @@ impl<T: Trainer> LearnerCore<T> {
         }
         let now = Instant::now();
         self.window = Some((self.window.map_or(now, |(first, _)| first), now));
+        let (actor_id, generation) = (header.actor_id, header.actor_generation);
+        let stream = self.streams.entry((actor_id, generation)).or_insert(StreamCounts {
+            actor_id,
+            generation,
+            transitions: 0,
+            env_steps: (header.env_step, header.env_step),
+            newest_policy_version: 0,
+        });
+        stream.transitions += 1;
+        stream.env_steps.1 = header.env_step;
+        stream.newest_policy_version = stream.newest_policy_version.max(header.policy_version);
         Ok(header.policy_version)
     }
 
@@ -505,6 +543,7 @@ impl<T: Trainer> LearnerCore<T> {
             // Not to the end of the run: the final saves (and a checkpoint after the last random
             // step) are no part of the rates printed from this.
             seconds: self.window.map_or(0.0, |(first, last)| (last - first).as_secs_f64()),
+            streams: self.streams.values().copied().collect(),
         })
     }
 }

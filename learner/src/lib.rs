@@ -19,7 +19,9 @@ pub use checkpoint::{
     CHECKPOINT_FILE, CheckpointError, FORMAT_VERSION, LearnerState, load as load_checkpoint,
     load_with as load_checkpoint_with, save as save_checkpoint,
 };
-pub use core::{CoreFiles, Counts, LearnerCore, LearnerLogs, LearnerReport, Status, fresh_state, fresh_state_with};
+pub use core::{
+    CoreFiles, Counts, LearnerCore, LearnerLogs, LearnerReport, Status, StreamCounts, fresh_state, fresh_state_with,
+};
 pub use process::{LearnerSetup, run_learner, run_learner_with};
 pub use trainer::Trainer;
 pub use update::{new_batch, sample_and_update};

@@ -19,7 +19,7 @@ from __future__ import annotations
 from importlib.metadata import PackageNotFoundError, version
 
 from anf import learner, wrappers
-from anf._anf import EPISODE_STEPS, EVAL_ACTOR_ID, TASKS
+from anf._anf import EPISODE_STEPS, EVAL_ACTOR_ID, PROTOCOL_VERSION, TASKS
 from anf._registration import register_tasks
 from anf.envs import AnfEnv, AnfVectorEnv, make, make_vec
 from anf.policy import Policy
@@ -34,6 +34,7 @@ register_tasks()
 __all__ = [
     "EPISODE_STEPS",
     "EVAL_ACTOR_ID",
+    "PROTOCOL_VERSION",
     "TASKS",
     "AnfEnv",
     "AnfVectorEnv",

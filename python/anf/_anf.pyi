@@ -8,6 +8,8 @@ from numpy.typing import ArrayLike, NDArray
 EVAL_ACTOR_ID: int
 TASKS: list[str]
 EPISODE_STEPS: int
+#: The wire protocol this build speaks: a learner end and actors of another version refuse each other.
+PROTOCOL_VERSION: int
 
 class Env:
     def __init__(

@@ -34,5 +34,6 @@ fn _anf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("EVAL_ACTOR_ID", runconfig::EVAL_ACTOR_ID)?;
     m.add("TASKS", taskspec::TaskName::ALL.map(|t| t.id()).to_vec())?;
     m.add("EPISODE_STEPS", taskspec::EPISODE_STEPS)?;
+    m.add("PROTOCOL_VERSION", protocol::PROTOCOL_VERSION)?;
     Ok(())
 }

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -87,9 +88,16 @@ def test_a_numpy_learner_trains_a_run_of_two_rust_actors(tmp_path: Path) -> None
     assert (summary["transitions"], summary["rejected"], summary["updates"], summary["completed"]) == (
         1500, 0, 1000, True
     )  # fmt: skip
-    # What the two actors sent is what the learner took in.
-    steps = [events(run / "logs" / f"actor-{i}.log", "actor_summary")[-1]["steps"] for i in (0, 1)]
-    assert sum(steps) == 1500, steps  # type: ignore[arg-type]
+    # What each actor generation sent is what the learner took in, from its first env step on,
+    # and each acted with the learner's params (versions past the random phase's).
+    actors = [events(run / "logs" / f"actor-{i}.log", "actor_summary")[-1] for i in (0, 1)]
+    streams = summary["streams"]
+    assert isinstance(streams, list)
+    assert [(s["actor_id"], s["generation"], s["transitions"], s["first_env_step"]) for s in streams] == [
+        (a["actor"], a["generation"], a["steps"], 0) for a in actors
+    ], (streams, actors)
+    assert sum(int(a["steps"]) for a in actors) == 1500  # type: ignore[call-overload]
+    assert all(int(s["newest_policy_version"]) > 500 for s in streams), streams
     eval_rows = (run / "eval.csv").read_text().splitlines()[1:]
     assert [int(r.split(",")[0]) for r in eval_rows] == [0, 500, 1000]
     metrics = (run / "metrics.csv").read_text().splitlines()
@@ -203,6 +211,82 @@ def test_a_killed_python_learner_is_named_and_resume_goes_on_with_every_row_once
     )
     assert check.returncode == 0, check.stdout + check.stderr
     assert "1 resumes" in check.stdout and "every row is there exactly once" in check.stdout, check.stdout
+
+
+def run_pids(run: Path) -> list[int]:
+    """Pids of every process that names ``run`` among its arguments."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0") if proc.name.isdigit() else []
+        except OSError:
+            continue
+        if str(run).encode() in argv:
+            pids.append(int(proc.name))
+    return pids
+
+
+def wait_until(what: str, done: Callable[[], bool], launcher: subprocess.Popen[str]) -> None:
+    deadline = time.monotonic() + 300
+    while not done():
+        assert time.monotonic() < deadline, f"{what}: not within 300 s"
+        assert launcher.poll() is None, launcher.communicate()
+        time.sleep(0.05)
+
+
+def test_transitions_of_another_protocol_version_are_refused_and_ctrl_c_ends_the_run_to_resume(
+    tmp_path: Path,
+) -> None:
+    """Malformed transitions (one of them of another protocol version) reach the Python learner's
+    end, which refuses each naming what is wrong; then Ctrl-C (SIGINT to the whole process group,
+    the Python learner included) ends the run as interrupted with no process and no shared
+    memory left, and ``--resume`` finishes it with every row once."""
+    run = tmp_path / "run"
+    args = train_args(tmp_path, run, {"--steps": "8000", "--checkpoint-every": "1000", "--eval-every": "4000"})
+    launcher = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    fault: subprocess.Popen[bytes] | None = None
+    log = run / "logs" / "learner.log"
+    try:
+        wait_until("a learner", lambda: learner_pid(run) is not None and log.exists(), launcher)
+        run_id = json.loads((run / "run_state.json").read_text())["launches"][-1]["run_id"]
+        fault_bin = anf_binary().with_name("anf-fault")
+        garbage = ["garbage", "--original-dim", "11", "--action-dim", "3"]
+        fault = subprocess.Popen([str(fault_bin), "--run-id", run_id, "--actors", "2", *garbage])
+        wait_until("5 rejections", lambda: log.read_text().count("rejected a transition") >= 5, launcher)
+        fault.kill()
+        fault.wait()
+        wait_until("2 metrics rows", lambda: len((run / "metrics.csv").read_text().splitlines()) >= 3, launcher)
+        os.killpg(launcher.pid, signal.SIGINT)
+        stdout, stderr = launcher.communicate(timeout=120)
+    finally:
+        for proc in (launcher, fault):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+    assert launcher.returncode != 0
+    version = anf.PROTOCOL_VERSION
+    text = log.read_text()
+    assert f"transition from protocol version {version + 1}, this process speaks version {version}" in text, text
+    assert "transition reward[0] is not finite" in text, text
+    assert json.loads((run / "run_state.json").read_text())["phase"] == "interrupted", stdout + stderr
+    [summary] = events(log, "learner_summary")
+    assert (summary["rejected"], summary["completed"]) == (5, False), summary
+    assert "Traceback" not in text, "the Python learner ended as asked, not by KeyboardInterrupt"
+    assert run_pids(run) == [], "every process of the run ended"
+    assert [name for name in os.listdir("/dev/shm") if run_id in name] == []
+
+    resumed = subprocess.run(
+        [str(anf_binary()), "train", "--resume", str(run)], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    summary = events(log, "learner_summary")[-1]
+    assert (summary["transitions"], summary["updates"], summary["completed"]) == (8500, 8000, True)
+    check = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "check-run-rows.py"), str(run)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert "every row is there exactly once" in check.stdout, check.stdout + check.stderr
 
 
 def test_a_learner_that_exits_at_once_is_reported_with_its_status_and_log(tmp_path: Path) -> None:

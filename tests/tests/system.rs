@@ -58,6 +58,16 @@ fn a_short_run_with_two_actors_completes_and_leaves_a_complete_run_folder() {
         .map(|a| summary(&run.join(format!("logs/{a}.log")), "actor_summary")["steps"].as_u64().unwrap())
         .sum();
     assert_eq!(actor_steps, 3000, "the actors sent exactly the run's env steps");
+    // Per actor generation, the learner took in what each actor says it sent, from its first
+    // env step on, and each acted with the learner's params (not only the initial ones).
+    let learner = summary(&run.join("logs/learner.log"), "learner_summary");
+    for (i, stream) in learner["streams"].as_array().unwrap().iter().enumerate() {
+        let actor = summary(&run.join(format!("logs/actor-{i}.log")), "actor_summary");
+        assert_eq!((&stream["actor_id"], &stream["generation"]), (&actor["actor"], &actor["generation"]));
+        assert_eq!((&stream["transitions"], stream["first_env_step"].as_u64()), (&actor["steps"], Some(0)), "{stream}");
+        assert!(stream["newest_policy_version"].as_u64().unwrap() > 1000, "{stream}");
+    }
+    assert_eq!(learner["streams"].as_array().unwrap().len(), 2, "{learner}");
     let state = run_state(&run);
     assert_eq!(state.phase, runconfig::RunPhase::Finished);
     assert_eq!((state.launches.len(), state.actor_generations.clone(), state.actor_restarts), (1, vec![0, 0], 0));
