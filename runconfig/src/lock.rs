@@ -152,6 +152,12 @@ mod tests {
         assert!(refused.contains("is in use by "), "{refused}");
         holder.kill().unwrap();
         holder.wait().unwrap();
-        RunLock::acquire(dir.path(), LockKind::Run, "anf train").expect("a dead holder's lock is free");
+        // flock's child shares the lock from its fork until it closes the file before exec
+        // (-o): on a busy machine that can be after flock's death, so the lock is free soon.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while let Err(e) = RunLock::acquire(dir.path(), LockKind::Run, "anf train") {
+            assert!(std::time::Instant::now() < deadline, "a dead holder's lock is never freed: {e}");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
     }
 }
