@@ -468,8 +468,9 @@ impl<T: Trainer> LearnerCore<T> {
                 self.lag = (0, 0);
                 self.warn_if_lagging(row.policy_lag, updates);
                 self.updates_per_second = row.updates_per_second;
+                let user = self.state.agent.user_scalars();
                 if let Some(logs) = self.logs.as_mut() {
-                    logs.metrics.write(&row)?;
+                    logs.metrics.write(&row, &user)?;
                 }
             }
         }

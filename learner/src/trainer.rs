@@ -34,6 +34,11 @@ pub trait Trainer {
     fn dynamic_topology(&self) -> bool;
     /// The state `checkpoint.bin` keeps (its restore is the trainer's own constructor).
     fn checkpoint(&self) -> Result<Vec<u8>, LearnerError>;
+    /// Scalars of the trainer's own for the metrics row now being written (`user/<name>`
+    /// columns), over the updates since the last row; taking them starts the next block.
+    fn user_scalars(&mut self) -> Vec<(String, f64)> {
+        Vec::new()
+    }
 }
 
 impl Trainer for Agent<f32> {

@@ -7,7 +7,8 @@ memory, or zenoh from other hosts), keeps them in anf's replay buffer with anf's
 floor(training transitions x R) updates, publishes params to the actors, writes evaluation
 points, ``metrics.csv`` and checkpoints, and does flow control. Only the gradient math is
 yours: it calls your :class:`Trainer`'s ``update`` each time an update is owed, and
-``policy()`` whenever the actors or an evaluation point need the actor network.
+``policy()`` whenever the actors or an evaluation point need the actor network; :func:`log`
+adds your own scalars to ``metrics.csv`` and TensorBoard.
 """
 
 from __future__ import annotations
@@ -103,6 +104,19 @@ class Trainer(Protocol):
     def load_state(self, data: bytes) -> None:
         """Restores what ``state()`` returned (called once, after the factory, on ``--resume``)."""
         ...
+
+
+def log(**scalars: float) -> None:
+    """Adds your scalars to the metrics row being built: ``metrics.csv`` gets a column
+    ``user/<name>`` for each (TensorBoard: ``learner/user/<name>``), holding the mean of the
+    values logged over the row's block of updates (the config's ``log_every``: 1,000), empty in
+    a block that logged none.
+
+    Call it from ``update`` (any number of times, with any of your names). The first row fixes
+    the columns: a name first logged later stops the run naming the file's columns. Names are
+    letters, digits and ``_``; values anything ``float()`` takes (a float, a numpy scalar, a
+    0-d tensor: on a GPU that waits for the device, so log what you have on the host anyway)."""
+    _anf.log_scalars(**scalars)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:

@@ -185,6 +185,70 @@ fn metrics_of(result: &Bound<'_, PyAny>) -> PyResult<UpdateMetrics> {
     Ok(m)
 }
 
+/// The user's scalars since the last metrics row, as (name, sum, count) in the order first
+/// logged; `None` while no learner runs in this process (one runs at a time).
+static USER_SCALARS: Mutex<Option<Vec<(String, f64, u64)>>> = Mutex::new(None);
+
+fn user_scalars() -> std::sync::MutexGuard<'static, Option<Vec<(String, f64, u64)>>> {
+    USER_SCALARS.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Opens the store of the user's scalars for one learner run and closes it when dropped.
+struct ScalarsOpen;
+
+impl ScalarsOpen {
+    fn new() -> ScalarsOpen {
+        *user_scalars() = Some(Vec::new());
+        ScalarsOpen
+    }
+}
+
+impl Drop for ScalarsOpen {
+    fn drop(&mut self) {
+        *user_scalars() = None;
+    }
+}
+
+/// Adds the user's scalars to the block of updates of the next metrics row (each column the
+/// block's mean of its values). See `anf.learner.log`.
+#[pyfunction]
+#[pyo3(signature = (**scalars))]
+pub fn log_scalars(scalars: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    let mut parsed = Vec::new();
+    for (key, value) in scalars.into_iter().flat_map(|d| d.iter()) {
+        let name: String = key.extract()?;
+        if !runconfig::valid_user_name(&name) {
+            return Err(value_error(format!(
+                "log() got a scalar named {name:?}: names are letters, digits and '_' (1 to 64 of them)"
+            )));
+        }
+        let value: f64 = value.extract().map_err(|_| {
+            type_error(format!(
+                "log()'s {name} must be a number (a float, or what float() takes), got {}",
+                value.repr().map(|r| r.to_string()).unwrap_or_default()
+            ))
+        })?;
+        parsed.push((name, value));
+    }
+    let mut store = user_scalars();
+    let store = store.as_mut().ok_or_else(|| {
+        pyo3::exceptions::PyRuntimeError::new_err(
+            "anf.learner.log() adds to the metrics of the learner that anf.learner.run is running in this \
+             process: call it from your trainer's update()",
+        )
+    })?;
+    for (name, value) in parsed {
+        match store.iter_mut().find(|(n, ..)| *n == name) {
+            Some((_, sum, count)) => {
+                *sum += value;
+                *count += 1;
+            }
+            None => store.push((name, value, 1)),
+        }
+    }
+    Ok(())
+}
+
 /// Reads an f32 array of exactly `shape` (C order read), naming `what`.
 fn f32_array(value: &Bound<'_, PyAny>, what: &str, shape: &[usize]) -> PyResult<Vec<f32>> {
     let np = value.py().import("numpy")?;
@@ -402,6 +466,11 @@ impl Trainer for PyTrainer {
             Ok([&self.updates.to_le_bytes()[..], &bytes].concat())
         })
     }
+
+    fn user_scalars(&mut self) -> Vec<(String, f64)> {
+        let taken = user_scalars().as_mut().map(std::mem::take).unwrap_or_default();
+        taken.into_iter().map(|(name, sum, count)| (name, sum / count as f64)).collect()
+    }
 }
 
 /// The run's setup as the user's factory sees it.
@@ -435,6 +504,7 @@ pub fn run_learner<'py>(
     let run_id = protocol::RunId::new(run_id).map_err(value_error)?;
     let failure: Arc<Mutex<Option<PyErr>>> = Arc::default();
     let made_failure = failure.clone();
+    let _scalars = ScalarsOpen::new();
     let result = py.detach(|| {
         learner::run_learner_with(&run_dir, &run_id, resume, |setup, saved| {
             Python::attach(|py| {

@@ -31,6 +31,7 @@ fn _anf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     m.add_class::<learner_end::SampleBatch>()?;
     m.add_function(wrap_pyfunction!(learner_end::run_learner, m)?)?;
+    m.add_function(wrap_pyfunction!(learner_end::log_scalars, m)?)?;
     m.add("EVAL_ACTOR_ID", runconfig::EVAL_ACTOR_ID)?;
     m.add("TASKS", taskspec::TaskName::ALL.map(|t| t.id()).to_vec())?;
     m.add("EPISODE_STEPS", taskspec::EPISODE_STEPS)?;

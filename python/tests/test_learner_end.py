@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 import anf
+from anf import learner
 from conftest import REPO, anf_binary
 
 TESTS = Path(__file__).resolve().parent
@@ -102,6 +104,9 @@ def test_a_numpy_learner_trains_a_run_of_two_rust_actors(tmp_path: Path) -> None
     assert [int(r.split(",")[0]) for r in eval_rows] == [0, 500, 1000]
     metrics = (run / "metrics.csv").read_text().splitlines()
     assert [int(r.split(",")[1]) for r in metrics[1:]] == [1000]
+    # The learner's own scalar: the mean of update indices 1..1000 over the row's block.
+    assert metrics[0].endswith(",user/update_index"), metrics[0]
+    assert float(metrics[1].split(",")[-1]) == 500.5
 
     # The final policy is the learner's at update 1000, and anf acts with it as the learner says.
     policy = anf.Policy.load(run / "final_policy.bin")
@@ -211,6 +216,11 @@ def test_a_killed_python_learner_is_named_and_resume_goes_on_with_every_row_once
     )
     assert check.returncode == 0, check.stdout + check.stderr
     assert "1 resumes" in check.stdout and "every row is there exactly once" in check.stdout, check.stdout
+    # The user's column, across the resume: each row holds the mean of its block's update
+    # indices, so the resumed learner's state and the row's block both went on where they were.
+    header, *rows = (run / "metrics.csv").read_text().splitlines()
+    column = header.split(",").index("user/update_index")
+    assert [float(r.split(",")[column]) for r in rows] == [int(r.split(",")[1]) - 499.5 for r in rows]
 
 
 def run_pids(run: Path) -> list[int]:
@@ -287,6 +297,15 @@ def test_transitions_of_another_protocol_version_are_refused_and_ctrl_c_ends_the
         check=False,
     )
     assert "every row is there exactly once" in check.stdout, check.stdout + check.stderr
+
+
+def test_log_refuses_bad_names_values_and_calls_outside_a_learner_run() -> None:
+    with pytest.raises(ValueError, match=re.escape('log() got a scalar named "a-b": names are letters')):
+        learner.log(**{"a-b": 1.0})
+    with pytest.raises(TypeError, match=r"log\(\)'s loss must be a number .* got 'high'"):
+        learner.log(loss="high")  # type: ignore[arg-type]
+    with pytest.raises(RuntimeError, match="call it from your trainer's update"):
+        learner.log(loss=np.float32(0.5))  # type: ignore[arg-type]
 
 
 def test_a_learner_that_exits_at_once_is_reported_with_its_status_and_log(tmp_path: Path) -> None:

@@ -32,7 +32,7 @@ pub use lock::{LockError, LockKind, RunLock};
 pub use replay_ratio::{InvalidReplayRatio, ReplayRatio};
 pub use run_dir::{
     ConnectivityLog, ConnectivityRow, EvalLog, EvalRow, MetricsLog, MetricsRow, RunDir, RunDirError, create_run_dir,
-    evaluated_points, failed_start_note, start_over, truncate_logs_after,
+    evaluated_points, failed_start_note, start_over, truncate_logs_after, valid_user_name,
 };
 pub use run_state::{Launch, RUN_STATE_FILE, RunPhase, RunState, RunStateError};
 pub use schedule::Schedule;

@@ -36,6 +36,25 @@ pub enum RunDirError {
         /// The operating system's error.
         source: std::io::Error,
     },
+    /// The learner logged a scalar that `metrics.csv` has no column for.
+    #[error(
+        "metrics.csv in {dir}: the learner logged {name:?}, but the file's user columns are {columns:?} \
+         (fixed by its first row): log the same names in every block, or start a new run"
+    )]
+    UserColumn {
+        /// The run folder.
+        dir: PathBuf,
+        /// The scalar's name.
+        name: String,
+        /// The user columns the file has.
+        columns: Vec<String>,
+    },
+    /// A scalar's name cannot be a column.
+    #[error(
+        "the learner logged a scalar named {0:?}: names are letters, digits and '_' (1 to 64 of them), \
+         as metrics.csv columns and TensorBoard tags take them"
+    )]
+    UserName(String),
     /// A CSV row could not be written.
     #[error("run folder {path}: {source}")]
     Csv {
@@ -200,12 +219,23 @@ impl CsvFile {
     }
 }
 
-/// `metrics.csv`: averaged update metrics.
+/// `metrics.csv`: averaged update metrics, then the user's scalars of a learner of their own
+/// (columns `user/<name>`, fixed by the first row; TensorBoard tags `learner/user/<name>`).
 pub struct MetricsLog {
     csv: CsvFile,
     events: EventFile,
     /// `wall_seconds` of the last row when the log was opened (0 for a new log).
     resumed_wall_seconds: f64,
+    /// The user's columns, without their prefix (`None` until the header is written).
+    user_columns: Option<Vec<String>>,
+}
+
+/// The prefix of the user's columns in `metrics.csv`.
+const USER_PREFIX: &str = "user/";
+
+/// Whether `name` can be a user column (and a TensorBoard tag).
+pub fn valid_user_name(name: &str) -> bool {
+    (1..=64).contains(&name.len()) && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// `eval.csv`: one row per evaluation.
@@ -292,6 +322,7 @@ impl MetricsLog {
             csv: CsvFile::create(&dir.join("metrics.csv"))?,
             events: create_events(dir, "learner")?,
             resumed_wall_seconds: 0.0,
+            user_columns: None,
         })
     }
 
@@ -301,7 +332,12 @@ impl MetricsLog {
     pub fn append(dir: &Path) -> Result<MetricsLog, RunDirError> {
         let path = dir.join("metrics.csv");
         let (_, text) = CsvFile::append(&path)?;
-        let header = metrics_header();
+        let user: Vec<String> = text
+            .lines()
+            .next()
+            .map(|h| h.split(',').filter_map(|c| c.strip_prefix(USER_PREFIX)).map(str::to_owned).collect())
+            .unwrap_or_default();
+        let header = with_user_columns(metrics_header(), &user);
         if text.lines().next().is_some_and(|old| old != header) {
             let io = |source| RunDirError::Io { path: path.clone(), source };
             let partial = path.with_extension("csv.partial");
@@ -317,7 +353,8 @@ impl MetricsLog {
             .next_back()
             .and_then(|row| column(&header, &row.split(',').collect::<Vec<_>>(), "wall_seconds")?.parse().ok())
             .unwrap_or(0.0);
-        Ok(MetricsLog { csv, events, resumed_wall_seconds })
+        let user_columns = (!header.is_empty() && !header[0].is_empty()).then_some(user);
+        Ok(MetricsLog { csv, events, resumed_wall_seconds, user_columns })
     }
 
     /// The wall-clock seconds the run had taken at the last row kept (a resumed run's clock
@@ -326,9 +363,30 @@ impl MetricsLog {
         self.resumed_wall_seconds
     }
 
-    /// Appends a row.
-    pub fn write(&mut self, row: &MetricsRow) -> Result<(), RunDirError> {
-        self.csv.write_rows(std::slice::from_ref(row))?;
+    /// Appends a row, with the user's scalars of its block (`user`: empty for anf's learner). The
+    /// first row fixes the user columns; a later row may leave one empty, not add one.
+    pub fn write(&mut self, row: &MetricsRow, user: &[(String, f64)]) -> Result<(), RunDirError> {
+        if let Some((name, _)) = user.iter().find(|(name, _)| !valid_user_name(name)) {
+            return Err(RunDirError::UserName(name.clone()));
+        }
+        let columns = self.user_columns.get_or_insert_with(|| user.iter().map(|(name, _)| name.clone()).collect());
+        if let Some((name, _)) = user.iter().find(|(name, _)| !columns.contains(name)) {
+            let dir = self.csv.path.parent().unwrap_or(Path::new(".")).to_owned();
+            return Err(RunDirError::UserColumn { dir, name: name.clone(), columns: columns.clone() });
+        }
+        let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(Vec::new());
+        w.serialize(row).map_err(|source| RunDirError::Csv { path: self.csv.path.clone(), source })?;
+        let bytes = w.into_inner().expect("a Vec takes every byte");
+        let mut line = String::from_utf8(bytes).expect("csv writes UTF-8").trim_end().to_owned();
+        for column in columns.iter() {
+            line.push(',');
+            if let Some((_, value)) = user.iter().find(|(name, _)| name == column) {
+                line.push_str(&value.to_string());
+            }
+        }
+        line.push('\n');
+        let header = with_user_columns(metrics_header(), columns) + "\n";
+        self.csv.write(|| header, &line)?;
         let value = serde_json::to_value(row).expect("metrics rows serialise");
         let values = value
             .as_object()
@@ -336,9 +394,20 @@ impl MetricsLog {
             .flatten()
             .filter(|(name, _)| *name != "env_step")
             .filter_map(|(name, v)| v.as_f64().map(|v| (format!("learner/{name}"), v)))
+            .chain(user.iter().map(|(name, v)| (format!("learner/{USER_PREFIX}{name}"), *v)))
             .collect::<Vec<_>>();
         self.events.write(row.env_step, &values)
     }
+}
+
+/// `header` followed by the user's columns.
+fn with_user_columns(mut header: String, user: &[String]) -> String {
+    for name in user {
+        header.push(',');
+        header.push_str(USER_PREFIX);
+        header.push_str(name);
+    }
+    header
 }
 
 /// `metrics.csv`'s header as this build writes it, without its newline.
@@ -671,10 +740,10 @@ mod tests {
         };
         let mut log = MetricsLog::create(dir.path()).unwrap();
         assert_eq!(log.resumed_wall_seconds(), 0.0);
-        log.write(&row(1)).unwrap();
+        log.write(&row(1), &[]).unwrap();
         let mut log = MetricsLog::append(dir.path()).unwrap();
         assert_eq!(log.resumed_wall_seconds(), 2.5, "the clock goes on from the last row");
-        log.write(&row(2)).unwrap();
+        log.write(&row(2), &[]).unwrap();
         let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
         assert_eq!(metrics.lines().count(), 3, "{metrics}");
         assert_eq!(metrics.matches("env_step").count(), 1, "{metrics}");
@@ -727,7 +796,7 @@ mod tests {
         assert_eq!(log.resumed_wall_seconds(), 7.0);
         let mut row = metrics_row(3);
         row.set_delivery(Some(crate::Delivery { accepted: 11, duplicates: 4, ..Default::default() }));
-        log.write(&row).unwrap();
+        log.write(&row, &[]).unwrap();
         let mut reader = csv::Reader::from_path(&path).unwrap();
         let header = reader.headers().unwrap().clone();
         assert_eq!(header.iter().collect::<Vec<_>>().join(","), metrics_header());
@@ -753,6 +822,44 @@ mod tests {
     }
 
     #[test]
+    fn user_columns_are_fixed_by_the_first_row_and_kept_by_a_resume_and_a_rewrite() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        let user = |pairs: &[(&str, f64)]| pairs.iter().map(|(n, v)| ((*n).to_owned(), *v)).collect::<Vec<_>>();
+        let mut log = MetricsLog::create(dir.path()).unwrap();
+        log.write(&metrics_row(1), &user(&[("b", 2.0), ("a", 1.0)])).unwrap();
+        // A block without `a`: its cell is empty.
+        log.write(&metrics_row(2), &user(&[("b", 4.0)])).unwrap();
+        let error = log.write(&metrics_row(3), &user(&[("c", 1.0)])).unwrap_err().to_string();
+        assert!(error.contains(r#"logged "c", but the file's user columns are ["b", "a"]"#), "{error}");
+        let error = log.write(&metrics_row(3), &user(&[("a,b", 1.0)])).unwrap_err().to_string();
+        assert!(error.contains(r#"a scalar named "a,b": names are letters, digits and '_'"#), "{error}");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 3, "refused rows are not written: {text}");
+        assert_eq!(lines[0], format!("{},user/b,user/a", metrics_header()));
+        assert!(lines[1].ends_with(",2,1") && lines[2].ends_with(",4,"), "{text}");
+        // Resumed, the file's user columns hold: `a` fits, `c` still does not.
+        let mut log = MetricsLog::append(dir.path()).unwrap();
+        assert!(log.write(&metrics_row(3), &user(&[("c", 1.0)])).is_err());
+        log.write(&metrics_row(3), &user(&[("a", 8.0)])).unwrap();
+        assert!(std::fs::read_to_string(&path).unwrap().ends_with(",,8\n"));
+        // A file of an older build with user columns is rewritten with them kept.
+        std::fs::write(&path, "env_step,update,user/a\n5,1,0.5\n").unwrap();
+        let mut log = MetricsLog::append(dir.path()).unwrap();
+        log.write(&metrics_row(2), &user(&[("a", 0.25)])).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], format!("{},user/a", metrics_header()));
+        assert!(lines[1].starts_with("5,1,") && lines[1].ends_with(",0.5") && lines[2].ends_with(",0.25"), "{text}");
+        // No user scalars (anf's own learner): no user column.
+        let other = tempfile::tempdir().unwrap();
+        MetricsLog::create(other.path()).unwrap().write(&metrics_row(1), &[]).unwrap();
+        let text = std::fs::read_to_string(other.path().join("metrics.csv")).unwrap();
+        assert_eq!(text.lines().next().unwrap(), metrics_header());
+    }
+
+    #[test]
     fn logs_left_empty_or_torn_by_a_failure_get_their_header_back_on_resume() {
         let dir = tempfile::tempdir().unwrap();
         let read = |name: &str| std::fs::read_to_string(dir.path().join(name)).unwrap();
@@ -761,7 +868,7 @@ mod tests {
         std::fs::write(dir.path().join("metrics.csv"), "").unwrap();
         std::fs::write(dir.path().join("eval.csv"), "train_step,env_st").unwrap();
         std::fs::write(dir.path().join("connectivity.csv"), "env_step,update,net").unwrap();
-        MetricsLog::append(dir.path()).unwrap().write(&metrics_row(7)).unwrap();
+        MetricsLog::append(dir.path()).unwrap().write(&metrics_row(7), &[]).unwrap();
         let metrics = read("metrics.csv");
         assert!(metrics.starts_with("env_step,update,qf1_loss,"), "{metrics}");
         assert_eq!(metrics.lines().nth(1).unwrap().split(',').take(3).collect::<Vec<_>>(), ["7", "7", "0.5"]);

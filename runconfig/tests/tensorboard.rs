@@ -128,8 +128,8 @@ fn scalar(event: &Event, tag: &str) -> Option<f32> {
 fn every_log_writes_its_scalars_as_tensorboard_events() {
     let dir = tempfile::tempdir().unwrap();
     let mut log = MetricsLog::create(dir.path()).unwrap();
-    log.write(&metrics(1000, 0.75)).unwrap();
-    log.write(&metrics(2000, 0.5)).unwrap();
+    log.write(&metrics(1000, 0.75), &[]).unwrap();
+    log.write(&metrics(2000, 0.5), &[]).unwrap();
     let events = read_events(&dir.path().join("tensorboard/learner/events.out.tfevents.anf"));
     assert_eq!(events[0].version.as_deref(), Some("brain.Event:2"), "the first event names the format");
     assert_eq!(events.len(), 3);
@@ -178,16 +178,40 @@ fn a_resumed_run_rebuilds_its_events_from_the_csv_logs() {
     let dir = tempfile::tempdir().unwrap();
     let mut log = MetricsLog::create(dir.path()).unwrap();
     for update in [1000, 2000, 3000] {
-        log.write(&metrics(update, update as f64 / 1000.0)).unwrap();
+        log.write(&metrics(update, update as f64 / 1000.0), &[]).unwrap();
     }
     drop(log);
     runconfig::truncate_logs_after(dir.path(), 27_000).unwrap();
     let mut log = MetricsLog::append(dir.path()).unwrap();
-    log.write(&metrics(3000, 9.0)).unwrap();
+    log.write(&metrics(3000, 9.0), &[]).unwrap();
     let events = read_events(&dir.path().join("tensorboard/learner/events.out.tfevents.anf"));
     let steps: Vec<i64> = events.iter().skip(1).map(|e| e.step).collect();
     assert_eq!(steps, [26_000, 27_000, 28_000]);
     assert_eq!(scalar(&events[3], "learner/qf1_loss"), Some(9.0), "the row after the checkpoint is the new one");
     assert_eq!(scalar(&events[1], "learner/qf1_loss"), Some(1.0), "rows before it are rebuilt from metrics.csv");
     assert_eq!(scalar(&events[2], "learner/update"), Some(2000.0));
+}
+
+/// A learner of the user's own logs its scalars beside anf's: `user/<name>` columns, tagged
+/// `learner/user/<name>`, live and when rebuilt from `metrics.csv` on resume.
+#[test]
+fn user_scalars_get_columns_and_tensorboard_tags_that_survive_a_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut log = MetricsLog::create(dir.path()).unwrap();
+    let user = |grad: f64| vec![("grad_norm".to_owned(), grad), ("q_target".to_owned(), -grad)];
+    log.write(&metrics(1000, 0.75), &user(3.5)).unwrap();
+    log.write(&metrics(2000, 0.5), &user(1.25)).unwrap();
+    drop(log);
+    let mut log = MetricsLog::append(dir.path()).unwrap();
+    log.write(&metrics(3000, 0.25), &user(0.5)).unwrap();
+    let text = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    assert_eq!(header[header.len() - 2..], ["user/grad_norm", "user/q_target"], "{text}");
+    let last: Vec<&str> = text.lines().nth(3).unwrap().split(',').collect();
+    assert_eq!((last.len(), last[last.len() - 2], last[last.len() - 1]), (header.len(), "0.5", "-0.5"));
+    let events = read_events(&dir.path().join("tensorboard/learner/events.out.tfevents.anf"));
+    assert_eq!(events.len(), 4);
+    assert_eq!(scalar(&events[1], "learner/user/grad_norm"), Some(3.5), "rebuilt from metrics.csv");
+    assert_eq!(scalar(&events[2], "learner/user/q_target"), Some(-1.25));
+    assert_eq!(scalar(&events[3], "learner/user/grad_norm"), Some(0.5), "written live after the resume");
 }

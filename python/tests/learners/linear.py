@@ -6,7 +6,8 @@ number is a function of the batches anf hands it, so two runs with one seed agre
 Environment variables make it misbehave on purpose: ``ANF_TEST_LEARNER_FAULT`` = ``shape``
 (a policy of the wrong width), ``nan`` (a non-finite weight after 100 updates), ``exit`` (exits
 at once), ``raise`` (update raises after 100 updates). With ``ANF_TEST_LEARNER_DUMP`` set to a
-folder, every policy it hands out is saved there as ``weight-<updates>.npy``.
+folder, every policy it hands out is saved there as ``weight-<updates>.npy``. It logs the
+index of each update as the user scalar ``update_index``.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ class Linear:
         self.updates += 1
         if self.fault == "raise" and self.updates == 100:
             raise RuntimeError("the test learner's update failed on purpose")
+        # A column of its own in metrics.csv: each row's value is the mean over its block.
+        learner.log(update_index=self.updates)
         return {"qf1_loss": float(np.mean(batch.reward)), "actor_loss": float(np.mean(np.abs(self.weight)))}
 
     def policy(self) -> learner.PolicyParams:
@@ -59,10 +62,12 @@ class Linear:
         return {"head": "tanh_gaussian", "layers": [{"weight": weight, "bias": bias}]}
 
     def state(self) -> bytes:
-        return self.weight.tobytes()
+        return np.int64(self.updates).tobytes() + self.weight.tobytes()
 
     def load_state(self, data: bytes) -> None:
-        self.weight = np.frombuffer(data, dtype=np.float32).reshape(self.action_dim, self.obs_dim).copy()
+        self.updates = int(np.frombuffer(data[:8], dtype=np.int64)[0])
+        weight = np.frombuffer(data[8:], dtype=np.float32)
+        self.weight = weight.reshape(self.action_dim, self.obs_dim).copy()
 
 
 if __name__ == "__main__":
