@@ -103,7 +103,8 @@ impl Cell {
 pub fn group(runs: &[RunData]) -> (Vec<Cell>, Vec<String>) {
     let mut cells: Vec<Cell> = Vec::new();
     for (index, run) in runs.iter().enumerate() {
-        let settings = settings(&run.config);
+        let mut settings = settings(&run.config);
+        settings.insert("learner".to_owned(), run.learner.clone().unwrap_or_else(|| "anf".to_owned()));
         match cells.iter_mut().find(|c| c.settings == settings) {
             Some(cell) => cell.runs.push(index),
             None => cells.push(Cell { settings, runs: vec![index] }),

@@ -80,6 +80,9 @@ pub struct RunData {
     pub evals: Vec<Eval>,
     /// Its input-layer connectivity rows, in order.
     pub connectivity: Vec<Connectivity>,
+    /// The learner binary of its first launch (`--learner-bin`: a learner of the user's own),
+    /// by file name; `None`: anf's own learner.
+    pub learner: Option<String>,
 }
 
 impl RunData {
@@ -216,7 +219,12 @@ pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
     } else {
         Vec::new()
     };
-    Ok(RunData { dir: dir.to_owned(), config, evals, connectivity })
+    let state = runconfig::RunState::load(dir)
+        .map_err(|e| LoadError::Io { path: dir.join(runconfig::RUN_STATE_FILE), message: e.to_string() })?;
+    let learner = state
+        .and_then(|s| s.launches.first().and_then(|l| l.learner_bin.clone()))
+        .map(|bin| bin.file_name().map_or_else(|| bin.display().to_string(), |n| n.to_string_lossy().into_owned()));
+    Ok(RunData { dir: dir.to_owned(), config, evals, connectivity, learner })
 }
 
 /// `metrics.csv`'s clock: (env step, the learner's wall seconds) of every row, after (0, 0) for

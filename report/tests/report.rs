@@ -224,6 +224,31 @@ fn cells_name_the_replay_ratio_and_curves_carry_the_learners_wall_clock() {
     assert_eq!((at_50["seeds"].as_str(), at_50["wall_seconds"].as_str()), ("2", ""), "its returns still count");
 }
 
+/// A run of a learner of the user's own (`--learner-bin`, kept in `run_state.json`) is a cell
+/// of its own, named by the learner's file name; anf's own learner is `anf`.
+#[test]
+fn a_learner_of_the_users_own_is_a_setting_of_its_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("learners");
+    timed_run(&runs, "1", 0, 0.0, 1.0);
+    timed_run(&runs, "1", 1, 10.0, 1.0);
+    let own = runs.join("torch-0");
+    timed_run(&own, "1", 0, 20.0, 2.0);
+    let own = own.join("r1-0");
+    let mut state = runconfig::RunState::new("r1", 0, 1);
+    state.launches[0].learner_bin = Some("/opt/learners/torch_sac_learner.py".into());
+    state.save(&own).unwrap();
+    let out = dir.path().join("report");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
+    let cells = rows(&out.join("cells.csv"));
+    let mut settings: Vec<(&str, &str)> = cells.iter().map(|c| (c["setting"].as_str(), c["seeds"].as_str())).collect();
+    settings.sort_unstable();
+    assert_eq!(settings, [("n_f 0; learner anf", "2"), ("n_f 0; learner torch_sac_learner.py", "1")]);
+    // The user's learner's mean of its last 10%: step 100 returns 20 + 100.
+    let own_cell = cells.iter().find(|c| c["setting"].ends_with(".py")).unwrap();
+    assert_eq!(number(own_cell, "return"), 120.0);
+}
+
 /// A run folder of `config` with evaluations returning 1 at training steps 0 and 100.
 fn run_of(dir: &Path, name: &str, mut config: runconfig::TrainConfig) {
     (config.train_steps, config.eval_every, config.random_steps) = (100, 100, 1000);
