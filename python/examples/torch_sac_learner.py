@@ -5,7 +5,10 @@ anf's learner process (in the ``anf`` wheel) does everything but the math: the a
 transitions, the replay buffer with anf's noise, the replay ratio's updates, params, evaluation
 points, logs, checkpoints. This file is the math: the paper's SAC (two 256-unit hidden layers,
 Adam at 1e-3 with weight decay 2e-4, discount 0.99, Polyak 0.005, a fixed temperature of 0.2;
-every setting is read from the run's config), on any torch device.
+every setting is read from the run's config), on any torch device. With ``--algorithm
+ANF-SAC`` the input layer of the actor and of both critics is ANF's: sparse at the run's input
+sparsity, absent connections exactly 0 with Adam's moments 0 there, and SET's topology update
+every ``topology_period`` updates (Static-ANF-SAC: the initial mask kept).
 
 Use::
 
@@ -49,8 +52,64 @@ def mlp(sizes: Sequence[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def input_layer(net: nn.Module) -> nn.Linear:
+    """The first layer of an :func:`mlp`."""
+    assert isinstance(net, nn.Sequential) and isinstance(net[0], nn.Linear)
+    return net[0]
+
+
+class SparseInput:
+    """ANF's sparse input layer on a ``torch.nn.Linear``: a fixed count of connections (a mask),
+    the absent ones held at exactly 0 with zero gradients (so Adam's moments stay 0 there: the
+    paper's MaskAdam), and SET's topology update (drop the smallest magnitudes, grow as many at
+    random absent positions, new weights 0, their moments reset)."""
+
+    def __init__(self, layer: nn.Linear, sparsity: float, generator: torch.Generator) -> None:
+        self.layer = layer
+        total = layer.weight.numel()
+        self.count = round((1.0 - sparsity) * total)
+        chosen = torch.randperm(total, generator=generator, device="cpu")[: self.count]
+        mask = torch.zeros(total, dtype=torch.bool)
+        mask[chosen] = True
+        self.mask = mask.view_as(layer.weight).to(layer.weight.device)
+        with torch.no_grad():
+            layer.weight.mul_(self.mask)
+        layer.weight.register_hook(lambda grad: grad * self.mask)  # type: ignore[no-untyped-call]
+
+    def update_topology(
+        self, drop_fraction: float, optimizer: torch.optim.Optimizer, generator: torch.Generator
+    ) -> None:
+        weight = self.layer.weight
+        k = round(drop_fraction * self.count)
+        if k == 0:
+            return
+        with torch.no_grad():
+            flat_mask = self.mask.view(-1)
+            magnitude = weight.abs().view(-1).masked_fill(~flat_mask, math.inf)
+            flat_mask[torch.topk(magnitude, k, largest=False).indices] = False
+            absent = (~flat_mask).nonzero().squeeze(1).cpu()
+            grown = absent[torch.randperm(len(absent), generator=generator)[:k]].to(weight.device)
+            flat_mask[grown] = True
+            weight.mul_(self.mask)
+            for moment in optimizer.state.get(weight, {}).values():
+                if isinstance(moment, torch.Tensor) and moment.shape == weight.shape:
+                    moment.mul_(self.mask)
+
+    def coo(self) -> learner.SparseLayer:
+        """The layer as anf's actors take a sparse layer."""
+        indices = self.mask.nonzero().T
+        weight = self.layer.weight.detach()
+        return {
+            "indices": indices.cpu().numpy(),
+            "values": weight[self.mask].cpu().numpy(),
+            "shape": (weight.shape[0], weight.shape[1]),
+            "bias": self.layer.bias.detach().cpu().numpy(),
+        }
+
+
 class TorchSac:
-    """SAC with twin critics and target critics (an :class:`anf.learner.Trainer`)."""
+    """SAC with twin critics and target critics (an :class:`anf.learner.Trainer`); with the run's
+    algorithm ANF-SAC (or Static-ANF-SAC), every network's input layer is sparse."""
 
     def __init__(self, setup: learner.Setup, device: str, threads: int) -> None:
         torch.set_num_threads(threads)
@@ -76,6 +135,21 @@ class TorchSac:
         low = torch.as_tensor(setup["action_low"], dtype=torch.float32, device=self.device)
         high = torch.as_tensor(setup["action_high"], dtype=torch.float32, device=self.device)
         self.scale, self.offset = (high - low) / 2, (high + low) / 2
+        topology = agent["variant"]["topology"]
+        if topology["kind"] not in ("dense", "anf", "static_anf"):
+            raise ValueError(f"this example is SAC, ANF-SAC or Static-ANF-SAC; the run's topology is {topology}")
+        self.sparse: list[SparseInput] = []
+        self.topology_period = int(agent["topology_period"]) if topology["kind"] == "anf" else 0
+        self.drop_fraction = float(agent["drop_fraction"])
+        self.generator = torch.Generator().manual_seed(setup["seed"])
+        if topology["kind"] != "dense":
+            first = [input_layer(self.actor), *(input_layer(critic) for critic in self.critics)]
+            self.sparse = [SparseInput(layer, float(topology["input_sparsity"]), self.generator) for layer in first]
+            # A target keeps its online network's connections.
+            with torch.no_grad():
+                for target, online in zip(self.targets, self.sparse[1:], strict=True):
+                    input_layer(target).weight.copy_(online.layer.weight)
+        self.updates = 0
 
     def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A sampled action in the action box and its log-probability."""
@@ -119,6 +193,13 @@ class TorchSac:
         with torch.no_grad():
             for p, t in zip(self.critics.parameters(), self.targets.parameters(), strict=True):
                 t.lerp_(p, self.tau)
+            for target_net, online in zip(self.targets, self.sparse[1:], strict=False):
+                input_layer(target_net).weight.mul_(online.mask)
+        self.updates += 1
+        if self.topology_period and self.updates % self.topology_period == 0:
+            self.sparse[0].update_topology(self.drop_fraction, self.actor_opt, self.generator)
+            for layer in self.sparse[1:]:
+                layer.update_topology(self.drop_fraction, self.critic_opt, self.generator)
         return {
             "qf1_loss": qf1_loss.item(),
             "qf2_loss": qf2_loss.item(),
@@ -135,6 +216,8 @@ class TorchSac:
             for m in self.actor
             if isinstance(m, nn.Linear)
         ]
+        if self.sparse:
+            layers[0] = self.sparse[0].coo()
         return {"head": "tanh_gaussian", "layers": layers}
 
     def state(self) -> bytes:
@@ -147,6 +230,9 @@ class TorchSac:
                 "actor_opt": self.actor_opt.state_dict(),
                 "critic_opt": self.critic_opt.state_dict(),
                 "rng": torch.get_rng_state(),
+                "masks": [layer.mask for layer in self.sparse],
+                "generator": self.generator.get_state(),
+                "updates": self.updates,
             },
             buffer,
         )
@@ -160,6 +246,10 @@ class TorchSac:
         self.actor_opt.load_state_dict(saved["actor_opt"])
         self.critic_opt.load_state_dict(saved["critic_opt"])
         torch.set_rng_state(saved["rng"])
+        for layer, mask in zip(self.sparse, saved["masks"], strict=True):
+            layer.mask.copy_(mask)
+        self.generator.set_state(saved["generator"])
+        self.updates = int(saved["updates"])
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -316,15 +316,56 @@ def test_a_learner_that_exits_at_once_is_reported_with_its_status_and_log(tmp_pa
     assert "exit status 3" in result.stderr or "exit code 3" in result.stderr, result.stderr
 
 
-def test_the_torch_example_learns_a_short_run_where_torch_is_installed(tmp_path: Path) -> None:
+EXAMPLE = REPO / "python" / "examples" / "torch_sac_learner.py"
+
+
+def test_the_torch_examples_sparse_input_layer_keeps_its_count_and_masks_adam() -> None:
+    """Opt-in (torch): ANF's input layer in the example, checked against its definition."""
+    torch = pytest.importorskip("torch")
+    import runpy
+
+    sparse_input = runpy.run_path(str(EXAMPLE))["SparseInput"]
+    seed = 5
+    print(f"seed {seed}")
+    generator = torch.Generator().manual_seed(seed)
+    layer = torch.nn.Linear(40, 16)
+    sparse = sparse_input(layer, 0.8, generator)
+    assert sparse.count == 128 == int(sparse.mask.sum()), "20% of 16 x 40"
+    assert bool((layer.weight[~sparse.mask] == 0).all())
+    optimizer = torch.optim.Adam(layer.parameters(), lr=1e-2, weight_decay=2e-4)
+    for _ in range(3):
+        optimizer.zero_grad()
+        layer(torch.randn(8, 40, generator=generator)).square().sum().backward()
+        optimizer.step()
+    assert bool((layer.weight[~sparse.mask] == 0).all()), "absent connections stay exactly 0"
+    state = optimizer.state[layer.weight]
+    assert bool((state["exp_avg"][~sparse.mask] == 0).all()) and bool((state["exp_avg_sq"][~sparse.mask] == 0).all())
+    before = sparse.mask.clone()
+    smallest = layer.weight.detach().abs().masked_fill(~before, float("inf")).view(-1).topk(6, largest=False).indices
+    sparse.update_topology(0.05, optimizer, generator)  # round(0.05 x 128) = 6 dropped and grown
+    after = sparse.mask
+    assert int(after.sum()) == 128, "the count is kept"
+    assert int((before & ~after).sum()) <= 6 and int((after & ~before).sum()) == int((before & ~after).sum())
+    kept = after.view(-1)[smallest]
+    grown_back = int(kept.sum())
+    assert int((before & ~after).sum()) == 6 - grown_back, "exactly the 6 smallest went (a few may be grown again)"
+    assert bool((layer.weight[~after] == 0).all()) and bool((state["exp_avg"][~after] == 0).all())
+    assert bool((layer.weight[after & ~before] == 0).all()), "grown connections start at 0"
+    coo = sparse.coo()
+    assert coo["indices"].shape == (2, 128) and coo["shape"] == (16, 40)
+
+
+@pytest.mark.parametrize("algorithm", ["SAC", "ANF-SAC"])
+def test_the_torch_example_learns_a_short_run_where_torch_is_installed(tmp_path: Path, algorithm: str) -> None:
     """Opt-in: runs where torch is importable (the suite's venv has none)."""
     pytest.importorskip("torch")
-    example = REPO / "python" / "examples" / "torch_sac_learner.py"
+    example = EXAMPLE
     script = tmp_path / "torch_learner"
     script.write_text(f"#!{sys.executable}\nimport runpy\nrunpy.run_path({str(example)!r}, run_name='__main__')\n")
     script.chmod(0o755)
     run = tmp_path / "run"
     options = {"--task": "HalfCheetah-v3", "--actors": "1", "--steps": "500", "--learner-bin": str(script)}
+    options["--algorithm"] = algorithm
     result = subprocess.run(
         with_options(train_args(tmp_path, run), options), capture_output=True, text=True, timeout=900, check=False
     )
