@@ -280,6 +280,7 @@ fn section(outputs: &mut Outputs, part: &Section) -> Result<(), ReportError> {
         return Ok(());
     }
     let _ = writeln!(outputs.markdown, "From {}: {} runs in {} cells.\n", from.join(", "), runs.len(), cells.len());
+    common_settings(&mut outputs.markdown, &cells, &varying);
     run_rows(outputs, name, runs, &cells, &varying);
     cell_table(outputs, name, runs, &cells, &varying);
     sparse_settings(&mut outputs.markdown, runs, &cells);
@@ -292,6 +293,45 @@ fn section(outputs: &mut Outputs, part: &Section) -> Result<(), ReportError> {
     }
     connectivity(outputs, name, runs, &cells, &varying)?;
     Ok(())
+}
+
+/// "1 seed", "3 seeds".
+fn seeds(n: usize) -> String {
+    if n == 1 { "1 seed".to_owned() } else { format!("{n} seeds") }
+}
+
+/// The settings every cell of the section shares, named once (the table names only those that
+/// differ): the paper's axes, the loop, the learner, the random phase and the actors.
+fn common_settings(md: &mut String, cells: &[Cell], varying: &[String]) {
+    const NAMED: [(&str, &str); 17] = [
+        ("task", "task"),
+        ("n_f", "n_f"),
+        ("noise", "noise"),
+        ("mu", "mu"),
+        ("sigma", "sigma"),
+        ("T_p", "T_p"),
+        ("s_i", "s_i"),
+        ("s", "s"),
+        ("steps", "training steps"),
+        ("random_steps", "random steps"),
+        ("R", "replay ratio R"),
+        ("loop", "loop"),
+        ("replay_noise", "replay noise"),
+        ("replay_permutation", "replay permutation"),
+        ("system.actors", "actors"),
+        ("eval_episodes", "evaluation episodes"),
+        ("learner", "learner"),
+    ];
+    let Some(first) = cells.first() else { return };
+    let shared: Vec<String> = NAMED
+        .iter()
+        .filter(|(key, _)| !varying.iter().any(|v| v == key))
+        .filter(|(key, _)| first.settings.contains_key(*key) && cells.iter().all(|c| c.get(key) == first.get(key)))
+        .map(|(key, said)| format!("{said} {}", first.get(key)))
+        .collect();
+    if !shared.is_empty() {
+        let _ = writeln!(md, "Every run of this section: {}.\n", shared.join(", "));
+    }
 }
 
 /// One `runs.csv` row per run.
@@ -512,7 +552,7 @@ fn learning_curves(
                 );
             }
             series.push(Series {
-                label: format!("{} ({} seeds)", cell.get("algorithm"), cell.runs.len()),
+                label: format!("{} ({})", cell.get("algorithm"), seeds(cell.runs.len())),
                 points: curve.iter().map(|p| point(p.train_step as f64, &p.ci)).collect(),
                 colour,
                 dashed: false,
@@ -563,7 +603,7 @@ fn wall_time_curves(
                     curve.iter().map(|p| p.wall_seconds.map(|t| point(t / 3600.0, &p.ci))).collect();
                 let setting = cells::setting_label(cell, varying, &["algorithm"]);
                 points.map(|points| Series {
-                    label: format!("{setting} ({} seeds)", cell.runs.len()),
+                    label: format!("{setting} ({})", seeds(cell.runs.len())),
                     points,
                     colour,
                     dashed: false,

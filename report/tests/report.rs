@@ -211,7 +211,13 @@ fn cells_name_the_replay_ratio_and_curves_carry_the_learners_wall_clock() {
     report::write_report(std::slice::from_ref(&runs), &out, "x", options).unwrap();
     assert_eq!(image_size(&out.join(wall)), report::plots::SIZE);
     let svg = std::fs::read_to_string(out.join("plots/wall-ratios-sac-hopper-v3.svg")).unwrap();
-    assert!(svg.contains("n_f 0, R 1 (2 seeds)") && svg.contains("n_f 0, R 1/4 (1 seeds)"), "one line per ratio");
+    assert!(svg.contains("n_f 0, R 1 (2 seeds)") && svg.contains("n_f 0, R 1/4 (1 seed)"), "one line per ratio");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let shared = md.lines().find(|l| l.starts_with("Every run of this section: ")).unwrap_or_default();
+    for said in ["task Hopper-v3", "n_f 0", "training steps 100", "random steps 1000", "loop lead 64", "learner anf"] {
+        assert!(shared.contains(said), "{said:?} named once for the section: {shared}");
+    }
+    assert!(!shared.contains("replay ratio"), "R varies, so the table names it: {shared}");
     // A run without a clock (an older version's metrics.csv) gets no wall-time curve.
     let old = runs.join("r1-0/metrics.csv");
     std::fs::write(&old, "env_step,update,updates_per_second,policy_lag\n1100,0,1,0\n").unwrap();
