@@ -532,9 +532,16 @@ fn learning_curves(
     varying: &[String],
 ) -> Result<(), ReportError> {
     let _ = writeln!(outputs.markdown, "### Learning curves\n");
-    for (title, members) in panels(cells, varying, &[]) {
+    // Learners of the user's own are lines beside anf's, as algorithms are.
+    let by_learner = varying.iter().any(|v| v == "learner");
+    for (title, members) in panels(cells, varying, &["learner"]) {
         let mut series = Vec::new();
         for (colour, cell) in members.iter().enumerate() {
+            let line = if by_learner {
+                format!("{} (learner {})", cell.get("algorithm"), cell.get("learner"))
+            } else {
+                cell.get("algorithm").to_owned()
+            };
             let curve = cell_curve(runs, cell);
             for p in &curve {
                 let (low, high) = p.ci.bounds();
@@ -543,7 +550,7 @@ fn learning_curves(
                     "{},{},{},{},{},{},{},{low},{high},{}",
                     quoted(name),
                     title.replace(',', ";"),
-                    cell.get("algorithm"),
+                    quoted(&line),
                     p.train_step,
                     p.env_step,
                     p.ci.n,
@@ -552,7 +559,7 @@ fn learning_curves(
                 );
             }
             series.push(Series {
-                label: format!("{} ({})", cell.get("algorithm"), seeds(cell.runs.len())),
+                label: format!("{line} ({})", seeds(cell.runs.len())),
                 points: curve.iter().map(|p| point(p.train_step as f64, &p.ci)).collect(),
                 colour,
                 dashed: false,

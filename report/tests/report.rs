@@ -250,6 +250,15 @@ fn a_learner_of_the_users_own_is_a_setting_of_its_runs() {
     let mut settings: Vec<(&str, &str)> = cells.iter().map(|c| (c["setting"].as_str(), c["seeds"].as_str())).collect();
     settings.sort_unstable();
     assert_eq!(settings, [("n_f 0; learner anf", "2"), ("n_f 0; learner torch_sac_learner.py", "1")]);
+    // One panel, a line per learner.
+    let curves = rows(&out.join("curves.csv"));
+    let mut lines: Vec<(&str, &str)> = curves.iter().map(|c| (c["panel"].as_str(), c["line"].as_str())).collect();
+    lines.sort_unstable();
+    lines.dedup();
+    assert_eq!(
+        lines,
+        [("Hopper-v3; n_f 0", "SAC (learner anf)"), ("Hopper-v3; n_f 0", "SAC (learner torch_sac_learner.py)")]
+    );
     // The user's learner's mean of its last 10%: step 100 returns 20 + 100.
     let own_cell = cells.iter().find(|c| c["setting"].ends_with(".py")).unwrap();
     assert_eq!(number(own_cell, "return"), 120.0);
