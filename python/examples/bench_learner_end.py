@@ -101,7 +101,9 @@ sys.path.insert(0, {str(Path(__file__).parent)!r})
 import numpy as np
 from bench_learner_end import _Batch
 sac_class = runpy.run_path({str(Path(__file__).parent / "torch_sac_learner.py")!r})["TorchSac"]
-agent = {{"variant": {{"algorithm": "Sac"}}, "temperature": {{"kind": "fixed", "alpha": 0.2}}, "discount": 0.99,
+agent = {{"variant": {{"algorithm": "Sac", "topology": {{"kind": "dense"}}}},
+          "topology_period": 1000, "drop_fraction": 0.05,
+          "temperature": {{"kind": "fixed", "alpha": 0.2}}, "discount": 0.99,
           "tau": 0.005, "hidden": [{HIDDEN}, {HIDDEN}], "lr": 1e-3, "weight_decay": 2e-4}}
 setup = {{"obs_dim": {obs_dim}, "action_dim": 6, "action_low": np.full(6, -1.0), "action_high": np.full(6, 1.0),
           "seed": 0, "config": {{"agent": agent}}}}
