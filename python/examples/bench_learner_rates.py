@@ -12,9 +12,10 @@ round measures, for 1 thread (``taskset -c 1``) and then 2 (``taskset -c 0,1``):
   and draws the noise features inside the networks' forward passes: it is closest to ``with
   replay``.
 - ``run``: what a user sees, ``anf train`` at replay ratio 8 (one env step per 8 updates, 1
-  actor) with anf's Rust learner and with the example as ``--learner-bin``: this process's
-  updates over the seconds from its first transition to its last (``learner_summary``), the
-  random phase included, so slightly below the training rate.
+  actor, 2,400 updates after 1,000 random steps) with anf's Rust learner and with the example
+  as ``--learner-bin``: this process's updates over the seconds from its first transition to
+  its last (``learner_summary``), the random phase included, so slightly below the training
+  rate.
 
 Usage: ``python bench_learner_rates.py [--rounds 3] [--authors DIR]`` with an interpreter that
 has torch and the ``anf`` wheel, from a checkout whose ``target/release/anf`` is built
@@ -109,8 +110,8 @@ def train_run(anf: Path, threads: int, work: Path, torch_learner: bool) -> float
     shutil.rmtree(run_dir, ignore_errors=True)
     command = [
         str(anf), "train", "--task", "HalfCheetah-v3", "--noise-fraction", str(NOISE_FRACTION),
-        "--algorithm", "SAC", "--actors", "1", "--random-steps", "1000", "--steps", "2000",
-        "--replay-ratio", "8", "--eval-every", "2000", "--eval-episodes", "1", "--run-dir", str(run_dir),
+        "--algorithm", "SAC", "--actors", "1", "--random-steps", "1000", "--steps", "300",
+        "--replay-ratio", "8", "--eval-every", "300", "--eval-episodes", "1", "--run-dir", str(run_dir),
     ]  # fmt: skip
     if torch_learner:
         script = work / f"torch-learner-{threads}"
