@@ -57,7 +57,7 @@ learner.run(Null)
 """
 
 
-def pinned(core: int, command: list[str]) -> list[str]:
+def pinned(core: int | str, command: list[str]) -> list[str]:
     return ["taskset", "-c", str(core), *command] if shutil.which("taskset") else command
 
 
@@ -93,8 +93,9 @@ class _Batch:
         self.terminated = np.zeros(batch, np.float32)
 
 
-def torch_us_per_update(obs_dim: int, core: int, updates: int = 300) -> float | None:
-    """The example's SAC update alone, in a pinned child process (None without torch)."""
+def torch_us_per_update(obs_dim: int, cores: int | str, updates: int = 300, threads: int = 1) -> float | None:
+    """The example's SAC update alone on a fixed batch, in a child process pinned to ``cores``
+    (a ``taskset`` list) with ``threads`` torch threads: microseconds (None without torch)."""
     code = f"""
 import sys, time, runpy
 sys.path.insert(0, {str(Path(__file__).parent)!r})
@@ -107,7 +108,7 @@ agent = {{"variant": {{"algorithm": "Sac", "topology": {{"kind": "dense"}}}},
           "tau": 0.005, "hidden": [{HIDDEN}, {HIDDEN}], "lr": 1e-3, "weight_decay": 2e-4}}
 setup = {{"obs_dim": {obs_dim}, "action_dim": 6, "action_low": np.full(6, -1.0), "action_high": np.full(6, 1.0),
           "seed": 0, "config": {{"agent": agent}}}}
-sac = sac_class(setup, "cpu", 1)
+sac = sac_class(setup, "cpu", {threads})
 batch = _Batch(100, {obs_dim}, 6)
 for _ in range(50):
     sac.update(batch)
@@ -120,7 +121,7 @@ print((time.perf_counter() - t) / {updates} * 1e6)
         import torch  # noqa: F401
     except ImportError:
         return None
-    result = subprocess.run(pinned(core, [sys.executable, "-c", code]), capture_output=True, text=True, check=True)
+    result = subprocess.run(pinned(cores, [sys.executable, "-c", code]), capture_output=True, text=True, check=True)
     return float(result.stdout.strip())
 
 

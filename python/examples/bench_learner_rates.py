@@ -36,6 +36,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from bench_learner_end import torch_us_per_update
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 NOISE_FRACTION = 0.9
@@ -68,28 +70,10 @@ def rust_update(anf: Path, threads: int, seconds: float) -> tuple[float, float]:
 
 def torch_update(threads: int, updates: int) -> float:
     """The example's ``TorchSac.update`` alone on a fixed batch: updates/s."""
-    code = f"""
-import sys, time, runpy
-sys.path.insert(0, {str(HERE)!r})
-from bench_learner_end import _Batch
-import numpy as np
-sac_class = runpy.run_path({str(HERE / "torch_sac_learner.py")!r})["TorchSac"]
-agent = {{"variant": {{"algorithm": "Sac", "topology": {{"kind": "dense"}}}},
-          "topology_period": 1000, "drop_fraction": 0.05,
-          "temperature": {{"kind": "fixed", "alpha": 0.2}}, "discount": 0.99,
-          "tau": 0.005, "hidden": [256, 256], "lr": 1e-3, "weight_decay": 2e-4}}
-setup = {{"obs_dim": {OBS_DIM}, "action_dim": 6, "action_low": np.full(6, -1.0), "action_high": np.full(6, 1.0),
-          "seed": 0, "config": {{"agent": agent}}}}
-sac = sac_class(setup, "cpu", {threads})
-batch = _Batch(100, {OBS_DIM}, 6)
-for _ in range(50):
-    sac.update(batch)
-t = time.perf_counter()
-for _ in range({updates}):
-    sac.update(batch)
-print({updates} / (time.perf_counter() - t))
-"""
-    return float(run(threads, [sys.executable, "-c", code]).strip().splitlines()[-1])
+    micros = torch_us_per_update(OBS_DIM, CORES[threads], updates, threads)
+    if micros is None:
+        sys.exit("torch is not importable here")
+    return 1e6 / micros
 
 
 def authors_update(authors: Path, threads: int, updates: int) -> float:

@@ -174,6 +174,26 @@ def learner_pid(run: Path) -> int | None:
     return None
 
 
+def resume_to_the_end(run: Path, transitions: int, updates: int) -> str:
+    """``anf train --resume`` of ``run``: it completes with these counts and every row of its
+    logs once (``scripts/check-run-rows.py``, whose report is returned)."""
+    resumed = subprocess.run(
+        [str(anf_binary()), "train", "--resume", str(run)], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    summary = events(run / "logs" / "learner.log", "learner_summary")[-1]
+    assert (summary["transitions"], summary["updates"], summary["completed"]) == (transitions, updates, True)
+    check = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "check-run-rows.py"), str(run)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert "every row is there exactly once" in check.stdout, check.stdout
+    return check.stdout
+
+
 def test_a_killed_python_learner_is_named_and_resume_goes_on_with_every_row_once(tmp_path: Path) -> None:
     run = tmp_path / "run"
     args = train_args(tmp_path, run, {"--steps": "20000", "--checkpoint-every": "1000", "--eval-every": "5000"})
@@ -198,24 +218,12 @@ def test_a_killed_python_learner_is_named_and_resume_goes_on_with_every_row_once
         f"{said}\nlauncher.log:\n{(run / 'logs' / 'launcher.log').read_text()}"
     )
 
-    resumed = subprocess.run(
-        [str(anf_binary()), "train", "--resume", str(run)], capture_output=True, text=True, timeout=600, check=False
-    )
-    assert resumed.returncode == 0, resumed.stderr
+    check = resume_to_the_end(run, transitions=20500, updates=20000)
     log = (run / "logs" / "learner.log").read_text()
     assert "learner: resumed from checkpoint.bin" in log, log
     launcher_log = (run / "logs" / "launcher.log").read_text()
     assert "linear_learner.py (the run's, from run_state.json)" in launcher_log, launcher_log
-    summary = events(run / "logs" / "learner.log", "learner_summary")[-1]
-    assert (summary["transitions"], summary["updates"], summary["completed"]) == (20500, 20000, True)
-    check = subprocess.run(
-        [sys.executable, str(REPO / "scripts" / "check-run-rows.py"), str(run)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert check.returncode == 0, check.stdout + check.stderr
-    assert "1 resumes" in check.stdout and "every row is there exactly once" in check.stdout, check.stdout
+    assert "1 resumes" in check, check
     # The user's column, across the resume: each row holds the mean of its block's update
     # indices, so the resumed learner's state and the row's block both went on where they were.
     header, *rows = (run / "metrics.csv").read_text().splitlines()
@@ -284,19 +292,7 @@ def test_transitions_of_another_protocol_version_are_refused_and_ctrl_c_ends_the
     assert run_pids(run) == [], "every process of the run ended"
     assert [name for name in os.listdir("/dev/shm") if run_id in name] == []
 
-    resumed = subprocess.run(
-        [str(anf_binary()), "train", "--resume", str(run)], capture_output=True, text=True, timeout=600, check=False
-    )
-    assert resumed.returncode == 0, resumed.stderr
-    summary = events(log, "learner_summary")[-1]
-    assert (summary["transitions"], summary["updates"], summary["completed"]) == (8500, 8000, True)
-    check = subprocess.run(
-        [sys.executable, str(REPO / "scripts" / "check-run-rows.py"), str(run)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert "every row is there exactly once" in check.stdout, check.stdout + check.stderr
+    resume_to_the_end(run, transitions=8500, updates=8000)
 
 
 def test_log_refuses_bad_names_values_and_calls_outside_a_learner_run() -> None:

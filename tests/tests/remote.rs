@@ -742,6 +742,10 @@ fn a_hosts_certificate_cannot_stop_the_run_publish_params_or_use_another_hosts_k
     // Actor 0 here, actor 1 on host B, actor 2 on host C (both hosts in namespace B).
     let mut args = remote_args(&hosts, &run, 1, 1, 1000, 4000);
     args.extend(["--remote".to_owned(), "hostc:1".to_owned()]);
+    // Two agents start at once: on a loaded machine the second can take longer than the suite's
+    // 5 s, and its actor would then start here and move (a generation 1, no restart). This test
+    // is about the ACL: give them time.
+    set_option(&mut args, "--host-timeout", "60");
     let child = spawn_on_a(&hosts, &args);
     wait_for_metrics_rows(&run, 2);
     let run_id = newest_run_id(&run);
