@@ -385,8 +385,7 @@ impl MetricsLog {
             }
         }
         line.push('\n');
-        let header = with_user_columns(metrics_header(), columns) + "\n";
-        self.csv.write(|| header, &line)?;
+        self.csv.write(|| with_user_columns(metrics_header(), columns) + "\n", &line)?;
         let value = serde_json::to_value(row).expect("metrics rows serialise");
         let values = value
             .as_object()
