@@ -4,11 +4,12 @@
 //! evaluation actor process (policy files) and in `train-local` (in-process).
 
 use crate::ActorError;
+use crate::process::MAX_REFUSED_IN_A_ROW;
 use params::policy_of;
 use rand::rngs::Xoshiro256PlusPlus;
 use runconfig::{EvalLog, EvalRow, TrainConfig};
 use std::time::Duration;
-use tasks::{Environment, NoisyTask};
+use tasks::{Environment, NoisyTask, StepError};
 use transport::EvaluationSource;
 
 /// How long the loop sleeps before looking for the next point again (a new point or the end
@@ -59,19 +60,41 @@ pub fn evaluation_loop(
         // evaluate before their switch); at the run's last step it is one the run never
         // trains on.
         let permutation = env.permutation_for(next.saturating_sub(1));
-        for _ in 0..config.eval_episodes {
+        let mut refused_in_a_row = 0;
+        while returns.len() < config.eval_episodes as usize {
             env.reset(permutation);
             let mut episode_return = 0.0;
-            loop {
+            let finished = loop {
                 let action = policy.act(env.observation(), None::<&mut Xoshiro256PlusPlus>);
-                let step = env.step(&action)?;
+                let step = match env.step(&action) {
+                    Ok(step) => step,
+                    Err(refusal @ StepError::Refused { .. }) => break Err(refusal),
+                    Err(err) => return Err(err.into()),
+                };
                 episode_return += step.reward;
                 if step.terminated || step.truncated {
-                    break;
+                    break Ok(episode_return);
+                }
+            };
+            match finished {
+                Ok(episode_return) => {
+                    refused_in_a_row = 0;
+                    returns.push(episode_return);
+                    source.episode_done()?;
+                }
+                // An episode with a refused step has no return: it is played again, and counted.
+                Err(refusal) => {
+                    refused_in_a_row += 1;
+                    let line = serde_json::json!({
+                        "event": "refused_step", "actor": "evaluation", "train_step": next,
+                        "error": refusal.to_string(),
+                    });
+                    runconfig::log_event(&line);
+                    if refused_in_a_row >= MAX_REFUSED_IN_A_ROW {
+                        return Err(ActorError::Refusing { count: refused_in_a_row, last: refusal });
+                    }
                 }
             }
-            returns.push(episode_return);
-            source.episode_done()?;
         }
         let row = EvalRow {
             train_step: next,

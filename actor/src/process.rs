@@ -11,7 +11,7 @@ use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use runconfig::{Streams, TrainConfig};
 use std::time::Duration;
-use tasks::{Environment, NoisyTask, TaskSpec};
+use tasks::{Environment, NoisyTask, StepError, TaskSpec};
 use transport::{ActorEnd, FlowControl, Progress, RunState, Transition, TransportError};
 
 /// How long an actor waits for the learner at start before giving up.
@@ -25,6 +25,9 @@ const STARVED_AFTER: Duration = Duration::from_secs(5);
 /// progress allows stepping (a stop is then seen within a millisecond or so; reading them at
 /// every step cost a few percent of the env rate).
 const CHECK_EVERY: u64 = 32;
+/// Refused steps in a row after which an actor gives up (an env that returns NaN at every step
+/// would otherwise spin); the launcher restarts it, and stops the run if it keeps failing.
+pub const MAX_REFUSED_IN_A_ROW: u32 = 100;
 
 /// Where one actor stands in its run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,6 +73,10 @@ pub struct ActorReport {
     pub steps: u64,
     /// Episodes finished.
     pub episodes: u64,
+    /// Steps whose result the env returned was refused (NaN, a wrong shape): not sent.
+    pub refused: u64,
+    /// Wall time from the first step to the last.
+    pub elapsed: Duration,
 }
 
 /// This actor's share of the run's random-action steps: the shares of all actors add up to
@@ -91,7 +98,7 @@ pub fn actor_loop<L: ActorEnd + ?Sized, E: Environment>(
     let mut actor = Actor::start(config, env, link, place, saving)?;
     loop {
         match actor.step(env, link)? {
-            Step::Sent => {}
+            Step::Sent | Step::Refused => {}
             Step::Wait => {
                 link.flush()?;
                 link.wait(POLL)?;
@@ -114,6 +121,8 @@ pub struct Saving {
 pub enum Step {
     /// It stepped the env and sent the transition.
     Sent,
+    /// The env returned values the run cannot take: nothing was sent, the episode restarted.
+    Refused,
     /// It may not step yet: the learner must first take in transitions or publish params.
     Wait,
     /// The run needs no more steps from it.
@@ -145,6 +154,9 @@ pub struct Actor<'c> {
     recheck: bool,
     top_up: TopUp,
     states: Option<StateFiles>,
+    refused_in_a_row: u32,
+    /// When this start's first step was taken.
+    first_step: Option<std::time::Instant>,
 }
 
 impl<'c> Actor<'c> {
@@ -181,11 +193,13 @@ impl<'c> Actor<'c> {
             obs: vec![0.0f32; spec.obs_dim],
             action_f32: vec![0.0f32; spec.action_dim],
             spec,
-            report: ActorReport { steps: 0, episodes: 0 },
+            report: ActorReport { steps: 0, episodes: 0, refused: 0, elapsed: Duration::ZERO },
             permutation: None,
             recheck: true,
             top_up: TopUp::default(),
             states: None,
+            refused_in_a_row: 0,
+            first_step: None,
         };
         let (states, restore) = saving.map_or((None, None), |s| (Some(s.files), s.restore));
         actor.states = states;
@@ -243,6 +257,23 @@ impl<'c> Actor<'c> {
         Ok(Step::Finished)
     }
 
+    /// The env's result was refused: counted and logged, and a new episode started (the
+    /// refused one cannot go on); too many in a row end the actor.
+    fn refused<E: Environment>(&mut self, env: &mut NoisyTask<E>, refusal: StepError) -> Result<Step, ActorError> {
+        self.report.refused += 1;
+        self.refused_in_a_row += 1;
+        let line = serde_json::json!({
+            "event": "refused_step", "actor": self.place.actor_id, "error": refusal.to_string(),
+            "refused": self.report.refused,
+        });
+        runconfig::log_event(&line);
+        if self.refused_in_a_row >= MAX_REFUSED_IN_A_ROW {
+            return Err(ActorError::Refusing { count: self.refused_in_a_row, last: refusal });
+        }
+        self.start_episode(env);
+        Ok(Step::Refused)
+    }
+
     fn may_step(&mut self, steps: u64) -> bool {
         self.flow.may_step(&self.progress, steps) || self.top_up.allows(&self.flow, &self.progress, self.report.steps)
     }
@@ -268,6 +299,7 @@ impl<'c> Actor<'c> {
                 return Ok(Step::Wait);
             }
         }
+        self.first_step.get_or_insert_with(std::time::Instant::now);
         let spec = &self.spec;
         let (action, policy_version) = if steps < self.random {
             let action: Vec<f64> = spec
@@ -288,7 +320,12 @@ impl<'c> Actor<'c> {
         };
         self.obs.copy_from_slice(env.original());
         let obs_key = env.key();
-        let step = env.step(&action)?;
+        let step = match env.step(&action) {
+            Ok(step) => step,
+            Err(refusal @ StepError::Refused { .. }) => return self.refused(env, refusal),
+            Err(err) => return Err(err.into()),
+        };
+        self.refused_in_a_row = 0;
         for (dst, &v) in self.action_f32.iter_mut().zip(&action) {
             *dst = v as f32;
         }
@@ -326,6 +363,15 @@ impl<'c> Actor<'c> {
             other => other?,
         }
         self.report.steps += 1;
+        self.report.elapsed = self.first_step.map_or(Duration::ZERO, |first| first.elapsed());
+        if steps + 1 == self.random {
+            // For env-rate benchmarks: the random phase has no learner updates to wait for.
+            let line = serde_json::json!({
+                "event": "random_phase_done", "actor": self.place.actor_id, "steps": self.report.steps,
+                "seconds": self.report.elapsed.as_secs_f64(),
+            });
+            runconfig::log_event(&line);
+        }
         if step.terminated || step.truncated {
             self.report.episodes += 1;
             self.start_episode(env);

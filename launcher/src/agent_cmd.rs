@@ -10,7 +10,7 @@ use clap::Args;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -36,6 +36,10 @@ pub struct AgentArgs {
     /// The actor binary [default: anf-actor next to anf].
     #[arg(long, value_name = "PATH")]
     actor_bin: Option<PathBuf>,
+    /// For a run on an env of one's own: the Python interpreter with the anf package (and the
+    /// env's modules) on this host [default: $ANF_PYTHON, else python3].
+    #[arg(long, value_name = "PATH")]
+    python: Option<PathBuf>,
 }
 
 /// What the launcher hands an agent on stdin.
@@ -150,15 +154,17 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
         std::fs::write(work.join(PID_FILE), std::process::id().to_string())
             .with_context(|| format!("cannot write {}", work.join(PID_FILE).display()))?;
     }
-    let actor_bin = match &args.actor_bin {
-        Some(path) => path.clone(),
-        None => std::env::current_exe().context("cannot locate the anf binary")?.with_file_name("anf-actor"),
+    let anf_actor = || match &args.actor_bin {
+        Some(path) => Ok(path.clone()),
+        None => Ok(std::env::current_exe().context("cannot locate the anf binary")?.with_file_name("anf-actor")),
     };
+    let python = crate::actor_kind::python_interpreter(args.python.as_deref());
+    let actor = crate::actor_kind::actor_program(&bundle.config.task, anf_actor, args.actor_bin.is_some(), &python)?;
     let mut control = AgentControl::open(&run_id, bundle.endpoint, &tls, &args.host)
         .with_context(|| format!("agent {} cannot join run {} at {}", args.host, run_id.as_str(), bundle.endpoint))?;
     eprintln!("agent {}: joined run {} at {} (launch {})", args.host, run_id.as_str(), bundle.endpoint, bundle.launch);
     let processes = ActorProcesses {
-        actor_bin,
+        actor,
         work: work.clone(),
         run_id: run_id.as_str().to_owned(),
         endpoint: bundle.endpoint.to_string(),
@@ -178,7 +184,7 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
 
 /// How the agent starts its actors.
 struct ActorProcesses {
-    actor_bin: PathBuf,
+    actor: crate::actor_kind::Program,
     work: PathBuf,
     run_id: String,
     endpoint: String,
@@ -190,7 +196,7 @@ impl Processes for ActorProcesses {
     type Child = Child;
 
     fn spawn(&mut self, actor_id: u32, generation: u32, start: StartKind) -> Result<Child, String> {
-        let mut command = Command::new(&self.actor_bin);
+        let mut command = self.actor.command();
         command
             .args(["--run-dir".as_ref(), self.work.as_os_str()])
             .args(["--run-id", &self.run_id, "--connect", &self.endpoint])
@@ -208,7 +214,7 @@ impl Processes for ActorProcesses {
             }
         }
         experiment::end_with_parent(&mut command);
-        command.spawn().map_err(|e| format!("cannot start {}: {e}", self.actor_bin.display()))
+        command.spawn().map_err(|e| format!("cannot start {}: {e}", self.actor.describe()))
     }
 
     fn pid(&self, child: &Child) -> u32 {

@@ -1,7 +1,7 @@
 //! `anf env ...`: task facts, exact replays, a random-policy demo episode and
 //! feature-histogram recording.
 
-use crate::options::{NoiseArgs, TaskArgs};
+use crate::options::{NoiseArgs, OwnEnvArgs, TaskArgs};
 use anyhow::{Context, bail};
 use clap::Subcommand;
 use rand::rngs::Xoshiro256PlusPlus;
@@ -57,6 +57,8 @@ pub enum EnvCommand {
     Histogram {
         #[command(flatten)]
         task: TaskArgs,
+        #[command(flatten)]
+        own_env: OwnEnvArgs,
         /// Policy that acts while recording: random, zero, or a saved policy
         /// file (e.g. a run's final_policy.bin, trained on this task without
         /// noise), which acts deterministically as in evaluation (the paper).
@@ -110,7 +112,10 @@ pub fn run(command: EnvCommand) -> anyhow::Result<()> {
             rollout(&task, &noise, &init_state, &actions, seed)
         }
         EnvCommand::Demo { task, noise_fraction, seed, assets } => demo(&task, noise_fraction, seed, assets),
-        EnvCommand::Histogram { task, policy, policy_config, steps, bins, seed, out } => {
+        EnvCommand::Histogram { task, own_env, policy, policy_config, steps, bins, seed, out } => {
+            if own_env.env.is_some() {
+                return own_env_histogram(&task, &own_env, &policy, policy_config.as_deref(), steps, bins, seed, &out);
+            }
             histogram(&task, &policy, policy_config.as_deref(), steps, bins as usize, seed, &out)
         }
     }
@@ -139,7 +144,7 @@ fn info(task_args: &TaskArgs, noise_args: &NoiseArgs) -> anyhow::Result<()> {
     let noisy = NoisyTask::new(task, &spec, 0, 0).context("invalid noise options")?;
     let task_spec: &TaskSpec = noisy.task_spec();
     let info = Info {
-        task: task_spec.name.id(),
+        task: &task_spec.name,
         original_obs_dim: task_spec.obs_dim,
         noisy_obs_dim: noisy.obs_dim(),
         noise_fraction: spec.noise_fraction.get(),
@@ -308,7 +313,7 @@ fn demo(task: &str, noise_fraction: f64, seed: u64, assets: Option<PathBuf>) -> 
         steps += 1;
         if step.terminated || step.truncated {
             let report = DemoReport {
-                task: spec.name.id().to_owned(),
+                task: spec.name.clone(),
                 noise_fraction,
                 original_obs_dim: spec.obs_dim,
                 noisy_obs_dim: env.obs_dim(),
@@ -321,6 +326,45 @@ fn demo(task: &str, noise_fraction: f64, seed: u64, assets: Option<PathBuf>) -> 
             return Ok(());
         }
     }
+}
+
+/// The histograms of an env of one's own, recorded in a Python process
+/// (`python -m anf.histogram`) with the spec the probe read; random and zero actions only.
+#[allow(clippy::too_many_arguments)]
+fn own_env_histogram(
+    task_args: &TaskArgs,
+    own_env: &OwnEnvArgs,
+    policy: &PolicyArg,
+    policy_config: Option<&Path>,
+    steps: u64,
+    bins: u32,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let policy = match (policy, policy_config) {
+        (PolicyArg::Random, None) => "random",
+        (PolicyArg::Zero, None) => "zero",
+        _ => bail!(
+            "with --env, histograms are recorded with --policy random or zero; a policy file acting on an env of \
+             your own is not supported"
+        ),
+    };
+    let spec = own_env.env_config(task_args)?;
+    let spec = serde_json::to_string(spec.python().expect("--env gives an env of one's own"))?;
+    let python = crate::actor_kind::python_interpreter(own_env.python.as_deref());
+    let status = std::process::Command::new(&python)
+        .args(["-m", "anf.histogram", &spec, "--policy", policy])
+        .args(["--steps", &steps.to_string(), "--bins", &bins.to_string(), "--seed", &seed.to_string()])
+        .arg("--out")
+        .arg(out)
+        .stdin(std::process::Stdio::null())
+        .status()
+        .with_context(|| format!("cannot run {} -m anf.histogram", python.display()))?;
+    if !status.success() {
+        bail!("{} -m anf.histogram failed ({status}): its message is above", python.display());
+    }
+    eprintln!("wrote the feature histograms ({steps} steps, {bins} bins, {policy} policy) to {}", out.display());
+    Ok(())
 }
 
 fn histogram(
@@ -353,11 +397,11 @@ fn histogram(
                 path.display(),
                 snapshot.obs_dim,
                 snapshot.action_dim,
-                spec.name.id(),
+                spec.name,
                 view.obs_dim(),
                 spec.action_dim,
                 view.describe(),
-                spec.name.id()
+                spec.name
             );
             let mut policy = params::policy_of(&snapshot, 0.0, &spec.action_low, &spec.action_high)?;
             let name = format!("trained {} (update {})", path.display(), snapshot.policy_version);
@@ -397,11 +441,11 @@ impl PolicyView {
                 let run =
                     runconfig::load(path).with_context(|| format!("cannot read --policy-config {}", path.display()))?;
                 anyhow::ensure!(
-                    run.task.name == spec.name,
+                    run.task.name() == spec.name,
                     "--policy-config {} is a run on {}, not {}: give the config of the run that trained the policy",
                     path.display(),
-                    run.task.name.id(),
-                    spec.name.id()
+                    run.task.name(),
+                    spec.name
                 );
                 let source = noise::NoiseSource::new(&run.noise, spec.obs_dim, run.seed)
                     .with_context(|| format!("the noise of --policy-config {}", path.display()))?;

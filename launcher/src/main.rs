@@ -2,11 +2,13 @@
 //! the (noisy) tasks, recording feature histograms, training in one
 //! process, and benchmarks.
 
+mod actor_kind;
 mod agent_cmd;
 mod bench;
 mod bench_remote;
 mod bench_runs;
 mod env_cmd;
+mod env_probe;
 mod experiment_cmd;
 mod heartbeats;
 mod launcher_log;

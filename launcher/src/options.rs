@@ -6,6 +6,7 @@ use clap::{Args, ValueEnum};
 use noise::{NoiseDistribution, NoiseFraction, NoiseSpec};
 use std::path::PathBuf;
 use tasks::{Assets, ContactForces, TaskConfig, TaskName};
+use taskspec::EnvConfig;
 
 /// The task and where its model files are.
 #[derive(Debug, Clone, Args)]
@@ -20,6 +21,38 @@ pub struct TaskArgs {
     /// Folder with Gym's model files [default: $ANF_ASSETS, else <repo>/assets].
     #[arg(long, value_name = "DIR")]
     pub assets: Option<PathBuf>,
+}
+
+/// An env of one's own instead of one of anf's tasks (`anf train`).
+#[derive(Debug, Clone, Args)]
+pub struct OwnEnvArgs {
+    /// An env of your own instead of --task: python:MODULE:CALLABLE (CALLABLE(**kwargs) returns a
+    /// gymnasium.Env) or gym:ID (gymnasium.make). Its actors are Python processes.
+    #[arg(long, value_name = "ENTRY", conflicts_with_all = ["task", "contact_forces", "assets"])]
+    pub env: Option<String>,
+    /// With --env: the env's keyword arguments, a JSON object.
+    #[arg(long, value_name = "JSON", requires = "env")]
+    pub env_kwargs: Option<String>,
+    /// With --env: the run's time limit in env steps [default: the env's TimeLimit or
+    /// registered max_episode_steps].
+    #[arg(long, value_name = "N", requires = "env", value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_episode_steps: Option<u32>,
+    /// With --env: the Python interpreter with the anf package (and the env's modules)
+    /// [default: $ANF_PYTHON, else python3].
+    #[arg(long, value_name = "PATH")]
+    pub python: Option<PathBuf>,
+}
+
+impl OwnEnvArgs {
+    /// The run's env: the env of one's own (its spec read once by the probe), or `task`.
+    pub fn env_config(&self, task: &TaskArgs) -> anyhow::Result<EnvConfig> {
+        let Some(entry) = &self.env else { return Ok(EnvConfig::Task(task.config())) };
+        let kwargs = crate::env_probe::parse_kwargs(self.env_kwargs.as_deref().unwrap_or("{}"))?;
+        let python = crate::actor_kind::python_interpreter(self.python.as_deref());
+        // The probe's messages name the entry point.
+        let spec = crate::env_probe::probe(&python, entry, kwargs, self.max_episode_steps)?;
+        Ok(EnvConfig::Python { python: spec })
+    }
 }
 
 /// `--contact-forces` values.

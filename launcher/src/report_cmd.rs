@@ -39,7 +39,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
 
 pub fn params(args: &TrainArgs) -> anyhow::Result<()> {
     let config = args.config()?;
-    let (obs, actions) = config.task.name.dims();
+    let (obs, actions) = config.task.dims();
     let inputs = noise::noisy_dim(obs, config.noise.noise_fraction);
     let weights = agents::actor_weight_count(&config.agent, inputs, actions)
         .with_context(|| format!("cannot plan the actor of {}", config.agent.variant()))?;
@@ -47,7 +47,7 @@ pub fn params(args: &TrainArgs) -> anyhow::Result<()> {
         "{} on {} at n_f {}: {inputs} inputs ({obs} original), {actions} actions: {weights} actor weights \
          (existing weights, biases not counted, as the paper's tables)",
         config.agent.variant(),
-        config.task.name,
+        config.task.name(),
         config.noise.noise_fraction.get()
     );
     Ok(())

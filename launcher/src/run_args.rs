@@ -1,7 +1,7 @@
 //! The options of a training run, shared by `anf train`, `anf train-local` and `anf params`:
 //! from command-line values to a checked [`TrainConfig`] and its run folder.
 
-use crate::options::{NoiseArgs, TaskArgs};
+use crate::options::{NoiseArgs, OwnEnvArgs, TaskArgs};
 use agents::{AgentConfig, AlgorithmConfig, Temperature, Topology, Variant};
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
@@ -16,6 +16,8 @@ use std::path::PathBuf;
 pub struct TrainArgs {
     #[command(flatten)]
     pub task: TaskArgs,
+    #[command(flatten)]
+    pub own_env: OwnEnvArgs,
     #[command(flatten)]
     noise: NoiseArgs,
     /// SAC, TD3, ANF-SAC, ANF-TD3, Static-ANF-SAC, Static-ANF-TD3, DS-SAC,
@@ -206,7 +208,7 @@ impl TrainArgs {
             replay_ratio,
             eval_every: self.eval_every,
             eval_episodes: self.eval_episodes,
-            ..TrainConfig::paper(self.task.config(), noise, agent, self.seed)
+            ..TrainConfig::paper(self.own_env.env_config(&self.task)?, noise, agent, self.seed)
         };
         config.validate().map_err(|e| anyhow::anyhow!("invalid run configuration: {e}"))?;
         Ok(config)
@@ -219,7 +221,7 @@ pub fn run_dir(args: &TrainArgs, config: &TrainConfig) -> PathBuf {
         PathBuf::from("runs").join(format!(
             "{}-{}-nf{}-seed{}",
             config.agent.variant(),
-            config.task.name,
+            config.task.name().replace(std::path::MAIN_SEPARATOR, "-"),
             config.noise.noise_fraction.get(),
             config.seed
         ))

@@ -4,6 +4,7 @@
 //! network and the clock), show progress and who holds a stalled run back, and finish (let the
 //! evaluations complete, stop everyone, remove the run's shared memory, record the outcome).
 
+use crate::actor_kind::Program;
 use crate::heartbeats::{HeartbeatWatch, Liveness, Who};
 use crate::launcher_log::{LauncherLog, describe, exit_report};
 use crate::progress_view::ProgressView;
@@ -60,7 +61,8 @@ impl Proc {
 #[derive(Clone)]
 pub struct Spawner {
     pub learner_bin: PathBuf,
-    pub actor_bin: PathBuf,
+    /// The actors' program, by the kind of the run's env (`actor_kind`).
+    pub actor: Program,
     pub assets: Option<PathBuf>,
     pub run_dir: PathBuf,
     pub run_id: RunId,
@@ -82,7 +84,8 @@ impl Spawner {
     }
 
     fn learner(&self, log: &Path) -> anyhow::Result<Proc> {
-        spawn(&self.learner_bin, &self.base(self.resume), "learner", log, self.assets.as_deref())
+        let learner = Program::binary(self.learner_bin.clone());
+        spawn(&learner, &self.base(self.resume), "learner", log, self.assets.as_deref())
     }
 
     /// The evaluation actor; a `restart` appends to `eval.csv` from the first evaluation point
@@ -90,7 +93,7 @@ impl Spawner {
     fn eval_actor(&self, restart: bool, log: &Path) -> anyhow::Result<Proc> {
         let mut args = self.base(self.resume || restart);
         args.push("--eval".to_owned());
-        spawn(&self.actor_bin, &args, "evaluation actor", log, self.assets.as_deref())
+        spawn(&self.actor, &args, "evaluation actor", log, self.assets.as_deref())
     }
 
     /// Actor `id` in its `generation`; `replaces` one that stopped while the others went on.
@@ -100,17 +103,17 @@ impl Spawner {
         if replaces {
             args.push("--replaces".to_owned());
         }
-        spawn(&self.actor_bin, &args, &format!("actor {id}"), log, self.assets.as_deref())
+        spawn(&self.actor, &args, &format!("actor {id}"), log, self.assets.as_deref())
     }
 }
 
-fn spawn(bin: &Path, args: &[String], name: &str, log: &Path, assets: Option<&Path>) -> anyhow::Result<Proc> {
+fn spawn(program: &Program, args: &[String], name: &str, log: &Path, assets: Option<&Path>) -> anyhow::Result<Proc> {
     let file = OpenOptions::new()
         .create(true)
         .append(true)
         .open(log)
         .with_context(|| format!("cannot open {}", log.display()))?;
-    let mut command = std::process::Command::new(bin);
+    let mut command = program.command();
     let stdout = file.try_clone().with_context(|| format!("cannot share {}", log.display()))?;
     command.args(args).stdin(Stdio::null()).stdout(stdout).stderr(file);
     if let Some(assets) = assets {
@@ -119,7 +122,7 @@ fn spawn(bin: &Path, args: &[String], name: &str, log: &Path, assets: Option<&Pa
     // The run's processes end with their launcher: if it is killed (kill -9 included), they
     // get SIGTERM and shut down as on Ctrl-C (the learner writes its checkpoint).
     experiment::end_with_parent(&mut command);
-    let child = command.spawn().with_context(|| format!("cannot start {} ({})", name, bin.display()))?;
+    let child = command.spawn().with_context(|| format!("cannot start {} ({})", name, program.describe()))?;
     Ok(Proc { name: name.to_owned(), child, log: log.to_owned() })
 }
 

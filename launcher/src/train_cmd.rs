@@ -2,6 +2,7 @@
 //! evaluation actor and N actors as processes, shows their progress,
 //! restarts crashed actors, and shuts everything down cleanly.
 
+use crate::actor_kind;
 use crate::launcher_log::LauncherLog;
 use crate::progress_view::ProgressView;
 use crate::run_args::{TrainArgs, run_dir};
@@ -286,7 +287,12 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         None => None,
     };
     let learner_bin = checked_binary(given_learner.as_ref(), "anf-learner", "--learner-bin")?;
-    let actor_bin = checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin")?;
+    let python = actor_kind::python_interpreter(args.train.own_env.python.as_deref());
+    let anf_actor = || checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin");
+    let actor = actor_kind::actor_program(&config.task, anf_actor, args.actor_bin.is_some(), &python)?;
+    if config.task.python().is_some() {
+        actor_kind::check_python_actor(&actor)?;
+    }
     if resume && already_complete(&run_dir, &config) {
         eprintln!("run {} is already complete: nothing to resume", run_dir.display());
         let summary = serde_json::json!({"event": "run_summary", "run_dir": run_dir, "already_complete": true});
@@ -328,7 +334,7 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         Channels { control: ControlPublisher::open(&node)?, progress: ProgressSubscriber::open(&node)?, node };
     let spawner = Spawner {
         learner_bin,
-        actor_bin,
+        actor,
         assets: args.train.task.assets.clone(),
         run_dir: run_dir.clone(),
         run_id: run_id.clone(),
@@ -401,7 +407,7 @@ fn sweep_stale_runs(log: &mut LauncherLog) {
 /// The bytes of /dev/shm this run's channels take: every actor's transition segment and the
 /// params segment, for this task, noise and network.
 fn shm_needed(config: &TrainConfig) -> anyhow::Result<u64> {
-    let (original, actions) = config.task.name.dims();
+    let (original, actions) = config.task.dims();
     let noisy = noise::noisy_dim(original, config.noise.noise_fraction);
     let plan = agents::actor_plan(&config.agent, noisy, actions).context("the run's actor network")?;
     let dims = protocol::TransitionDims { original_dim: original as u32, action_dim: actions as u32 };

@@ -549,7 +549,7 @@ mod tests {
         );
         // Another task (and so other defaults) is named as such, before fields that sort first.
         other = config.clone();
-        other.task = TaskConfig::new(TaskName::Walker2d);
+        other.task = TaskConfig::new(TaskName::Walker2d).into();
         other.checkpoint_every += 1;
         other.agent.lr = 3e-4;
         assert_eq!(

@@ -62,11 +62,11 @@ pub fn run_learner_with<T: Trainer>(
     let config: TrainConfig = runconfig::load(&run_dir.join("config.json"))?;
     // The task's dimensions and action box come from its definition: the learner needs no
     // physics (every actor checks its model against the same definition).
-    let (original, action) = config.task.name.dims();
-    let (low, high) = config.task.name.action_box();
+    let (original, action) = config.task.dims();
+    let (low, high) = config.task.action_box();
     let noise = NoiseSource::new(&config.noise, original, config.seed)?;
     if let noise::NoiseDistribution::Imitated { histograms, .. } = &config.noise.distribution {
-        noise.check_task(config.task.name.id(), histograms)?;
+        noise.check_task(config.task.name(), histograms)?;
     }
     let dims = RunDims { original, noisy: noise.noisy_dim(), action };
     let setup = LearnerSetup { config: config.clone(), dims, low, high };

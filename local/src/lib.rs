@@ -32,6 +32,10 @@ pub enum TrainError {
     /// The task could not be created.
     #[error(transparent)]
     Task(#[from] tasks::TaskError),
+    /// The run's env is one of one's own, which only `anf train` runs (its actors are Python
+    /// processes).
+    #[error("train-local runs anf's own tasks; {0} is an env of your own: train it with anf train --env")]
+    NotATask(String),
     /// The noise settings are invalid.
     #[error(transparent)]
     Noise(#[from] noise::NoiseConfigError),
@@ -92,8 +96,9 @@ pub fn train_local(
         system: SystemConfig { actors: 1, sync: SyncMode::Lockstep, params_every: 1, remote: None },
         ..config.clone()
     };
-    let mut env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, 0)?;
-    let mut eval_env = NoisyTask::new(Task::new(config.task, assets)?, &config.noise, config.seed, EVAL_ACTOR_ID)?;
+    let task = config.task.task().ok_or_else(|| TrainError::NotATask(config.task.name().to_owned()))?;
+    let mut env = NoisyTask::new(Task::new(task, assets)?, &config.noise, config.seed, 0)?;
+    let mut eval_env = NoisyTask::new(Task::new(task, assets)?, &config.noise, config.seed, EVAL_ACTOR_ID)?;
     let spec = env.task_spec().clone();
     let noise = NoiseSource::new(&config.noise, spec.obs_dim, config.seed)?;
     let action_box = (spec.action_low.as_slice(), spec.action_high.as_slice());

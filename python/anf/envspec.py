@@ -108,6 +108,13 @@ def _time_limit(env: gym.Env[Any, Any]) -> int | None:
 
 def spec_of(env: gym.Env[Any, Any], entry: str) -> EnvSpec:
     """The spec of ``env``, checked: anf takes flat float observations and bounded actions."""
+    try:
+        return _checked_spec(env, entry)
+    except EnvSpecError as e:
+        raise EnvSpecError(f"--env {entry!r}: {e}") from None
+
+
+def _checked_spec(env: gym.Env[Any, Any], entry: str) -> EnvSpec:
     observation = _flat_box(env.observation_space, "observation", "a 1-D float Box (one feature vector)")
     action = _flat_box(env.action_space, "action", "a 1-D float Box with finite bounds")
     if not (np.isfinite(action.low).all() and np.isfinite(action.high).all()):

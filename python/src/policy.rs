@@ -68,7 +68,7 @@ impl Policy {
             let snapshot = params::load_policy(&path).map_err(value_error)?;
             let config = run_config_of(&path)?;
             let (low, high) = match &config {
-                Some(config) => config.task.name.action_box(),
+                Some(config) => config.task.action_box(),
                 None => snapshot
                     .action_offset
                     .iter()

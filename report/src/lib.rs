@@ -257,7 +257,7 @@ fn fmt_ci(ci: &MeanCi) -> String {
 
 /// Actor parameters as the paper counts them, from the run's config.
 fn actor_params(run: &RunData) -> Option<usize> {
-    let (obs, actions) = run.config.task.name.dims();
+    let (obs, actions) = run.config.task.dims();
     let noisy = noise::noisy_dim(obs, run.config.noise.noise_fraction);
     agents::actor_weight_count(&run.config.agent, noisy, actions).ok()
 }

@@ -10,6 +10,9 @@ pub enum InvalidConfig {
     /// An agent setting is out of range.
     #[error(transparent)]
     Agent(#[from] agents::ConfigError),
+    /// The env of one's own cannot be used.
+    #[error(transparent)]
+    Env(#[from] taskspec::InvalidPythonEnv),
     /// A count that must be positive is 0.
     #[error("{field} must be at least 1, got 0")]
     Zero {

@@ -4,7 +4,7 @@ use agents::AgentConfig;
 use noise::NoiseSpec;
 use replay::ReplayConfig;
 use serde::{Deserialize, Serialize};
-use taskspec::TaskConfig;
+use taskspec::EnvConfig;
 
 use crate::InvalidConfig;
 use crate::replay_ratio::ReplayRatio;
@@ -15,8 +15,8 @@ use crate::system::SystemConfig;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    /// The task.
-    pub task: TaskConfig,
+    /// The environment: one of anf's tasks or an env of one's own.
+    pub task: EnvConfig,
     /// The extremely noisy environment on top of it.
     pub noise: NoiseSpec,
     /// The algorithm and its hyperparameters.
@@ -56,9 +56,9 @@ fn default_checkpoint_every() -> u64 {
 
 impl TrainConfig {
     /// The paper's schedule for `agent` on `task` with `noise`.
-    pub fn paper(task: TaskConfig, noise: NoiseSpec, agent: AgentConfig, seed: u64) -> TrainConfig {
+    pub fn paper(task: impl Into<EnvConfig>, noise: NoiseSpec, agent: AgentConfig, seed: u64) -> TrainConfig {
         TrainConfig {
-            task,
+            task: task.into(),
             noise,
             agent,
             replay: ReplayConfig::default(),
@@ -106,7 +106,8 @@ impl TrainConfig {
             return Err(InvalidConfig::Zero { field });
         }
         self.system.validate()?;
-        noise::check_noisy_dim(self.task.name.dims().0, self.noise.noise_fraction)?;
+        self.task.validate()?;
+        noise::check_noisy_dim(self.task.dims().0, self.noise.noise_fraction)?;
         let (random_steps, train_steps) = (self.random_steps, self.train_steps);
         match random_steps.checked_add(train_steps) {
             None => return Err(InvalidConfig::StepsOverflow { random_steps, train_steps }),
@@ -131,7 +132,7 @@ mod tests {
     #[test]
     fn a_config_from_before_checkpoints_gets_the_default_period() {
         let config = TrainConfig::paper(
-            TaskConfig::new(taskspec::TaskName::Hopper),
+            taskspec::TaskConfig::new(taskspec::TaskName::Hopper),
             NoiseSpec::default(),
             AgentConfig::paper("SAC".parse().unwrap()),
             0,
@@ -146,7 +147,7 @@ mod tests {
     #[test]
     fn step_counts_that_overflow_and_observations_too_wide_are_refused() {
         let mut config = TrainConfig::paper(
-            TaskConfig::new(taskspec::TaskName::Hopper),
+            taskspec::TaskConfig::new(taskspec::TaskName::Hopper),
             NoiseSpec::default(),
             AgentConfig::paper("SAC".parse().unwrap()),
             0,

@@ -25,6 +25,12 @@ pub trait Environment: Send {
     /// environment would have taken, bit for bit. Refuses a state of other dimensions or with
     /// values that are not finite.
     fn restore(&mut self, state: &EnvState) -> Result<(), StepError>;
+    /// Whether [`Environment::state`] and [`Environment::restore`] continue an episode
+    /// exactly, as anf's tasks do. An env that cannot (one stepped through Python) is never
+    /// saved: a resumed lockstep run starts new episodes on it.
+    fn saves_state(&self) -> bool {
+        true
+    }
 }
 
 /// An environment's state between two steps, as [`Environment::state`] takes it: for a

@@ -19,6 +19,8 @@ mod task;
 pub use assets::{ASSETS_ENV, AssetError, Assets};
 pub use environment::{EnvState, Environment};
 pub use noisy::{NoisyState, NoisyTask, RestoreError};
-pub use record::{RecordingPolicy, record_histograms, record_histograms_with};
+pub use record::{
+    RecordingPolicy, record_env_histograms, record_histograms, record_histograms_with, recording_actions,
+};
 pub use task::{Physics, Step, StepError, Task, TaskError, TaskSpec};
 pub use taskspec::{ContactForces, EPISODE_STEPS, TaskConfig, TaskName, UnknownTask};

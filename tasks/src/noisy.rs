@@ -67,7 +67,7 @@ impl<E: Environment> NoisyTask<E> {
     pub fn new(task: E, spec: &NoiseSpec, run_seed: u64, actor_id: u32) -> Result<NoisyTask<E>, NoiseConfigError> {
         let noise = NoiseSource::new(spec, task.spec().obs_dim, run_seed)?;
         if let noise::NoiseDistribution::Imitated { histograms, .. } = &spec.distribution {
-            noise.check_task(task.spec().name.id(), histograms)?;
+            noise.check_task(&task.spec().name, histograms)?;
         }
         Ok(NoisyTask::with_source(task, noise, run_seed, actor_id))
     }
@@ -209,7 +209,6 @@ mod tests {
     use crate::task::StepError;
     use noise::NoiseFraction;
     use rand::{Rng, RngExt};
-    use taskspec::TaskName;
 
     /// A point on a line, pushed by its action: an environment that is not MuJoCo.
     struct Line {
@@ -220,7 +219,7 @@ mod tests {
     impl Line {
         fn new() -> Line {
             let spec = TaskSpec {
-                name: TaskName::Hopper,
+                name: "Line".into(),
                 obs_dim: 2,
                 action_dim: 1,
                 action_low: vec![-1.0],

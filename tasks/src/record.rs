@@ -1,7 +1,8 @@
-//! Recording the distribution of a task's original features under a policy,
+//! Recording the distribution of an env's original features under a policy,
 //! for imitated noise.
 
-use crate::task::{Task, TaskError};
+use crate::environment::Environment;
+use crate::task::{StepError, Task, TaskError};
 use crate::{Assets, TaskConfig};
 use noise::{FeatureHistograms, HistogramRecorder};
 use rand::rngs::Xoshiro256PlusPlus;
@@ -37,14 +38,7 @@ pub fn record_histograms(
     bins: usize,
     seed: u64,
 ) -> Result<FeatureHistograms, TaskError> {
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x6163_7469_6f6e);
-    let mut act = |spec: &crate::TaskSpec, _obs: &[f64], action: &mut [f64]| {
-        if policy == RecordingPolicy::Random {
-            for (a, (low, high)) in action.iter_mut().zip(spec.action_low.iter().zip(&spec.action_high)) {
-                *a = rng.random_range(*low..*high);
-            }
-        }
-    };
+    let mut act = recording_actions(policy, seed);
     record_histograms_with(config, assets, policy.name(), steps, bins, seed, &mut act)
 }
 
@@ -63,20 +57,47 @@ pub fn record_histograms_with(
     seed: u64,
     act: &mut ActionFn<'_>,
 ) -> Result<FeatureHistograms, TaskError> {
-    assert!(steps > 0 && bins > 0, "callers validate steps and bins");
     let mut task = Task::new(config, assets)?;
+    Ok(record_env_histograms(&mut task, policy, steps, bins, seed, act)
+        .expect("anf's tasks take every action inside their box"))
+}
+
+/// The histograms of any [`Environment`]'s features over `steps` steps with actions from
+/// `act` (an env of one's own included); the env's own errors end the recording.
+pub fn record_env_histograms<E: Environment>(
+    env: &mut E,
+    policy: &str,
+    steps: u64,
+    bins: usize,
+    seed: u64,
+    act: &mut ActionFn<'_>,
+) -> Result<FeatureHistograms, StepError> {
+    assert!(steps > 0 && bins > 0, "callers validate steps and bins");
     let mut reset_rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    let spec = task.spec().clone();
+    let spec = env.spec().clone();
     let mut recorder = HistogramRecorder::new(spec.obs_dim);
     let mut action = vec![0.0; spec.action_dim];
-    task.reset(&mut reset_rng);
+    env.reset(&mut reset_rng);
     for _ in 0..steps {
-        act(&spec, task.observation(), &mut action);
-        let step = task.step(&action).expect("actions inside the action box are valid");
-        recorder.observe(task.observation());
+        act(&spec, env.observation(), &mut action);
+        let step = env.step(&action)?;
+        recorder.observe(env.observation());
         if step.terminated || step.truncated {
-            task.reset(&mut reset_rng);
+            env.reset(&mut reset_rng);
         }
     }
-    Ok(recorder.finish(bins, spec.name.id(), policy))
+    Ok(recorder.finish(bins, &spec.name, policy))
+}
+
+/// Uniform random actions over the box (or zeros) from `seed`'s action stream: the acting of
+/// a [`RecordingPolicy`].
+pub fn recording_actions(policy: RecordingPolicy, seed: u64) -> impl FnMut(&crate::TaskSpec, &[f64], &mut [f64]) {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x6163_7469_6f6e);
+    move |spec: &crate::TaskSpec, _obs: &[f64], action: &mut [f64]| {
+        if policy == RecordingPolicy::Random {
+            for (a, (low, high)) in action.iter_mut().zip(spec.action_low.iter().zip(&spec.action_high)) {
+                *a = rng.random_range(*low..*high);
+            }
+        }
+    }
 }

@@ -14,8 +14,8 @@ use taskspec::{EPISODE_STEPS, TaskConfig, TaskName};
 /// Dimensions and constants of a task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskSpec {
-    /// The task.
-    pub name: TaskName,
+    /// The env's name: a task's Gym id, or an env of one's own's ([`taskspec::EnvConfig::name`]).
+    pub name: String,
     /// Features of an observation.
     pub obs_dim: usize,
     /// Actions (actuators).
@@ -124,6 +124,26 @@ pub enum StepError {
         /// The value.
         value: f64,
     },
+    /// The env's own code failed (an env of one's own: its Python `step` or `reset` raised;
+    /// the traceback is in the process's log).
+    #[error("{env} failed: {message}")]
+    Failed {
+        /// The env's name.
+        env: String,
+        /// What failed.
+        message: String,
+    },
+    /// The env returned a value the run cannot take (NaN, a wrong shape): the step is not a
+    /// transition and the episode is over.
+    #[error("{env} returned {field} {problem}: the transition is refused and the episode restarted")]
+    Refused {
+        /// The env's name.
+        env: String,
+        /// `observation` or `reward`.
+        field: &'static str,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// A saved state past the end of an episode.
     #[error("a saved state has {found} steps in its episode; episodes end after {most}")]
     EpisodeSteps {
@@ -167,7 +187,7 @@ impl Task {
         let frame_skip = definition.frame_skip();
         let range = model.actuator_ctrlrange();
         let spec = TaskSpec {
-            name: config.name,
+            name: config.name.id().to_owned(),
             obs_dim: definition.obs_dim(&model),
             action_dim: model.nu(),
             action_low: range.iter().map(|r| r[0]).collect(),

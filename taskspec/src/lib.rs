@@ -1,10 +1,15 @@
-//! What the four Gym MuJoCo v3 tasks of the paper are, without their
-//! physics: names and Gym ids, variants ([`TaskConfig`]), dimensions, action
-//! boxes and the time limit. Configs, reports and the learner need only
-//! this; the `tasks` crate adds the physics (and checks these constants
-//! against the models it loads).
+//! What a run's environment is, without its physics: the four Gym MuJoCo v3 tasks of the
+//! paper (names and Gym ids, variants ([`TaskConfig`]), dimensions, action boxes and the time
+//! limit), or an env of the user's own made by a Python callable ([`PythonEnv`]: its entry
+//! point and the spec the launcher read from its spaces), together [`EnvConfig`]. Configs,
+//! reports and the learner need only this; the `tasks` crate adds the physics (and checks
+//! these constants against the models it loads), the `python` crate steps a Python env.
 //!
-//! Not here: MuJoCo, models, stepping.
+//! Not here: MuJoCo, Python, models, stepping.
+
+mod python_env;
+
+pub use python_env::{InvalidPythonEnv, PythonEnv};
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -118,6 +123,116 @@ impl TaskConfig {
     /// The task with its default (paper) variant.
     pub fn new(name: TaskName) -> TaskConfig {
         TaskConfig { name, contact_forces: ContactForces::default() }
+    }
+}
+
+/// A run's environment: one of anf's tasks, or an env of the user's own.
+///
+/// In `config.json` a task is `{"name": "HalfCheetah-v3", "contact_forces": ...}` (as before
+/// envs of one's own existed) and an env of one's own `{"python": {...}}`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum EnvConfig {
+    /// One of the four MuJoCo tasks, stepped by anf's Rust actors.
+    Task(TaskConfig),
+    /// A gymnasium env of the user's own, stepped by Python actors.
+    Python {
+        /// Its entry point and spec.
+        python: PythonEnv,
+    },
+}
+
+impl EnvConfig {
+    /// The env's name in logs, reports and the handshake: the Gym id of a task, the
+    /// registered id or class name of an env of one's own.
+    pub fn name(&self) -> &str {
+        match self {
+            EnvConfig::Task(task) => task.name.id(),
+            EnvConfig::Python { python } => &python.name,
+        }
+    }
+
+    /// Features of the plain observation and action components.
+    pub fn dims(&self) -> (usize, usize) {
+        match self {
+            EnvConfig::Task(task) => task.name.dims(),
+            EnvConfig::Python { python } => (python.obs_dim, python.action_low.len()),
+        }
+    }
+
+    /// The lower and upper bounds of the action, one value per component.
+    pub fn action_box(&self) -> (Vec<f64>, Vec<f64>) {
+        match self {
+            EnvConfig::Task(task) => task.name.action_box(),
+            EnvConfig::Python { python } => (python.action_low.clone(), python.action_high.clone()),
+        }
+    }
+
+    /// Env steps after which an episode is truncated.
+    pub fn episode_steps(&self) -> u32 {
+        match self {
+            EnvConfig::Task(_) => EPISODE_STEPS,
+            EnvConfig::Python { python } => python.max_episode_steps,
+        }
+    }
+
+    /// The task, for an env anf steps itself.
+    pub fn task(&self) -> Option<TaskConfig> {
+        match self {
+            EnvConfig::Task(task) => Some(*task),
+            EnvConfig::Python { .. } => None,
+        }
+    }
+
+    /// The env of one's own, if it is one.
+    pub fn python(&self) -> Option<&PythonEnv> {
+        match self {
+            EnvConfig::Task(_) => None,
+            EnvConfig::Python { python } => Some(python),
+        }
+    }
+
+    /// Checks an env of one's own (a task is valid by construction).
+    pub fn validate(&self) -> Result<(), InvalidPythonEnv> {
+        self.python().map_or(Ok(()), PythonEnv::validate)
+    }
+}
+
+impl From<TaskConfig> for EnvConfig {
+    fn from(task: TaskConfig) -> EnvConfig {
+        EnvConfig::Task(task)
+    }
+}
+
+impl fmt::Display for EnvConfig {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for EnvConfig {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        // One struct with every field, so that an unknown field or a wrong value is named (an
+        // untagged enum would only say that no variant matched).
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Fields {
+            name: Option<TaskName>,
+            contact_forces: Option<ContactForces>,
+            python: Option<PythonEnv>,
+        }
+        let fields = Fields::deserialize(deserializer)?;
+        match (fields.name, fields.python) {
+            (Some(name), None) => {
+                Ok(EnvConfig::Task(TaskConfig { name, contact_forces: fields.contact_forces.unwrap_or_default() }))
+            }
+            (None, Some(python)) if fields.contact_forces.is_none() => Ok(EnvConfig::Python { python }),
+            (None, Some(_)) => {
+                Err(serde::de::Error::custom("contact_forces is a setting of Humanoid-v3, not of an env of one's own"))
+            }
+            (Some(_), Some(_)) => Err(serde::de::Error::custom("the task has both a name and a python env: give one")),
+            (None, None) => Err(serde::de::Error::custom("the task needs a name (one of anf's tasks) or a python env")),
+        }
     }
 }
 

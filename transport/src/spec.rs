@@ -26,6 +26,16 @@ impl RunDims {
     }
 }
 
+/// An env's name as the handshake carries it: whole if it fits the wire's field, else cut at
+/// the last character boundary that fits (every process of a run cuts it alike).
+fn wire_name(name: &str) -> &str {
+    let mut end = name.len().min(protocol::wire::TASK_NAME_LEN);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    &name[..end]
+}
+
 /// The env-spec record of a run, as every process of it must agree on.
 pub fn env_spec(config: &TrainConfig, dims: RunDims) -> EnvSpec {
     let (noise_kind, noise_mean, noise_std) = match &config.noise.distribution {
@@ -33,7 +43,7 @@ pub fn env_spec(config: &TrainConfig, dims: RunDims) -> EnvSpec {
         noise::NoiseDistribution::Imitated { .. } => (1, 0.0, 0.0),
     };
     EnvSpec {
-        task: config.task.name.id().to_owned(),
+        task: wire_name(config.task.name()).to_owned(),
         original_dim: dims.original as u32,
         noisy_dim: dims.noisy as u32,
         action_dim: dims.action as u32,
@@ -43,5 +53,21 @@ pub fn env_spec(config: &TrainConfig, dims: RunDims) -> EnvSpec {
         noise_kind,
         permute_every: config.noise.permute_every.unwrap_or(0),
         run_seed: config.seed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::wire_name;
+
+    #[test]
+    fn a_name_longer_than_the_wire_field_is_cut_at_a_character_boundary() {
+        let field = protocol::wire::TASK_NAME_LEN;
+        assert_eq!(wire_name("Pendulum-v1"), "Pendulum-v1");
+        let long = "a".repeat(field + 5);
+        assert_eq!(wire_name(&long), &long[..field]);
+        // 'é' is 2 bytes: a cut through it steps back to the boundary before it.
+        let accented = format!("{}é", "a".repeat(field - 1));
+        assert_eq!(wire_name(&accented), &accented[..field - 1]);
     }
 }

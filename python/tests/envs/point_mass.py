@@ -7,7 +7,8 @@ the time limit only (100 steps, a ``TimeLimit``). Other factories make the space
 
 from __future__ import annotations
 
-from typing import Any
+from pathlib import Path
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -62,3 +63,37 @@ def make_dict_observation() -> PointMass:
 def make_raising(**kwargs: Any) -> PointMass:
     """A factory that fails."""
     raise RuntimeError("the test factory fails on purpose")
+
+
+class Faulty(gym.Wrapper[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]):
+    """The point mass whose every ``every``-th ``step`` call (counted over the env's life) goes
+    wrong: ``nan_observation``, ``wrong_shape``, ``nan_reward`` or ``raise``. With a ``marker``
+    path, ``raise`` happens only while that file does not exist (it is made when it does)."""
+
+    def __init__(self, kind: str, every: int, marker: str | None = None) -> None:
+        super().__init__(make())
+        self.kind, self.every, self.marker, self.calls = kind, every, marker, 0
+
+    def step(
+        self, action: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.calls += 1
+        if self.calls % self.every:
+            return obs, reward, terminated, truncated, info
+        if self.kind == "nan_observation":
+            obs = np.array([np.nan, 0.0], dtype=np.float32)
+        elif self.kind == "wrong_shape":
+            obs = np.zeros(3, dtype=np.float32)
+        elif self.kind == "nan_reward":
+            reward = float("nan")
+        elif self.kind == "raise" and (self.marker is None or not Path(self.marker).exists()):
+            if self.marker is not None:
+                Path(self.marker).touch()
+            raise RuntimeError(f"the test env fails on purpose at step call {self.calls}")
+        return obs, reward, terminated, truncated, info
+
+
+def make_faulty(kind: str, every: int, marker: str | None = None) -> Faulty:
+    """The point mass with a fault at every ``every``-th step call (see :class:`Faulty`)."""
+    return Faulty(kind, every, marker)
