@@ -1,8 +1,8 @@
 //! `anf._anf.run_actor`: an actor process of a run whose env is one of the user's own (a
 //! gymnasium env made by `anf.envspec.make_env`). The process is anf's actor (`actor::cli`:
 //! the same arguments, links, loop, noise, policy, flow control and logs as `anf-actor`); only
-//! the env's `reset` and `step` are Python, behind [`PyEnv`], and the GIL is held only while
-//! they run.
+//! the env's `reset` and `step` are Python, behind [`PyEnv`]. The process runs no other Python,
+//! so it keeps the GIL throughout.
 
 use actor::ActorError;
 use clap::Parser;
@@ -122,14 +122,19 @@ impl PyEnv {
                 format!("of shape {:?}, the spec's is ({},)", array.shape(), self.spec.obs_dim),
             ));
         }
+        // Read without rust-numpy's borrow tracking (a shared table it consults at each borrow,
+        // a measurable share of a fast env's step).
         if let Ok(a) = array.cast::<PyArray1<f64>>() {
-            let a = a.readonly();
-            for (dst, &v) in self.obs.iter_mut().zip(a.as_array().iter()) {
+            // SAFETY: the GIL is held and no Python runs while the values are copied, and this
+            // crate never makes a mutable view of an env's array, so nothing writes it meanwhile.
+            let view = unsafe { a.as_array() };
+            for (dst, &v) in self.obs.iter_mut().zip(view.iter()) {
                 *dst = v;
             }
         } else if let Ok(a) = array.cast::<PyArray1<f32>>() {
-            let a = a.readonly();
-            for (dst, &v) in self.obs.iter_mut().zip(a.as_array().iter()) {
+            // SAFETY: as above.
+            let view = unsafe { a.as_array() };
+            for (dst, &v) in self.obs.iter_mut().zip(view.iter()) {
                 *dst = f64::from(v);
             }
         } else {
@@ -278,10 +283,12 @@ impl Environment for PyEnv {
 /// take, after printing clap's message, as `anf-actor` does). The env is made in this process
 /// from the run's `config.json`.
 #[pyfunction]
-pub fn run_actor(py: Python<'_>, argv: Vec<String>) -> u8 {
+pub fn run_actor(argv: Vec<String>) -> u8 {
     let parsed = actor::cli::ActorArgs::try_parse_from(std::iter::once("python -m anf.actor".to_owned()).chain(argv));
     match parsed {
-        Ok(args) => py.detach(|| actor::cli::run(&args, make_env)),
+        // The GIL stays held: this process runs no other Python, and taking it back for every
+        // reset and step cost a measurable share of a fast env's rate.
+        Ok(args) => actor::cli::run(&args, make_env),
         Err(e) => {
             // --help and --version print to stdout and exit 0, usage errors to stderr with 2.
             let _ = e.print();
