@@ -367,3 +367,27 @@ def test_histograms_of_an_env_of_ones_own_are_recorded_and_drive_imitated_noise(
     policy_file = ["--policy", str(run / "final_policy.bin"), "--steps", "10", "--out", str(tmp_path / "x.json")]
     refused = subprocess.run([*args, *policy_file], capture_output=True, text=True, check=False, env=ENV)
     assert refused.returncode != 0 and "--policy random or zero" in refused.stderr, refused.stderr
+
+
+def test_an_experiment_file_runs_an_env_of_ones_own_and_its_report_names_the_env(tmp_path: Path) -> None:
+    experiment = tmp_path / "own.toml"
+    experiment.write_text(
+        'name = "own"\nseeds = 1\nsteps = 500\nrandom_steps = 200\n\n[[stage]]\nname = "main"\n'
+        'grid = { algorithm = ["SAC", "ANF-SAC"] }\n'
+        f'fixed = {{ env = "{POINT_MASS}", noise_fraction = 0.5, eval_every = 250 }}\n'
+    )
+    out = tmp_path / "runs"
+    run_env = {**ENV, "ANF_PYTHON": sys.executable}
+    result = subprocess.run(
+        [str(anf_binary()), "experiment", "run", str(experiment), "--out", str(out), "--jobs", "1"],
+        capture_output=True, text=True, timeout=600, check=False, env=run_env,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    report = subprocess.run(
+        [str(anf_binary()), "report", str(out), "--out", str(tmp_path / "report")],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert f"task PointMass, env {POINT_MASS}, time limit 100" in text, text
+    assert "| SAC | PointMass |" in text and "| ANF-SAC | PointMass |" in text, text

@@ -14,12 +14,21 @@ pub fn settings(config: &TrainConfig) -> BTreeMap<String, String> {
     flatten("", &value, &mut flat);
     let mut named = BTreeMap::new();
     for (path, text) in flat {
+        // An env of one's own: its kwargs are settings (`env_kwargs.<name>`).
+        if let Some(kwarg) = path.strip_prefix("task.python.kwargs.") {
+            named.insert(format!("env_kwargs.{kwarg}"), text);
+            continue;
+        }
         let name = match path.as_str() {
             "seed" | "noise.distribution.histograms" | "noise.distribution.sha256" => continue,
             "agent.variant.algorithm" | "agent.variant.topology.kind" => continue,
             // Said as one setting, `loop`, below.
             "system.sync.kind" | "system.sync.max_lead" => continue,
-            "task.name" => "task",
+            "task.name" | "task.python.name" => "task",
+            // Where an env of one's own comes from; its spec follows from it.
+            "task.python.entry" => "env",
+            "task.python.obs_dim" | "task.python.action_low" | "task.python.action_high" => continue,
+            "task.python.max_episode_steps" => "max_episode_steps",
             "agent.variant.topology.input_sparsity" => "s_i",
             "agent.variant.topology.global_sparsity" => "s",
             "noise.noise_fraction" => "n_f",
@@ -197,5 +206,29 @@ mod tests {
         assert_eq!(settings(&config), first, "the seed is not a setting");
         config.system.sync = SyncMode::Lockstep;
         assert_eq!(settings(&config)["loop"], "lockstep");
+    }
+
+    #[test]
+    fn an_env_of_ones_own_is_named_with_its_entry_and_kwargs() {
+        let mut kwargs = serde_json::Map::new();
+        kwargs.insert("forward_reward_weight".into(), 2.0.into());
+        let python = taskspec::PythonEnv {
+            entry: "gym:HalfCheetah-v5".into(),
+            kwargs,
+            name: "HalfCheetah-v5".into(),
+            obs_dim: 17,
+            action_low: vec![-1.0; 6],
+            action_high: vec![1.0; 6],
+            max_episode_steps: 1000,
+        };
+        let env = taskspec::EnvConfig::Python { python };
+        let config =
+            TrainConfig::paper(env, noise::NoiseSpec::default(), agents::AgentConfig::paper("SAC".parse().unwrap()), 0);
+        let named = settings(&config);
+        assert_eq!(named["task"], "HalfCheetah-v5");
+        assert_eq!(named["env"], "gym:HalfCheetah-v5");
+        assert_eq!(named["env_kwargs.forward_reward_weight"], "2");
+        assert_eq!(named["max_episode_steps"], "1000");
+        assert!(!named.keys().any(|k| k.starts_with("task.")), "{named:?}");
     }
 }

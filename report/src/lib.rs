@@ -303,8 +303,10 @@ fn seeds(n: usize) -> String {
 /// The settings every cell of the section shares, named once (the table names only those that
 /// differ): the paper's axes, the loop, the learner, the random phase and the actors.
 fn common_settings(md: &mut String, cells: &[Cell], varying: &[String]) {
-    const NAMED: [(&str, &str); 17] = [
+    const NAMED: [(&str, &str); 19] = [
         ("task", "task"),
+        ("env", "env"),
+        ("max_episode_steps", "time limit"),
         ("n_f", "n_f"),
         ("noise", "noise"),
         ("mu", "mu"),
