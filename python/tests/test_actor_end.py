@@ -100,14 +100,19 @@ def test_two_python_actors_give_the_learner_exactly_what_they_sent(tmp_path: Pat
 
 
 def test_a_lockstep_run_on_an_env_of_ones_own_repeats_bit_for_bit(tmp_path: Path) -> None:
+    """With a PENE too: the permutation changes every 400 training steps."""
     finals = []
     for name in ("a", "b"):
-        result = train(tmp_path / name, "--lockstep")
+        result = train(tmp_path / name, "--lockstep", "--permute-every", "400")
         assert result.returncode == 0, result.stderr
         finals.append((tmp_path / name / "final_policy.bin").read_bytes())
     assert finals[0] == finals[1]
     evals = [(tmp_path / n / "eval.csv").read_text() for n in ("a", "b")]
     assert evals[0] == evals[1]
+    # Evaluation permutations: the one of the training step before each point (0, 500, 1000).
+    assert [int(r.split(",")[3]) for r in evals[0].splitlines()[1:]] == [0, 1, 2]
+    permutations = events(tmp_path / "a" / "logs" / "actor-0.log", "permutation")
+    assert [int(p["permutation"]) for p in permutations] == [0, 1, 2], permutations  # type: ignore[call-overload]
 
 
 def point_mass_return(policy: Callable[[int, float, float], float]) -> float:
