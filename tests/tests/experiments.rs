@@ -267,11 +267,34 @@ fn every_shipped_plan_reads_back_and_an_escaping_run_id_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let names = shipped_names();
     assert!(names.len() >= 12, "{names:?}");
+    // An experiment on an env of one's own reads its spec through the anf package's probe; these
+    // tests need no Python, so an interpreter stand-in answers with the specs of gymnasium 1.4.0's
+    // v5 envs (the real probe is tested in python/tests).
+    let python = dir.path().join("python-stand-in");
+    let specs = [("HalfCheetah-v5", 17, 6), ("Hopper-v5", 11, 3)].map(|(id, obs, actions)| {
+        let bounds = |b: i32| vec![b.to_string(); actions].join(",");
+        format!(
+            "  gym:{id}) echo '{{\"entry\":\"gym:{id}\",\"name\":\"{id}\",\"obs_dim\":{obs},\"action_low\":[{}],\"action_high\":[{}],\"max_episode_steps\":1000}}';;\n",
+            bounds(-1),
+            bounds(1)
+        )
+    });
+    let script = format!(
+        "#!/bin/sh\n# -m anf.envspec ENTRY --kwargs JSON\ncase \"$3\" in\n{}  *) echo '{{\"error\":\"not a shipped env\"}}'; exit 2;;\nesac\n",
+        specs.concat()
+    );
+    std::fs::write(&python, script).unwrap();
+    std::fs::set_permissions(&python, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let anf_with_python =
+        |args: &[&str]| Command::new(anf_bin()).args(args).env("ANF_PYTHON", &python).output().expect("run anf");
     for name in &names {
         let out = dir.path().join(name);
         let out = out.to_str().unwrap();
-        check(&anf(&["experiment", "commands", name, "--out", out]), &format!("experiment commands {name}"));
-        check(&anf(&["experiment", "status", out]), &format!("experiment status {name}"));
+        check(
+            &anf_with_python(&["experiment", "commands", name, "--out", out]),
+            &format!("experiment commands {name}"),
+        );
+        check(&anf_with_python(&["experiment", "status", out]), &format!("experiment status {name}"));
     }
     let out = dir.path().join("imitated-noise");
     let plan = std::fs::read_to_string(out.join("plan.json")).unwrap();
@@ -307,6 +330,7 @@ fn shipped_experiments_cite_the_papers_sections_figures_and_tables() {
         ("noise-sweep", &["Section 4", "Figure 4", "Figure 15"]),
         ("noise-semantics", &[]),
         ("nonzero-mean", &["Appendix D.7", "Table 7"]),
+        ("own-env-halfcheetah-v5", &["Figure 5"]),
         ("pene-transfer", &["Section 5", "Figure 8", "Figures 18-20"]),
         ("replay-ratio", &[]),
         ("sparser-anf", &["Section 9", "Figure 13", "Figure 26", "Table 2"]),
