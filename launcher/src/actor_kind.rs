@@ -46,12 +46,14 @@ impl Program {
     }
 }
 
-/// The Python interpreter for envs of one's own: `--python`, else `$ANF_PYTHON`, else
-/// `python3` on the PATH (a virtual environment's, when it is active).
-pub fn python_interpreter(given: Option<&Path>) -> PathBuf {
+/// The Python interpreter for envs of one's own: `--python`, else `$ANF_PYTHON`, else the one
+/// the run's last launch used (`recorded`, for a resume), else `python3` on the PATH (a virtual
+/// environment's, when it is active).
+pub fn python_interpreter(given: Option<&Path>, recorded: Option<&Path>) -> PathBuf {
     given
         .map(Path::to_owned)
         .or_else(|| std::env::var_os(PYTHON_ENV).map(PathBuf::from))
+        .or_else(|| recorded.map(Path::to_owned))
         .unwrap_or_else(|| "python3".into())
 }
 

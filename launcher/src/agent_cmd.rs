@@ -158,7 +158,7 @@ pub fn run(args: AgentArgs) -> anyhow::Result<()> {
         Some(path) => Ok(path.clone()),
         None => Ok(std::env::current_exe().context("cannot locate the anf binary")?.with_file_name("anf-actor")),
     };
-    let python = crate::actor_kind::python_interpreter(args.python.as_deref());
+    let python = crate::actor_kind::python_interpreter(args.python.as_deref(), None);
     let actor = crate::actor_kind::actor_program(&bundle.config.task, anf_actor, args.actor_bin.is_some(), &python)?;
     let mut control = AgentControl::open(&run_id, bundle.endpoint, &tls, &args.host)
         .with_context(|| format!("agent {} cannot join run {} at {}", args.host, run_id.as_str(), bundle.endpoint))?;

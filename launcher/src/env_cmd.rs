@@ -351,7 +351,7 @@ fn own_env_histogram(
     };
     let spec = own_env.env_config(task_args)?;
     let spec = serde_json::to_string(spec.python().expect("--env gives an env of one's own"))?;
-    let python = crate::actor_kind::python_interpreter(own_env.python.as_deref());
+    let python = crate::actor_kind::python_interpreter(own_env.python.as_deref(), None);
     let status = std::process::Command::new(&python)
         .args(["-m", "anf.histogram", &spec, "--policy", policy])
         .args(["--steps", &steps.to_string(), "--bins", &bins.to_string(), "--seed", &seed.to_string()])

@@ -48,7 +48,7 @@ impl OwnEnvArgs {
     pub fn env_config(&self, task: &TaskArgs) -> anyhow::Result<EnvConfig> {
         let Some(entry) = &self.env else { return Ok(EnvConfig::Task(task.config())) };
         let kwargs = crate::env_probe::parse_kwargs(self.env_kwargs.as_deref().unwrap_or("{}"))?;
-        let python = crate::actor_kind::python_interpreter(self.python.as_deref());
+        let python = crate::actor_kind::python_interpreter(self.python.as_deref(), None);
         // The probe's messages name the entry point.
         let spec = crate::env_probe::probe(&python, entry, kwargs, self.max_episode_steps)?;
         Ok(EnvConfig::Python { python: spec })

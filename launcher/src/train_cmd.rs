@@ -222,8 +222,13 @@ fn legacy_state(launcher_log: &str, actors: u32) -> anyhow::Result<RunState> {
     state.launches.clear();
     for line in launcher_log.lines() {
         if let Some(id) = line.strip_prefix("run id ").and_then(|l| l.split(',').next()) {
-            let launch =
-                runconfig::Launch { run_id: id.to_owned(), started_unix: 0, resumed: false, learner_bin: None };
+            let launch = runconfig::Launch {
+                run_id: id.to_owned(),
+                started_unix: 0,
+                resumed: false,
+                learner_bin: None,
+                python: None,
+            };
             state.launches.push(launch);
         }
         let started = line.strip_prefix("actor ").and_then(|l| l.split_once(" starts as generation "));
@@ -287,7 +292,12 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
         None => None,
     };
     let learner_bin = checked_binary(given_learner.as_ref(), "anf-learner", "--learner-bin")?;
-    let python = actor_kind::python_interpreter(args.train.own_env.python.as_deref());
+    let recorded_python = if resume {
+        RunState::load(&run_dir)?.and_then(|s| s.launches.last().and_then(|l| l.python.clone()))
+    } else {
+        None
+    };
+    let python = actor_kind::python_interpreter(args.train.own_env.python.as_deref(), recorded_python.as_deref());
     let anf_actor = || checked_binary(args.actor_bin.as_ref(), "anf-actor", "--actor-bin");
     let actor = actor_kind::actor_program(&config.task, anf_actor, args.actor_bin.is_some(), &python)?;
     if config.task.python().is_some() {
@@ -310,7 +320,9 @@ pub fn run(args: SystemArgs) -> anyhow::Result<()> {
     let mut log = LauncherLog::open(&launcher_path)?;
     let run_id = new_run_id();
     let mut state = launch_state(&run_dir, &launcher_text, &run_id, &config, resume)?;
-    state.launches.last_mut().expect("this launch").learner_bin = given_learner.clone();
+    let this_launch = state.launches.last_mut().expect("this launch");
+    this_launch.learner_bin = given_learner.clone();
+    this_launch.python = config.task.python().map(|_| python.clone());
     if resume {
         remove_stale_resources(&state.launches[..state.launches.len() - 1], &mut log);
     }

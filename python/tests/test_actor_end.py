@@ -310,8 +310,10 @@ def test_ctrl_c_ends_a_run_of_python_actors_leaving_no_process_and_no_shared_mem
     assert [name for name in os.listdir("/dev/shm") if run_id in name] == []
     for i in (0, 1):
         assert "KeyboardInterrupt" not in (run / "logs" / f"actor-{i}.log").read_text()
+    # The resume uses the interpreter the run's launch recorded (python3 on the PATH has no anf).
+    assert json.loads((run / "run_state.json").read_text())["launches"][-1]["python"] == sys.executable
     resumed = subprocess.run(
-        [str(anf_binary()), "train", "--resume", str(run), "--python", sys.executable],
+        [str(anf_binary()), "train", "--resume", str(run)],
         capture_output=True, text=True, timeout=900, check=False, env=ENV,
     )  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr

@@ -37,6 +37,10 @@ pub struct Launch {
     /// The learner binary it ran, when not anf's own (`--learner-bin`): a resume runs it again.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learner_bin: Option<std::path::PathBuf>,
+    /// The Python interpreter of its actors, for an env of one's own: a resume uses it again
+    /// unless told otherwise (`--python`, `ANF_PYTHON`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub python: Option<std::path::PathBuf>,
 }
 
 /// The launcher's record of a run.
@@ -100,7 +104,13 @@ impl RunState {
         RunState {
             phase: RunPhase::Starting,
             message: None,
-            launches: vec![Launch { run_id: run_id.to_owned(), started_unix, resumed: false, learner_bin: None }],
+            launches: vec![Launch {
+                run_id: run_id.to_owned(),
+                started_unix,
+                resumed: false,
+                learner_bin: None,
+                python: None,
+            }],
             actor_generations: vec![0; actors as usize],
             actor_restarts: 0,
             eval_restarts: 0,
@@ -112,7 +122,13 @@ impl RunState {
     pub fn resume(&mut self, run_id: &str, started_unix: u64, actors: u32) {
         self.phase = RunPhase::Starting;
         self.message = None;
-        self.launches.push(Launch { run_id: run_id.to_owned(), started_unix, resumed: true, learner_bin: None });
+        self.launches.push(Launch {
+            run_id: run_id.to_owned(),
+            started_unix,
+            resumed: true,
+            learner_bin: None,
+            python: None,
+        });
         self.actor_generations.resize(actors as usize, 0);
         for generation in &mut self.actor_generations {
             *generation += 1;
@@ -208,8 +224,9 @@ mod tests {
             RunPhase::Failed,
             RunPhase::Interrupted,
         ]);
-        let launch = ("[a-z0-9-]{1,12}", any::<u64>(), any::<bool>())
-            .prop_map(|(run_id, started_unix, resumed)| Launch { run_id, started_unix, resumed, learner_bin: None });
+        let launch = ("[a-z0-9-]{1,12}", any::<u64>(), any::<bool>()).prop_map(|(run_id, started_unix, resumed)| {
+            Launch { run_id, started_unix, resumed, learner_bin: None, python: None }
+        });
         (
             phase,
             prop::option::of(".{0,20}"),

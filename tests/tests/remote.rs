@@ -720,7 +720,10 @@ fn remote_params_hz_bounds_the_params_bytes_on_the_link() {
     assert_success(&finish(child, "anf train --remote-params-hz 1"), "anf train --remote-params-hz 1");
     assert!(read(&run.join("metrics.csv")).lines().count() > rows_then, "the window was within training");
     let snapshot = params::load_policy(&run.join("final_policy.bin")).unwrap().encode_message().unwrap().len() as f64;
-    let bound = (secs.ceil() + 2.0) * snapshot + 300_000.0;
+    // A snapshot a second over the window, one at each edge, and on a loaded machine a couple
+    // more snapshots' worth of resends and other traffic (CI saw 14.0 in 10.0 s with two other
+    // trainings on the 2 cores); without the limit it is about 120.
+    let bound = (secs.ceil() + 4.0) * snapshot + 300_000.0;
     eprintln!(
         "host A sent {sent} bytes in {secs:.1} s ({:.1} snapshots of {snapshot} bytes); bound {bound}",
         sent as f64 / snapshot
