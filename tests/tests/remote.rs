@@ -697,7 +697,7 @@ fn a_100_mbit_link_carries_the_run_with_every_count_exact() {
 }
 
 /// `--remote-params-hz 1` bounds what crosses the link: over 10 s of training, host A sends at
-/// most 12 snapshots and a little more (acknowledgements, progress, heartbeats, QUIC's own).
+/// most 14 snapshots and a little more (acknowledgements, progress, heartbeats, QUIC's own).
 /// Before, the actor pulled each version the learner announced, about 12 snapshots a second.
 #[test]
 fn remote_params_hz_bounds_the_params_bytes_on_the_link() {
