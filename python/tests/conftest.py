@@ -6,6 +6,8 @@ import json
 import os
 import random
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +29,34 @@ def run_anf(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[
     )
     assert result.returncode == 0, f"anf {' '.join(args)} failed:\n{result.stderr}"
     return result
+
+
+def events(log: Path, name: str) -> list[dict[str, object]]:
+    """The JSON event lines named ``name`` in a process's log (``runconfig::log_event``)."""
+    lines = [line for line in log.read_text().splitlines() if line.startswith("{")]
+    return [e for e in map(json.loads, lines) if e.get("event") == name]
+
+
+def run_pids(run: Path) -> list[int]:
+    """Pids of every process that names ``run`` among its arguments."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0") if proc.name.isdigit() else []
+        except OSError:
+            continue
+        if str(run).encode() in argv:
+            pids.append(int(proc.name))
+    return pids
+
+
+def wait_until(what: str, done: Callable[[], bool], launcher: subprocess.Popen[str]) -> None:
+    """Waits up to 300 s for ``done()``, failing at once if ``launcher`` exits first."""
+    deadline = time.monotonic() + 300
+    while not done():
+        assert time.monotonic() < deadline, f"{what}: not within 300 s"
+        assert launcher.poll() is None, launcher.communicate()
+        time.sleep(0.05)
 
 
 @pytest.fixture

@@ -10,14 +10,13 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 import anf
-from conftest import REPO, anf_binary
+from conftest import REPO, anf_binary, events, run_pids, wait_until
 
 TESTS = Path(__file__).resolve().parent
 POINT_MASS = "python:envs.point_mass:make"
@@ -52,11 +51,6 @@ def train(run: Path, *extra: str, env: str = POINT_MASS) -> subprocess.Completed
     return subprocess.run(
         train_args(run, *extra, env=env), capture_output=True, text=True, timeout=600, check=False, env=ENV
     )
-
-
-def events(log: Path, name: str) -> list[dict[str, object]]:
-    lines = [line for line in log.read_text().splitlines() if line.startswith("{")]
-    return [e for e in map(json.loads, lines) if e.get("event") == name]
 
 
 def streams_of(run: Path) -> list[tuple[int, int, int]]:
@@ -222,19 +216,6 @@ def test_an_env_whose_step_raises_is_restarted_and_a_crash_loop_stops_the_run_na
     assert json.loads((always / "run_state.json").read_text())["phase"] == "failed"
 
 
-def run_pids(run: Path) -> list[int]:
-    """Pids of every process that names ``run`` among its arguments."""
-    pids = []
-    for proc in Path("/proc").iterdir():
-        try:
-            argv = (proc / "cmdline").read_bytes().split(b"\0") if proc.name.isdigit() else []
-        except OSError:
-            continue
-        if str(run).encode() in argv:
-            pids.append(int(proc.name))
-    return pids
-
-
 def actor_pid(run: Path, eval_actor: bool) -> int | None:
     """The pid of the Python actor (or evaluation actor) of ``run``."""
     for pid in run_pids(run):
@@ -245,14 +226,6 @@ def actor_pid(run: Path, eval_actor: bool) -> int | None:
         if b"anf.actor" in argv and (b"--eval" in argv) == eval_actor:
             return pid
     return None
-
-
-def wait_until(what: str, done: Callable[[], bool], launcher: subprocess.Popen[str]) -> None:
-    deadline = time.monotonic() + 300
-    while not done():
-        assert time.monotonic() < deadline, f"{what}: not within 300 s"
-        assert launcher.poll() is None, launcher.communicate()
-        time.sleep(0.05)
 
 
 def rows(path: Path) -> int:

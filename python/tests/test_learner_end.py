@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ import pytest
 
 import anf
 from anf import learner
-from conftest import REPO, anf_binary
+from conftest import REPO, anf_binary, events, run_pids, wait_until
 
 TESTS = Path(__file__).resolve().parent
 
@@ -74,11 +73,6 @@ def train(
         check=False,
         env={**os.environ, **(env or {})},
     )
-
-
-def events(log: Path, name: str) -> list[dict[str, object]]:
-    lines = [line for line in log.read_text().splitlines() if line.startswith("{")]
-    return [e for e in map(json.loads, lines) if e.get("event") == name]
 
 
 def test_a_numpy_learner_trains_a_run_of_two_rust_actors(tmp_path: Path) -> None:
@@ -229,27 +223,6 @@ def test_a_killed_python_learner_is_named_and_resume_goes_on_with_every_row_once
     header, *rows = (run / "metrics.csv").read_text().splitlines()
     column = header.split(",").index("user/update_index")
     assert [float(r.split(",")[column]) for r in rows] == [int(r.split(",")[1]) - 499.5 for r in rows]
-
-
-def run_pids(run: Path) -> list[int]:
-    """Pids of every process that names ``run`` among its arguments."""
-    pids = []
-    for proc in Path("/proc").iterdir():
-        try:
-            argv = (proc / "cmdline").read_bytes().split(b"\0") if proc.name.isdigit() else []
-        except OSError:
-            continue
-        if str(run).encode() in argv:
-            pids.append(int(proc.name))
-    return pids
-
-
-def wait_until(what: str, done: Callable[[], bool], launcher: subprocess.Popen[str]) -> None:
-    deadline = time.monotonic() + 300
-    while not done():
-        assert time.monotonic() < deadline, f"{what}: not within 300 s"
-        assert launcher.poll() is None, launcher.communicate()
-        time.sleep(0.05)
 
 
 def test_transitions_of_another_protocol_version_are_refused_and_ctrl_c_ends_the_run_to_resume(
