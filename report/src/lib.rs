@@ -1,7 +1,8 @@
 //! Turns run folders into the paper's tables and figures: per run the headline metric,
 //! per cell (settings equal, seeds apart) its mean with a 95% interval beside the paper's
-//! number, learning curves, final return against n_f, and connectivity of original vs
-//! noise features; written as Markdown, CSV, PNG and SVG.
+//! number, learning curves (beside the paper's figure where it was read), final return
+//! against n_f, and connectivity of original vs noise features; written as Markdown, CSV,
+//! PNG and SVG.
 //!
 //! Not for running anything: it only reads `config.json`, `eval.csv`,
 //! `connectivity.csv` and the clock of `metrics.csv`, so it works on folders from any
@@ -17,6 +18,7 @@ pub use cells::{Cell, settings};
 pub use load::{Connectivity, Eval, LoadError, RunData, find_runs, load_run};
 pub use stats::{MeanCi, mean_ci};
 
+use paper::PaperCurve;
 use plots::{InputBars, LineChart, PlotError, Point, Series};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -96,12 +98,14 @@ struct Outputs {
     final_csv: String,
     connectivity_csv: String,
     histograms_csv: String,
+    readings_csv: String,
 }
 
 /// Reads every run under `inputs` (each input is an experiment folder, a folder of runs, or
 /// one run folder; each experiment becomes a section, the other inputs one section together)
 /// and writes into `out`:
-/// `report.md`, `runs.csv`, `cells.csv`, `curves.csv`, `final.csv`, `connectivity.csv`
+/// `report.md`, `runs.csv`, `cells.csv`, `curves.csv`, `final.csv`, `connectivity.csv`,
+/// `histograms.csv`, `readings.csv` (curves at the steps where a paper figure was read)
 /// and `plots/*.png|svg`. `command` is printed in the report as how it was made.
 pub fn write_report(
     inputs: &[PathBuf],
@@ -128,6 +132,8 @@ pub fn write_report(
         connectivity_csv: "section,cell,network,env_step,update,permutation,seeds,mean_original,mean_noise,initial\n"
             .to_owned(),
         histograms_csv: "section,task,policy,file,feature,bin,low,high,mass\n".to_owned(),
+        readings_csv: "section,panel,line,train_step,seeds,mean_return,ci95_low,ci95_high,paper_return,paper_source\n"
+            .to_owned(),
     };
     let sections = sections(inputs)?;
     let total: usize = sections.iter().map(|s| s.runs.len()).sum();
@@ -150,6 +156,7 @@ pub fn write_report(
         ("final.csv", &outputs.final_csv),
         ("connectivity.csv", &outputs.connectivity_csv),
         ("histograms.csv", &outputs.histograms_csv),
+        ("readings.csv", &outputs.readings_csv),
     ];
     for (file, text) in files {
         let path = out.join(file);
@@ -360,14 +367,21 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
     }
 }
 
-/// The paper's table, one row per cell: in the summary and in `cells.csv`.
-fn cell_table(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell], varying: &[String]) {
-    let paper_replay = cells::settings(&runconfig::TrainConfig::paper(
+/// The paper's `(replay_noise, replay_permutation)`, as a cell names them.
+fn paper_replay() -> (String, String) {
+    let mut settings = cells::settings(&runconfig::TrainConfig::paper(
         taskspec::TaskConfig::new(taskspec::TaskName::HalfCheetah),
         noise::NoiseSpec::default(),
         agents::AgentConfig::paper("SAC".parse().expect("SAC is a variant")),
         0,
     ));
+    let mut take = |key: &str| settings.remove(key).expect("every config names its replay");
+    (take("replay_noise"), take("replay_permutation"))
+}
+
+/// The paper's table, one row per cell: in the summary and in `cells.csv`.
+fn cell_table(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell], varying: &[String]) {
+    let paper_replay = paper_replay();
     let rows = cells.iter().map(|cell| {
         let finished: Vec<f64> =
             cell.runs.iter().filter(|&&i| runs[i].complete()).filter_map(|&i| runs[i].headline()).collect();
@@ -378,7 +392,7 @@ fn cell_table(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell
             seeds: cell.runs.len(),
             complete: finished.len(),
             headline: mean_ci(&finished),
-            paper: paper::paper_number(cell, (&paper_replay["replay_noise"], &paper_replay["replay_permutation"])),
+            paper: paper::paper_number(cell, (&paper_replay.0, &paper_replay.1)),
             actor_params: actor_params(&runs[cell.runs[0]]),
             loop_label: cell.get("loop").to_owned(),
         }
@@ -536,8 +550,10 @@ fn learning_curves(
     let _ = writeln!(outputs.markdown, "### Learning curves\n");
     // Learners of the user's own are lines beside anf's, as algorithms are.
     let by_learner = varying.iter().any(|v| v == "learner");
+    let paper_replay = paper_replay();
     for (title, members) in panels(cells, varying, &["learner"]) {
         let mut series = Vec::new();
+        let mut beside_paper = Vec::new();
         for (colour, cell) in members.iter().enumerate() {
             let line = if by_learner {
                 format!("{} (learner {})", cell.get("algorithm"), cell.get("learner"))
@@ -560,12 +576,23 @@ fn learning_curves(
                     p.wall_seconds.map_or(String::new(), |t| t.to_string()),
                 );
             }
+            let published = paper::paper_curve(cell, (&paper_replay.0, &paper_replay.1));
+            let reached = curve.last().map_or(0, |p| p.train_step);
+            let readings = published.map(|c| {
+                let label = format!("{}: the paper's Figure {}", cell.get("algorithm"), c.figure);
+                let drawn = c.readings.iter().filter(|r| r.0 <= reached).map(|&(x, y)| (x as f64, y)).collect();
+                (label, drawn)
+            });
             series.push(Series {
                 label: format!("{line} ({})", seeds(cell.runs.len())),
                 points: curve.iter().map(|p| point(p.train_step as f64, &p.ci)).collect(),
                 colour,
                 dashed: false,
+                readings,
             });
+            if let Some(published) = published {
+                beside_paper.push((line, published, curve));
+            }
         }
         let file = format!("curves-{}-{}", slug(name), slug(&title));
         let chart = LineChart {
@@ -577,11 +604,50 @@ fn learning_curves(
             marks: Vec::new(),
         };
         outputs.chart(&file, &title, &chart)?;
+        curves_beside_paper(outputs, name, &title, &beside_paper);
     }
     if outputs.options.wall_time {
         wall_time_curves(outputs, name, runs, cells, varying)?;
     }
     Ok(())
+}
+
+/// The evaluation return of each curve at the steps where the paper's figure was read (the
+/// crosses of its chart), in the summary and in `readings.csv`.
+fn curves_beside_paper(
+    outputs: &mut Outputs,
+    name: &str,
+    title: &str,
+    curves: &[(String, PaperCurve, Vec<CurvePoint>)],
+) {
+    if curves.is_empty() {
+        return;
+    }
+    let md = &mut outputs.markdown;
+    let _ = writeln!(md, "Beside the paper (crosses), {}.\n", paper::HOW_READ);
+    let _ = writeln!(md, "| line | training steps | return ± 95% CI | seeds | paper |");
+    let _ = writeln!(md, "|---|---|---|---|---|");
+    for (line, published, curve) in curves {
+        for &(step, value) in published.readings {
+            let ours = curve.iter().find(|p| p.train_step == step);
+            let shown = ours.map_or_else(|| "not reached".to_owned(), |p| fmt_ci(&p.ci));
+            let seeds = ours.map_or(String::new(), |p| p.ci.n.to_string());
+            let _ = writeln!(md, "| {line} | {step} | {shown} | {seeds} | {value:.0} (Figure {}) |", published.figure);
+            let (mean, low, high) = ours.map_or((String::new(), String::new(), String::new()), |p| {
+                let (low, high) = p.ci.bounds();
+                (p.ci.mean.to_string(), low.to_string(), high.to_string())
+            });
+            let _ = writeln!(
+                outputs.readings_csv,
+                "{},{},{},{step},{seeds},{mean},{low},{high},{value},Figure {}",
+                quoted(name),
+                quoted(title),
+                quoted(line),
+                published.figure
+            );
+        }
+    }
+    let _ = writeln!(md);
 }
 
 /// What an hour buys: per algorithm and task, one line per setting (replay ratios, actors)
@@ -616,6 +682,7 @@ fn wall_time_curves(
                     points,
                     colour,
                     dashed: false,
+                    readings: None,
                 })
             })
             .collect();
@@ -674,7 +741,7 @@ fn final_against_noise(
             .enumerate()
             .map(|(colour, (label, mut points))| {
                 points.sort_by(|a, b| a.x.total_cmp(&b.x));
-                Series { label, points, colour, dashed: false }
+                Series { label, points, colour, dashed: false, readings: None }
             })
             .collect();
         let file = format!("final-{}-{}", slug(name), slug(&title));
@@ -866,8 +933,20 @@ fn connectivity_chart(
                 noise.push(point(training_step(*env_step), &n));
             }
         }
-        series.push(Series { label: format!("{network}: original features"), points: original, colour, dashed: false });
-        series.push(Series { label: format!("{network}: noise features"), points: noise, colour, dashed: true });
+        series.push(Series {
+            label: format!("{network}: original features"),
+            points: original,
+            colour,
+            dashed: false,
+            readings: None,
+        });
+        series.push(Series {
+            label: format!("{network}: noise features"),
+            points: noise,
+            colour,
+            dashed: true,
+            readings: None,
+        });
     }
     let actor_rows: Vec<&Connectivity> = first_run.connectivity.iter().filter(|r| r.network == "actor").collect();
     let marks: Vec<f64> = actor_rows

@@ -122,15 +122,10 @@ const NOISE_FRACTIONS: [&str; 5] = ["0.8", "0.9", "0.95", "0.98", "0.99"];
 /// that no table holds is "figure only"; anything else has no paper number. `paper_replay`
 /// is the paper's `(replay_noise, replay_permutation)`.
 pub fn paper_number(cell: &Cell, paper_replay: (&str, &str)) -> Option<PaperNumber> {
-    let papers_loop = cell.get("R") == "1"
-        && (cell.get("replay_noise"), cell.get("replay_permutation")) == paper_replay
-        && ALGORITHMS.contains(&cell.get("algorithm"))
-        && TASKS.contains(&cell.get("task"))
-        && NOISE_FRACTIONS.contains(&cell.get("n_f"));
-    if !papers_loop {
+    if !papers_loop(cell, paper_replay) {
         return None;
     }
-    let gaussian = cell.get("noise") == "gaussian" && cell.get("sigma") == "1" && cell.get("T_p") == "none";
+    let gaussian = gaussian_without_pene(cell);
     let found = PAPER.iter().find(|p| {
         gaussian
             && p.algorithm == cell.get("algorithm")
@@ -141,4 +136,52 @@ pub fn paper_number(cell: &Cell, paper_replay: (&str, &str)) -> Option<PaperNumb
             && p.s.is_none_or(|s| s == cell.get("s"))
     });
     Some(found.map_or(PaperNumber::FigureOnly, |p| PaperNumber::Table { value: p.value, table: p.table }))
+}
+
+/// The cell is one of the paper's algorithms, tasks and noise fractions, in its loop of one
+/// update per step and its replay.
+fn papers_loop(cell: &Cell, paper_replay: (&str, &str)) -> bool {
+    cell.get("R") == "1"
+        && (cell.get("replay_noise"), cell.get("replay_permutation")) == paper_replay
+        && ALGORITHMS.contains(&cell.get("algorithm"))
+        && TASKS.contains(&cell.get("task"))
+        && NOISE_FRACTIONS.contains(&cell.get("n_f"))
+}
+
+/// Noise N(mu, 1) without PENE.
+fn gaussian_without_pene(cell: &Cell) -> bool {
+    cell.get("noise") == "gaussian" && cell.get("sigma") == "1" && cell.get("T_p") == "none"
+}
+
+/// A mean learning curve of one of the paper's figures, read by eye at a few training steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaperCurve {
+    /// The figure's number.
+    pub figure: u8,
+    /// (training step, return of the mean line there).
+    pub readings: &'static [(u64, f64)],
+}
+
+/// How the readings were taken, for the report to say beside them.
+pub const HOW_READ: &str = "read by eye off the authors' figure (their repository's \
+`figures/learning_curves_halfcheetah_nf98.png`, the panel of the paper's Figure 5), the mean line at each step \
+between gridlines every 2,000 of return and 0.2M steps: within about 200";
+
+/// Figure 5's HalfCheetah panel (n_f 0.98, noise N(0, 1), the paper's s_i), as [`HOW_READ`] says.
+const FIGURE_5: [(&str, [(u64, f64); 3]); 2] = [
+    ("ANF-SAC", [(100_000, 5600.0), (500_000, 8000.0), (1_000_000, 9300.0)]),
+    ("SAC", [(100_000, 3900.0), (500_000, 5300.0), (1_000_000, 6100.0)]),
+];
+
+/// The paper's curve for the cell's setting, where readings of one are held: as for
+/// [`paper_number`], and the setting of the figure's panel.
+pub fn paper_curve(cell: &Cell, paper_replay: (&str, &str)) -> Option<PaperCurve> {
+    let panel = papers_loop(cell, paper_replay)
+        && gaussian_without_pene(cell)
+        && cell.get("task") == "HalfCheetah-v3"
+        && cell.get("n_f") == "0.98"
+        && cell.get("mu") == "0"
+        && (cell.get("s_i").is_empty() || cell.get("s_i") == "0.8");
+    let (_, readings) = FIGURE_5.iter().find(|(algorithm, _)| panel && *algorithm == cell.get("algorithm"))?;
+    Some(PaperCurve { figure: 5, readings })
 }

@@ -43,6 +43,9 @@ pub struct Series {
     pub colour: usize,
     /// Dashed (the second of such a pair).
     pub dashed: bool,
+    /// Points of a published curve to draw beside it as crosses, in its colour, with their
+    /// legend text.
+    pub readings: Option<(String, Vec<(f64, f64)>)>,
 }
 
 /// A chart of curves with shaded intervals.
@@ -137,11 +140,15 @@ fn colour(index: usize) -> RGBColor {
     COLOURS[index % COLOURS.len()]
 }
 
-/// Axis ranges that hold every point, interval and reference line, with a margin.
+/// Axis ranges that hold every point, reading, interval and reference line, with a margin.
 fn ranges(chart: &LineChart) -> ((f64, f64), (f64, f64)) {
     let points = chart.series.iter().flat_map(|s| &s.points);
-    let xs = points.clone().map(|p| p.x).chain(chart.marks.iter().copied());
-    let ys = points.flat_map(|p| [p.low, p.high, p.mean]).chain(chart.reference.iter().map(|r| r.0));
+    let readings = chart.series.iter().flat_map(|s| s.readings.iter().flat_map(|r| &r.1));
+    let xs = points.clone().map(|p| p.x).chain(readings.clone().map(|r| r.0)).chain(chart.marks.iter().copied());
+    let ys = points
+        .flat_map(|p| [p.low, p.high, p.mean])
+        .chain(readings.map(|r| r.1))
+        .chain(chart.reference.iter().map(|r| r.0));
     let span = |values: Vec<f64>| {
         let finite: Vec<f64> = values.into_iter().filter(|v| v.is_finite()).collect();
         let low = finite.iter().copied().fold(f64::INFINITY, f64::min);
@@ -195,6 +202,13 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, chart: &LineChar
             .map_err(text)?
             .label(&series.label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        if let Some((label, readings)) = &series.readings {
+            context
+                .draw_series(readings.iter().map(|&(x, y)| Cross::new((x, y), 6, c.stroke_width(2))))
+                .map_err(text)?
+                .label(label)
+                .legend(move |(x, y)| Cross::new((x + 9, y), 5, c.stroke_width(2)));
+        }
     }
     if let Some((level, label)) = &chart.reference {
         context

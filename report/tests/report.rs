@@ -572,3 +572,73 @@ fn recorded_histograms_are_drawn_per_task_trained_against_random() {
     let err = report::write_report(std::slice::from_ref(&folder), &out, "x", Default::default()).unwrap_err();
     assert!(err.to_string().contains("seed=0.json") && err.to_string().contains("sum to"), "{err}");
 }
+
+/// A 1M-step run of `config` evaluated every 100k training steps up to `last`, returning
+/// `base + step / divisor`.
+fn long_run(dir: &Path, name: &str, mut config: runconfig::TrainConfig, base: f64, divisor: f64, last: u64) {
+    (config.train_steps, config.eval_every, config.random_steps) = (1_000_000, 100_000, 25_000);
+    let run = dir.join(name);
+    std::fs::create_dir_all(&run).unwrap();
+    runconfig::save(&config, &run.join("config.json")).unwrap();
+    let mut eval = "train_step,env_step,update,permutation,mean_return,return_0\n".to_owned();
+    for step in (0..=last).step_by(100_000) {
+        let _ = writeln!(eval, "{step},{},{step},0,{r},{r}", 25_000 + step, r = base + step as f64 / divisor);
+    }
+    std::fs::write(run.join("eval.csv"), eval).unwrap();
+}
+
+#[test]
+fn curves_of_figure_5s_settings_sit_beside_its_readings() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("full");
+    let anf = || config("ANF-SAC", "HalfCheetah-v3", 0.98, 0.0);
+    long_run(&runs, "anf-0", anf(), 0.0, 100.0, 1_000_000);
+    long_run(&runs, "anf-1", anf(), 1000.0, 100.0, 500_000);
+    long_run(&runs, "sac-0", config("SAC", "HalfCheetah-v3", 0.98, 0.0), 0.0, 200.0, 200_000);
+    // Settings no panel of Figure 5 shows: TD3, n_f 0.9, noise mean 1, a replay ratio of 1/4.
+    long_run(&runs, "td3-0", config("TD3", "HalfCheetah-v3", 0.98, 0.0), 0.0, 100.0, 1_000_000);
+    long_run(&runs, "anf-09", config("ANF-SAC", "HalfCheetah-v3", 0.9, 0.0), 0.0, 100.0, 1_000_000);
+    long_run(&runs, "anf-mu1", config("ANF-SAC", "HalfCheetah-v3", 0.98, 1.0), 0.0, 100.0, 1_000_000);
+    let mut quarter = anf();
+    quarter.replay_ratio = "1/4".parse().unwrap();
+    long_run(&runs, "anf-r4", quarter, 0.0, 100.0, 1_000_000);
+    let out = dir.path().join("report");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
+
+    let readings = rows(&out.join("readings.csv"));
+    let got: Vec<(String, String, String, String, String)> = readings
+        .iter()
+        .map(|r| {
+            let f = |c: &str| r[c].clone();
+            (f("line"), f("train_step"), f("seeds"), f("mean_return"), f("paper_return"))
+        })
+        .collect();
+    let row = |line: &str, step: &str, seeds: &str, mean: &str, paper: &str| {
+        (line.to_owned(), step.to_owned(), seeds.to_owned(), mean.to_owned(), paper.to_owned())
+    };
+    // ANF-SAC at 100k: (1000 + 2000) / 2; at 500k (5000 + 6000) / 2; at 1M seed 0 alone.
+    // SAC stopped at 200k: its 500k and 1M are not reached. The readings: the paper's Figure 5
+    // read by eye (ANF-SAC 5,600 / 8,000 / 9,300, SAC 3,900 / 5,300 / 6,100).
+    assert_eq!(
+        got,
+        vec![
+            row("ANF-SAC", "100000", "2", "1500", "5600"),
+            row("ANF-SAC", "500000", "2", "5500", "8000"),
+            row("ANF-SAC", "1000000", "1", "10000", "9300"),
+            row("SAC", "100000", "1", "500", "3900"),
+            row("SAC", "500000", "", "", "5300"),
+            row("SAC", "1000000", "", "", "6100"),
+        ],
+        "only Figure 5's settings, each reading once"
+    );
+    assert!(readings.iter().all(|r| r["paper_source"] == "Figure 5"));
+    // Two seeds 1000 apart: s = 707.1, s / sqrt(2) = 500, t(0.975, 1) = 12.7062.
+    let low: f64 = readings[0]["ci95_low"].parse().unwrap();
+    assert!((low - (1500.0 - 12.7062 * 500.0)).abs() < 0.1, "{low}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("read by eye"), "the report says how the figure was read");
+    assert!(md.contains("| SAC | 500000 | not reached |  | 5300 (Figure 5) |"), "{md}");
+    let svg = std::fs::read_to_string(out.join("plots/curves-full-halfcheetah-v3-n-f-0.98-mu-0-r-1.svg"))
+        .unwrap_or_else(|e| panic!("{e}: {:?}", std::fs::read_dir(out.join("plots")).unwrap().collect::<Vec<_>>()));
+    assert!(svg.contains("the paper&apos;s Figure 5") || svg.contains("the paper's Figure 5"), "a legend entry");
+}
