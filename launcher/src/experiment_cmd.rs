@@ -322,8 +322,8 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     let mut last_line = started;
     // The time left from this invocation's own rate (env steps done since it started over the
     // time since): the runs report progress in steps of a log block, and runs done before this
-    // invocation are no part of its rate. `None` until the first step is done here.
-    let mut first_position: Option<u64> = None;
+    // invocation are no part of its rate.
+    let mut since = StepsSince::default();
     let mut on_tick = |tick: &experiment::Tick<'_>| {
         for run in &runs {
             let cached_done = states.get(run.id.as_str()) == Some(&RunState::Done);
@@ -335,8 +335,7 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         }
         let position: u64 = runs.iter().map(|r| steps_done(plan, r, &states[r.id.as_str()])).sum();
         bar.set_position(position);
-        let from = *first_position.get_or_insert(position);
-        let eta_s = eta_seconds(position - from, total.saturating_sub(position), started.elapsed());
+        let eta_s = eta_seconds(since.done(position), total.saturating_sub(position), started.elapsed());
         let done = states.values().filter(|s| **s == RunState::Done).count();
         let eta = eta_s.map_or("time left unknown yet".to_owned(), |s| {
             format!("about {} left", humantime::format_duration(std::time::Duration::from_secs(s)))
@@ -412,6 +411,22 @@ fn status(dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Env steps done since this invocation started, from the experiment's positions over time.
+/// A resumed run first reports the steps its last log shows, then goes back to its checkpoint:
+/// the count starts from the lowest position seen, so that a rewind is no progress.
+#[derive(Debug, Default)]
+struct StepsSince {
+    lowest: Option<u64>,
+}
+
+impl StepsSince {
+    fn done(&mut self, position: u64) -> u64 {
+        let lowest = self.lowest.map_or(position, |l| l.min(position));
+        self.lowest = Some(lowest);
+        position - lowest
+    }
+}
+
 /// Seconds left at the rate of `done` env steps in `elapsed`, for `left` more; `None` before
 /// any step was done.
 fn eta_seconds(done: u64, left: u64, elapsed: std::time::Duration) -> Option<u64> {
@@ -428,5 +443,16 @@ mod tests {
         assert_eq!(super::eta_seconds(100, 900, Duration::from_secs(10)), Some(90));
         assert_eq!(super::eta_seconds(0, 900, Duration::from_secs(10)), None, "no rate yet");
         assert_eq!(super::eta_seconds(5, 0, Duration::from_secs(3)), Some(0));
+    }
+
+    #[test]
+    fn a_run_resumed_back_to_its_checkpoint_is_no_progress() {
+        // Seen in a full-budget run: the log said 2,041,000, the resume went back to 2,036,000
+        // (its checkpoint), and the count wrapped below zero: "about 0s left" for minutes.
+        let mut since = super::StepsSince::default();
+        assert_eq!(since.done(2_041_000), 0);
+        assert_eq!(since.done(2_036_000), 0, "a rewind");
+        assert_eq!(since.done(2_038_000), 2_000, "from the checkpoint on");
+        assert_eq!(since.done(2_050_000), 14_000);
     }
 }
