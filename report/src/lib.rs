@@ -576,8 +576,10 @@ fn learning_curves(
                     p.wall_seconds.map_or(String::new(), |t| t.to_string()),
                 );
             }
-            let published = paper::paper_curve(cell, (&paper_replay.0, &paper_replay.1));
+            // A curve that reaches none of the figure's readings (a short run) is left as it is.
             let reached = curve.last().map_or(0, |p| p.train_step);
+            let published = paper::paper_curve(cell, (&paper_replay.0, &paper_replay.1))
+                .filter(|c| c.readings.iter().any(|r| r.0 <= reached));
             let readings = published.map(|c| {
                 let label = format!("{}: the paper's Figure {}", cell.get("algorithm"), c.figure);
                 let drawn = c.readings.iter().filter(|r| r.0 <= reached).map(|&(x, y)| (x as f64, y)).collect();

@@ -163,14 +163,18 @@ pub struct PaperCurve {
 }
 
 /// How the readings were taken, for the report to say beside them.
-pub const HOW_READ: &str = "read by eye off the authors' figure (their repository's \
-`figures/learning_curves_halfcheetah_nf98.png`, the panel of the paper's Figure 5), the mean line at each step \
-between gridlines every 2,000 of return and 0.2M steps: within about 200";
+pub const HOW_READ: &str = "measured on the pixels of the authors' figure of this panel (their repository's \
+`figures/learning_curves_halfcheetah_nf98.png`, 731 x 454): the centre of the mean line, in its colour, in the \
+3 pixel columns around each step, against the gridlines (0 and 1M steps at columns 129 and 502, returns 0 \
+and 10,000 at rows 351 and 85, so one row is 38 of return); within about 100, the line's width";
 
-/// Figure 5's HalfCheetah panel (n_f 0.98, noise N(0, 1), the paper's s_i), as [`HOW_READ`] says.
-const FIGURE_5: [(&str, [(u64, f64); 3]); 2] = [
-    ("ANF-SAC", [(100_000, 5600.0), (500_000, 8000.0), (1_000_000, 9300.0)]),
-    ("SAC", [(100_000, 3900.0), (500_000, 5300.0), (1_000_000, 6100.0)]),
+/// Figure 5's HalfCheetah panel (n_f 0.98, noise N(0, 1), the paper's s_i), as [`HOW_READ`]
+/// says, rounded to 50.
+const FIGURE_5: [(&str, [(u64, f64); 3]); 4] = [
+    ("ANF-SAC", [(100_000, 5550.0), (500_000, 8250.0), (1_000_000, 9400.0)]),
+    ("SAC", [(100_000, 3400.0), (500_000, 5500.0), (1_000_000, 6200.0)]),
+    ("ANF-TD3", [(100_000, 6000.0), (500_000, 8500.0), (1_000_000, 9500.0)]),
+    ("TD3", [(100_000, 3500.0), (500_000, 4900.0), (1_000_000, 5150.0)]),
 ];
 
 /// The paper's curve for the cell's setting, where readings of one are held: as for

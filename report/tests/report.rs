@@ -595,7 +595,9 @@ fn curves_of_figure_5s_settings_sit_beside_its_readings() {
     long_run(&runs, "anf-0", anf(), 0.0, 100.0, 1_000_000);
     long_run(&runs, "anf-1", anf(), 1000.0, 100.0, 500_000);
     long_run(&runs, "sac-0", config("SAC", "HalfCheetah-v3", 0.98, 0.0), 0.0, 200.0, 200_000);
-    // Settings no panel of Figure 5 shows: TD3, n_f 0.9, noise mean 1, a replay ratio of 1/4.
+    // A short run reaches none of the readings: no row.
+    long_run(&runs, "anf-td3-0", config("ANF-TD3", "HalfCheetah-v3", 0.98, 0.0), 0.0, 100.0, 0);
+    // Settings no panel of Figure 5 shows: n_f 0.9, noise mean 1, a replay ratio of 1/4.
     long_run(&runs, "td3-0", config("TD3", "HalfCheetah-v3", 0.98, 0.0), 0.0, 100.0, 1_000_000);
     long_run(&runs, "anf-09", config("ANF-SAC", "HalfCheetah-v3", 0.9, 0.0), 0.0, 100.0, 1_000_000);
     long_run(&runs, "anf-mu1", config("ANF-SAC", "HalfCheetah-v3", 0.98, 1.0), 0.0, 100.0, 1_000_000);
@@ -618,16 +620,20 @@ fn curves_of_figure_5s_settings_sit_beside_its_readings() {
     };
     // ANF-SAC at 100k: (1000 + 2000) / 2; at 500k (5000 + 6000) / 2; at 1M seed 0 alone.
     // SAC stopped at 200k: its 500k and 1M are not reached. The readings: the paper's Figure 5
-    // read by eye (ANF-SAC 5,600 / 8,000 / 9,300, SAC 3,900 / 5,300 / 6,100).
+    // measured on its pixels (ANF-SAC 5,550 / 8,250 / 9,400, SAC 3,400 / 5,500 / 6,200,
+    // TD3 3,500 / 4,900 / 5,150).
     assert_eq!(
         got,
         vec![
-            row("ANF-SAC", "100000", "2", "1500", "5600"),
-            row("ANF-SAC", "500000", "2", "5500", "8000"),
-            row("ANF-SAC", "1000000", "1", "10000", "9300"),
-            row("SAC", "100000", "1", "500", "3900"),
-            row("SAC", "500000", "", "", "5300"),
-            row("SAC", "1000000", "", "", "6100"),
+            row("ANF-SAC", "100000", "2", "1500", "5550"),
+            row("ANF-SAC", "500000", "2", "5500", "8250"),
+            row("ANF-SAC", "1000000", "1", "10000", "9400"),
+            row("SAC", "100000", "1", "500", "3400"),
+            row("SAC", "500000", "", "", "5500"),
+            row("SAC", "1000000", "", "", "6200"),
+            row("TD3", "100000", "1", "1000", "3500"),
+            row("TD3", "500000", "1", "5000", "4900"),
+            row("TD3", "1000000", "1", "10000", "5150"),
         ],
         "only Figure 5's settings, each reading once"
     );
@@ -636,8 +642,8 @@ fn curves_of_figure_5s_settings_sit_beside_its_readings() {
     let low: f64 = readings[0]["ci95_low"].parse().unwrap();
     assert!((low - (1500.0 - 12.7062 * 500.0)).abs() < 0.1, "{low}");
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(md.contains("read by eye"), "the report says how the figure was read");
-    assert!(md.contains("| SAC | 500000 | not reached |  | 5300 (Figure 5) |"), "{md}");
+    assert!(md.contains("the centre of the mean line"), "the report says how the figure was read");
+    assert!(md.contains("| SAC | 500000 | not reached |  | 5500 (Figure 5) |"), "{md}");
     let svg = std::fs::read_to_string(out.join("plots/curves-full-halfcheetah-v3-n-f-0.98-mu-0-r-1.svg"))
         .unwrap_or_else(|e| panic!("{e}: {:?}", std::fs::read_dir(out.join("plots")).unwrap().collect::<Vec<_>>()));
     assert!(svg.contains("the paper&apos;s Figure 5") || svg.contains("the paper's Figure 5"), "a legend entry");
