@@ -4,7 +4,7 @@
 //! against n_f, and connectivity of original vs noise features; written as Markdown, CSV,
 //! PNG and SVG.
 //!
-//! Not for running anything: it only reads `config.json`, `eval.csv`,
+//! Not for running anything: it only reads `config.json`, `run_state.json`, `eval.csv`,
 //! `connectivity.csv` and the clock of `metrics.csv`, so it works on folders from any
 //! machine or cluster, finished or not.
 
@@ -15,7 +15,7 @@ pub mod plots;
 mod stats;
 
 pub use cells::{Cell, settings};
-pub use load::{Connectivity, Eval, LoadError, RunData, find_runs, load_run};
+pub use load::{Connectivity, Eval, LearnerClock, LoadError, RunData, find_runs, load_run};
 pub use stats::{MeanCi, mean_ci};
 
 use paper::PaperCurve;
@@ -122,7 +122,8 @@ pub fn write_report(
         out: out.to_owned(),
         options,
         markdown: String::new(),
-        runs_csv: "section,run,algorithm,task,setting,seed,complete,train_step,last_return,return\n".to_owned(),
+        runs_csv: "section,run,algorithm,task,setting,seed,complete,train_step,last_return,return,updates,wall_seconds,updates_per_second,resumes\n"
+            .to_owned(),
         cells_csv:
             "section,algorithm,task,setting,loop,seeds,complete,return,ci95_low,ci95_high,paper_return,paper_source,actor_params\n"
                 .to_owned(),
@@ -299,6 +300,7 @@ fn section(outputs: &mut Outputs, part: &Section) -> Result<(), ReportError> {
         final_against_noise(outputs, name, runs, &cells, &varying)?;
     }
     connectivity(outputs, name, runs, &cells, &varying)?;
+    run_table(&mut outputs.markdown, runs, &cells);
     Ok(())
 }
 
@@ -351,7 +353,7 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
             let last = run.evals.last();
             let _ = writeln!(
                 outputs.runs_csv,
-                "{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 quoted(name),
                 quoted(&run.dir.display().to_string()),
                 cell.get("algorithm"),
@@ -362,9 +364,42 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
                 last.map_or(String::new(), |e| e.train_step.to_string()),
                 last.map_or(String::new(), |e| e.mean_return.to_string()),
                 if run.complete() { run.headline().map_or(String::new(), |h| h.to_string()) } else { String::new() },
+                run.clock.map_or(String::new(), |c| c.updates.to_string()),
+                run.clock.map_or(String::new(), |c| c.wall_seconds.to_string()),
+                run.clock.and_then(|c| c.updates_per_second()).map_or(String::new(), |r| r.to_string()),
+                run.resumes,
             );
         }
     }
+}
+
+/// One line per run: its return, how long its learner took and how often it was resumed.
+fn run_table(md: &mut String, runs: &[RunData], cells: &[Cell]) {
+    let _ = writeln!(
+        md,
+        "### Runs
+"
+    );
+    let _ = writeln!(
+        md,
+        "The learner's wall time and mean updates per second from `metrics.csv` (its own clock, summed over \
+         launches); resumes from `run_state.json`.\n"
+    );
+    let _ = writeln!(md, "| run | return | learner wall time | mean updates/s | resumes |");
+    let _ = writeln!(md, "|---|---|---|---|---|");
+    for &i in cells.iter().flat_map(|c| &c.runs) {
+        let run = &runs[i];
+        let folder =
+            run.dir.file_name().map_or_else(|| run.dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let headline = match (run.complete(), run.headline()) {
+            (true, Some(h)) => fmt_number(h),
+            _ => "not finished".to_owned(),
+        };
+        let wall = run.clock.map_or(String::new(), |c| format!("{:.2} h", c.wall_seconds / 3600.0));
+        let rate = run.clock.and_then(|c| c.updates_per_second()).map_or(String::new(), |r| format!("{r:.1}"));
+        let _ = writeln!(md, "| `{folder}` | {headline} | {wall} | {rate} | {} |", run.resumes);
+    }
+    let _ = writeln!(md);
 }
 
 /// The paper's `(replay_noise, replay_permutation)`, as a cell names them.

@@ -83,6 +83,27 @@ pub struct RunData {
     /// The learner binary of its first launch (`--learner-bin`: a learner of the user's own),
     /// by file name; `None`: anf's own learner.
     pub learner: Option<String>,
+    /// The learner's clock at the last row of `metrics.csv` (`None` without one).
+    pub clock: Option<LearnerClock>,
+    /// Launches after the first (`run_state.json`; 0 without one).
+    pub resumes: usize,
+}
+
+/// How far the learner's own clock went: the updates at its last `metrics.csv` row and the
+/// wall seconds it had spent by then (summed over launches; the time between them not counted).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearnerClock {
+    /// Updates done.
+    pub updates: u64,
+    /// Wall-clock seconds.
+    pub wall_seconds: f64,
+}
+
+impl LearnerClock {
+    /// Mean updates per second over the run.
+    pub fn updates_per_second(&self) -> Option<f64> {
+        (self.wall_seconds > 0.0).then(|| self.updates as f64 / self.wall_seconds)
+    }
 }
 
 impl RunData {
@@ -196,7 +217,7 @@ pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
             })
         })
         .collect::<Result<Vec<Eval>, LoadError>>()?;
-    let clock = wall_clock(&dir.join("metrics.csv"))?;
+    let (clock, last_clock) = wall_clock(&dir.join("metrics.csv"))?;
     let evals = evals.into_iter().map(|e| Eval { wall_seconds: at_env_step(&clock, e.env_step), ..e }).collect();
     let connectivity_path = dir.join("connectivity.csv");
     let connectivity = if connectivity_path.is_file() {
@@ -221,28 +242,37 @@ pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
     };
     let state = runconfig::RunState::load(dir)
         .map_err(|e| LoadError::Io { path: dir.join(runconfig::RUN_STATE_FILE), message: e.to_string() })?;
+    let resumes = state.as_ref().map_or(0, |s| s.launches.len().saturating_sub(1));
     let learner = state
         .and_then(|s| s.launches.first().and_then(|l| l.learner_bin.clone()))
         .map(|bin| bin.file_name().map_or_else(|| bin.display().to_string(), |n| n.to_string_lossy().into_owned()));
-    Ok(RunData { dir: dir.to_owned(), config, evals, connectivity, learner })
+    Ok(RunData { dir: dir.to_owned(), config, evals, connectivity, learner, clock: last_clock, resumes })
 }
 
+/// (env step, the learner's wall seconds) of `metrics.csv`'s rows.
+type Clock = Vec<(u64, f64)>;
+
 /// `metrics.csv`'s clock: (env step, the learner's wall seconds) of every row, after (0, 0) for
-/// the learner's start. Empty without the file or its `wall_seconds` column (runs of older
-/// versions).
-fn wall_clock(path: &Path) -> Result<Vec<(u64, f64)>, LoadError> {
+/// the learner's start, and the clock of its last row (if it counts updates). Empty without the
+/// file or its `wall_seconds` column (runs of older versions, learners of the user's own).
+fn wall_clock(path: &Path) -> Result<(Clock, Option<LearnerClock>), LoadError> {
     if !path.is_file() {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), None));
     }
     let table = read_table(path)?;
     if !table.header.iter().any(|h| h == "wall_seconds") {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), None));
     }
+    let counts_updates = table.header.iter().any(|h| h == "update");
     let rows = table
         .rows()
-        .map(|row| Ok((row.number("env_step")?, row.number("wall_seconds")?)))
-        .collect::<Result<Vec<(u64, f64)>, LoadError>>()?;
-    Ok(std::iter::once((0, 0.0)).chain(rows).collect())
+        .map(|row| Ok((row.number("env_step")?, row.number_or("update", 0)?, row.number("wall_seconds")?)))
+        .collect::<Result<Vec<(u64, u64, f64)>, LoadError>>()?;
+    let last = rows
+        .last()
+        .filter(|_| counts_updates)
+        .map(|&(_, updates, wall_seconds)| LearnerClock { updates, wall_seconds });
+    Ok((std::iter::once((0, 0.0)).chain(rows.into_iter().map(|(step, _, wall)| (step, wall))).collect(), last))
 }
 
 /// The wall seconds at `env_step`, linear between the two clock rows around it (`None` past

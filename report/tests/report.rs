@@ -648,3 +648,33 @@ fn curves_of_figure_5s_settings_sit_beside_its_readings() {
         .unwrap_or_else(|e| panic!("{e}: {:?}", std::fs::read_dir(out.join("plots")).unwrap().collect::<Vec<_>>()));
     assert!(svg.contains("the paper&apos;s Figure 5") || svg.contains("the paper's Figure 5"), "a legend entry");
 }
+
+#[test]
+fn each_run_says_its_learners_wall_time_rate_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("clocked");
+    run(&runs, "ANF-SAC", 0, 1.0, 100, 60.0);
+    run(&runs, "SAC", 0, 0.0, 50, 0.0);
+    // ANF-SAC: 2,000 updates by 25 s of the learner's clock, launched three times.
+    let anf = runs.join("ANF-SAC-0");
+    std::fs::write(anf.join("metrics.csv"), "env_step,update,wall_seconds\n2000,1000,10\n3000,2000,25\n").unwrap();
+    let mut state = runconfig::RunState::new("r1", 100, 1);
+    state.resume("r2", 200, 1);
+    state.resume("r3", 300, 1);
+    state.save(&anf).unwrap();
+    let out = dir.path().join("report");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
+
+    let rows = rows(&out.join("runs.csv"));
+    let anf = rows.iter().find(|r| r["algorithm"] == "ANF-SAC").unwrap();
+    assert_eq!((anf["updates"].as_str(), anf["wall_seconds"].as_str()), ("2000", "25"));
+    assert!((number(anf, "updates_per_second") - 80.0).abs() < 1e-9, "2000 / 25");
+    assert_eq!(anf["resumes"], "2", "three launches");
+    // SAC has neither file: no clock, no resume.
+    let sac = rows.iter().find(|r| r["algorithm"] == "SAC").unwrap();
+    assert_eq!((sac["updates"].as_str(), sac["updates_per_second"].as_str(), sac["resumes"].as_str()), ("", "", "0"));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    // Headline of ANF-SAC: (1 + 90 + 1 + 100) / 2.
+    assert!(md.contains("| `ANF-SAC-0` | 96.0 | 0.01 h | 80.0 | 2 |"), "{md}");
+    assert!(md.contains("| `SAC-0` | not finished |  |  | 0 |"), "{md}");
+}
