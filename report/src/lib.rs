@@ -382,8 +382,8 @@ fn run_table(md: &mut String, runs: &[RunData], cells: &[Cell]) {
     );
     let _ = writeln!(
         md,
-        "The learner's wall time and mean updates per second from `metrics.csv` (its own clock, summed over \
-         launches); resumes from `run_state.json`.\n"
+        "The learner's wall time and mean updates per second from `metrics.csv` (its own clock, carried across \
+         resumes by its checkpoint); resumes from `run_state.json`.\n"
     );
     let _ = writeln!(md, "| run | return | learner wall time | mean updates/s | resumes |");
     let _ = writeln!(md, "|---|---|---|---|---|");

@@ -90,7 +90,8 @@ pub struct RunData {
 }
 
 /// How far the learner's own clock went: the updates at its last `metrics.csv` row and the
-/// wall seconds it had spent by then (summed over launches; the time between them not counted).
+/// wall seconds it had spent by then (carried across resumes by its checkpoint; the time
+/// between launches not counted).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearnerClock {
     /// Updates done.
