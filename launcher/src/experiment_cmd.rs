@@ -320,10 +320,9 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
     let started = std::time::Instant::now();
     let mut last_line = started;
-    // The time left from this invocation's own rate (env steps done since it started over the
-    // time since): the runs report progress in steps of a log block, and runs done before this
-    // invocation are no part of its rate.
-    let mut since = StepsSince::default();
+    // The time left from this invocation's recent rate: the runs report progress in steps of a
+    // log block, and runs done before this invocation are no part of it.
+    let mut rate = RecentRate::default();
     let mut on_tick = |tick: &experiment::Tick<'_>| {
         for run in &runs {
             let cached_done = states.get(run.id.as_str()) == Some(&RunState::Done);
@@ -335,7 +334,7 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         }
         let position: u64 = runs.iter().map(|r| steps_done(plan, r, &states[r.id.as_str()])).sum();
         bar.set_position(position);
-        let eta_s = eta_seconds(since.done(position), total.saturating_sub(position), started.elapsed());
+        let eta_s = rate.eta(started.elapsed(), position, total.saturating_sub(position));
         let done = states.values().filter(|s| **s == RunState::Done).count();
         let eta = eta_s.map_or("time left unknown yet".to_owned(), |s| {
             format!("about {} left", humantime::format_duration(std::time::Duration::from_secs(s)))
@@ -411,19 +410,31 @@ fn status(dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Env steps done since this invocation started, from the experiment's positions over time.
-/// A resumed run first reports the steps its last log shows, then goes back to its checkpoint:
-/// the count starts from the lowest position seen, so that a rewind is no progress.
+/// How far back the time left looks: long enough to smooth a run's log blocks, short enough
+/// that the random phase (far faster than training) soon leaves the rate.
+const RATE_WINDOW: std::time::Duration = std::time::Duration::from_secs(600);
+
+/// The experiment's rate over the last [`RATE_WINDOW`], from its positions over time.
 #[derive(Debug, Default)]
-struct StepsSince {
-    lowest: Option<u64>,
+struct RecentRate {
+    /// (time since the invocation started, position), oldest first.
+    samples: std::collections::VecDeque<(std::time::Duration, u64)>,
 }
 
-impl StepsSince {
-    fn done(&mut self, position: u64) -> u64 {
-        let lowest = self.lowest.map_or(position, |l| l.min(position));
-        self.lowest = Some(lowest);
-        position - lowest
+impl RecentRate {
+    /// Seconds left for `left` more env steps at the recent rate; `None` before a step is done.
+    /// A resumed run first reports the steps its last log shows, then goes back to its
+    /// checkpoint: a rewind starts the window again, so it is no progress.
+    fn eta(&mut self, now: std::time::Duration, position: u64, left: u64) -> Option<u64> {
+        if self.samples.back().is_some_and(|&(_, last)| position < last) {
+            self.samples.clear();
+        }
+        self.samples.push_back((now, position));
+        while self.samples.len() > 2 && now - self.samples[1].0 >= RATE_WINDOW {
+            self.samples.pop_front();
+        }
+        let (since, from) = self.samples[0];
+        eta_seconds(position - from, left, now - since)
     }
 }
 
@@ -449,10 +460,26 @@ mod tests {
     fn a_run_resumed_back_to_its_checkpoint_is_no_progress() {
         // Seen in a full-budget run: the log said 2,041,000, the resume went back to 2,036,000
         // (its checkpoint), and the count wrapped below zero: "about 0s left" for minutes.
-        let mut since = super::StepsSince::default();
-        assert_eq!(since.done(2_041_000), 0);
-        assert_eq!(since.done(2_036_000), 0, "a rewind");
-        assert_eq!(since.done(2_038_000), 2_000, "from the checkpoint on");
-        assert_eq!(since.done(2_050_000), 14_000);
+        let mut rate = super::RecentRate::default();
+        let at = Duration::from_secs;
+        assert_eq!(rate.eta(at(0), 2_041_000, 9_000), None);
+        assert_eq!(rate.eta(at(60), 2_036_000, 14_000), None, "a rewind");
+        // 2,000 steps in 60 s from the checkpoint on: 12,000 more take 360 s.
+        assert_eq!(rate.eta(at(120), 2_038_000, 12_000), Some(360));
+    }
+
+    #[test]
+    fn the_time_left_follows_the_recent_rate_not_the_random_phase() {
+        // 25,000 random steps at 1,000/s, then training at 10 steps/s, a sample each second.
+        let mut rate = super::RecentRate::default();
+        let position = |t: u64| if t <= 25 { t * 1000 } else { 25_000 + (t - 25) * 10 };
+        let mut eta = None;
+        for t in 0..=1200 {
+            eta = rate.eta(Duration::from_secs(t), position(t), 1_000_000 - position(t));
+        }
+        // Since the start it would be 36,750 steps in 1,200 s (30.6/s: 31,453 s for the 963,250
+        // left); the last 600 s ran at 10/s.
+        assert_eq!(eta, Some(96_325));
+        assert!(rate.samples.len() <= 602, "the window keeps {} samples", rate.samples.len());
     }
 }
