@@ -72,13 +72,29 @@ pub fn learner_counts(run_dir: &Path) -> (u64, u64, u64) {
     (count("transitions"), count("rejected"), count("updates"))
 }
 
-/// Waits (under the watchdog) until `metrics.csv` of `run` has `rows` rows.
+/// Waits (under the watchdog) until `metrics.csv` of `run` has `rows` rows; a run that does
+/// not get there fails the test with the ends of its logs.
 pub fn wait_for_metrics_rows(run: &Path, rows: usize) {
     let deadline = Instant::now() + WATCHDOG;
     while read_or_empty(&run.join("metrics.csv")).lines().count() < rows + 1 {
-        assert!(Instant::now() < deadline, "the run never got to {rows} metrics rows");
+        assert!(Instant::now() < deadline, "the run never got to {rows} metrics rows; {}", log_ends(run));
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// The last 40 lines of every log of `run` (`logs/*.log`), to say why a wait failed.
+pub fn log_ends(run: &Path) -> String {
+    let mut logs: Vec<_> =
+        std::fs::read_dir(run.join("logs")).into_iter().flatten().flatten().map(|e| e.path()).collect();
+    logs.sort();
+    let mut text = format!("the logs of {}:", run.display());
+    for log in logs {
+        let content = read_or_empty(&log);
+        let lines: Vec<&str> = content.lines().collect();
+        let tail = lines[lines.len().saturating_sub(40)..].join("\n");
+        text.push_str(&format!("\n--- {} ---\n{tail}", log.display()));
+    }
+    text
 }
 
 /// Sends signal `name` (`9`, `STOP`, ...) to `pid`.
