@@ -1,6 +1,7 @@
 //! Running anf's processes in tests: every wait has a watchdog so a hung process fails the
 //! test instead of hanging CI, and no helper asserts a duration.
 
+use std::io::Read as _;
 use std::path::Path;
 use std::process::{Child, Output};
 use std::time::{Duration, Instant};
@@ -72,11 +73,22 @@ pub fn learner_counts(run_dir: &Path) -> (u64, u64, u64) {
     (count("transitions"), count("rejected"), count("updates"))
 }
 
-/// Waits (under the watchdog) until `metrics.csv` of `run` has `rows` rows; a run that does
-/// not get there fails the test with the ends of its logs.
-pub fn wait_for_metrics_rows(run: &Path, rows: usize) {
+/// Waits (under the watchdog) until `metrics.csv` of `run` has `rows` rows, while `launcher`
+/// (the run's `anf`) runs; a run that does not get there fails the test with the ends of its
+/// logs, and at once with the launcher's output if it ended first.
+pub fn wait_for_metrics_rows(launcher: &mut Child, run: &Path, rows: usize) {
     let deadline = Instant::now() + WATCHDOG;
     while read_or_empty(&run.join("metrics.csv")).lines().count() < rows + 1 {
+        if let Some(status) = launcher.try_wait().unwrap() {
+            let (mut stderr, mut stdout) = (String::new(), String::new());
+            if let Some(mut pipe) = launcher.stderr.take() {
+                let _ = pipe.read_to_string(&mut stderr);
+            }
+            if let Some(mut pipe) = launcher.stdout.take() {
+                let _ = pipe.read_to_string(&mut stdout);
+            }
+            panic!("the run ended ({status}) before {rows} metrics rows: {stderr}\n{stdout}\n{}", log_ends(run));
+        }
         assert!(Instant::now() < deadline, "the run never got to {rows} metrics rows; {}", log_ends(run));
         std::thread::sleep(Duration::from_millis(50));
     }

@@ -230,8 +230,8 @@ fn remote_actors_deliver_every_transition_exactly_once_across_a_cut_link() {
     let mut args = remote_args(&hosts, &run, 0, 2, 1000, 3000);
     // Six seconds of trouble must not make the host count as lost (that is another test's).
     set_option(&mut args, "--host-timeout", "30");
-    let child = spawn_on_a(&hosts, &args);
-    wait_for_metrics_rows(&run, 1);
+    let mut child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&mut child, &run, 1);
     // The link goes for 3 s while the actors send, then crawls at 100 kbit/s for 3 s: a batch
     // of about 30 KB then takes seconds, so its acknowledgement comes after the resend timer
     // and some batches are certainly sent twice (the cut alone may catch nothing in flight).
@@ -309,8 +309,8 @@ fn peers_of_another_run_environment_or_certificate_authority_are_refused_naming_
     let run = dir.path().join("run");
     // One local actor keeps the run going while the foreign ones knock; the remote host
     // holds actor 1.
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 6000));
-    wait_for_metrics_rows(&run, 1);
+    let mut child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 6000));
+    wait_for_metrics_rows(&mut child, &run, 1);
     let run_id = newest_run_id(&run);
     let tls = run.join("tls");
 
@@ -362,8 +362,8 @@ fn a_remote_actor_killed_during_a_link_outage_is_restarted_once_and_the_run_fini
     let mut args = remote_args(&hosts, &run, 0, 2, 1000, 4000);
     set_option(&mut args, "--host-timeout", "120");
     args.extend(["--hang-timeout".to_owned(), "60".to_owned()]);
-    let child = spawn_on_a(&hosts, &args);
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&mut child, &run, 2);
     let run_id = newest_run_id(&run);
     let victim = *remote_actor_pids(&run_id, 1).first().expect("the remote actor runs");
     let cut = hosts.set_link_down(true);
@@ -405,8 +405,8 @@ fn a_killed_agent_is_launched_again_and_its_host_runs_its_actors_again() {
     let run = dir.path().join("run");
     let mut args = remote_args(&hosts, &run, 0, 2, 1000, 4000);
     set_option(&mut args, "--host-timeout", "30");
-    let child = spawn_on_a(&hosts, &args);
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&mut child, &run, 2);
     let run_id = newest_run_id(&run);
     let agents: Vec<u32> =
         pids_with("anf", "agent", &["--host", "hostb"]).into_iter().filter(|&pid| hosts.on_host_b(pid)).collect();
@@ -443,8 +443,8 @@ fn interrupted(sig: &str, stop_an_actor: bool, who: Signalled) {
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 2, 1000, 100_000));
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 2, 1000, 100_000));
+    wait_for_metrics_rows(&mut child, &run, 2);
     let run_id = newest_run_id(&run);
     assert_eq!(remote_actor_pids(&run_id, 1).len() + remote_actor_pids(&run_id, 2).len(), 2);
     if stop_an_actor {
@@ -572,8 +572,8 @@ fn learner_stopped(secs: u64) {
     // Longer than the outage: the host is not lost.
     set_option(&mut args, "--host-timeout", &(secs + 30).to_string());
     args.extend(["--hang-timeout".to_owned(), (secs + 60).to_string()]);
-    let child = spawn_on_a(&hosts, &args);
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&mut child, &run, 2);
     let learner = pids_with("anf-learner", &run.to_string_lossy(), &[]);
     signal(learner[0], "STOP");
     std::thread::sleep(Duration::from_secs(secs));
@@ -710,8 +710,8 @@ fn remote_params_hz_bounds_the_params_bytes_on_the_link() {
     let run = dir.path().join("run");
     let mut args = remote_args(&hosts, &run, 0, 1, 1000, 5000);
     args.extend(["--remote-params-hz", "1"].map(str::to_owned));
-    let child = spawn_on_a(&hosts, &args);
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&mut child, &run, 2);
     let before = hosts.sent_by_a().unwrap();
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(10));
@@ -749,8 +749,8 @@ fn a_hosts_certificate_cannot_stop_the_run_publish_params_or_use_another_hosts_k
     // 5 s, and its actor would then start here and move (a generation 1, no restart). This test
     // is about the ACL: give them time.
     set_option(&mut args, "--host-timeout", "60");
-    let child = spawn_on_a(&hosts, &args);
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &args);
+    wait_for_metrics_rows(&mut child, &run, 2);
     let run_id = newest_run_id(&run);
     let intruder = hosts
         .on_a(&bin("anf-fault"))
@@ -796,8 +796,8 @@ fn a_flooding_peer_leaves_the_learners_memory_bounded_and_every_bad_batch_counte
     let dir = tempfile::tempdir().unwrap();
     let hosts = TwoHosts::new(dir.path());
     let run = dir.path().join("run");
-    let child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 4000));
-    wait_for_metrics_rows(&run, 2);
+    let mut child = spawn_on_a(&hosts, &remote_args(&hosts, &run, 1, 1, 1000, 4000));
+    wait_for_metrics_rows(&mut child, &run, 2);
     let run_id = newest_run_id(&run);
     let learner = pids_with("anf-learner", &run.to_string_lossy(), &[])[0];
     let before = peak_memory(learner);

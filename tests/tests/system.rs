@@ -633,8 +633,8 @@ fn a_second_launch_of_a_folder_in_use_is_refused_naming_the_first() {
     let run = dir.path().join("run");
     let mut args = vec!["train".to_owned()];
     args.extend(train_args(&run, 500, 3000, 6));
-    let first = spawn_anf(&args);
-    wait_for_metrics_rows(&run, 1);
+    let mut first = spawn_anf(&args);
+    wait_for_metrics_rows(&mut first, &run, 1);
     let pid = first.id();
     for second in [vec!["train".to_owned(), "--resume".to_owned(), run.to_string_lossy().into_owned()], {
         let mut local = vec!["train-local".to_owned()];
@@ -662,8 +662,8 @@ fn stopping_and_continuing_processes_of_a_run_is_harmless() {
     let run = dir.path().join("run");
     let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
     args.extend(train_args(&run, 500, 4000, 7));
-    let child = spawn_anf(&args);
-    wait_for_metrics_rows(&run, 1);
+    let mut child = spawn_anf(&args);
+    wait_for_metrics_rows(&mut child, &run, 1);
     // The learner stopped for 2 s: both actors fill its queue and must wait, not die. Then an
     // actor and the evaluation actor, as Ctrl-Z and `fg` or a debugger would.
     for (program, with, pause) in [
@@ -693,8 +693,8 @@ fn hung_processes_are_replaced_and_a_stopped_launcher_harms_no_one() {
     let mut args: Vec<String> = "train --actors 2 --hang-timeout 5".split_whitespace().map(str::to_owned).collect();
     args.extend(train_args(&run, 500, 6000, 9));
     // Its own process group, to stop the launcher with all its processes.
-    let child = spawn_group(&args);
-    wait_for_metrics_rows(&run, 1);
+    let mut child = spawn_group(&args);
+    wait_for_metrics_rows(&mut child, &run, 1);
     // The whole run stopped for longer than the hang timeout (Ctrl-Z of the launcher and
     // `fg`): the launcher did not watch that silence, so nobody is replaced for it.
     let group = format!("-{}", child.id());
@@ -877,7 +877,7 @@ fn the_processes_of_a_run_end_with_their_launcher_and_the_run_resumes() {
     let mut args = vec!["train".to_owned(), "--actors".to_owned(), "2".to_owned()];
     args.extend(train_args(&run, 1000, 4000, 11));
     let mut launcher = spawn_anf(&args);
-    wait_for_metrics_rows(&run, 2);
+    wait_for_metrics_rows(&mut launcher, &run, 2);
     let run_processes = || [pids_of(&run, "anf-learner", &[]), pids_of(&run, "anf-actor", &[])].concat();
     assert_eq!(run_processes().len(), 4, "learner, two actors and the evaluation actor");
     signal(launcher.id(), "KILL");
