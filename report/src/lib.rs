@@ -375,11 +375,7 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
 
 /// One line per run: its return, how long its learner took and how often it was resumed.
 fn run_table(md: &mut String, runs: &[RunData], cells: &[Cell]) {
-    let _ = writeln!(
-        md,
-        "### Runs
-"
-    );
+    let _ = writeln!(md, "### Runs\n");
     let _ = writeln!(
         md,
         "The learner's wall time and mean updates per second from `metrics.csv` (its own clock, carried across \
