@@ -1,6 +1,7 @@
 //! `anf experiment ...`: the paper's experiments from `experiments/*.toml`, run on this machine
 //! or submitted to Slurm, and where they stand.
 
+use crate::time_left::{Running, TimeLeft, Waiting};
 use crate::train_cmd::SystemArgs;
 use anyhow::{Context, bail};
 use clap::{Args, CommandFactory, Parser, Subcommand};
@@ -295,6 +296,24 @@ fn steps_done(plan: &Plan, run: &experiment::Run, state: &RunState) -> u64 {
     }
 }
 
+/// Training steps a run takes in all (recordings count as nothing).
+fn training_total(plan: &Plan, run: &experiment::Run) -> u64 {
+    match run.work {
+        Work::Train { .. } => plan.steps,
+        Work::Record { .. } => 0,
+    }
+}
+
+/// Training steps a run has done: its env steps past the random phase.
+fn training_done(plan: &Plan, run: &experiment::Run, state: &RunState) -> u64 {
+    let total = training_total(plan, run);
+    match state {
+        RunState::Done => total,
+        RunState::Partial { env_steps, .. } => env_steps.saturating_sub(plan.random_steps).min(total),
+        RunState::Queued => 0,
+    }
+}
+
 fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     let runner = runner(jobs)?;
     let total: u64 = plan.runs().map(|r| run_total(plan, r)).sum();
@@ -320,9 +339,7 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
     let started = std::time::Instant::now();
     let mut last_line = started;
-    // The time left from this invocation's recent rate: the runs report progress in steps of a
-    // log block, and runs done before this invocation are no part of it.
-    let mut rate = RecentRate::default();
+    let mut time_left = TimeLeft::default();
     let mut on_tick = |tick: &experiment::Tick<'_>| {
         for run in &runs {
             let cached_done = states.get(run.id.as_str()) == Some(&RunState::Done);
@@ -334,7 +351,12 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
         }
         let position: u64 = runs.iter().map(|r| steps_done(plan, r, &states[r.id.as_str()])).sum();
         bar.set_position(position);
-        let eta_s = rate.eta(started.elapsed(), position, total.saturating_sub(position));
+        let eta_s = time_left.seconds(
+            started.elapsed(),
+            jobs as usize,
+            &running_progress(plan, tick, &states),
+            &waiting_runs(plan, tick, &states),
+        );
         let done = states.values().filter(|s| **s == RunState::Done).count();
         let eta = eta_s.map_or("time left unknown yet".to_owned(), |s| {
             format!("about {} left", humantime::format_duration(std::time::Duration::from_secs(s)))
@@ -378,6 +400,43 @@ fn run_here(plan: &Plan, dir: &Path, jobs: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The training steps of the runs with a process now.
+fn running_progress<'a>(
+    plan: &Plan,
+    tick: &experiment::Tick<'a>,
+    states: &HashMap<&str, RunState>,
+) -> Vec<Running<'a>> {
+    tick.running
+        .iter()
+        .filter_map(|&id| {
+            let run = plan.runs().find(|r| r.id == id)?;
+            Some(Running { id, done: training_done(plan, run, &states[id]), total: training_total(plan, run) })
+        })
+        .collect()
+}
+
+/// Every run still to start, per stage from the current one: the
+/// current stage's last `tick.queued` runs (the runner starts them in order), then every later
+/// stage's runs not done.
+fn waiting_runs(plan: &Plan, tick: &experiment::Tick<'_>, states: &HashMap<&str, RunState>) -> Vec<Vec<Waiting>> {
+    let Some(current) = plan.stages.iter().position(|s| s.name == tick.stage) else { return vec![] };
+    plan.stages[current..]
+        .iter()
+        .enumerate()
+        .map(|(i, stage)| {
+            let waiting =
+                if i == 0 { &stage.runs[stage.runs.len().saturating_sub(tick.queued)..] } else { &stage.runs[..] };
+            waiting
+                .iter()
+                .map(|run| {
+                    let done = training_done(plan, run, &states[run.id.as_str()]);
+                    Waiting { steps: training_total(plan, run) - done, trained: done > 0 }
+                })
+                .collect()
+        })
+        .collect()
+}
+
 fn status(dir: &Path) -> anyhow::Result<()> {
     let plan = experiment::load_plan(dir)?;
     let (mut done, mut partial, mut queued) = (0, 0, 0);
@@ -408,78 +467,4 @@ fn status(dir: &Path) -> anyhow::Result<()> {
     }
     println!("{done} done, {partial} started, {queued} not started, of {}", plan.runs().count());
     Ok(())
-}
-
-/// How far back the time left looks: long enough to smooth a run's log blocks, short enough
-/// that the random phase (far faster than training) soon leaves the rate.
-const RATE_WINDOW: std::time::Duration = std::time::Duration::from_secs(600);
-
-/// The experiment's rate over the last [`RATE_WINDOW`], from its positions over time.
-#[derive(Debug, Default)]
-struct RecentRate {
-    /// (time since the invocation started, position), oldest first.
-    samples: std::collections::VecDeque<(std::time::Duration, u64)>,
-}
-
-impl RecentRate {
-    /// Seconds left for `left` more env steps at the recent rate; `None` before a step is done.
-    /// A resumed run first reports the steps its last log shows, then goes back to its
-    /// checkpoint: a rewind starts the window again, so it is no progress.
-    fn eta(&mut self, now: std::time::Duration, position: u64, left: u64) -> Option<u64> {
-        if self.samples.back().is_some_and(|&(_, last)| position < last) {
-            self.samples.clear();
-        }
-        self.samples.push_back((now, position));
-        while self.samples.len() > 2 && now - self.samples[1].0 >= RATE_WINDOW {
-            self.samples.pop_front();
-        }
-        let (since, from) = self.samples[0];
-        eta_seconds(position - from, left, now - since)
-    }
-}
-
-/// Seconds left at the rate of `done` env steps in `elapsed`, for `left` more; `None` before
-/// any step was done.
-fn eta_seconds(done: u64, left: u64, elapsed: std::time::Duration) -> Option<u64> {
-    (done > 0).then(|| (left as f64 * elapsed.as_secs_f64() / done as f64).round() as u64)
-}
-
-#[cfg(test)]
-mod tests {
-    use std::time::Duration;
-
-    #[test]
-    fn the_time_left_follows_this_invocations_rate() {
-        // 100 steps in 10 s: 10 steps/s, so 900 more take 90 s.
-        assert_eq!(super::eta_seconds(100, 900, Duration::from_secs(10)), Some(90));
-        assert_eq!(super::eta_seconds(0, 900, Duration::from_secs(10)), None, "no rate yet");
-        assert_eq!(super::eta_seconds(5, 0, Duration::from_secs(3)), Some(0));
-    }
-
-    #[test]
-    fn a_run_resumed_back_to_its_checkpoint_is_no_progress() {
-        // Seen in a full-budget run: the log said 2,041,000, the resume went back to 2,036,000
-        // (its checkpoint), and the count wrapped below zero: "about 0s left" for minutes.
-        let mut rate = super::RecentRate::default();
-        let at = Duration::from_secs;
-        assert_eq!(rate.eta(at(0), 2_041_000, 9_000), None);
-        assert_eq!(rate.eta(at(60), 2_036_000, 14_000), None, "a rewind");
-        // 2,000 steps in 60 s from the checkpoint on: 12,000 more take 360 s.
-        assert_eq!(rate.eta(at(120), 2_038_000, 12_000), Some(360));
-    }
-
-    #[test]
-    fn the_time_left_follows_the_recent_rate_not_the_random_phase() {
-        // 25,000 random steps at 1,000/s, then training at 10 steps/s, a sample each second.
-        let mut rate = super::RecentRate::default();
-        let position = |t: u64| if t <= 25 { t * 1000 } else { 25_000 + (t - 25) * 10 };
-        let mut eta = None;
-        for t in 0..=1200 {
-            eta = rate.eta(Duration::from_secs(t), position(t), 1_000_000 - position(t));
-        }
-        // Since the start it would be 36,750 steps in 1,200 s (30.6/s: 31,453 s for the 963,250
-        // left); the last 600 s ran at 10/s.
-        assert_eq!(eta, Some(96_325));
-        assert!(rate.samples.len() <= 602, "the window keeps {} samples", rate.samples.len());
-    }
 }

@@ -18,6 +18,7 @@ mod remote;
 mod report_cmd;
 mod run_args;
 mod supervisor;
+mod time_left;
 mod train_cmd;
 mod train_local_cmd;
 
