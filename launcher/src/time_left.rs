@@ -131,31 +131,43 @@ fn makespan(jobs: usize, ends: &[f64], takes: &[Vec<f64>]) -> f64 {
     slots.iter().copied().fold(stage_start, f64::max)
 }
 
-/// One run's rate over the last [`RATE_WINDOW`], from its training steps over time.
+/// One run's rate over the last [`RATE_WINDOW`], between moments its training steps changed:
+/// they grow in log blocks, so a rate from any other moment is off by up to a block, which early
+/// in a run is most of what it has done.
 #[derive(Debug, Default)]
 struct RecentRate {
-    /// (time since the invocation started, training steps done), oldest first.
+    /// (time since the invocation started, training steps done) at every change, oldest first;
+    /// the first may be where the run was first seen instead (see `first_is_change`).
     samples: VecDeque<(Duration, u64)>,
+    /// Whether the first sample is a change (not the first look at a run mid-block).
+    first_is_change: bool,
+    /// The steps at the last look.
+    last_seen: Option<u64>,
 }
 
 impl RecentRate {
-    /// Training steps per second; `None` before the run has trained in the window. A resumed
-    /// run first reports the steps its last log shows, then goes back to its checkpoint: a
-    /// rewind starts the window again, so it is no progress.
+    /// Training steps per second; `None` before two changes in the window. A resumed run first
+    /// reports the steps its last log shows, then goes back to its checkpoint: a rewind starts
+    /// the window again, so it is no progress.
     fn rate(&mut self, now: Duration, done: u64) -> Option<f64> {
         if done == 0 || self.samples.back().is_some_and(|&(_, last)| done < last) {
             self.samples.clear();
         }
-        if done == 0 {
-            return None;
+        if done > 0 && self.samples.back().is_none_or(|&(_, last)| done > last) {
+            if self.samples.is_empty() {
+                self.first_is_change = self.last_seen.is_some_and(|seen| seen != done);
+            }
+            self.samples.push_back((now, done));
         }
-        self.samples.push_back((now, done));
+        self.last_seen = Some(done);
         while self.samples.len() > 2 && now - self.samples[1].0 >= RATE_WINDOW {
             self.samples.pop_front();
+            self.first_is_change = true;
         }
-        let (since, from) = self.samples[0];
-        let seconds = (now - since).as_secs_f64();
-        (done > from && seconds > 0.0).then(|| (done - from) as f64 / seconds)
+        let from = usize::from(!self.first_is_change);
+        let ((since, first), &(until, last)) = (*self.samples.get(from)?, self.samples.back()?);
+        let seconds = (until - since).as_secs_f64();
+        (last > first && seconds > 0.0).then(|| (last - first) as f64 / seconds)
     }
 }
 
@@ -182,6 +194,7 @@ mod tests {
             ]
         };
         assert_eq!(left.seconds(AT(0), 2, &pair(0), &[vec![]]), None, "no rate yet");
+        assert_eq!(left.seconds(AT(30), 2, &pair(30), &[vec![]]), None, "a first look is no change: no rate yet");
         // 60 s later: each is 60 s into its run, its total set so that 820k / 867k are left.
         assert_eq!(left.seconds(AT(60), 2, &pair(60), &[vec![]]), Some(16_673));
     }
@@ -215,6 +228,7 @@ mod tests {
             [Running { id: "a", done: 100 + 10 * t, total: 400 }, Running { id: "b", done: b, total: 1_000 }]
         };
         assert_eq!(left.seconds(AT(0), 2, &runs(0, 0), &[vec![]]), None);
+        assert_eq!(left.seconds(AT(5), 2, &runs(5, 0), &[vec![]]), None);
         assert_eq!(left.seconds(AT(10), 2, &runs(10, 0), &[vec![]]), Some(100));
     }
 
@@ -243,6 +257,7 @@ mod tests {
         // Seen in a short experiment: "time left unknown yet" each time a new pair began.
         let mut left = TimeLeft::default();
         left.seconds(AT(0), 1, &[Running { id: "a", done: 100, total: 200 }], &[vec![fresh(500)]]);
+        left.seconds(AT(5), 1, &[Running { id: "a", done: 150, total: 200 }], &[vec![fresh(500)]]);
         left.seconds(AT(10), 1, &[Running { id: "a", done: 200, total: 200 }], &[vec![fresh(500)]]);
         // a ended at 10 steps/s; b has not trained yet: 500 steps at 10/s.
         assert_eq!(left.seconds(AT(11), 1, &[Running { id: "b", done: 0, total: 500 }], &[vec![]]), Some(50));
@@ -258,6 +273,21 @@ mod tests {
         assert_eq!(left.seconds(AT(60), 1, &run(2_036_000), &[vec![]]), None, "a rewind");
         // 2,000 steps in 60 s from the checkpoint on: 12,000 more take 360 s.
         assert_eq!(left.seconds(AT(120), 1, &run(2_038_000), &[vec![]]), Some(360));
+    }
+
+    #[test]
+    fn a_rate_counts_from_block_to_block() {
+        // 1,000 steps every 10 s (at 10, 20, 30 s), looked at every second from 5 s: at 35 s the
+        // rate from the first look would be 3,000 / 30 = 100/s only by luck of where it began;
+        // from 5 s to 15 s it would say 1,000 / 5 = 200/s. From change to change it is 100/s:
+        // 1,000 left take 10 s, and there is no rate before the second change.
+        let mut left = TimeLeft::default();
+        for t in 5..=35 {
+            let done = 1 + 1_000 * (t / 10);
+            let eta = left.seconds(AT(t), 1, &[Running { id: "r", done, total: 4_001 }], &[vec![]]);
+            let expected = (t >= 20).then(|| (4_001 - done) / 100);
+            assert_eq!(eta, expected, "at {t} s");
+        }
     }
 
     #[test]
