@@ -65,12 +65,14 @@ impl TimeLeft {
         running: &[Running<'_>],
         waiting: &[Vec<Waiting>],
     ) -> Option<u64> {
-        let gone: Vec<String> =
-            self.running.keys().filter(|id| !running.iter().any(|r| r.id == *id)).cloned().collect();
-        for id in gone {
-            let track = self.running.remove(&id).expect("listed above");
-            self.ended_rates.extend(track.last_rate);
-        }
+        let ended = &mut self.ended_rates;
+        self.running.retain(|id, track| {
+            let still = running.iter().any(|r| r.id == id);
+            if !still {
+                ended.extend(track.last_rate);
+            }
+            still
+        });
         let mut rates = Vec::with_capacity(running.len());
         for run in running {
             let track = self.running.entry(run.id.to_owned()).or_default();
