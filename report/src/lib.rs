@@ -20,7 +20,7 @@ pub use stats::{MeanCi, mean_ci};
 
 use paper::PaperCurve;
 use plots::{InputBars, LineChart, PlotError, Point, Series};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -183,7 +183,7 @@ struct Section {
 fn sections(inputs: &[PathBuf]) -> Result<Vec<Section>, ReportError> {
     let mut sections: Vec<Section> = Vec::new();
     let mut pooled: Option<usize> = None;
-    let mut pooled_dirs = std::collections::BTreeSet::new();
+    let mut pooled_dirs = BTreeSet::new();
     for input in inputs {
         let dirs = match find_runs(std::slice::from_ref(input)) {
             Ok(dirs) => dirs,
@@ -571,6 +571,10 @@ fn panels<'a>(cells: &'a [Cell], varying: &[String], without: &[&str]) -> Vec<(S
     panels
 }
 
+/// Settings of how a run ran rather than of the problem it solved (whose learner; how actors and
+/// learner took turns): lines beside the algorithms in one panel, so that one chart compares them.
+const LINE_SETTINGS: [&str; 2] = ["learner", "loop"];
+
 fn learning_curves(
     outputs: &mut Outputs,
     name: &str,
@@ -579,17 +583,19 @@ fn learning_curves(
     varying: &[String],
 ) -> Result<(), ReportError> {
     let _ = writeln!(outputs.markdown, "### Learning curves\n");
-    // Learners of the user's own are lines beside anf's, as algorithms are.
-    let by_learner = varying.iter().any(|v| v == "learner");
+    let line_settings: Vec<&str> = varying.iter().map(String::as_str).filter(|v| LINE_SETTINGS.contains(v)).collect();
     let paper_replay = paper_replay();
-    for (title, members) in panels(cells, varying, &["learner"]) {
+    for (title, members) in panels(cells, varying, &LINE_SETTINGS) {
         let mut series = Vec::new();
         let mut beside_paper = Vec::new();
+        // The paper's crosses once per algorithm: its lines of two loops share one published curve.
+        let mut crossed = BTreeSet::new();
         for (colour, cell) in members.iter().enumerate() {
-            let line = if by_learner {
-                format!("{} (learner {})", cell.get("algorithm"), cell.get("learner"))
-            } else {
+            let line = if line_settings.is_empty() {
                 cell.get("algorithm").to_owned()
+            } else {
+                let how: Vec<String> = line_settings.iter().map(|name| format!("{name} {}", cell.get(name))).collect();
+                format!("{} ({})", cell.get("algorithm"), how.join(", "))
             };
             let curve = cell_curve(runs, cell);
             for p in &curve {
@@ -609,9 +615,12 @@ fn learning_curves(
             }
             // A curve that reaches none of the figure's readings (a short run) is left as it is.
             let reached = curve.last().map_or(0, |p| p.train_step);
+            // Readings past the runs' budget are not theirs to reach (a 100k run beside the 1M figure).
+            let budget: u64 = cell.get("steps").parse().unwrap_or(u64::MAX);
             let published = paper::paper_curve(cell, (&paper_replay.0, &paper_replay.1))
+                .map(|c| PaperCurve { readings: &c.readings[..c.readings.partition_point(|r| r.0 <= budget)], ..c })
                 .filter(|c| c.readings.iter().any(|r| r.0 <= reached));
-            let readings = published.map(|c| {
+            let readings = published.filter(|_| crossed.insert(cell.get("algorithm"))).map(|c| {
                 let label = format!("{}: the paper's Figure {}", cell.get("algorithm"), c.figure);
                 let drawn = c.readings.iter().filter(|r| r.0 <= reached).map(|&(x, y)| (x as f64, y)).collect();
                 (label, drawn)

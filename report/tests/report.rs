@@ -575,8 +575,21 @@ fn recorded_histograms_are_drawn_per_task_trained_against_random() {
 
 /// A 1M-step run of `config` evaluated every 100k training steps up to `last`, returning
 /// `base + step / divisor`.
-fn long_run(dir: &Path, name: &str, mut config: runconfig::TrainConfig, base: f64, divisor: f64, last: u64) {
-    (config.train_steps, config.eval_every, config.random_steps) = (1_000_000, 100_000, 25_000);
+fn long_run(dir: &Path, name: &str, config: runconfig::TrainConfig, base: f64, divisor: f64, last: u64) {
+    budget_run(dir, name, config, 1_000_000, base, divisor, last);
+}
+
+/// As [`long_run`], with a budget of `steps` training steps.
+fn budget_run(
+    dir: &Path,
+    name: &str,
+    mut config: runconfig::TrainConfig,
+    steps: u64,
+    base: f64,
+    divisor: f64,
+    last: u64,
+) {
+    (config.train_steps, config.eval_every, config.random_steps) = (steps, 100_000, 25_000);
     let run = dir.join(name);
     std::fs::create_dir_all(&run).unwrap();
     runconfig::save(&config, &run.join("config.json")).unwrap();
@@ -647,6 +660,51 @@ fn curves_of_figure_5s_settings_sit_beside_its_readings() {
     let svg = std::fs::read_to_string(out.join("plots/curves-full-halfcheetah-v3-n-f-0.98-mu-0-r-1.svg"))
         .unwrap_or_else(|e| panic!("{e}: {:?}", std::fs::read_dir(out.join("plots")).unwrap().collect::<Vec<_>>()));
     assert!(svg.contains("the paper&apos;s Figure 5") || svg.contains("the paper's Figure 5"), "a legend entry");
+}
+
+/// Runs that differ in how they ran (lockstep or a lead) are lines of one panel, as learners
+/// are; a run of 100k steps is set beside the paper's reading at 100k only, and the paper's
+/// crosses are drawn once for the two lines of one algorithm.
+#[test]
+fn loops_are_lines_of_one_panel_and_readings_stop_at_the_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("loops");
+    let lead = config("ANF-SAC", "HalfCheetah-v3", 0.98, 0.0);
+    let mut lockstep = lead.clone();
+    lockstep.system.sync = runconfig::SyncMode::Lockstep;
+    budget_run(&runs, "lead-0", lead, 100_000, 0.0, 100.0, 100_000);
+    budget_run(&runs, "lockstep-0", lockstep, 100_000, 500.0, 100.0, 100_000);
+    let out = dir.path().join("report");
+    report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
+
+    let curves = rows(&out.join("curves.csv"));
+    let mut lines: Vec<(&str, &str)> = curves.iter().map(|c| (c["panel"].as_str(), c["line"].as_str())).collect();
+    lines.sort_unstable();
+    lines.dedup();
+    assert_eq!(
+        lines,
+        [
+            ("HalfCheetah-v3; n_f 0.98", "ANF-SAC (loop lead 64)"),
+            ("HalfCheetah-v3; n_f 0.98", "ANF-SAC (loop lockstep)")
+        ]
+    );
+    // At 100k: 0 + 100000 / 100 and 500 + 1000; the paper's ANF-SAC reads 5,550 there. No
+    // rows at 500k or 1M, which no 100k run reaches.
+    let readings = rows(&out.join("readings.csv"));
+    let got: Vec<(&str, &str, &str)> =
+        readings.iter().map(|r| (r["line"].as_str(), r["train_step"].as_str(), r["mean_return"].as_str())).collect();
+    assert_eq!(got, [("ANF-SAC (loop lead 64)", "100000", "1000"), ("ANF-SAC (loop lockstep)", "100000", "1500")]);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(!md.contains("not reached"), "{md}");
+    let svg = std::fs::read_to_string(out.join("plots/curves-loops-halfcheetah-v3-n-f-0.98.svg"))
+        .unwrap_or_else(|e| panic!("{e}: {:?}", std::fs::read_dir(out.join("plots")).unwrap().collect::<Vec<_>>()));
+    let legend = |text: &str| svg.matches(text).count();
+    assert_eq!(legend("ANF-SAC (loop lockstep) (1 seed)"), 1, "{svg}");
+    assert_eq!(
+        legend("the paper&apos;s Figure 5") + legend("the paper's Figure 5"),
+        1,
+        "one legend entry for the crosses"
+    );
 }
 
 #[test]
