@@ -367,7 +367,7 @@ fn run_rows(outputs: &mut Outputs, name: &str, runs: &[RunData], cells: &[Cell],
                 run.clock.map_or(String::new(), |c| c.updates.to_string()),
                 run.clock.map_or(String::new(), |c| c.wall_seconds.to_string()),
                 run.clock.and_then(|c| c.updates_per_second()).map_or(String::new(), |r| r.to_string()),
-                run.resumes,
+                run.resumes.map_or(String::new(), |r| r.to_string()),
             );
         }
     }
@@ -393,7 +393,8 @@ fn run_table(md: &mut String, runs: &[RunData], cells: &[Cell]) {
         };
         let wall = run.clock.map_or(String::new(), |c| format!("{:.2} h", c.wall_seconds / 3600.0));
         let rate = run.clock.and_then(|c| c.updates_per_second()).map_or(String::new(), |r| format!("{r:.1}"));
-        let _ = writeln!(md, "| `{folder}` | {headline} | {wall} | {rate} | {} |", run.resumes);
+        let resumes = run.resumes.map_or(String::new(), |r| r.to_string());
+        let _ = writeln!(md, "| `{folder}` | {headline} | {wall} | {rate} | {resumes} |");
     }
     let _ = writeln!(md);
 }

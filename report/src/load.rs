@@ -85,8 +85,8 @@ pub struct RunData {
     pub learner: Option<String>,
     /// The learner's clock at the last row of `metrics.csv` (`None` without one).
     pub clock: Option<LearnerClock>,
-    /// Launches after the first (`run_state.json`; 0 without one).
-    pub resumes: usize,
+    /// Launches after the first (`None` without `run_state.json`: a copied folder cannot say).
+    pub resumes: Option<usize>,
 }
 
 /// How far the learner's own clock went: the updates at its last `metrics.csv` row and the
@@ -243,7 +243,7 @@ pub fn load_run(dir: &Path) -> Result<RunData, LoadError> {
     };
     let state = runconfig::RunState::load(dir)
         .map_err(|e| LoadError::Io { path: dir.join(runconfig::RUN_STATE_FILE), message: e.to_string() })?;
-    let resumes = state.as_ref().map_or(0, |s| s.launches.len().saturating_sub(1));
+    let resumes = state.as_ref().map(|s| s.launches.len().saturating_sub(1));
     let learner = state
         .and_then(|s| s.launches.first().and_then(|l| l.learner_bin.clone()))
         .map(|bin| bin.file_name().map_or_else(|| bin.display().to_string(), |n| n.to_string_lossy().into_owned()));

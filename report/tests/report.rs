@@ -728,11 +728,11 @@ fn each_run_says_its_learners_wall_time_rate_and_resumes() {
     assert_eq!((anf["updates"].as_str(), anf["wall_seconds"].as_str()), ("2000", "25"));
     assert!((number(anf, "updates_per_second") - 80.0).abs() < 1e-9, "2000 / 25");
     assert_eq!(anf["resumes"], "2", "three launches");
-    // SAC has neither file: no clock, no resume.
+    // SAC has neither file (a copied folder): no clock, and no count of resumes rather than 0.
     let sac = rows.iter().find(|r| r["algorithm"] == "SAC").unwrap();
-    assert_eq!((sac["updates"].as_str(), sac["updates_per_second"].as_str(), sac["resumes"].as_str()), ("", "", "0"));
+    assert_eq!((sac["updates"].as_str(), sac["updates_per_second"].as_str(), sac["resumes"].as_str()), ("", "", ""));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     // Headline of ANF-SAC: (1 + 90 + 1 + 100) / 2.
     assert!(md.contains("| `ANF-SAC-0` | 96.0 | 0.01 h | 80.0 | 2 |"), "{md}");
-    assert!(md.contains("| `SAC-0` | not finished |  |  | 0 |"), "{md}");
+    assert!(md.contains("| `SAC-0` | not finished |  |  |  |"), "{md}");
 }
