@@ -230,6 +230,15 @@ fn cells_name_the_replay_ratio_and_curves_carry_the_learners_wall_clock() {
     assert_eq!((at_50["seeds"].as_str(), at_50["wall_seconds"].as_str()), ("2", ""), "its returns still count");
 }
 
+/// The (panel, line) pairs of a report's learning curves, sorted.
+fn panel_lines(out: &Path) -> Vec<[String; 2]> {
+    let mut lines: Vec<[String; 2]> =
+        rows(&out.join("curves.csv")).into_iter().map(|c| [c["panel"].clone(), c["line"].clone()]).collect();
+    lines.sort_unstable();
+    lines.dedup();
+    lines
+}
+
 /// A run of a learner of the user's own (`--learner-bin`, kept in `run_state.json`) is a cell
 /// of its own, named by the learner's file name; anf's own learner is `anf`.
 #[test]
@@ -251,13 +260,9 @@ fn a_learner_of_the_users_own_is_a_setting_of_its_runs() {
     settings.sort_unstable();
     assert_eq!(settings, [("n_f 0; learner anf", "2"), ("n_f 0; learner torch_sac_learner.py", "1")]);
     // One panel, a line per learner.
-    let curves = rows(&out.join("curves.csv"));
-    let mut lines: Vec<(&str, &str)> = curves.iter().map(|c| (c["panel"].as_str(), c["line"].as_str())).collect();
-    lines.sort_unstable();
-    lines.dedup();
     assert_eq!(
-        lines,
-        [("Hopper-v3; n_f 0", "SAC (learner anf)"), ("Hopper-v3; n_f 0", "SAC (learner torch_sac_learner.py)")]
+        panel_lines(&out),
+        [["Hopper-v3; n_f 0", "SAC (learner anf)"], ["Hopper-v3; n_f 0", "SAC (learner torch_sac_learner.py)"]]
     );
     // The user's learner's mean of its last 10%: step 100 returns 20 + 100.
     let own_cell = cells.iter().find(|c| c["setting"].ends_with(".py")).unwrap();
@@ -677,15 +682,11 @@ fn loops_are_lines_of_one_panel_and_readings_stop_at_the_budget() {
     let out = dir.path().join("report");
     report::write_report(std::slice::from_ref(&runs), &out, "x", Default::default()).unwrap();
 
-    let curves = rows(&out.join("curves.csv"));
-    let mut lines: Vec<(&str, &str)> = curves.iter().map(|c| (c["panel"].as_str(), c["line"].as_str())).collect();
-    lines.sort_unstable();
-    lines.dedup();
     assert_eq!(
-        lines,
+        panel_lines(&out),
         [
-            ("HalfCheetah-v3; n_f 0.98", "ANF-SAC (loop lead 64)"),
-            ("HalfCheetah-v3; n_f 0.98", "ANF-SAC (loop lockstep)")
+            ["HalfCheetah-v3; n_f 0.98", "ANF-SAC (loop lead 64)"],
+            ["HalfCheetah-v3; n_f 0.98", "ANF-SAC (loop lockstep)"]
         ]
     );
     // At 100k: 0 + 100000 / 100 and 500 + 1000; the paper's ANF-SAC reads 5,550 there. No
