@@ -6,8 +6,9 @@ For each run folder given (or each run under an experiment folder), from its
 
 - ``metrics.csv``: one row every ``log_every`` updates, from ``log_every`` on;
 - ``eval.csv``: one row per evaluation point (0, ``eval_every``, ...), in order;
-- ``connectivity.csv``: one row per (network, layer) every ``topology_period``
-  updates, from update 0, for a topology that evolves (ANF, DS, Sparser-ANF);
+- ``connectivity.csv`` (or ``connectivity.csv.gz``, as docs/results keeps it):
+  one row per (network, layer) every ``topology_period`` updates, from update 0,
+  for a topology that evolves (ANF, DS, Sparser-ANF), which must have some;
   only update 0's for a dense or static one.
 
 A finished run (``run_state.json`` says ``finished``) must have them all; a
@@ -21,6 +22,7 @@ Usage: ``scripts/check-run-rows.py RUN_OR_EXPERIMENT_DIR...`` (standard library 
 from __future__ import annotations
 
 import csv
+import gzip
 import json
 import sys
 from collections import defaultdict
@@ -29,11 +31,15 @@ from pathlib import Path
 
 
 def rows(path: Path) -> list[dict[str, str]]:
-    """The rows of a CSV file (none if it does not exist)."""
-    if not path.exists():
-        return []
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+    """The rows of a CSV file, or of its gzipped copy beside it (none if neither exists)."""
+    if path.exists():
+        with path.open(newline="") as f:
+            return list(csv.DictReader(f))
+    packed = path.with_name(path.name + ".gz")
+    if packed.exists():
+        with gzip.open(packed, "rt", newline="") as f:
+            return list(csv.DictReader(f))
+    return []
 
 
 def expect_sequence(name: str, seen: list[int], step: int, first: int, last: int | None) -> list[str]:
@@ -81,6 +87,8 @@ def check_run(run: Path) -> bool:
     by_layer: dict[tuple[str, str], list[int]] = defaultdict(list)
     for r in rows(run / "connectivity.csv"):
         by_layer[(r["network"], r["layer"])].append(int(r["update"]))
+    if evolves and metrics and not by_layer:
+        problems.append("connectivity.csv: no rows, though the topology evolves (the file is missing or empty)")
     for (network, layer), seen in sorted(by_layer.items()):
         name = f"connectivity.csv {network}/{layer}"
         if period:

@@ -1,8 +1,11 @@
-"""scripts/check-run-rows.py on a real run of anf: complete, then with a row doubled and one missing."""
+"""scripts/check-run-rows.py on a real run of anf: complete, then with a row doubled and one missing,
+and with its connectivity log gzipped or gone."""
 
 from __future__ import annotations
 
+import gzip
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -45,3 +48,17 @@ def test_every_row_once_passes_and_a_doubled_or_missing_row_fails(tmp_path: Path
     missing = check(run)
     assert missing.returncode == 1, missing.stdout
     assert "eval.csv: 1 rows missing, the first at 2000" in missing.stdout, missing.stdout
+
+    (run / "eval.csv").write_text("".join(evals))
+    # 2000 updates of ANF-SAC, topology period 1000: updates 0, 1000 and 2000 for actor, critic1 and critic2.
+    assert "9 connectivity rows" in check(run).stdout
+    connectivity = run / "connectivity.csv"
+    with connectivity.open("rb") as plain, gzip.open(run / "connectivity.csv.gz", "wb") as packed:
+        shutil.copyfileobj(plain, packed)
+    connectivity.unlink()
+    gzipped = check(run)
+    assert gzipped.returncode == 0 and "9 connectivity rows" in gzipped.stdout, gzipped.stdout
+    (run / "connectivity.csv.gz").unlink()
+    gone = check(run)
+    assert gone.returncode == 1, gone.stdout
+    assert "connectivity.csv: no rows, though the topology evolves" in gone.stdout, gone.stdout
